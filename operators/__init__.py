@@ -2,9 +2,9 @@
 
 import bpy
 
-from . import bake, clear, cluster, htf_io, live, views
+from . import bake, bake_farm, clear, cluster, htf_io, live, views
 
-_modules = (htf_io, cluster, views, bake, live, clear)
+_modules = (htf_io, cluster, views, bake, bake_farm, live, clear)
 
 
 def register():

@@ -15,7 +15,9 @@ def wheel_spec(filename):
     """Return (name==version, python_version, abi, platform) from a wheel name."""
     stem = filename[:-len(".whl")]
     name, version, python_tag, abi_tag, platform_tag = stem.split("-")[:5]
-    python_version = python_tag[2:] if python_tag.startswith("cp") else "3"
+    # pure-Python wheels (py3-none-any): ask for Blender's Python, so that pip's
+    # Requires-Python check sees 3.11
+    python_version = python_tag[2:] if python_tag.startswith("cp") else "3.11"
     return f"{name}=={version}", python_version, abi_tag, platform_tag.split(".")[0]
 
 

@@ -1,0 +1,117 @@
+"""Bake on Farm in real Blender: the operator, the session and the CLI on a Dask
+LocalCluster (two worker processes on loopback)."""
+import socket
+import sys
+import time
+import pathlib
+
+import bpy
+import numpy as np
+import pytest
+
+distributed = pytest.importorskip("distributed")
+
+from shadow_maps.addon import bake_session, cli, results, scene_io  # noqa: E402
+from shadow_maps.core import executors  # noqa: E402
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT / "sample_blends"))
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+import build_samples  # noqa: E402
+from test_bake_operator import image_bytes, snapshot  # noqa: E402
+
+pytestmark = pytest.mark.timeout(240)
+
+
+@pytest.fixture(scope="module")
+def cluster_():
+    with distributed.LocalCluster(n_workers=2, processes=True, threads_per_worker=1,
+                                  host="127.0.0.1", dashboard_address=None) as cl:
+        yield cl
+
+
+@pytest.fixture
+def online(monkeypatch, tmp_path):
+    monkeypatch.setenv("SHADOW_MAPS_CACHE", str(tmp_path / "cache"))
+    system = bpy.context.preferences.system
+    old = system.use_online_access
+    system.use_online_access = True
+    assert bpy.app.online_access
+    yield
+    system.use_online_access = old
+
+
+@pytest.fixture
+def cornell(empty_scene):
+    scene = build_samples.build_cornell_box()
+    scene.shadow_maps.objects = 'ALL'
+    scene.shadow_maps.texel_size = 0.08
+    return scene
+
+
+def free_address():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return f"tcp://127.0.0.1:{s.getsockname()[1]}"
+
+
+def baked_images():
+    return {o.name: image_bytes(results.baked_image(o)) for o in bpy.data.objects
+            if o.type == 'MESH'}
+
+
+def test_farm_bake_equals_local_bake(cornell, cluster_, online):
+    objects = scene_io.target_objects(bpy.context, 'ALL')
+    # the session: farm result equals the local (serial) result bit for bit
+    with executors.SerialExecutor() as serial:
+        local = bake_session.BakeSession(bpy.context, objects, executor=serial)
+        for _ in local.steps():
+            pass
+        ref = local.run.result()
+        local.cancel()
+    session = bake_session.BakeSession(bpy.context, objects, farm=cluster_.scheduler_address)
+    for _ in session.steps():
+        pass
+    res = session.run.result()
+    session.cancel()
+    assert all(a.tobytes() == b.tobytes() for a, b in zip(ref.pages, res.pages))
+    assert np.array_equal(ref.side, res.side)
+
+    # the operator: same images as the local operator's bake
+    assert bpy.ops.shadow_maps.bake() == {'FINISHED'}
+    local_images = baked_images()
+    assert bpy.ops.shadow_maps.clear() == {'FINISHED'}
+    assert bpy.ops.shadow_maps.bake_farm(scheduler=cluster_.scheduler_address) == {'FINISHED'}
+    assert baked_images() == local_images
+
+
+def test_unreachable_scheduler_is_a_clear_error_and_changes_nothing(cornell, online):
+    before = snapshot()
+    address = free_address()
+    t = time.perf_counter()                 # default connect timeout: 5 s
+    with pytest.raises(RuntimeError, match="cannot reach the farm scheduler at " + address):
+        bpy.ops.shadow_maps.bake_farm(scheduler=address)
+    assert time.perf_counter() - t < 10.0
+    assert snapshot() == before
+
+
+def test_cli_scheduler_option(cornell, online, tmp_path, capsys):
+    path = tmp_path / "cornell.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    address = free_address()
+    t = time.perf_counter()
+    assert cli.main(["bake", str(path), "--texel-size", "0.08", "--scheduler", address,
+                     "--online-mode"]) == 1
+    assert time.perf_counter() - t < 15.0
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert err.startswith("shadow_maps: error:") and "cannot reach the farm scheduler" in err
+    assert not any(results.baked_image(o) for o in bpy.data.objects if o.type == 'MESH')
+
+
+def test_online_access_off_refuses_before_connecting(cornell):
+    system = bpy.context.preferences.system
+    system.use_online_access = False
+    before = snapshot()
+    with pytest.raises(RuntimeError, match="online access is disabled"):
+        bpy.ops.shadow_maps.bake_farm(scheduler="tcp://127.0.0.1:8786")
+    assert snapshot() == before

@@ -1,0 +1,289 @@
+"""Farm baking (core/farm.py, core/task_cache.py) on a real Dask LocalCluster.
+
+Two worker processes on loopback; task executions are counted on the
+workers (``farm.worker_stats`` read back with ``client.run``), not assumed.
+"""
+import os
+import signal
+import socket
+import threading
+import time
+
+import numpy as np
+import pytest
+
+distributed = pytest.importorskip("distributed")
+
+from shadow_maps.core import bake, cluster, emitters, executors, farm, layout, scenes  # noqa: E402
+from shadow_maps.core import task_cache  # noqa: E402
+
+IRR = emitters.direct_irradiance
+pytestmark = pytest.mark.timeout(180)
+
+
+# -- scenes ---------------------------------------------------------------------
+def cornell_scene():
+    sc = scenes.cornell_box()
+    tris = sc.triangles / 1000.0
+    T = len(tris)
+    pts, off, idx = scenes.soup_polygons(tris)
+    face = cluster.cluster_polygons(pts, off, idx, 5.0, 1e-6).face
+    names = np.array(sc.names)[sc.groups]
+    alb = np.full((T, 3), 0.7)
+    alb[names == "left_wall"] = [0.63, 0.065, 0.05]
+    alb[names == "right_wall"] = [0.14, 0.45, 0.09]
+    emi = np.zeros((T, 3))
+    emi[names == "light"] = 10.0
+    ems = emitters.mesh_emitters(tris[names == "light"], emi[names == "light"])
+    return tris, face, alb, emi, ems
+
+
+def selection_input(scene, faces, texel=0.02):
+    """A bake of the scene's faces ``faces`` (in this order: face k of the bake
+    is scene face ``faces[k]``), every triangle occluding, as a Blender
+    session with that selection builds it (views and atlas of the selection)."""
+    tris, face, alb, emi, ems = scene
+    local = np.full(face.max() + 1, -1)
+    local[list(faces)] = np.arange(len(faces))
+    tri_face = local[face]
+    sel = np.flatnonzero(tri_face >= 0)
+    pts, off, idx = scenes.soup_polygons(tris[sel])
+    lay = layout.build_layout(pts, off, idx, tri_face[sel], texel, margin=2, up=(0, 1, 0),
+                              n_faces=len(faces))
+    return bake.BakeInput(tris, tri_face, alb, emi, lay.views, lay.atlas, emitters=ems)
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return cornell_scene()
+
+
+@pytest.fixture(scope="module")
+def full(scene):
+    return selection_input(scene, range(scene[1].max() + 1))
+
+
+@pytest.fixture(scope="module")
+def local_maps(full):
+    return bake.bake(full, executors.SerialExecutor(), irradiance=IRR)
+
+
+@pytest.fixture(scope="module")
+def cluster_():
+    with distributed.LocalCluster(n_workers=2, processes=True, threads_per_worker=1,
+                                  host="127.0.0.1", dashboard_address=None,
+                                  protocol="tcp") as cl:
+        yield cl
+
+
+@pytest.fixture
+def executor(cluster_, tmp_path):
+    ex = farm.DaskExecutor(cluster_.scheduler_address, cache=None)
+    ex.client.wait_for_workers(2, timeout=30)
+    yield ex
+    ex.shutdown()
+
+
+def executions(ex):
+    return sum(s["tasks"] for s in ex.worker_stats().values())
+
+
+def same_maps(a, b):
+    return (all(x.tobytes() == y.tobytes() for x, y in zip(a.pages, b.pages))
+            and np.array_equal(a.side, b.side) and a.power.tobytes() == b.power.tobytes())
+
+
+# -- tests ----------------------------------------------------------------------
+def test_cluster_bake_equals_local_bake_bit_for_bit(executor, full, local_maps):
+    assert executor.address.startswith("tcp://127.0.0.1:")
+    n0 = executions(executor)
+    res = bake.bake(full, executor, irradiance=IRR)
+    assert same_maps(res, local_maps)
+    assert executions(executor) - n0 == res.n_tasks == local_maps.n_tasks
+    loads = [s["scene_loads"] for s in executor.worker_stats().values()]
+    assert all(n <= 1 for n in loads)          # the scene reaches each worker once
+
+
+def test_task_values_do_not_depend_on_face_index_or_atlas(scene, full):
+    # face k of a selection is another index (and atlas place) in the full bake
+    faces = [7, 2, 5, 0]
+    sub = selection_input(scene, faces)
+    assert not np.array_equal(sub.atlas.offset, full.atlas.offset[faces])
+    ctx_full, ctx_sub = bake.Context(full, IRR), bake.Context(sub, IRR)
+    for k, f in enumerate(faces):
+        ru, rv = (int(x) for x in sub.views.resolution[k])
+        a = bake.run_task(bake.Task(0, k, 0, rv, ru * rv), ctx_sub)
+        b = bake.run_task(bake.Task(0, f, 0, rv, ru * rv), ctx_full)
+        for name in ("texels", "radiance", "inside", "power", "counts"):
+            assert getattr(a, name).tobytes() == getattr(b, name).tobytes(), (f, name)
+
+
+def submit_keys(ex, bi):
+    """The farm keys of a bake's tasks (computed as its submission does)."""
+    run = bake.Bake(bi, ex, irradiance=IRR)
+    plain = farm.scene_plain(bi)
+    sh = bake._hash_plain(plain)
+    irr = bake._to_plain(IRR)
+    keys = []
+    for t in run.tasks:
+        spec = farm.face_spec(bi, t.face, np.flatnonzero(bi.tri_face == t.face))
+        keys.append(farm.task_key(ex.env, sh, farm._spec_hash(spec), (t.row0, t.row1),
+                                  1.0, irr))
+    return keys
+
+
+def test_overlapping_selections_run_each_shared_task_once(cluster_, scene, full, local_maps):
+    a_faces, b_faces = [0, 1, 2, 3, 4, 5, 6], [9, 8, 7, 6, 5, 4, 3]   # 4 faces shared
+    inputs = [selection_input(scene, a_faces), selection_input(scene, b_faces)]
+    exs = [farm.DaskExecutor(cluster_.scheduler_address, cache=None) for _ in inputs]
+    try:
+        exs[0].client.wait_for_workers(2, timeout=30)
+        keys = [submit_keys(ex, bi) for ex, bi in zip(exs, inputs)]
+        shared = set(keys[0]) & set(keys[1])
+        assert len(shared) >= 4 and len(set(keys[0])) == len(keys[0])
+        n0 = executions(exs[0])
+        runs = [bake.Bake(bi, ex, irradiance=IRR) for ex, bi in zip(exs, inputs)]
+        gate = threading.Barrier(2)
+        out = [None, None]
+
+        def drive(k):
+            gen = runs[k].steps()
+            next(gen)                         # prepared, nothing submitted yet
+            gate.wait()
+            for _ in gen:
+                pass
+            out[k] = runs[k].result()
+        threads = [threading.Thread(target=drive, args=(k,)) for k in (0, 1)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join(120)
+        distinct = len(set(keys[0]) | set(keys[1]))
+        assert executions(exs[0]) - n0 == distinct < len(keys[0]) + len(keys[1])
+        # each session's maps are its own local bake's
+        for bi, res in zip(inputs, out):
+            assert same_maps(res, bake.bake(bi, executors.SerialExecutor(), irradiance=IRR))
+    finally:
+        for ex in exs:
+            ex.shutdown()
+
+
+def test_repeat_bake_and_baked_selection_come_from_the_cache(cluster_, scene, full,
+                                                             local_maps, tmp_path):
+    cache = task_cache.TaskCache(tmp_path / "cache")
+    ex = farm.DaskExecutor(cluster_.scheduler_address, cache=cache)
+    try:
+        n0 = executions(ex)
+        first = bake.bake(full, ex, irradiance=IRR)
+        assert executions(ex) - n0 == first.n_tasks and len(cache) == first.n_tasks
+    finally:
+        ex.shutdown()
+    # a new session, same cache: nothing runs on the farm
+    ex = farm.DaskExecutor(cluster_.scheduler_address, cache=tmp_path / "cache")
+    try:
+        n1 = executions(ex)
+        again = bake.bake(full, ex, irradiance=IRR)
+        sub_faces = [6, 3, 1]
+        sub = selection_input(scene, sub_faces)
+        part = bake.bake(sub, ex, irradiance=IRR)
+        assert executions(ex) - n1 == 0
+        assert ex.stats["submitted"] == 0 and ex.stats["cached"] == again.n_tasks + part.n_tasks
+    finally:
+        ex.shutdown()
+    assert same_maps(again, local_maps) and same_maps(first, local_maps)
+    assert same_maps(part, bake.bake(sub, executors.SerialExecutor(), irradiance=IRR))
+
+
+def test_a_worker_killed_mid_bake_loses_nothing(executor, full, local_maps):
+    run = bake.Bake(full, executor, irradiance=IRR, texels_per_task=128)
+    pids = executor.client.run(os.getpid)
+    killed = False
+    for done, total in run.steps():
+        if done and not killed:
+            assert done < total               # really mid-bake
+            victim = sorted(pids.values())[0]
+            os.kill(victim, signal.SIGKILL)
+            killed = True
+    assert killed
+    res = run.result()
+    # power sums are added per task: compare with a local bake of the same task size
+    assert same_maps(res, bake.bake(full, executors.SerialExecutor(), irradiance=IRR,
+                                    texels_per_task=128))
+    assert all(x.tobytes() == y.tobytes() for x, y in zip(res.pages, local_maps.pages))
+    executor.client.wait_for_workers(2, timeout=60)   # the nanny restarted it
+    assert victim not in executor.client.run(os.getpid).values()
+
+
+def free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_unreachable_scheduler_fails_fast_and_clearly():
+    address = f"tcp://127.0.0.1:{free_port()}"
+    t = time.perf_counter()
+    with pytest.raises(farm.FarmError, match="cannot reach the farm scheduler at " + address):
+        farm.DaskExecutor(address, timeout=2.0)
+    assert time.perf_counter() - t < 8.0
+    with pytest.raises(farm.FarmError, match="tcp:// or tls://"):
+        farm.DaskExecutor("udp://127.0.0.1:1")
+
+
+def test_cancel_cancels_the_futures(executor, cluster_, full):
+    run = bake.Bake(full, executor, irradiance=IRR, texels_per_task=64)
+    n0 = executions(executor)
+    gen = run.steps()
+    next(gen)
+    next(gen)                                  # submitted, some done
+    gen.close()
+    assert run.cancelled
+    sched = cluster_.scheduler
+    deadline = time.time() + 10
+    def wanted():
+        return [k for k, ts in list(sched.tasks.items())
+                if str(k).startswith(farm.KEY_PREFIX + "-") and ts.state != "memory"
+                and ts.who_wants]
+    while wanted() and time.time() < deadline:
+        time.sleep(0.05)
+    assert not wanted()
+    time.sleep(0.5)
+    ran = executions(executor) - n0
+    assert ran < len(run.tasks)
+
+
+def test_mismatched_workers_are_a_clear_error(executor, full):
+    executor.env = dict(executor.env, numpy="0.0.1")
+    with pytest.raises(farm.FarmError, match="numpy 1.*this session: 0.0.1"):
+        executor.check_workers()
+    # a task reaching a mismatched worker fails with the same reason, not other maps
+    with pytest.raises(farm.FarmError, match="differs from the client: numpy"):
+        bake.bake(full, executor, irradiance=IRR)
+    assert farm.check_environment(dict(executor.env, numpy=np.__version__, backend="embree",
+                                       embreex="9"), dict(farm.environment(),
+                                                          backends=["numpy"]))
+
+
+def test_task_cache_reads_no_pickles_and_drops_bad_files(tmp_path):
+    cache = task_cache.TaskCache(tmp_path)
+    n = 5
+    arrays = {"texels": np.arange(n), "radiance": np.random.rand(n, 2, 3),
+              "inside": np.ones(n, bool), "power": np.ones((3, 2)),
+              "counts": np.array([1, 2, 2]), "seconds": 0.5}
+    key = "shadow_maps-" + "ab" * 20
+    assert cache.get(key) is None
+    cache.put(key, arrays)
+    got = cache.get(key)
+    assert got["radiance"].tobytes() == arrays["radiance"].tobytes() and key in cache
+    np.savez(cache.path(key), texels=np.array([object()], dtype=object))   # a pickle
+    assert cache.get(key) is None and cache.corrupt == 1 and key not in cache
+    with pytest.raises(ValueError):
+        cache.path("../../etc/passwd")
+
+
+def test_default_cache_dir_is_outside_the_repo(monkeypatch, tmp_path):
+    monkeypatch.setenv(task_cache.ENV_VAR, str(tmp_path / "c"))
+    assert task_cache.default_dir() == tmp_path / "c"
+    monkeypatch.delenv(task_cache.ENV_VAR)
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    assert not str(task_cache.default_dir()).startswith(root)
