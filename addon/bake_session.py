@@ -8,6 +8,7 @@ hook-up. Cancelling before ``finish`` leaves the scene exactly as it was.
 """
 
 import json
+import math
 import time
 
 import bpy
@@ -17,10 +18,13 @@ from . import materials, results, scene_io, scene_lights
 from ..core import bake as core_bake
 from ..core import cluster as core_cluster
 from ..core import executors
+from ..core import indirect as core_indirect
 
 
 #: Below this many sample points a bake runs in Blender's process (no worker start-up).
 SMALL_BAKE_TEXELS = 32768
+#: From this many texels the indirect pass spreads its form factors over worker processes.
+INDIRECT_POOL_TEXELS = 4096
 
 
 class BakeError(Exception):
@@ -44,11 +48,16 @@ class BakeSession:
     objects : list of bpy.types.Object
     executor : core.executors.Executor, optional
         Default: a local process pool (preferences' worker count).
+    farm : str or dict, optional
+        Bake on a Dask farm instead (``addon.farm.connect``: scheduler
+        address, or ``addon.farm.settings()``); a farm that cannot be used
+        is a BakeError, never a local bake.
     """
 
-    def __init__(self, context, objects, executor=None, workers=0):
+    def __init__(self, context, objects, executor=None, workers=0, farm=None):
         self.scene = context.scene
         self.settings = self.scene.shadow_maps
+        self.workers = workers
         self.objects = list(objects)
         self.warnings = []
         if not self.objects:
@@ -97,7 +106,15 @@ class BakeSession:
             tri_texture=data["tri_texture"] if textured.any() else None,
             tri_uv=data["tri_uv"] if textured.any() else None, textures=data["textures"],
             supersample=settings.supersample)
-        if executor is None:
+        self.farm = None
+        if executor is None and farm is not None:
+            from . import farm as addon_farm
+            try:
+                executor = self.farm = addon_farm.connect(farm)
+            except addon_farm.FarmError as error:
+                raise BakeError(str(error)) from None
+            self._own_executor = executor
+        elif executor is None:
             # Starting worker processes costs about half a second: small bakes run here.
             points = self.bake_input.n_texels() * self.bake_input.supersample ** 2
             small = points < SMALL_BAKE_TEXELS
@@ -108,20 +125,81 @@ class BakeSession:
             self._own_executor = None
         self.run = core_bake.Bake(self.bake_input, executor, quality=settings.shadow_quality)
         self.total = self.run.total
+        self._snapshot = None
+        self.phase, self.unshot = 'DIRECT', 1.0
         self.prepare_seconds = time.perf_counter() - t0
         self.started = time.perf_counter()
 
     def steps(self, timeout=None):
-        """Yield (texels done, texels total) as tasks finish.
+        """Yield (done, total) as the bake proceeds.
 
-        ``timeout=0`` never waits (for a modal operator's timer ticks).
+        :attr:`phase` says what the numbers count: ``'DIRECT'`` texels,
+        then (with ``settings.indirect``) ``'INDIRECT'`` (one yield per batch
+        of shots; :attr:`unshot` is the fraction of the first bounce not yet
+        distributed) and ``'GATHER'`` (texel refinement, done/total in per
+        mille).  ``timeout=0`` never waits (for a modal operator's timer ticks).
         """
+        self.phase = 'DIRECT'
         yield from self.run.steps(timeout=timeout)
+        if not self.settings.indirect or self.run.cancelled:
+            return
+        self.phase = 'INDIRECT'
+        self.phase_started = time.perf_counter()
+        settings = self.settings
+        context = core_bake.Context(self.bake_input)
+        self.indirect = core_indirect.Indirect(
+            self.bake_input, self.run.result(), context.tracer,
+            threshold=settings.indirect_threshold, bounces=settings.indirect_bounces,
+            ambient=settings.indirect_ambient, batch=8, executor=self._indirect_executor())
+        self.unshot = self.indirect.unshot_fraction
+        yield 0, 1000
+        for _ in self.indirect.steps():
+            self.unshot = self.indirect.unshot_fraction
+            yield 0, 1000
+        self.phase = 'GATHER'
+        self.phase_started = time.perf_counter()
+        for fraction in self.indirect.texel_steps():
+            yield int(1000 * fraction), 1000
+        self.phase = 'DONE'
+
+    def _indirect_executor(self):
+        """A local process pool for the indirect pass: the bake's own, or one started
+        for it when the direct pass ran here (a small bake) or on the farm (farm
+        workers cannot read the indirect pass's local files)."""
+        ex = getattr(self.run, "_executor", None)
+        if isinstance(ex, executors.ProcessExecutor):
+            return ex
+        if self.bake_input.n_texels() < INDIRECT_POOL_TEXELS:
+            return None
+        self._indirect_pool = executors.ProcessExecutor(self.workers or None)
+        return self._indirect_pool
 
     def eta(self, done):
-        """Seconds left, estimated from the rate so far (None before any progress)."""
+        """Seconds left in the current phase, from its rate so far (None when unknown)."""
+        phase = getattr(self, "phase", 'DIRECT')
+        if phase == 'INDIRECT':
+            # unshot light falls about geometrically with the work done
+            u0, u, goal = 1.0, max(self.unshot, 1e-12), self.settings.indirect_threshold
+            if u >= u0 or u <= goal:
+                return None
+            elapsed = time.perf_counter() - self.phase_started
+            return elapsed * math.log(u / goal) / math.log(u0 / u)
+        if phase == 'GATHER':
+            elapsed = time.perf_counter() - self.phase_started
+            return None if done <= 0 else elapsed * (1000 - done) / done
         elapsed = time.perf_counter() - self.started
         return None if done <= 0 else elapsed * (self.total - done) / done
+
+    def pages(self, final=True):
+        """Pages to write: the direct bake's, plus the indirect light when it ran
+        (``final=False``: the indirect light shot so far, interpolated)."""
+        result = self.run.result()
+        ind = getattr(self, "indirect", None)
+        if ind is None:
+            return result.pages
+        if final and ind.final_irradiance is not None:
+            return ind.pages()
+        return ind.pages(gather=False)
 
     def cancel(self):
         """Stop the bake; nothing has been written to the scene."""
@@ -132,13 +210,59 @@ class BakeSession:
         if self._own_executor is not None:
             self._own_executor.shutdown()
             self._own_executor = None
+        pool, self._indirect_pool = getattr(self, "_indirect_pool", None), None
+        if pool is not None:
+            pool.shutdown()
+        ind = getattr(self, "indirect", None)
+        if ind is not None:
+            ind.close()
+
+    # -- writing into the scene ------------------------------------------------
+    def preview(self):
+        """Show the bake so far on the objects (direct light, indirect shot so far).
+
+        The first call records what the objects held (:meth:`rollback` puts it
+        back); images are packed, nothing is written to disk until :meth:`finish`.
+        """
+        if self._snapshot is None:
+            self._snapshot = _Snapshot(self.objects)
+        self._write(self.pages(final=False), final=False)
+
+    def rollback(self):
+        """Undo :meth:`preview`: the objects, materials and images as before the bake."""
+        self.cancel()
+        if self._snapshot is not None:
+            self._snapshot.restore()
+            self._snapshot = None
 
     def finish(self):
-        """Write faces, UVs, layout records, images and hook-ups. Returns the BakeResult."""
+        """Write faces, UVs, layout records, images and hook-ups. Returns the BakeResult.
+
+        Stopped during the indirect pass, the maps hold the light shot so far.
+        """
         try:
             result = self.run.result()
+            pages = self.pages(final=True)
         finally:
+            self.cancel_indirect()
             self._shutdown()
+        self._write(pages, final=True)
+        if self._snapshot is not None:
+            self._snapshot.release()
+            self._snapshot = None
+        settings = self.settings
+        settings.last_bake_seconds = time.perf_counter() - self.started + self.prepare_seconds
+        settings.last_bake_texels = int(result.texels)
+        if result.two_sided:
+            self.warnings.append(f"{len(result.two_sided)} face(s) are lit on both sides; "
+                                 "the side with more light was baked")
+        return result
+
+    def cancel_indirect(self):
+        """Stop the indirect pass where it is (its light so far is kept)."""
+        self.phase = 'DONE' if getattr(self, "phase", None) != 'DIRECT' else self.phase
+
+    def _write(self, pages_data, final):
         layout, inputs, settings = self.layout, self.inputs, self.settings
         images = {}
         for k, obj in enumerate(self.objects):
@@ -154,20 +278,117 @@ class BakeSession:
                 if settings.atlas_scope == 'SCENE':
                     pages = list(range(layout.atlas.n_pages))
                 sizes = [tuple(map(int, layout.atlas.page_sizes[p])) for p in pages]
-                image = results.new_atlas_image(name + " (new)", sizes,
-                                                [result.pages[p] for p in pages])
-                results.store_image(image, bpy.data.filepath, self.scene.name, name)
+                image = results.new_atlas_image(name + (" (new)" if final else " (preview)"),
+                                                sizes, [pages_data[p] for p in pages])
+                if final:
+                    results.store_image(image, bpy.data.filepath, self.scene.name, name)
                 images[name] = image
-            results.hook_up(obj, images[name])
+            results.hook_up(obj, images[name])   # drops a previous preview's material
             mesh.update()
-        for name, image in images.items():   # the old image of the same name is gone now
-            old = bpy.data.images.get(name)
-            if old is not None and old != image and old.users == 0:
-                bpy.data.images.remove(old)
-            image.name = name
-        settings.last_bake_seconds = time.perf_counter() - self.started + self.prepare_seconds
-        settings.last_bake_texels = int(result.texels)
-        if result.two_sided:
-            self.warnings.append(f"{len(result.two_sided)} face(s) are lit on both sides; "
-                                 "the side with more light was baked")
-        return result
+        if final:
+            for name, image in images.items():   # the old image of the same name is gone now
+                old = bpy.data.images.get(name)
+                if old is not None and old != image and old.users == 0:
+                    bpy.data.images.remove(old)
+                image.name = name
+
+
+def _alive(block):
+    """True for an ID that still exists (a removed one raises on access)."""
+    if block is None:
+        return False
+    try:
+        block.name
+    except ReferenceError:
+        return False
+    return True
+
+
+class _Snapshot:
+    """What a bake's preview changes on its objects, to put back exactly.
+
+    Kept: the face attribute, the ``ShadowMap`` UV map (and the active UV map), the
+    layout record, the hook record (image, material, shown or not); the previous
+    bake's material and image get a fake user meanwhile so that previews cannot
+    drop them.
+    """
+
+    def __init__(self, objects):
+        self.objects = list(objects)
+        self.entries = []
+        self.fake = []
+        for obj in self.objects:
+            mesh = obj.data
+            attribute = mesh.attributes.get(scene_io.FACE_ATTRIBUTE)
+            face = None
+            if attribute is not None:
+                face = np.empty(len(attribute.data), np.int32)
+                attribute.data.foreach_get("value", face)
+            layer = mesh.uv_layers.get(scene_io.UV_MAP)
+            uv = None
+            if layer is not None:
+                uv = np.empty(len(layer.data) * 2, np.float32)
+                layer.data.foreach_get("uv", uv)
+            record = obj.get(results.HOOK_KEY)
+            hook = None
+            if record is not None:
+                hook = (record.get("image"), record.get("material"), int(record.get("baked", 0)))
+                for block in hook[:2]:
+                    if block is not None:
+                        self.fake.append((block, block.use_fake_user))
+                        block.use_fake_user = True
+            self.entries.append(dict(face=face, uv=uv, uv_active=mesh.uv_layers.active_index,
+                                     layout=mesh.get(scene_io.LAYOUT_KEY), hook=hook))
+
+    def release(self):
+        """The bake is final: previous images/materials lose their fake users and go
+        when unused."""
+        for block, flag in self.fake:
+            if _alive(block):
+                block.use_fake_user = flag
+        for block, _ in self.fake:
+            if _alive(block) and isinstance(block, bpy.types.Material):
+                results.drop_if_unused(block)
+        self.fake = []
+
+    def restore(self):
+        for obj, entry in zip(self.objects, self.entries):
+            mesh = obj.data
+            hook = entry["hook"]
+            current = obj.get(results.HOOK_KEY)
+            preview_material = current.get("material") if current is not None else None
+            if hook is None:
+                results.restore(obj)
+                if current is not None:
+                    del obj[results.HOOK_KEY]
+            elif hook[2]:
+                results.hook_up(obj, hook[0])
+            else:
+                results.restore(obj)
+                current = obj[results.HOOK_KEY]
+                current["image"], current["material"] = hook[0], hook[1]
+            if _alive(preview_material):    # hook_up may have dropped it already
+                results.drop_if_unused(preview_material)
+            attribute = mesh.attributes.get(scene_io.FACE_ATTRIBUTE)
+            if entry["face"] is None:
+                if attribute is not None:
+                    mesh.attributes.remove(attribute)
+            else:
+                scene_io.write_face_attribute(mesh, entry["face"])
+            layer = mesh.uv_layers.get(scene_io.UV_MAP)
+            if entry["uv"] is None:
+                if layer is not None:
+                    mesh.uv_layers.remove(layer)
+            else:
+                scene_io.write_uv_map(mesh, entry["uv"].reshape(-1, 2))
+            if 0 <= entry["uv_active"] < len(mesh.uv_layers):
+                mesh.uv_layers.active_index = entry["uv_active"]
+            if entry["layout"] is None:
+                mesh.pop(scene_io.LAYOUT_KEY, None)
+            else:
+                mesh[scene_io.LAYOUT_KEY] = entry["layout"]
+            mesh.update()
+        for block, flag in self.fake:
+            if _alive(block):
+                block.use_fake_user = flag
+        self.fake = []

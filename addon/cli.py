@@ -172,6 +172,12 @@ def cmd_bake(args):
         settings.texel_size = args.texel_size
     if args.quality is not None:
         settings.shadow_quality = args.quality
+    if args.direct_only:
+        settings.indirect = False
+    if args.bounces is not None:
+        settings.indirect, settings.indirect_bounces = args.bounces > 0, max(1, args.bounces)
+    if args.unshot is not None:
+        settings.indirect_threshold = args.unshot
     from . import panels, scene_io
     objects = scene_io.target_objects(bpy.context, 'ALL')
     if not objects:
@@ -183,7 +189,18 @@ def cmd_bake(args):
                            f"budget of {budget / 2**30:.1f} GiB: raise --texel-size")
     if args.save and not bpy.data.filepath:
         raise CommandError("--save needs a .blend input")
-    _run_operator(bpy.ops.shadow_maps.bake)
+    if args.scheduler:
+        from ..core import task_cache
+        if args.online_mode and not bpy.app.online_access_override:
+            bpy.context.preferences.system.use_online_access = True
+        if not bpy.app.online_access:
+            raise CommandError("online access is disabled: pass --online-mode to bake on "
+                               f"the farm at {args.scheduler}")
+        if args.cache_dir:
+            os.environ[task_cache.ENV_VAR] = os.path.abspath(args.cache_dir)
+        _run_operator(bpy.ops.shadow_maps.bake_farm, scheduler=args.scheduler)
+    else:
+        _run_operator(bpy.ops.shadow_maps.bake)
     if args.out:
         from . import results
         os.makedirs(args.out, exist_ok=True)
@@ -234,12 +251,23 @@ def build_parser():
     p.add_argument("input", help=".blend file")
     p.add_argument("--texel-size", type=float, help="metres between map vertices")
     p.add_argument("--quality", type=float, help="shadow quality (default: the scene's)")
+    p.add_argument("--direct-only", action="store_true",
+                   help="no inter-reflection (default: the scene's Indirect Light setting)")
+    p.add_argument("--bounces", type=int, help="indirect bounces at most (0 = direct only)")
+    p.add_argument("--unshot", type=float, help="stop bouncing when the light not yet "
+                   "distributed is below this fraction of the first bounce (default 0.01)")
     p.add_argument("--out", help="also write the maps as OpenEXR files into this folder")
     p.add_argument("--save", action="store_true",
                    help="save the .blend (maps as //shadow_maps/<scene>/*.exr beside it)")
     p.add_argument("--preview", help="render the scene camera with Eevee to this PNG")
     p.add_argument("--memory-limit", type=float, help="GiB the bake may use (default 80%% "
                    "of this machine's memory)")
+    p.add_argument("--scheduler", metavar="tcp://host:port",
+                   help="bake on this Dask farm scheduler instead of locally (docs/farm.md)")
+    p.add_argument("--online-mode", action="store_true",
+                   help="allow network access for --scheduler (Blender's online access)")
+    p.add_argument("--cache-dir", help="farm task cache folder (default: the user cache "
+                   "folder, or $SHADOW_MAPS_CACHE)")
     p.set_defaults(func=cmd_bake)
     return parser
 

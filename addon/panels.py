@@ -75,13 +75,31 @@ class RENDER_PT_shadow_maps(bpy.types.Panel):
         col = layout.column(heading="Bake")
         col.prop(settings, "shadow_quality")
         col.prop(settings, "supersample")
+        col = layout.column(heading="Indirect")
+        col.prop(settings, "indirect", text="Bounce Light")
+        sub = col.column()
+        sub.active = settings.indirect
+        sub.prop(settings, "indirect_threshold")
+        sub.prop(settings, "indirect_bounces")
+        sub.prop(settings, "indirect_ambient")
+        sub.prop(settings, "cancel_keeps")
         progress = context.window_manager.shadow_maps_progress
         if progress.running:
             eta = f", {progress.eta:.0f} s left" if progress.eta >= 0 else ""
-            col.progress(factor=progress.done / max(progress.total, 1),
-                         text=f"{progress.done:,} / {progress.total:,} texels{eta} (Esc cancels)")
+            if progress.phase == 'INDIRECT':
+                col.progress(factor=min(1.0, max(0.0, 1.0 - progress.unshot)),
+                             text=f"Indirect: {100 * progress.unshot:.1f} % unshot{eta} "
+                             "(Esc stops)")
+            elif progress.phase == 'GATHER':
+                col.progress(factor=progress.done / max(progress.total, 1),
+                             text=f"Indirect: refining texels{eta} (Esc stops)")
+            else:
+                col.progress(factor=progress.done / max(progress.total, 1),
+                             text=f"{progress.done:,} / {progress.total:,} texels{eta} "
+                             "(Esc cancels)")
         else:
             col.operator("shadow_maps.bake", icon='RENDER_STILL')
+            col.operator("shadow_maps.bake_farm", icon='NETWORK_DRIVE')
         if settings.last_bake_texels:
             col.label(text=f"Last bake: {settings.last_bake_texels:,} texels in "
                       f"{settings.last_bake_seconds:.1f} s", icon='TIME')

@@ -1,7 +1,8 @@
 """Scene and object settings (``scene.shadow_maps``, ``object.shadow_maps``)."""
 
 import bpy
-from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, PointerProperty
+from bpy.props import (BoolProperty, EnumProperty, FloatProperty, IntProperty, PointerProperty,
+                       StringProperty)
 
 
 class ShadowMapsSceneSettings(bpy.types.PropertyGroup):
@@ -48,6 +49,24 @@ class ShadowMapsSceneSettings(bpy.types.PropertyGroup):
         "each map vertex; 2 or more average points over the central half of each texel, "
         "as a Cycles bake does (smoother sharp shadows, n² the time)",
         default=1, min=1, max=4)
+    indirect: BoolProperty(
+        name="Indirect Light", description="Let light bounce between surfaces (progressive "
+        "refinement radiosity on the maps); off bakes direct light only", default=True)
+    indirect_threshold: FloatProperty(
+        name="Unshot Light", description="Stop bouncing light when the light not yet "
+        "distributed is below this fraction of the first bounce's", default=0.01,
+        min=1e-5, max=0.5, soft_min=1e-4, precision=4, subtype='FACTOR')
+    indirect_bounces: IntProperty(
+        name="Max Bounces", description="Indirect bounces at most (as Cycles' Diffuse "
+        "bounces); the bake usually stops earlier, on Unshot Light", default=64, min=1,
+        max=1000)
+    indirect_ambient: BoolProperty(
+        name="Ambient Term", description="Add an estimate of the light not yet distributed "
+        "(brighter previews when stopped early; leave off for final bakes)", default=False)
+    cancel_keeps: BoolProperty(
+        name="Keep Partial Bake", description="Esc during the indirect pass keeps the maps "
+        "as far as they got (direct light and the bounces so far); off restores the scene "
+        "as it was before the bake", default=True)
     last_bake_seconds: FloatProperty(name="Last Bake Time", default=0.0, min=0.0,
                                      subtype='TIME_ABSOLUTE', unit='TIME_ABSOLUTE')
     last_bake_texels: IntProperty(name="Last Bake Texels", default=0, min=0)
@@ -74,6 +93,8 @@ class ShadowMapsProgress(bpy.types.PropertyGroup):
     done: IntProperty(default=0)
     total: IntProperty(default=0)
     eta: FloatProperty(default=-1.0)
+    phase: StringProperty(default="")
+    unshot: FloatProperty(default=1.0)
 
 
 classes = (ShadowMapsSceneSettings, ShadowMapsObjectSettings, ShadowMapsProgress)

@@ -301,7 +301,7 @@ def hook_up(obj, image):
         slot.link = 'OBJECT'
         slot.material = material
     if old_material is not None and old_material != material:
-        _drop_if_unused(old_material)
+        drop_if_unused(old_material)
     return material
 
 
@@ -361,7 +361,7 @@ def user_slot_materials(obj):
     return out
 
 
-def _drop_if_unused(material):
+def drop_if_unused(material):
     """Remove a hook material and then its image when nothing else uses them."""
     if material is None or not is_hook_material(material):
         return
@@ -401,7 +401,7 @@ def clear(obj):
         del obj[HOOK_KEY]
         changed = True
     if material is not None:
-        _drop_if_unused(material)
+        drop_if_unused(material)
     elif image is not None and image.users == 0:
         bpy.data.images.remove(image)
     if _drop_default_settings(obj):

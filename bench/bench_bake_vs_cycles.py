@@ -1,14 +1,18 @@
-"""Direct-light bake of the Cornell box: ours vs Cycles baking, time to the same error.
+"""Bake of the Cornell box: ours vs Cycles baking, time to the same error.
 
     .venv/bin/python bench/bench_bake_vs_cycles.py [--texel 0.01] [--reference-samples 2048]
+        [--indirect]
 
-Reference: a Cycles DIFFUSE bake (direct + color) into our ShadowMap UVs at many
-samples. Error: relative RMSE over the texels whose centre lies on a surface
+Reference: a Cycles DIFFUSE bake (direct + color; with ``--indirect`` direct +
+indirect + color, diffuse bounces unlimited, no clamping) into our ShadowMap UVs
+at many samples; ours bakes direct light only, or with ``--indirect`` its
+defaults (direct + inter-reflection). Error: relative RMSE over the texels whose centre lies on a surface
 (the light itself left out) away from chart borders. Cycles is then baked at 1, 2, 4, ... samples until
 its error is at most ours; the time it needed is compared with ours.
 """
 import argparse
 import os
+import resource
 import sys
 import time
 
@@ -83,19 +87,21 @@ def setup_cycles_targets(objects, sizes):
     return images
 
 
-def cycles_bake(scene, objects, images, samples, seed=0):
+def cycles_bake(scene, objects, images, samples, seed=0, indirect=False, bounces=128):
     scene.render.engine = 'CYCLES'
     scene.cycles.device = 'CPU'
     scene.cycles.samples = samples
     scene.cycles.use_denoising = False
     scene.cycles.use_adaptive_sampling = False
     scene.cycles.seed = seed
+    scene.cycles.max_bounces = scene.cycles.diffuse_bounces = bounces if indirect else 0
+    scene.cycles.sample_clamp_direct = scene.cycles.sample_clamp_indirect = 0.0
     for o in scene.objects:
         o.select_set(o in objects)
     bpy.context.view_layer.objects.active = objects[0]
     t0 = time.perf_counter()
-    bpy.ops.object.bake(type='DIFFUSE', pass_filter={'DIRECT', 'COLOR'}, margin=0,
-                        use_clear=True)
+    passes = {'DIRECT', 'INDIRECT', 'COLOR'} if indirect else {'DIRECT', 'COLOR'}
+    bpy.ops.object.bake(type='DIFFUSE', pass_filter=passes, margin=0, use_clear=True)
     seconds = time.perf_counter() - t0
     out = {}
     for name, image in images.items():
@@ -118,6 +124,10 @@ def main():
     parser.add_argument("--reference-samples", type=int, default=2048)
     parser.add_argument("--supersample", type=int, default=1,
                         help="our Texel Samples setting (1: map vertex values)")
+    parser.add_argument("--indirect", action="store_true",
+                        help="direct + inter-reflection (ours: the scene's defaults)")
+    parser.add_argument("--bounces", type=int, default=128,
+                        help="with --indirect: diffuse bounces at most, both bakers")
     args = parser.parse_args()
     shadow_maps.register()
     try:
@@ -125,6 +135,8 @@ def main():
         scene.shadow_maps.objects = 'ALL'
         scene.shadow_maps.texel_size = args.texel
         scene.shadow_maps.supersample = args.supersample
+        scene.shadow_maps.indirect = args.indirect
+        scene.shadow_maps.indirect_bounces = args.bounces
         t0 = time.perf_counter()
         bpy.ops.shadow_maps.bake()
         ours_seconds = time.perf_counter() - t0
@@ -136,19 +148,31 @@ def main():
         texels = sum(int(m.sum()) for m in masks.values())
         bpy.ops.shadow_maps.live_lighting()
         images = setup_cycles_targets(objects, sizes)
-        reference, ref_seconds = cycles_bake(scene, objects, images, args.reference_samples, seed=1)
+        reference, ref_seconds = cycles_bake(scene, objects, images, args.reference_samples,
+                                             seed=1, indirect=args.indirect,
+                                             bounces=args.bounces)
         ours_error = rel_rmse(ours, reference, masks)
+        for name, mask in masks.items():
+            ratio = ours[name][mask].mean(axis=0) / reference[name][mask].mean(axis=0)
+            edge = covered[name] & ~mask
+            border = ours[name][edge].mean(axis=0) / reference[name][edge].mean(axis=0)
+            print(f"  {name:12s} mean ours / reference (RGB): interior {np.round(ratio, 4)}, "
+                  f"chart borders {np.round(border, 4)}")
         print(f"Cornell box, {args.texel * 100:g} cm texels, {texels} interior texels "
               f"(of {sum(int(m.sum()) for m in covered.values())} covered)")
         print(f"ours vs reference over all covered texels (chart borders included): "
               f"{100 * rel_rmse(ours, reference, covered):.2f} %")
         print(f"reference: Cycles {args.reference_samples} samples, {ref_seconds:.1f} s")
-        print(f"ours (texel samples {args.supersample}): {ours_seconds:.2f} s (whole operator), "
-              f"relative RMSE {100 * ours_error:.2f} %")
+        print(f"ours (texel samples {args.supersample}"
+              + (", direct + indirect" if args.indirect else ", direct") +
+              f"): {ours_seconds:.2f} s (whole operator), relative RMSE {100 * ours_error:.2f} %, "
+              f"peak memory of this process "
+              f"{resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB")
         previous = None
         samples = 1
         while samples <= args.reference_samples // 4:
-            baked, seconds = cycles_bake(scene, objects, images, samples, seed=2)
+            baked, seconds = cycles_bake(scene, objects, images, samples, seed=2,
+                                         indirect=args.indirect, bounces=args.bounces)
             error = rel_rmse(baked, reference, masks)
             print(f"  Cycles {samples:5d} samples: {seconds:7.2f} s, relative RMSE {100 * error:.2f} %")
             if error <= ours_error:

@@ -16,7 +16,8 @@ face's whole grid, so the result never depends on how the bake is split into
 tasks) gives the containing triangle (ties: the lowest triangle index);
 barycentrics in the projection give the exact 3-D point, and the triangle
 gives normal, albedo and emission.  No ray is cast, so no other surface can
-be hit in front of the face.
+be hit in front of the face.  A sample on a triangle edge (the face's border) is
+moved :data:`EDGE_INSET` texels into its triangle (see :func:`_inset`).
 
 Map vertices outside every triangle of the face but in its bilinear
 footprint (``texel_hits(halfwidth=1)``: bilinear filtering at some point of
@@ -593,8 +594,35 @@ def _sample_face_full(bi, f, tris, offset=(0.0, 0.0)):
                    bary=bary[o], inside=inside, interior=core[lin])
 
 
+#: Samples on a triangle's edge are moved this far into it (in texels).
+EDGE_INSET = 1e-3
+
+
+def _inset(bi, s):
+    """Barycentrics (n,3) with samples on a triangle edge moved :data:`EDGE_INSET`
+    texels towards the triangle's centroid.
+
+    A map vertex on a face's border (and a footprint vertex, evaluated at the
+    face's nearest point) lies on a triangle edge; at a wall junction that point
+    also lies in the neighbouring wall's plane, where the wall's form factor is 0
+    instead of its limit, and the junction would bake dark.
+    """
+    b = s.bary
+    edge = b.min(axis=1) <= 1e-12
+    if not edge.any():
+        return b
+    V = bi.triangles[s.tri[edge]]
+    P = np.einsum("nk,nkd->nd", b[edge], V)
+    d = np.linalg.norm(V.mean(axis=1) - P, axis=1)
+    h = np.asarray(bi.views.texel_size)[bi.tri_face[s.tri[edge]]]
+    lam = np.minimum(EDGE_INSET * h / np.maximum(d, 1e-300), 0.5)[:, None]
+    out = b.copy()
+    out[edge] = (1.0 - lam) * b[edge] + lam / 3.0
+    return out
+
+
 def _tri_geometry(bi, s):
-    """Points and oriented unit normals of samples."""
+    """Points and oriented unit normals of samples (barycentrics as given)."""
     V = bi.triangles[s.tri]
     P = np.einsum("nk,nkd->nd", s.bary, V)
     g = np.cross(V[:, 1] - V[:, 0], V[:, 2] - V[:, 0])
@@ -638,6 +666,7 @@ def sample_face(bake_input, f, rows=None, context=None, offset=(0.0, 0.0)):
         ru = int(bake_input.views.resolution[f][0])
         a, b = np.searchsorted(full.texel, [j0 * ru, j1 * ru])
         s = full.take(slice(a, b))
+    s = dataclasses.replace(s, bary=_inset(bake_input, s))
     P, N = _tri_geometry(bake_input, s)
     s = dataclasses.replace(s, points=P, normals=N)
     return s
@@ -984,6 +1013,7 @@ class Bake:
         self._cancelled = False
         self._tmp = None
         self._pending = set()
+        self._release = None
 
     @property
     def cancelled(self):
@@ -995,6 +1025,10 @@ class Bake:
 
     def _submitter(self):
         ex = self._executor
+        hook = getattr(ex, "bake_submitter", None)
+        if hook is not None:      # the executor submits itself (core.farm.DaskExecutor)
+            submit, wrap, self._release = hook(self)
+            return submit, wrap
         if ex.local:
             ctx = Context(self.input, self.irradiance, self.quality)
             return lambda t: ex.submit(run_task, t, ctx), lambda r: r
@@ -1032,7 +1066,8 @@ class Bake:
         ok = False
         try:
             submit, wrap = self._submitter()
-            window = max(1, int(self._window or 2 * self._executor.max_workers))
+            window = max(1, int(self._window or getattr(self._executor, "window", 0)
+                                or 2 * self._executor.max_workers))
             if self._executor.local:
                 window = 1
             todo = collections.deque(self.tasks)
@@ -1059,6 +1094,9 @@ class Bake:
     def _cleanup(self):
         for fut in self._pending:
             fut.cancel()
+        release, self._release = self._release, None
+        if release is not None:   # the executor's hook: cancel and drop its futures
+            release()
         if self._owned and self._executor is not None:
             self._executor.shutdown(wait=True, cancel=True)
         self._pending = set()

@@ -41,7 +41,7 @@ Choices
   scene) *plus* the discretisation error of sampling irradiance at map
   vertices (can be slightly negative).  Invariant, exact to rounding at every
   step: initial unshot = sum(absorbed) + sum(escaped) + unshot now.
-* Stop: unshot luminance power < ``threshold`` x the initial one, or
+* Stop: unshot power < ``threshold`` x the initial one in every RGB channel, or
   ``max_shots`` patch shots, or no patch with positive power.
 * ``ambient=True``: Cohen's ambient term for the energy not yet shot,
   ``albedo_r * R * sum(unshot A) / sum(A)``, ``R = 1 / (1 - mean albedo)``
@@ -62,8 +62,9 @@ Choices
 * Escaped also counts light stopped by geometry that has no receivers (a
   blocker in the tracer but not in the maps).
 * ``hemicube=True`` is not implemented (raises ``NotImplementedError``).
-* No bounce-limited (Jacobi) mode: progressive refinement does not count
-  bounces.
+* Bounce cap (``bounces``): unshot light is kept per generation, so the
+  number of reflections is known; the last generation is received but not
+  shot again.
 
 Nothing here imports Blender.
 """
@@ -154,10 +155,11 @@ class Step:
     shot: np.ndarray             # power leaving the shooters
     received: np.ndarray         # sum E area over receivers
     absorbed: np.ndarray         # sum (1 - albedo) E area
-    reflected: np.ndarray        # sum albedo E area (into unshot)
+    reflected: np.ndarray        # sum albedo E area (into unshot, or dropped)
     escaped: np.ndarray          # shot - received
-    unshot: np.ndarray           # unshot power left after the step
+    unshot: np.ndarray           # shootable unshot power left after the step
     shots: int                   # patch shots so far
+    dropped: np.ndarray = None   # reflected light beyond the bounce cap (not shot)
 
 
 @dataclass
@@ -205,21 +207,31 @@ def _patches(rc, p):
     imax = np.full(M, -big); jmax = np.full(M, -big)
     np.minimum.at(imin, inv, rc.ij[:, 0]); np.maximum.at(imax, inv, rc.ij[:, 0])
     np.minimum.at(jmin, inv, rc.ij[:, 1]); np.maximum.at(jmax, inv, rc.ij[:, 1])
-    f = uniq >> 42
+    poly, area = patch_rectangles(rc, uniq >> 42, imin - 0.5, imax + 0.5,
+                                  jmin - 0.5, jmax + 0.5, inv)
+    return inv, poly, area
+
+
+def patch_rectangles(rc, face, s0, s1, t0, t1, patch_of):
+    """Rectangles ``[s0, s1] x [t0, t1]`` (texel units of each patch's face
+    plane, map vertex (i, j) at (i, j)) as (M,4,3) world polygons whose
+    right-hand front faces the baked side (the normal of the patch's first
+    receiver in ``patch_of``), and their world areas (M,)."""
+    f = np.asarray(face, np.int64)
+    M = len(f)
     h = rc.face_texel[f][:, None]
     o, u, v = rc.face_origin[f], rc.face_u[f], rc.face_v[f]
-    s0, s1 = (imin - 0.5)[:, None] * h, (imax + 0.5)[:, None] * h
-    t0, t1 = (jmin - 0.5)[:, None] * h, (jmax + 0.5)[:, None] * h
+    s0, s1 = np.asarray(s0, np.float64)[:, None] * h, np.asarray(s1, np.float64)[:, None] * h
+    t0, t1 = np.asarray(t0, np.float64)[:, None] * h, np.asarray(t1, np.float64)[:, None] * h
     poly = np.stack([o + s0 * u + t0 * v, o + s1 * u + t0 * v,
                      o + s1 * u + t1 * v, o + s0 * u + t1 * v], axis=1)
-    # front by the right-hand rule must face the baked side's normal
-    first = np.full(M, len(inv), np.int64)
-    np.minimum.at(first, inv, np.arange(len(inv)))
-    nrm = rc.normals[first]
+    first = np.full(M, len(patch_of), np.int64)
+    np.minimum.at(first, patch_of, np.arange(len(patch_of)))
+    nrm = rc.normals[np.minimum(first, len(rc) - 1)]
     flip = np.einsum("ij,ij->i", np.cross(u, v), nrm) < 0
     poly[flip] = poly[flip][:, ::-1]
     area = ((s1 - s0) * (t1 - t0))[:, 0] * np.linalg.norm(np.cross(u, v), axis=1)
-    return inv, poly, area
+    return poly, area
 
 
 class Solver:
@@ -228,12 +240,31 @@ class Solver:
     ``steps()`` is a generator: it yields a :class:`Step` after each batch of
     shots and can be abandoned at any point; ``radiance`` (and
     ``solution()``) are valid between steps.
+
+    Extra parameters
+    ----------------
+    patches : (patch_of (N,), polygons (M,4,3), area (M,)), optional
+        Shooters given by the caller instead of ``patch_texels`` blocks.
+    bounces : int, optional
+        Bounce cap: unshot light is kept per generation (``radiance0`` is
+        generation 0) and generation ``bounces - 1`` is the last one shot;
+        what it reflects is added to the radiance but never shot
+        (``Step.dropped``).  None: unlimited.
+    min_samples, max_samples : int
+        Shadow rays per receiver and patch (:func:`occlusion.occluded_polygon_factors`).
+    cache_bytes : int
+        Factor columns (receivers x patch, with visibility) are kept and
+        reused when a patch shoots again, up to this many bytes.
+    columns : callable, optional
+        ``columns(patch_ids) -> list of (N,) factors`` replaces the
+        built-in computation (e.g. spread over worker processes).
     """
 
     def __init__(self, receivers, tracer=None, threshold=0.01, max_shots=None,
                  patch_texels=8, two_sided=False, hemicube=False,
                  ambient=False, progress=None, batch=16, max_patches=None,
-                 min_samples=16, max_samples=64):
+                 min_samples=16, max_samples=64, patches=None, bounces=None,
+                 cache_bytes=256 << 20, columns=None):
         if hemicube:
             raise NotImplementedError(
                 "radiosity: hemicube form factors are not implemented; "
@@ -241,6 +272,7 @@ class Solver:
         rc = receivers if isinstance(receivers, Receivers) else Receivers(**receivers)
         self.rc = rc
         self.tracer = tracer
+        self.columns = columns
         self.threshold = float(threshold)
         self.max_shots = None if max_shots is None else int(max_shots)
         self.two_sided = bool(two_sided)
@@ -248,53 +280,81 @@ class Solver:
         self.progress = progress
         self.batch = max(1, int(batch))
         self.min_samples, self.max_samples = int(min_samples), int(max_samples)
-        p = max(1, int(patch_texels))
-        if max_patches is not None and len(rc):
-            # smallest block (>= patch_texels) giving at most max_patches
-            p = max(p, int(np.sqrt(len(rc) / max(1, int(max_patches)))))
-            while _count_patches(rc, p) > max_patches and p < 1 << 30:
-                p += 1
-        self.patch_texels = p
-        self.patch_of, self.polygons, self.patch_area = _patches(rc, p)
+        if patches is not None:
+            patch_of, poly, area = patches
+            self.patch_of = np.asarray(patch_of, np.int64).reshape(len(rc))
+            self.polygons = np.asarray(poly, np.float64)
+            self.patch_area = np.asarray(area, np.float64)
+            self.patch_texels = 0
+        else:
+            p = max(1, int(patch_texels))
+            if max_patches is not None and len(rc):
+                # smallest block (>= patch_texels) giving at most max_patches
+                p = max(p, int(np.sqrt(len(rc) / max(1, int(max_patches)))))
+                while _count_patches(rc, p) > max_patches and p < 1 << 30:
+                    p += 1
+            self.patch_texels = p
+            self.patch_of, self.polygons, self.patch_area = _patches(rc, p)
         self.n_patches = len(self.polygons)
+        self.bounces = None if bounces is None else max(0, int(bounces))
+        G = 1 if self.bounces is None else max(1, self.bounces)
         self.B = np.zeros((len(rc), 3))
-        self.unshot = rc.radiance0.copy()
+        self.irradiance = np.zeros((len(rc), 3))   # indirect E at the receivers
+        self.unshot = np.zeros((G, len(rc), 3))
+        if self.bounces != 0:
+            self.unshot[0] = rc.radiance0
+        self.dropped = np.zeros(3)
+        #: (M,3) radiance each patch has shot so far (all generations).
+        self.shot_radiance = np.zeros((self.n_patches, 3))
+        self._columns = {}
+        self._cache_left = int(cache_bytes)
         self.shots = 0
         self.history = []
-        self.initial = self._unshot_power()
+        self.initial = np.pi * (rc.radiance0 * rc.area[:, None]).sum(axis=0)
         self.initial_luma = float(self.initial @ LUMA)
         A = rc.area.sum()
         self._rho_mean = (rc.albedo * rc.area[:, None]).sum(0) / A if A > 0 else np.zeros(3)
-        self.converged = self.initial_luma <= 0
+        self.converged = self.initial_luma <= 0 or self.bounces == 0
 
     # -- state ----------------------------------------------------------------
     def _patch_power(self):
-        w = self.unshot * self.rc.area[:, None]
-        out = np.empty((self.n_patches, 3))
-        for c in range(3):
-            out[:, c] = np.bincount(self.patch_of, w[:, c], minlength=self.n_patches)
+        """(G, M, 3) unshot power of each generation and patch."""
+        w = self.unshot * self.rc.area[None, :, None]
+        G = len(w)
+        out = np.empty((G, self.n_patches, 3))
+        for g in range(G):
+            for c in range(3):
+                out[g, :, c] = np.bincount(self.patch_of, w[g, :, c],
+                                           minlength=self.n_patches)
         return np.pi * out
 
     def _unshot_power(self):
-        return np.pi * (self.unshot * self.rc.area[:, None]).sum(axis=0)
+        return np.pi * (self.unshot * self.rc.area[None, :, None]).sum(axis=(0, 1))
 
     @property
     def unshot_fraction(self):
+        """Unshot power / initial power, the largest over the RGB channels (a
+        luminance ratio would let a strongly coloured bounce lag)."""
         if self.initial_luma <= 0:
             return 0.0
-        return float(self._unshot_power() @ LUMA) / self.initial_luma
+        init = self.initial
+        ratio = np.where(init > 0, self._unshot_power() / np.where(init > 0, init, 1.0), 0.0)
+        return float(ratio.max())
+
+    def ambient_irradiance(self):
+        """(3,) Cohen's ambient irradiance for the light not yet shot."""
+        A = self.rc.area.sum()
+        if A <= 0:
+            return np.zeros(3)
+        return np.pi * (self._unshot_power() / np.pi / A
+                        / np.maximum(1.0 - self._rho_mean, 1e-6))
 
     @property
     def radiance(self):
         """Indirect outgoing radiance so far (N,3), with the ambient term if on."""
         if not self.ambient:
             return self.B.copy()
-        A = self.rc.area.sum()
-        if A <= 0:
-            return self.B.copy()
-        amb = ((self.unshot * self.rc.area[:, None]).sum(0) / A
-               / np.maximum(1.0 - self._rho_mean, 1e-6))
-        return self.B + self.rc.albedo * amb
+        return self.B + self.rc.albedo * self.ambient_irradiance() / np.pi
 
     def solution(self):
         return Solution(radiance=self.radiance, unshot_fraction=self.unshot_fraction,
@@ -304,26 +364,42 @@ class Solver:
 
     # -- shooting -------------------------------------------------------------
     def _factors(self, sel):
+        """(N, k) factors from every receiver to patches ``sel`` (cached)."""
         rc = self.rc
-        if self.tracer is None:
-            return polygon_form_factors(rc.points, rc.normals, self.polygons[sel],
-                                        two_sided=self.two_sided)
-        from .occlusion import occluded_polygon_factors
-        F = np.empty((len(rc), len(sel)))
-        for k, m in enumerate(sel):
-            F[:, k] = occluded_polygon_factors(
-                rc.points, rc.normals, self.polygons[m], self.tracer,
-                two_sided=self.two_sided, min_samples=self.min_samples,
-                max_samples=self.max_samples)
-        return F
+        need = [m for m in sel.tolist() if m not in self._columns]
+        if need:
+            if self.columns is not None:
+                cols = np.stack(self.columns(need), axis=1)
+            elif self.tracer is None:
+                cols = polygon_form_factors(rc.points, rc.normals, self.polygons[need],
+                                            two_sided=self.two_sided)
+            else:
+                from .occlusion import occluded_polygon_factors
+                cols = np.empty((len(rc), len(need)))
+                for k, m in enumerate(need):
+                    cols[:, k] = occluded_polygon_factors(
+                        rc.points, rc.normals, self.polygons[m], self.tracer,
+                        two_sided=self.two_sided, min_samples=self.min_samples,
+                        max_samples=self.max_samples)
+            fresh = dict(zip(need, cols.T))
+            for m, col in fresh.items():
+                if self._cache_left >= col.nbytes:
+                    self._columns[m] = np.ascontiguousarray(col)
+                    self._cache_left -= col.nbytes
+        else:
+            fresh = {}
+        return np.stack([self._columns[m] if m in self._columns else fresh[m]
+                         for m in sel.tolist()], axis=1)
 
     def steps(self):
         rc = self.rc
+        G = len(self.unshot)
+        capped = self.bounces is not None
         while not self.converged:
             if self.max_shots is not None and self.shots >= self.max_shots:
                 break
-            power = self._patch_power()
-            luma = power @ LUMA
+            power = self._patch_power()                         # (G,M,3)
+            luma = power.sum(axis=0) @ LUMA
             if self.unshot_fraction < self.threshold:
                 self.converged = True
                 break
@@ -336,24 +412,34 @@ class Solver:
             if sel.size == 0:
                 self.converged = True
                 break
-            shot = power[sel]                                   # (k,3)
-            L = shot / (np.pi * self.patch_area[sel])[:, None]
+            shot = power[:, sel]                                # (G,k,3)
+            L = shot / (np.pi * self.patch_area[sel])[None, :, None]
             F = self._factors(sel)                              # (N,k)
-            E = np.pi * (F @ L)                                 # (N,3)
+            E = np.pi * np.einsum("nk,gkc->gnc", F, L)          # (G,N,3)
+            self.shot_radiance[sel] += L.sum(axis=0)
             # shooters give their unshot away before they receive again
-            self.unshot[np.isin(self.patch_of, sel)] = 0.0
-            dB = rc.albedo * E / np.pi
+            self.unshot[:, np.isin(self.patch_of, sel)] = 0.0
+            Et = E.sum(axis=0)
+            dB = rc.albedo * Et / np.pi
             self.B += dB
-            self.unshot += dB
-            Ea = E * rc.area[:, None]
+            self.irradiance += Et
+            dropped = np.zeros(3)
+            if capped:
+                nxt = rc.albedo[None] * E / np.pi                 # generation g -> g+1
+                self.unshot[1:] += nxt[:-1]
+                dropped = np.pi * (nxt[-1] * rc.area[:, None]).sum(0)
+            else:
+                self.unshot[0] += dB
+            self.dropped = self.dropped + dropped
+            Ea = Et * rc.area[:, None]
             received = Ea.sum(0)
             reflected = (rc.albedo * Ea).sum(0)
-            shot_t = shot.sum(0)
+            shot_t = shot.sum(axis=(0, 1))
             self.shots += int(sel.size)
             st = Step(patches=sel, shot=shot_t, received=received,
                       absorbed=received - reflected, reflected=reflected,
                       escaped=shot_t - received, unshot=self._unshot_power(),
-                      shots=self.shots)
+                      shots=self.shots, dropped=dropped)
             self.history.append(st)
             if self.progress is not None:
                 self.progress(self.shots, self.unshot_fraction)

@@ -1,4 +1,11 @@
-"""Bake direct light into shadow maps (modal with progress in the UI, synchronous headless)."""
+"""Bake light into shadow maps (modal with progress in the UI, synchronous headless).
+
+Direct light first; then, with ``scene.shadow_maps.indirect``, the bounces, shown
+in the viewport as they spread (the maps are re-hooked about once a second).
+"""
+
+import math
+import time
 
 import bpy
 
@@ -17,6 +24,9 @@ class SHADOW_MAPS_OT_bake(bpy.types.Operator):
     bl_label = "Bake Shadow Maps"
     bl_options = {'REGISTER', 'UNDO'}
 
+    #: Seconds between viewport updates of the indirect light.
+    PREVIEW_SECONDS = 1.0
+
     @classmethod
     def poll(cls, context):
         problem = scene_io.targets_problem(context)
@@ -33,13 +43,40 @@ class SHADOW_MAPS_OT_bake(bpy.types.Operator):
         self.session = bake_session.BakeSession(context, objects, workers=_workers(context))
         self.iterator = self.session.steps(timeout=timeout)
 
-    def _finish(self, context):
+    def _finish(self, context, stopped=False):
         result = self.session.finish()
         for warning in self.session.warnings:
             self.report({'WARNING'}, warning)
+        extra = ""
+        ind = getattr(self.session, "indirect", None)
+        if ind is not None:
+            extra = (f", indirect light {ind.solver.shots} shots, "
+                     f"{100 * ind.unshot_fraction:.2f} % unshot"
+                     + (" (stopped early)" if stopped else ""))
         self.report({'INFO'}, f"Baked {result.texels:,} texels of {len(self.session.objects)} "
-                    f"object(s) in {context.scene.shadow_maps.last_bake_seconds:.1f} s")
+                    f"object(s) in {context.scene.shadow_maps.last_bake_seconds:.1f} s{extra}")
         return {'FINISHED'}
+
+    def _line(self, done, total):
+        """One progress line (None when nothing new is worth printing)."""
+        session = self.session
+        phase = session.phase
+        eta = session.eta(done)
+        left = f", {eta:.0f} s left" if eta is not None else ""
+        if phase == 'DIRECT':
+            percent = int(100 * done / max(total, 1))
+            key = (phase, percent // 10)
+            text = f"bake {percent:3d}% ({done:,}/{total:,} texels{left})"
+        elif phase == 'INDIRECT':
+            key = (phase, int(-4 * math.log10(max(session.unshot, 1e-9))))
+            text = f"indirect light: {100 * session.unshot:.2f} % unshot{left}"
+        else:
+            key = (phase, done // 250)
+            text = f"indirect light: refining texels {done / 10:.0f}%{left}"
+        if key == self._last:
+            return None
+        self._last = key
+        return text
 
     def execute(self, context):
         """Synchronous bake (background mode, scripts): prints progress lines."""
@@ -48,17 +85,14 @@ class SHADOW_MAPS_OT_bake(bpy.types.Operator):
         except bake_session.BakeError as error:
             self.report({'ERROR'}, str(error))
             return {'CANCELLED'}
-        last = -1
+        self._last = None
         try:
             for done, total in self.iterator:
-                percent = int(100 * done / max(total, 1))
-                if percent // 10 != last:
-                    last = percent // 10
-                    eta = self.session.eta(done)
-                    print(f"shadow_maps: bake {percent:3d}% ({done:,}/{total:,} texels"
-                          + (f", {eta:.0f} s left)" if eta is not None else ")"), flush=True)
+                line = self._line(done, total)
+                if line:
+                    print(f"shadow_maps: {line}", flush=True)
         except BaseException:
-            self.session.cancel()
+            self.session.rollback()
             raise
         return self._finish(context)
 
@@ -72,6 +106,8 @@ class SHADOW_MAPS_OT_bake(bpy.types.Operator):
             return {'CANCELLED'}
         progress = context.window_manager.shadow_maps_progress
         progress.running, progress.done, progress.total, progress.eta = True, 0, self.session.total, -1
+        progress.phase, progress.unshot = 'DIRECT', 1.0
+        self._shown = 0.0
         context.window_manager.progress_begin(0, max(self.session.total, 1))
         self.timer = context.window_manager.event_timer_add(0.05, window=context.window)
         context.window_manager.modal_handler_add(self)
@@ -88,33 +124,43 @@ class SHADOW_MAPS_OT_bake(bpy.types.Operator):
             area.tag_redraw()
 
     def modal(self, context, event):
+        session = self.session
         if event.type == 'ESC':
-            self.session.cancel()
             self._end_ui(context)
+            if session.phase in ('INDIRECT', 'GATHER') and context.scene.shadow_maps.cancel_keeps:
+                return self._finish(context, stopped=True)
+            session.rollback()
             self.report({'WARNING'}, "Bake cancelled; the scene is unchanged")
             return {'CANCELLED'}
         if event.type != 'TIMER':
             return {'PASS_THROUGH'}
         try:
             done, total = next(self.iterator)
+            if session.phase in ('INDIRECT', 'GATHER') and (
+                    time.perf_counter() - self._shown > self.PREVIEW_SECONDS):
+                session.preview()
+                self._shown = time.perf_counter()
         except StopIteration:
             self._end_ui(context)
             return self._finish(context)
         except Exception as error:
-            self.session.cancel()
+            session.rollback()
             self._end_ui(context)
             self.report({'ERROR'}, f"Bake failed: {error}")
             return {'CANCELLED'}
         progress = context.window_manager.shadow_maps_progress
-        eta = self.session.eta(done)
+        eta = session.eta(done)
         progress.done, progress.total, progress.eta = done, total, -1 if eta is None else eta
-        context.window_manager.progress_update(done)
+        progress.phase = session.phase
+        progress.unshot = getattr(session, "unshot", 1.0)
+        context.window_manager.progress_update(done if session.phase == 'DIRECT' else 0)
         if context.workspace is not None:
+            self._last = None
             context.workspace.status_text_set(
-                f"Shadow Maps: {done:,} / {total:,} texels"
-                + (f", {eta:.0f} s left" if eta is not None else "") + " (Esc cancels)")
+                f"Shadow Maps: {self._line(done, total)} (Esc "
+                + ("stops" if session.phase != 'DIRECT' else "cancels") + ")")
         for area in context.screen.areas if context.screen else ():
-            if area.type == 'PROPERTIES':
+            if area.type in ('PROPERTIES', 'VIEW_3D'):
                 area.tag_redraw()
         return {'RUNNING_MODAL'}
 

@@ -48,6 +48,8 @@ def render_linear(scene, engine, size, samples=None, max_bounces=None, seed=0):
         scene.cycles.seed = seed
         scene.cycles.pixel_filter_type = 'BOX'
         scene.cycles.filter_width = 1.0
+        scene.cycles.sample_clamp_direct = 0.0     # clamping biases the reference
+        scene.cycles.sample_clamp_indirect = 0.0
         if max_bounces is not None:
             scene.cycles.max_bounces = max_bounces
             scene.cycles.diffuse_bounces = max_bounces

@@ -128,13 +128,14 @@ def test_eevee_render_of_baked_cornell_box_matches_cycles_direct_light(cornell):
     """Eevee showing the maps vs Cycles path tracing with indirect light off.
 
     Tolerance 3 % relative RMSE over the lit surfaces (emitters, the pixels next to
-    them and edge pixels left out, see render_compare). Cycles' own noise at 256
-    samples is about 0.5 % here (two seeds compared); the rest is the maps'
-    bilinear reconstruction at 1 cm texels and penumbra sampling.
+    them and edge pixels left out, see render_compare); measured 1.2 %, mean -0.3 %.
+    Cycles' own noise at 256 samples is about 0.5 % here (two seeds compared); the
+    rest is the maps' bilinear reconstruction at 1 cm texels and penumbra sampling.
     """
     sys.path.insert(0, str(ROOT / "tests" / "blender"))
     import render_compare as rc
     cornell.shadow_maps.texel_size = 0.01
+    cornell.shadow_maps.indirect = False
     assert bpy.ops.shadow_maps.bake() == {'FINISHED'}
     size = 96
     mask = rc.comparison_mask(cornell, size, {"light"})

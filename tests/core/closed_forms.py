@@ -21,3 +21,24 @@ def howell_b4(a, b, c):
     X, Y = a / b, c / b
     s = math.sqrt(X * X + Y * Y)
     return (math.atan(1 / Y) - Y / s * math.atan(1 / s)) / (2 * math.pi)
+
+
+def F_parallel(a, b, c):
+    """Rectangle a x b to a parallel, directly opposite one at distance c (C-11)."""
+    X, Y = a / c, b / c
+    return 2 / (math.pi * X * Y) * (
+        math.log(math.sqrt((1 + X * X) * (1 + Y * Y) / (1 + X * X + Y * Y)))
+        + X * math.sqrt(1 + Y * Y) * math.atan(X / math.sqrt(1 + Y * Y))
+        + Y * math.sqrt(1 + X * X) * math.atan(Y / math.sqrt(1 + X * X))
+        - X * math.atan(X) - Y * math.atan(Y))
+
+
+def F_perpendicular(h, w, l):
+    """Rectangle w x l to a perpendicular h x l one sharing the edge l (C-14)."""
+    H, W = h / l, w / l
+    S = H * H + W * W
+    log = 0.25 * (math.log((1 + W * W) * (1 + H * H) / (1 + S))
+                  + W * W * math.log(W * W * (1 + S) / ((1 + W * W) * S))
+                  + H * H * math.log(H * H * (1 + S) / ((1 + H * H) * S)))
+    return (W * math.atan(1 / W) + H * math.atan(1 / H)
+            - math.sqrt(S) * math.atan(1 / math.sqrt(S)) + log) / (math.pi * W)

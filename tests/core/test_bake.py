@@ -129,12 +129,13 @@ def test_outside_vertices_take_the_nearest_point_of_the_face():
     want = np.flatnonzero(linf <= 1 + 1e-6)
     assert set(s.texel.tolist()) >= set(want.tolist())
     assert set(s.texel.tolist()) <= set(np.flatnonzero(linf <= 1 + 2e-3).tolist())
-    # outside samples: on the triangle, at its nearest point (2-D distance)
+    # outside samples: on the triangle, at its nearest point (2-D distance),
+    # moved bake.EDGE_INSET texels inside (off the edge)
     st = views.project(s.points[out], np.zeros(out.sum(), int), bi.views)
     d = np.linalg.norm(st - ij[out], axis=1)
     for k, g in enumerate(ij[out]):
         best = np.linalg.norm(edges - g, axis=1).min()
-        assert d[k] <= best + 1e-9
+        assert best - 1e-9 <= d[k] <= best + 1.01 * bake.EDGE_INSET
         assert d[k] >= best - 2e-3            # edges sampled every ~1e-3
     assert point_on_triangle(s.points, bi.triangles[s.tri], 1e-13)
     # the extrapolated plane point would differ: the clamp moved them

@@ -1,10 +1,16 @@
 """Progressive-refinement radiosity on map vertices (core/radiosity.py)."""
+import os
+import sys
+
 import numpy as np
 import pytest
 
 from shadow_maps.core import radiosity as rad
 from shadow_maps.core import scenes, visibility
 from shadow_maps.core.formfactor import polygon_form_factors
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from closed_forms import F_parallel, F_perpendicular  # noqa: E402  (tests/core helper)
 
 
 def box_receivers(n, albedo=0.5, radiance0=None, faces=range(6)):
@@ -36,25 +42,6 @@ def box_receivers(n, albedo=0.5, radiance0=None, faces=range(6)):
                          ij=np.concatenate(ij), face_origin=np.array(org),
                          face_u=np.array(U), face_v=np.array(V),
                          face_texel=h, radiance0=radiance0)
-
-
-def F_parallel(a, b, c):
-    X, Y = a / c, b / c
-    return 2 / (np.pi * X * Y) * (
-        np.log(np.sqrt((1 + X * X) * (1 + Y * Y) / (1 + X * X + Y * Y)))
-        + X * np.sqrt(1 + Y * Y) * np.arctan(X / np.sqrt(1 + Y * Y))
-        + Y * np.sqrt(1 + X * X) * np.arctan(Y / np.sqrt(1 + X * X))
-        - X * np.arctan(X) - Y * np.arctan(Y))
-
-
-def F_perpendicular(h, w, l):
-    H, W = h / l, w / l
-    S = H * H + W * W
-    log = 0.25 * (np.log((1 + W * W) * (1 + H * H) / (1 + S))
-                  + W * W * np.log(W * W * (1 + S) / ((1 + W * W) * S))
-                  + H * H * np.log(H * H * (1 + S) / ((1 + H * H) * S)))
-    return (W * np.arctan(1 / W) + H * np.arctan(1 / H)
-            - np.sqrt(S) * np.arctan(1 / np.sqrt(S)) + log) / (np.pi * W)
 
 
 def test_closed_form_factors():

@@ -1,0 +1,784 @@
+"""Inter-reflection on top of a direct bake, on the maps themselves.
+
+The report's future work (§6): run the energy distribution on the shadow maps
+instead of on patches.  Three levels, all made of map vertices:
+
+* **texels** -- every map vertex a direct bake evaluated (N of them); what
+  the maps finally hold.  Each stands for the part of its face inside its
+  cell ``[i - 1/2, i + 1/2] x [j - 1/2, j + 1/2]`` (texel units), measured
+  by rasterizing the face at 4 x 4 (small faces up to 16 x 16) points per
+  cell, scaled so a face's texels add up to its area.
+* **elements** -- every ``stride``-th map vertex of a face (plus its last
+  row and column): the receivers of the progressive-refinement solve
+  (:class:`.radiosity.Solver`).  A texel belongs to its nearest element;
+  an element's area, albedo and first-bounce radiance are the area-weighted
+  sums/means of its texels', so the first bounce shoots exactly the power the
+  direct bake reflected.
+* **patches** -- blocks of ``patch`` x ``patch`` elements: the shooters, as
+  the rectangle their texels' cells cover, cut to the face's rectangle (no
+  light is shot from behind a neighbouring wall).
+
+Shots carry occluded analytic factors (:func:`.occlusion.occluded_polygon_factors`);
+a patch's factor column is computed once and reused when it shoots again.
+After the solve, each texel's indirect irradiance is interpolated bilinearly
+from the four elements around it; where those four differ by more than
+``refine`` (relative, Rec. 709 luminance) -- shadow boundaries, contact
+regions -- or one of them is missing, the texel **gathers** exactly:
+``E = pi sum_m F(texel -> patch m) L_m``, ``L_m`` the total radiance patch m
+shot.  That is the same sum the solve computes at elements, so refined and
+interpolated texels agree where the field is smooth.
+
+Cost: the solve is elements x patches factors (each with a few shadow rays),
+the gather refined texels x patches: it grows as N (the element and patch
+counts are bounded, ``max_elements``, ``max_patches``), not N^2.
+
+Everything is deterministic: factors sample by receiver position
+(:mod:`.occlusion`), patches are chosen by power with index tie-breaks.
+
+Nothing here imports Blender.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import bake as bake_mod
+from . import radiosity
+from . import uv_raster
+from . import views as views_mod
+
+__all__ = ["Texels", "texels", "Indirect", "add_to_pages", "choose_stride"]
+
+_SUB = 4          # coverage samples per cell and axis (at least)
+_SUB_BUDGET = 1 << 16   # coverage samples per face (small faces get up to 16 x 16)
+
+
+@dataclass
+class Texels:
+    """Every baked map vertex (plain arrays, N rows).
+
+    Attributes
+    ----------
+    face, i, j : (N,) int64
+    points, normals : (N,3) float64
+        Surface point; unit normal of the baked side.
+    albedo : (N,3) float64
+    area : (N,) float64
+        World area the map vertex stands for (m^2), 0 outside the face.
+    radiance0 : (N,3) float64
+        Reflected radiance of the direct bake (page value minus emission).
+    """
+    face: np.ndarray
+    i: np.ndarray
+    j: np.ndarray
+    points: np.ndarray
+    normals: np.ndarray
+    albedo: np.ndarray
+    area: np.ndarray
+    radiance0: np.ndarray
+
+    def __len__(self):
+        return len(self.face)
+
+
+def _cell_coverage(bi, f, s):
+    """(n,) fraction of each sample's cell covered by face ``f`` (0..1)."""
+    ru, rv = (int(x) for x in bi.views.resolution[f])
+    tris = np.flatnonzero(bi.tri_face == f)
+    st = views_mod.project(bi.triangles[tris].reshape(-1, 3),
+                           np.full(3 * len(tris), f), bi.views).reshape(-1, 3, 2)
+    k = int(np.clip(np.sqrt(_SUB_BUDGET / (ru * rv)), _SUB, 16))   # finer for small faces
+    sub = (st + 0.5) * k              # sub-cell centres at ((a + 0.5) / k - 0.5)
+    cov = uv_raster.coverage(sub, ru * k, rv * k, ids=np.zeros(len(tris)),
+                             halfwidth=0.0) > 0
+    frac = cov.reshape(rv, k, ru, k).mean(axis=(1, 3))
+    return frac[s.j, s.i]
+
+
+#: Directions (cosine-spread over the hemisphere, local frame) of the burial test.
+_BURIAL_RAYS = 8
+
+
+def buried(points, normals, tracer, lit_normals, scale):
+    """(n,) bool: texels inside closed geometry (under a box resting on a floor,
+    the part of a wall inside another wall): every test ray hits a baked
+    surface from its unlit side.
+
+    ``lit_normals`` (T,3): per scene triangle, the normal of the side its face
+    was baked on (zero for triangles that are not baked: they never bury).
+    Winding does not matter.  Such texels neither receive nor reflect light;
+    they get no area, so patches do not shoot from under the objects on them.
+    """
+    n = len(points)
+    if tracer is None or n == 0:
+        return np.zeros(n, bool)
+    from .occlusion import sobol_2d
+    uv = sobol_2d(1, 1 + _BURIAL_RAYS)                      # (k, 2), same for all
+    r, phi = np.sqrt(0.05 + 0.9 * uv[:, 0]), 2 * np.pi * uv[:, 1]
+    local = np.stack([r * np.cos(phi), r * np.sin(phi), np.sqrt(1 - r * r)], 1)
+    N = normals
+    a = np.where(np.abs(N[:, :1]) < 0.9, np.array([[1.0, 0, 0]]), np.array([[0, 1.0, 0]]))
+    a = np.cross(N, a)
+    a /= np.linalg.norm(a, axis=1, keepdims=True)
+    b = np.cross(N, a)
+    D = (local[None, :, :1] * a[:, None] + local[None, :, 1:2] * b[:, None]
+         + local[None, :, 2:] * N[:, None]).reshape(-1, 3)
+    O = np.repeat(points + 1e-6 * scale * N, len(local), axis=0)
+    _, tri, _, _ = tracer.intersect(O, D)
+    hit = tri >= 0
+    back = np.zeros(len(tri), bool)
+    back[hit] = np.einsum("ij,ij->i", lit_normals[tri[hit]], D[hit]) > 0
+    return back.reshape(n, -1).all(axis=1)
+
+
+def texels(bake_input, result, tracer=None):
+    """The baked map vertices of a direct bake as :class:`Texels` (``tracer``:
+    texels inside closed geometry get no area, see :func:`buried`)."""
+    bi, views, atlas = bake_input, bake_input.views, bake_input.atlas
+    parts = []
+    tri_area = 0.5 * np.linalg.norm(np.cross(bi.triangles[:, 1] - bi.triangles[:, 0],
+                                             bi.triangles[:, 2] - bi.triangles[:, 0]), axis=1)
+    for f in np.flatnonzero(np.asarray(result.side) >= 0).tolist():
+        s = bake_mod.sample_face(bi, f)
+        if not len(s.texel):
+            continue
+        sign = -1.0 if result.side[f] == 1 else 1.0
+        ox, oy = (int(x) for x in atlas.offset[f])
+        page = result.pages[int(atlas.page[f])]
+        direct = page[oy + s.j, ox + s.i, :3].astype(np.float64)
+        cov = _cell_coverage(bi, f, s)
+        total = cov.sum()
+        area = cov * (tri_area[bi.tri_face == f].sum() / total) if total > 0 else cov
+        parts.append((np.full(len(s.texel), f, np.int64), s.i, s.j, s.points,
+                      s.normals * sign, bake_mod._albedo(bi, s), area,
+                      np.maximum(direct - bi.tri_emission[s.tri], 0.0)))
+    if not parts:
+        raise ValueError("indirect light: nothing was baked")
+    cols = [np.concatenate(c) for c in zip(*parts)]
+    cols[5] = np.clip(cols[5], 0.0, 1.0)
+    tx = Texels(*cols)
+    if tracer is not None:
+        scale = float(np.ptp(bi.triangles.reshape(-1, 3), axis=0).max())
+        side = np.asarray(result.side)
+        tf = bi.tri_face
+        sign = np.where(side[np.maximum(tf, 0)] == 1, -1.0, 1.0)
+        lit = np.where((tf >= 0)[:, None] & (side[np.maximum(tf, 0)] >= 0)[:, None],
+                       np.asarray(bi.views.normal)[np.maximum(tf, 0)] * sign[:, None], 0.0)
+        lost = buried(tx.points, tx.normals, tracer, lit, scale) & (tx.area > 0)
+        if lost.any():
+            keep = tx.area.copy()
+            keep[lost] = 0.0
+            tx.area = keep
+    return tx
+
+
+def choose_stride(n_texels, max_elements):
+    """Element stride (>= 1) giving about ``max_elements`` elements."""
+    return max(1, int(np.ceil(np.sqrt(n_texels / max(1, int(max_elements))))))
+
+
+def _grid(res, stride):
+    """Element indices along one axis: 0, stride, ..., and res - 1."""
+    return np.unique(np.concatenate([np.arange(0, res, stride), [res - 1]]))
+
+
+def _nearest(grid, x):
+    """Index into ``grid`` of the nearest entry to each ``x``."""
+    mid = 0.5 * (grid[1:] + grid[:-1])
+    return np.searchsorted(mid, x, side="left")
+
+
+def _area2(p):
+    """Area of a 2-D polygon (K,2) (shoelace, absolute)."""
+    if len(p) < 3:
+        return 0.0
+    x, y = p[:, 0], p[:, 1]
+    return 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
+
+
+def _convex_hull(points):
+    """Counter-clockwise convex hull (K,2) of 2-D points (monotone chain)."""
+    P = np.unique(np.round(np.asarray(points, np.float64), 12), axis=0)
+    if len(P) < 3:
+        return P
+
+    def half(pts):
+        out = []
+        for p in pts:
+            while len(out) >= 2 and ((out[-1][0] - out[-2][0]) * (p[1] - out[-2][1])
+                                     - (out[-1][1] - out[-2][1]) * (p[0] - out[-2][0])) <= 0:
+                out.pop()
+            out.append(p)
+        return out
+    lower, upper = half(P), half(P[::-1])
+    return np.array(lower[:-1] + upper[:-1])
+
+
+def _clip_convex(poly, hull):
+    """Sutherland-Hodgman: 2-D polygon (K,2) cut to a counter-clockwise convex hull."""
+    out = [tuple(p) for p in poly]
+    H = len(hull)
+    for i in range(H):
+        if not out:
+            break
+        a, b = hull[i], hull[(i + 1) % H]
+        ex, ey = b[0] - a[0], b[1] - a[1]
+        side = [ex * (p[1] - a[1]) - ey * (p[0] - a[0]) for p in out]
+        new = []
+        for j in range(len(out)):
+            p, q = out[j], out[(j + 1) % len(out)]
+            sp, sq = side[j], side[(j + 1) % len(out)]
+            if sp >= 0:
+                new.append(p)
+            if (sp >= 0) != (sq >= 0):
+                t = sp / (sp - sq)
+                new.append((p[0] + t * (q[0] - p[0]), p[1] + t * (q[1] - p[1])))
+        out = new
+    return np.array(out, np.float64).reshape(-1, 2)
+
+
+def _newell(polys):
+    """(M,3) Newell normals (twice the area) of (M,K,3) polygons."""
+    return np.cross(polys, np.roll(polys, -1, axis=1)).sum(axis=1)
+
+
+class Indirect:
+    """Inter-reflection solve for a finished direct bake.
+
+    Parameters
+    ----------
+    bake_input : bake.BakeInput
+    result : bake.BakeResult
+        The direct bake (its pages are not modified).
+    tracer : visibility tracer, optional
+        None: no occlusion (convex scenes, tests).
+    threshold : float
+        Stop when the unshot power is below this fraction of the first
+        bounce's (the direct bake's reflected power).
+    bounces : int, optional
+        Indirect bounces at most (None: until ``threshold``).
+    ambient : bool
+        Add Cohen's ambient term for the light not yet shot (previews).
+    max_elements, patch : int
+        Element budget and patch size in elements.
+    refine : float
+        Texels whose four elements differ by more than this (relative
+        luminance spread) gather from every patch (shadow and contact edges).
+    near : float
+        Patches closer than this many element spacings (plus their own
+        radius) to a texel get the near-field correction.
+    min_samples, max_samples : int
+        Shadow rays per receiver and patch.
+    batch : int
+        Patches shot per step.
+    executor : executors.Executor, optional
+        Where factor batches run (a :class:`.executors.ProcessExecutor`
+        spreads them over its workers); default: in this process.  The maps
+        do not depend on it.
+    """
+
+    def __init__(self, bake_input, result, tracer=None, threshold=0.01, bounces=None,
+                 ambient=False, max_elements=4096, patch=3, near=2.0, refine=0.5,
+                 min_samples=4, max_samples=16, batch=16, executor=None):
+        self.input = bake_input
+        self.result = result
+        self.tracer = tracer
+        self.near = float(near)
+        self.refine = float(refine)
+        self.near_pairs = 0
+        self.min_samples, self.max_samples = int(min_samples), int(max_samples)
+        tx = self.texels = texels(bake_input, result, tracer)
+        self.stride = choose_stride(len(tx), max_elements)
+        self._build_elements(int(patch))
+        origin, u, v, h = radiosity.face_frames(bake_input.views)
+        rc = radiosity.Receivers(
+            points=tx.points[self.element_texel], normals=tx.normals[self.element_texel],
+            albedo=self._mean(tx.albedo), area=self._sum(tx.area), face=tx.face[self.element_texel],
+            ij=np.stack([tx.i, tx.j], 1)[self.element_texel], face_origin=origin,
+            face_u=u, face_v=v, face_texel=h,
+            radiance0=self._mean(tx.radiance0))
+        self.elements = rc
+        self.pool = FactorPool(bake_input.triangles, tracer, executor, min_samples,
+                               max_samples)
+        self.solver = radiosity.Solver(
+            rc, tracer, threshold=threshold, bounces=bounces, ambient=ambient,
+            patches=self._patches(rc), batch=batch, min_samples=min_samples,
+            max_samples=max_samples, columns=self._columns)
+        self.refined = 0
+        self.final_irradiance = None
+        self.solver_polygons = self.solver.polygons
+
+    # -- levels ---------------------------------------------------------------
+    def _build_elements(self, q):
+        tx, views = self.texels, self.input.views
+        N = len(tx)
+        el_key = np.empty(N, np.int64)          # (face, a, b) of the nearest grid node
+        self._grids = {}
+        for f in np.unique(tx.face).tolist():
+            sel = np.flatnonzero(tx.face == f)
+            ru, rv = (int(x) for x in views.resolution[f])
+            gu, gv = _grid(ru, self.stride), _grid(rv, self.stride)
+            self._grids[f] = (gu, gv)
+            a, b = _nearest(gu, tx.i[sel]), _nearest(gv, tx.j[sel])
+            el_key[sel] = (f << 42) + (a << 21) + b
+        # element = the texel sitting on a grid node
+        on_node = np.zeros(N, bool)
+        for f, (gu, gv) in self._grids.items():
+            sel = np.flatnonzero(tx.face == f)
+            on_node[sel] = np.isin(tx.i[sel], gu) & np.isin(tx.j[sel], gv)
+        node_key = np.where(on_node, el_key, -1)
+        nodes = np.flatnonzero(on_node)
+        nodes = nodes[np.argsort(node_key[nodes], kind="stable")]
+        keys = node_key[nodes]
+        # texels whose node has no texel: the nearest element of their face
+        at = np.searchsorted(keys, el_key)
+        ok = (at < len(keys)) & (keys[np.minimum(at, len(keys) - 1)] == el_key)
+        of = np.where(ok, at, -1)
+        for f in np.unique(tx.face[~ok]).tolist():
+            lost = np.flatnonzero(~ok & (tx.face == f))
+            cand = np.flatnonzero(tx.face[nodes] == f)
+            if not len(cand):
+                continue                           # the face has no element at all
+            d = ((tx.i[lost, None] - tx.i[nodes[cand]][None]) ** 2
+                 + (tx.j[lost, None] - tx.j[nodes[cand]][None]) ** 2)
+            of[lost] = cand[np.argmin(d, axis=1)]
+        keep = of >= 0
+        self.element_texel = nodes                  # (Ne,) texel index of each element
+        self.element_of_texel = of                  # (N,) element of each texel, -1: none
+        ab = np.stack([(keys >> 21) & ((1 << 21) - 1), keys & ((1 << 21) - 1)], 1)
+        self.element_ab = ab                        # (Ne,2) grid indices of each element
+        self._q = q
+        self._texel_ok = keep
+
+    def _sum(self, x):
+        of, ok = self.element_of_texel, self._texel_ok
+        Ne = len(self.element_texel)
+        x = np.asarray(x, np.float64)
+        if x.ndim == 1:
+            return np.bincount(of[ok], x[ok], minlength=Ne)
+        return np.stack([np.bincount(of[ok], x[ok, c], minlength=Ne)
+                         for c in range(x.shape[1])], 1)
+
+    def _mean(self, x):
+        """Area-weighted mean over each element's texels (own value if no area)."""
+        w = self.texels.area
+        num = self._sum(np.asarray(x) * w[:, None])
+        den = self._sum(w)
+        own = np.asarray(x, np.float64)[self.element_texel]
+        return np.where(den[:, None] > 0, num / np.where(den > 0, den, 1.0)[:, None], own)
+
+    def _patches(self, rc, q=None):
+        """(patch_of (Ne,), polygons (M,4,3), areas (M,)) for the solver: blocks
+        of ``q`` x ``q`` elements (default ``patch``)."""
+        tx, views = self.texels, self.input.views
+        q = self._q if q is None else q
+        f_el = tx.face[self.element_texel]
+        key = (f_el << 42) + ((self.element_ab[:, 0] // q) << 21) + self.element_ab[:, 1] // q
+        uniq, patch_of = np.unique(key, return_inverse=True)
+        patch_of = patch_of.reshape(-1)
+        M = len(uniq)
+        # bounds of the texels of each patch (through their elements)
+        ok = self._texel_ok
+        p_tx = patch_of[self.element_of_texel[ok]]
+        big = np.iinfo(np.int64).max
+        lo_i = np.full(M, big); hi_i = np.full(M, -big)
+        lo_j = np.full(M, big); hi_j = np.full(M, -big)
+        np.minimum.at(lo_i, p_tx, tx.i[ok]); np.maximum.at(hi_i, p_tx, tx.i[ok])
+        np.minimum.at(lo_j, p_tx, tx.j[ok]); np.maximum.at(hi_j, p_tx, tx.j[ok])
+        pf = uniq >> 42
+        ext = np.asarray(views.extent, np.float64)[pf] / np.asarray(views.texel_size)[pf, None]
+        s0 = np.clip(lo_i - 0.5, 0.0, ext[:, 0]); s1 = np.clip(hi_i + 0.5, 0.0, ext[:, 0])
+        t0 = np.clip(lo_j - 0.5, 0.0, ext[:, 1]); t1 = np.clip(hi_j + 0.5, 0.0, ext[:, 1])
+        # a patch of texels that all lie beyond the face's rectangle keeps its cells
+        flat = (s1 - s0 < 1e-6) | (t1 - t0 < 1e-6)
+        s0[flat], s1[flat] = lo_i[flat] - 0.5, hi_i[flat] + 0.5
+        t0[flat], t1[flat] = lo_j[flat] - 0.5, hi_j[flat] + 0.5
+        poly, area = self._clipped(rc, pf, s0, s1, t0, t1, patch_of)
+        # A face that is not quite planar (a skewed quad, a clustered curve) bulges
+        # off its view plane: move each patch to the front of its own surface, or
+        # shadow rays towards it would stop on that surface.
+        n = _newell(poly)
+        n /= np.linalg.norm(n, axis=1, keepdims=True)
+        p_tx = patch_of[self.element_of_texel[ok]]
+        d = np.einsum("ij,ij->i", tx.points[ok] - poly[p_tx, 0], n[p_tx])
+        lift = np.zeros(M)
+        np.maximum.at(lift, p_tx, d)
+        poly = poly + (lift[:, None] * n)[:, None, :]
+        return patch_of, poly, area
+
+    def _hull(self, f):
+        """2-D convex hull (K,2), counter-clockwise, of face ``f`` in texel units."""
+        cache = self.__dict__.setdefault("_hulls", {})
+        if f not in cache:
+            bi = self.input
+            tris = np.flatnonzero(bi.tri_face == f)
+            st = views_mod.project(bi.triangles[tris].reshape(-1, 3),
+                                   np.full(3 * len(tris), f), bi.views)
+            cache[f] = _convex_hull(st)
+        return cache[f]
+
+    def _clipped(self, rc, pf, s0, s1, t0, t1, patch_of):
+        """Patch rectangles cut to their face's convex hull: (M,K,3) polygons (short
+        ones padded by repeating their last vertex; same front as
+        :func:`.radiosity.patch_rectangles`) and their world areas (M,).
+
+        A rectangle of map cells overhangs a face that is not a rectangle in its
+        view frame (a triangle, a rotated top); light shot from the overhang would
+        come from where no surface is.
+        """
+        rect, area = radiosity.patch_rectangles(rc, pf, s0, s1, t0, t1, patch_of)
+        polys2, areas2 = [], []
+        for k, f in enumerate(pf.tolist()):
+            r = np.array([[s0[k], t0[k]], [s1[k], t0[k]], [s1[k], t1[k]], [s0[k], t1[k]]])
+            c = _clip_convex(r, self._hull(f))
+            a = _area2(c)
+            if len(c) < 3 or a <= 1e-9 * (s1[k] - s0[k]) * (t1[k] - t0[k]):
+                c, a = r, (s1[k] - s0[k]) * (t1[k] - t0[k])     # keep the rectangle
+            polys2.append(c)
+            areas2.append(a)
+        K = max(len(c) for c in polys2) if polys2 else 4
+        views = self.input.views
+        h = np.asarray(views.texel_size)[pf]
+        o, u, v = rc.face_origin[pf], rc.face_u[pf], rc.face_v[pf]
+        out = np.empty((len(pf), K, 3))
+        for k, c in enumerate(polys2):
+            c = np.concatenate([c, np.repeat(c[-1:], K - len(c), axis=0)])
+            out[k] = o[k] + h[k] * (c[:, :1] * u[k] + c[:, 1:] * v[k])
+        # same orientation as the rectangles (their front faces the baked side)
+        n_rect = np.cross(rect[:, 1] - rect[:, 0], rect[:, 2] - rect[:, 0])
+        n_new = _newell(out)
+        flip = np.einsum("ij,ij->i", n_rect, n_new) < 0
+        out[flip] = out[flip][:, ::-1]
+        scale = np.where(area > 0, np.asarray(areas2) / np.maximum(
+            (s1 - s0) * (t1 - t0), 1e-300), 0.0)
+        return out, area * scale
+
+    # -- running ----------------------------------------------------------------
+    @property
+    def unshot_fraction(self):
+        return self.solver.unshot_fraction
+
+    def steps(self):
+        """Generator of :class:`.radiosity.Step` (one per batch of shots)."""
+        yield from self.solver.steps()
+
+    def element_irradiance(self):
+        """(Ne,3) indirect irradiance at the elements (with the ambient term if on)."""
+        E = self.solver.irradiance.copy()
+        if self.solver.ambient:
+            E += self.solver.ambient_irradiance()
+        return E
+
+    def _corners(self):
+        """(N,4) element index of each texel's four surrounding elements (-1:
+        missing) and (N,4) bilinear weights."""
+        if getattr(self, "_corner_cache", None) is not None:
+            return self._corner_cache
+        tx = self.texels
+        N = len(tx)
+        idx = np.full((N, 4), -1, np.int64)
+        wts = np.zeros((N, 4))
+        el_f = tx.face[self.element_texel]
+        for f, (gu, gv) in self._grids.items():
+            sel = np.flatnonzero(tx.face == f)
+            grid = np.full((len(gv), len(gu)), -1, np.int64)
+            mine = np.flatnonzero(el_f == f)
+            ab = self.element_ab[mine]
+            grid[ab[:, 1], ab[:, 0]] = mine
+            a = np.clip(np.searchsorted(gu, tx.i[sel], side="right") - 1, 0, len(gu) - 2)
+            b = np.clip(np.searchsorted(gv, tx.j[sel], side="right") - 1, 0, len(gv) - 2)
+            s = (tx.i[sel] - gu[a]) / (gu[a + 1] - gu[a])
+            t = (tx.j[sel] - gv[b]) / (gv[b + 1] - gv[b])
+            idx[sel] = np.stack([grid[b, a], grid[b, a + 1], grid[b + 1, a],
+                                 grid[b + 1, a + 1]], 1)
+            wts[sel] = np.stack([(1 - s) * (1 - t), s * (1 - t), (1 - s) * t, s * t], 1)
+        self._corner_cache = idx, wts
+        return idx, wts
+
+    def texel_irradiance(self, gather=True):
+        """(N,3) indirect irradiance at every texel.
+
+        Bilinear between the four surrounding elements, plus the near-field
+        correction ``pi L_m (F(texel, m) - bilinear F(elements, m))`` for
+        every patch m within ``near`` element spacings of the texel (the
+        factor of a near patch is not bilinear across a cell: junctions);
+        texels whose four elements differ by more than ``refine``, or that
+        lack one, gather from every patch (shadow and contact edges).
+        ``gather=False``: interpolation only (cheap, for live previews;
+        texels without four elements take their own element's value).
+        """
+        if not gather:
+            return self._interpolated()[0]
+        if self.final_irradiance is None:
+            for _ in self.texel_steps():
+                pass
+        return self.final_irradiance
+
+    def _interpolated(self):
+        tx = self.texels
+        Ee = self.element_irradiance()
+        idx, wts = self._corners()
+        complete = (idx >= 0).all(axis=1)
+        safe = np.maximum(idx, 0)
+        out = np.einsum("nk,nkc->nc", wts, Ee[safe])
+        own = Ee[np.maximum(self.element_of_texel, 0)]
+        out[~complete] = own[~complete]
+        out[self.element_texel] = Ee
+        return out, Ee, complete
+
+    def texel_steps(self, chunk=32):
+        """Generator of the texel stage (after the solve): yields the fraction
+        done after each ``chunk`` patches; the result is
+        :attr:`final_irradiance` (N,3)."""
+        tx, sv = self.texels, self.solver
+        out, Ee, complete = self._interpolated()
+        idx, _ = self._corners()
+        Yc = Ee[np.maximum(idx, 0)] @ radiosity.LUMA                 # (N,4)
+        lo, hi = Yc.min(axis=1), Yc.max(axis=1)
+        uneven = complete & (hi - lo > self.refine * 0.5 * (hi + lo))
+        is_element = np.zeros(len(tx), bool)
+        is_element[self.element_texel] = True
+        lost = np.flatnonzero((~complete | uneven) & ~is_element)
+        near = complete & ~uneven & ~is_element
+        amb = sv.ambient_irradiance() if sv.ambient else np.zeros(3)
+        out[lost] = amb
+        L = sv.shot_radiance
+        use = np.flatnonzero((L @ radiosity.LUMA) > 0)
+        pairs = self._near_pairs(np.flatnonzero(near), use)
+        # near field at element resolution: each element shoots what it shot
+        # (first bounce + received - still unshot), from its own cell
+        _, self._element_polys, cell_area = self._patches(self.elements, q=1)
+        S = self._shot_per_element(self.elements.radiance0 + sv.B - sv.unshot.sum(axis=0),
+                                   cell_area)
+        order = np.argsort(sv.patch_of, kind="stable")
+        cuts = np.searchsorted(sv.patch_of[order], np.arange(sv.n_patches + 1))
+        self._patch_elements = {m: order[cuts[m]:cuts[m + 1]] for m in pairs}
+        self.refined, self.near_pairs = len(lost), sum(len(t) for t in pairs.values())
+        yield 0.0
+        idx, wts = self._corners()
+        for c0 in range(0, len(use), chunk):
+            ms = use[c0:c0 + chunk].tolist()
+            jobs = []
+            for m in ms:
+                if len(lost):
+                    jobs.append((m, lost))
+                t = pairs.get(m)
+                if t is not None:
+                    jobs.append((m, t))
+            factors = self.pool.factors(tx.points, tx.normals, sv.polygons, jobs)
+            for (m, t), F in zip(jobs, factors):
+                if t is lost:
+                    out[t] += np.pi * F[:, None] * L[m]
+                else:   # near field: the patch's elements replace the patch
+                    Fc = np.einsum("nk,nk->n", wts[t], self._column(m)[idx[t]])
+                    out[t] -= np.pi * Fc[:, None] * L[m]
+            ejobs = [(e, pairs[m]) for m in ms if m in pairs
+                     for e in self._patch_elements[m].tolist()]
+            factors = self.pool.factors(tx.points, tx.normals, self._element_polys, ejobs)
+            for (e, t), F in zip(ejobs, factors):
+                out[t] += np.pi * F[:, None] * S[e]
+            yield min(1.0, (c0 + chunk) / len(use))
+        self.final_irradiance = out
+
+    def _shot_per_element(self, S, cell_area):
+        """Element radiances rescaled so that each patch's elements shoot exactly
+        the patch's power (``sum S_e A_e = L_m A_m``, cell and patch rectangles)."""
+        sv = self.solver
+        S = np.maximum(S, 0.0)
+        have = np.zeros((sv.n_patches, 3))
+        for c in range(3):
+            have[:, c] = np.bincount(sv.patch_of, S[:, c] * cell_area, minlength=sv.n_patches)
+        want = sv.shot_radiance * sv.patch_area[:, None]
+        scale = np.where(have > 0, want / np.where(have > 0, have, 1.0), 0.0)
+        return S * scale[sv.patch_of]
+
+    def _near_pairs(self, cand, use):
+        """{patch: texels within ``near`` element spacings of it}."""
+        tx, sv = self.texels, self.solver
+        if not len(use) or not len(cand):
+            return {}
+        poly = sv.polygons[use]
+        centre = poly.mean(axis=1)
+        radius = np.linalg.norm(poly - centre[:, None], axis=2).max(axis=1)
+        cell = self.stride * np.asarray(self.input.views.texel_size)[tx.face]
+        pt, pm = [], []
+        for c0 in range(0, len(cand), 2048):
+            c = cand[c0:c0 + 2048]
+            d = np.linalg.norm(tx.points[c, None, :] - centre[None], axis=2)
+            t, k = np.nonzero(d < radius[None] + self.near * cell[c, None])
+            pt.append(c[t]); pm.append(use[k])
+        pt, pm = np.concatenate(pt), np.concatenate(pm)
+        order = np.argsort(pm, kind="stable")
+        pt, pm = pt[order], pm[order]
+        starts = np.flatnonzero(np.r_[True, pm[1:] != pm[:-1]]) if len(pm) else np.zeros(0, int)
+        ends = np.r_[starts[1:], len(pm)]
+        return {int(pm[a]): pt[a:b] for a, b in zip(starts.tolist(), ends.tolist())}
+
+    def _columns(self, ms):
+        """Solver hook: factor columns (elements x patch) for patches ``ms``."""
+        rc = self.elements
+        every = np.arange(len(rc))
+        return self.pool.factors(rc.points, rc.normals, self.solver_polygons,
+                                 [(m, every) for m in ms])
+
+    def _column(self, m):
+        col = self.solver._columns.get(m)
+        if col is None:
+            col = self._columns([m])[0]
+        return col
+
+    def gather(self, points, normals):
+        """(n,3) irradiance at arbitrary receivers from everything shot so far."""
+        L = self.solver.shot_radiance
+        E = np.zeros((len(points), 3))
+        every = np.arange(len(points))
+        ms = np.flatnonzero((L @ radiosity.LUMA) > 0).tolist()
+        for m, F in zip(ms, self.pool.factors(points, normals, self.solver.polygons,
+                                              [(m, every) for m in ms])):
+            E += np.pi * F[:, None] * L[m]
+        return E
+
+    def close(self):
+        """Release the worker-side files (also done when the object is collected)."""
+        self.pool.close()
+
+    def texel_radiance(self, gather=True):
+        """(N,3) indirect outgoing radiance ``albedo E / pi`` at every texel."""
+        return self.texels.albedo * self.texel_irradiance(gather) / np.pi
+
+    def pages(self, gather=True):
+        """The direct bake's pages with the indirect radiance added (copies)."""
+        tx = self.texels
+        return add_to_pages(self.input, self.result.pages, tx.face,
+                            np.stack([tx.i, tx.j], 1), self.texel_radiance(gather))
+
+
+def add_to_pages(bake_input, pages, faces, ij, radiance):
+    """Add per-map-vertex radiance (N,3) to the pages (copies), margins dilated
+    per face as the direct bake fills them."""
+    views, atlas = bake_input.views, bake_input.atlas
+    out = [p.copy() for p in pages]
+    m = int(atlas.margin)
+    faces = np.asarray(faces)
+    order = np.argsort(faces, kind="stable")
+    fs = faces[order]
+    starts = np.flatnonzero(np.r_[True, fs[1:] != fs[:-1]])
+    for a, b in zip(starts.tolist(), starts[1:].tolist() + [len(fs)]):
+        sel = order[a:b]
+        f = int(faces[sel[0]])
+        ru, rv = (int(x) for x in views.resolution[f])
+        win = np.zeros((rv + 2 * m, ru + 2 * m, 3))
+        filled = np.zeros((rv + 2 * m, ru + 2 * m), bool)
+        win[ij[sel, 1] + m, ij[sel, 0] + m] = radiance[sel]
+        filled[ij[sel, 1] + m, ij[sel, 0] + m] = True
+        win, filled = bake_mod._dilate(win, filled, m)
+        ox, oy = (int(x) for x in atlas.offset[f])
+        sub = out[int(atlas.page[f])][oy - m:oy + rv + m, ox - m:ox + ru + m]
+        sub[..., :3] += np.where(filled[..., None], win, 0.0).astype(np.float32)
+    return out
+
+
+# -- factor batches, here or in worker processes ---------------------------------
+_TRACERS = {}          # worker side: triangles hash -> tracer (two at most)
+
+
+def _tracer_for(ref):
+    path, key = ref
+    tracer = _TRACERS.get(key)
+    if tracer is None:
+        from . import visibility
+        with np.load(path, allow_pickle=False) as z:
+            tracer = visibility.build(z["triangles"])
+        while len(_TRACERS) >= 2:
+            _TRACERS.pop(next(iter(_TRACERS)))
+        _TRACERS[key] = tracer
+    return tracer
+
+
+def _distinct(poly):
+    """A (K,3) polygon without its repeated (padding) vertices."""
+    P = np.asarray(poly, np.float64)
+    keep = np.ones(len(P), bool)
+    keep[1:] = np.any(P[1:] != P[:-1], axis=1)
+    keep[0] = len(P) < 2 or np.any(P[0] != P[-1]) or keep[1:].sum() == 0
+    return P[keep]
+
+
+def factor_jobs(tracer, points, normals, jobs, min_samples, max_samples):
+    """Occluded factors for ``jobs`` = list of (polygon (K,3), receiver indices).
+
+    Returns a list of (k,) arrays, ``F(points[idx] -> polygon)``; the visibility
+    is traced through ``tracer`` (None: unoccluded).
+    """
+    from .formfactor import polygon_form_factors
+    from .occlusion import occluded_polygon_factors
+    out = []
+    for poly, idx in jobs:
+        P, N = points[idx], normals[idx]
+        if tracer is None:
+            out.append(polygon_form_factors(P, N, poly[None])[:, 0])
+        else:
+            out.append(occluded_polygon_factors(P, N, poly, tracer, min_samples=min_samples,
+                                                max_samples=max_samples))
+    return out
+
+
+def _factor_worker(ref, points, normals, jobs, min_samples, max_samples):
+    return factor_jobs(_tracer_for(ref), points, normals, jobs, min_samples, max_samples)
+
+
+class FactorPool:
+    """Runs batches of occluded factors in this process or on an executor's workers.
+
+    Results never depend on where they ran (factors sample by receiver).
+    """
+
+    def __init__(self, triangles, tracer, executor=None, min_samples=4, max_samples=16):
+        self.tracer = tracer
+        self.min_samples, self.max_samples = int(min_samples), int(max_samples)
+        self.executor = executor
+        self._tmp = None
+        self.ref = None
+        if executor is not None and not executor.local and tracer is not None:
+            import hashlib
+            import os
+            import tempfile
+            tri = np.ascontiguousarray(triangles, np.float64)
+            key = hashlib.sha1(tri.tobytes()).hexdigest()
+            self._tmp = tempfile.mkdtemp(prefix="shadow_maps_indirect_")
+            path = os.path.join(self._tmp, f"{key}.npz")
+            np.savez(path, triangles=tri)
+            self.ref = (path, key)
+
+    def factors(self, points, normals, polygons, jobs):
+        """``jobs`` = list of (patch index, receiver indices); returns factors in order."""
+        plain = [(_distinct(polygons[m]), np.asarray(idx)) for m, idx in jobs]
+        if self.ref is None or len(plain) < 2:
+            return factor_jobs(self.tracer, points, normals, plain,
+                               self.min_samples, self.max_samples)
+        from . import executors
+        n = max(1, min(len(plain), 2 * self.executor.max_workers))
+        bounds = np.linspace(0, len(plain), n + 1).astype(int)
+        # send only the receivers each chunk uses
+        futures = []
+        for a, b in zip(bounds[:-1], bounds[1:]):
+            chunk = plain[a:b]
+            used = np.unique(np.concatenate([idx for _, idx in chunk]))
+            local = [(poly, np.searchsorted(used, idx)) for poly, idx in chunk]
+            futures.append(self.executor.submit(
+                executors.portable(_factor_worker), self.ref, points[used], normals[used],
+                local, self.min_samples, self.max_samples))
+        out = []
+        for fut in futures:
+            out.extend(fut.result())
+        return out
+
+    def close(self):
+        if self._tmp is not None:
+            import shutil
+            shutil.rmtree(self._tmp, ignore_errors=True)
+            self._tmp = None
+
+    def __del__(self):
+        self.close()
