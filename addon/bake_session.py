@@ -150,7 +150,7 @@ class BakeSession:
         self.indirect = core_indirect.Indirect(
             self.bake_input, self.run.result(), context.tracer,
             threshold=settings.indirect_threshold, bounces=settings.indirect_bounces,
-            ambient=settings.indirect_ambient, batch=8, executor=self._indirect_executor())
+            ambient=settings.indirect_ambient, executor=self._indirect_executor())
         self.unshot = self.indirect.unshot_fraction
         yield 0, 1000
         for _ in self.indirect.steps():

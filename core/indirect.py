@@ -559,13 +559,8 @@ class Indirect:
         idx, wts = self._corners()
         for c0 in range(0, len(use), chunk):
             ms = use[c0:c0 + chunk].tolist()
-            jobs = []
-            for m in ms:
-                if len(lost):
-                    jobs.append((m, lost))
-                t = pairs.get(m)
-                if t is not None:
-                    jobs.append((m, t))
+            jobs = [(m, lost) for m in ms] if len(lost) else []      # traced together
+            jobs += [(m, pairs[m]) for m in ms if m in pairs]
             factors = self.pool.factors(tx.points, tx.normals, sv.polygons, jobs)
             for (m, t), F in zip(jobs, factors):
                 if t is lost:
@@ -705,33 +700,38 @@ def _distinct(poly):
     return P[keep]
 
 
-def factor_jobs(tracer, points, normals, jobs, min_samples, max_samples):
-    """Occluded factors for ``jobs`` = list of (polygon (K,3), receiver indices).
+#: Polygons that share a receiver set are traced together, this many at a time
+#: (fixed, so the grouping -- and the last bits of the result -- never depend on
+#: where the groups run).
+GROUP = 16
 
-    Returns a list of (k,) arrays, ``F(points[idx] -> polygon)``; the visibility
-    is traced through ``tracer`` (None: unoccluded).
-    """
+
+def factor_groups(tracer, points, normals, groups, min_samples, max_samples):
+    """Occluded factors for ``groups`` = list of (receiver indices (n,), polygons
+    list of (K,3)): one (n, len(polygons)) array per group, ``F(points[idx] ->
+    polygon)``; visibility through ``tracer`` (None: unoccluded)."""
     from .formfactor import polygon_form_factors
-    from .occlusion import occluded_polygon_factors
+    from .occlusion import occluded_factor_matrix
     out = []
-    for poly, idx in jobs:
+    for idx, polys in groups:
         P, N = points[idx], normals[idx]
         if tracer is None:
-            out.append(polygon_form_factors(P, N, poly[None])[:, 0])
+            out.append(np.stack([polygon_form_factors(P, N, q[None])[:, 0] for q in polys], 1))
         else:
-            out.append(occluded_polygon_factors(P, N, poly, tracer, min_samples=min_samples,
-                                                max_samples=max_samples))
+            out.append(occluded_factor_matrix(P, N, polys, tracer, min_samples=min_samples,
+                                              max_samples=max_samples))
     return out
 
 
-def _factor_worker(ref, points, normals, jobs, min_samples, max_samples):
-    return factor_jobs(_tracer_for(ref), points, normals, jobs, min_samples, max_samples)
+def _factor_worker(ref, points, normals, groups, min_samples, max_samples):
+    return factor_groups(_tracer_for(ref), points, normals, groups, min_samples, max_samples)
 
 
 class FactorPool:
     """Runs batches of occluded factors in this process or on an executor's workers.
 
-    Results never depend on where they ran (factors sample by receiver).
+    Results never depend on where they ran (factors sample by receiver; jobs are
+    grouped the same way everywhere).
     """
 
     def __init__(self, triangles, tracer, executor=None, min_samples=4, max_samples=16):
@@ -751,21 +751,48 @@ class FactorPool:
             np.savez(path, triangles=tri)
             self.ref = (path, key)
 
+    @staticmethod
+    def _group(polygons, jobs):
+        """Consecutive jobs with the same receiver array, GROUP polygons at most:
+        [(idx, [polygon, ...], [job position, ...]), ...]."""
+        groups = []
+        for k, (m, idx) in enumerate(jobs):
+            g = groups[-1] if groups else None
+            if g is not None and g[0] is idx and len(g[1]) < GROUP:
+                g[1].append(_distinct(polygons[m]))
+                g[2].append(k)
+            else:
+                groups.append((idx, [_distinct(polygons[m])], [k]))
+        return groups
+
     def factors(self, points, normals, polygons, jobs):
-        """``jobs`` = list of (patch index, receiver indices); returns factors in order."""
-        plain = [(_distinct(polygons[m]), np.asarray(idx)) for m, idx in jobs]
+        """``jobs`` = list of (polygon index, receiver indices); returns the (k,)
+        factors of each job, in order.  Jobs that share one receiver array (the
+        same object) are traced together."""
+        groups = self._group(polygons, jobs)
+        plain = [(np.asarray(idx), polys) for idx, polys, _ in groups]
         if self.ref is None or len(plain) < 2:
-            return factor_jobs(self.tracer, points, normals, plain,
-                               self.min_samples, self.max_samples)
+            results = factor_groups(self.tracer, points, normals, plain,
+                                    self.min_samples, self.max_samples)
+        else:
+            results = self._pooled(points, normals, plain)
+        out = [None] * len(jobs)
+        for (_, _, where), F in zip(groups, results):
+            for c, k in enumerate(where):
+                out[k] = F[:, c]
+        return out
+
+    def _pooled(self, points, normals, plain):
         from . import executors
         n = max(1, min(len(plain), 2 * self.executor.max_workers))
-        bounds = np.linspace(0, len(plain), n + 1).astype(int)
-        # send only the receivers each chunk uses
+        weight = np.cumsum([len(idx) * len(p) for idx, p in plain])
+        cuts = np.searchsorted(weight, weight[-1] * np.arange(1, n) / n)
+        bounds = np.unique(np.concatenate([[0], cuts, [len(plain)]]))
         futures = []
         for a, b in zip(bounds[:-1], bounds[1:]):
             chunk = plain[a:b]
-            used = np.unique(np.concatenate([idx for _, idx in chunk]))
-            local = [(poly, np.searchsorted(used, idx)) for poly, idx in chunk]
+            used = np.unique(np.concatenate([idx for idx, _ in chunk]))
+            local = [(np.searchsorted(used, idx), polys) for idx, polys in chunk]
             futures.append(self.executor.submit(
                 executors.portable(_factor_worker), self.ref, points[used], normals[used],
                 local, self.min_samples, self.max_samples))

@@ -37,8 +37,8 @@ import numpy as np
 
 from .visibility import shadow_segments
 
-__all__ = ["occluded_polygon_factors", "occluded_fraction", "sobol_2d",
-           "polygon_samples"]
+__all__ = ["occluded_polygon_factors", "occluded_factor_matrix", "occluded_fraction",
+           "sobol_2d", "polygon_samples"]
 
 _RAYS_PER_BLOCK = 1 << 19
 
@@ -419,3 +419,76 @@ def occluded_polygon_factors(points, normals, polygon, tracer, two_sided=False,
     out = np.where(frac == 1.0, F, F * frac)
     out = np.where(F > 0, out, F)
     return (out, frac, rays) if return_details else out
+
+
+def _parallelogram(poly):
+    """(P0, P1 - P0, P3 - P0) when ``poly`` (K,3) is a parallelogram (K == 4), else None."""
+    P = np.asarray(poly, np.float64)
+    if len(P) != 4:
+        return None
+    size = np.max(np.ptp(P, axis=0))
+    if np.linalg.norm(P[0] + P[2] - P[1] - P[3]) > 1e-12 * size:
+        return None
+    return P[0], P[1] - P[0], P[3] - P[0]
+
+
+def occluded_factor_matrix(points, normals, polygons, tracer, min_samples=16,
+                           max_samples=256, tol=0.01):
+    """Occluded factors from every receiver to every polygon, (N, M).
+
+    Column ``j`` equals ``occluded_polygon_factors(points, normals, polygons[j],
+    tracer, ...)`` (same samples: shifts by receiver, the same polygon map) but
+    parallelogram polygons are traced together in one adaptive pass, which
+    saves the per-call overhead when many small polygons each see a few
+    receivers.  Other polygons (K != 4, not parallelograms) go one by one.
+
+    Parameters
+    ----------
+    points, normals : (N, 3) float64
+    polygons : list of (K, 3) float64
+        Planar convex emitters, one-sided (front by the right-hand rule).
+    tracer, min_samples, max_samples, tol
+        As :func:`occluded_polygon_factors`.
+    """
+    from .formfactor import pad_polygons, polygon_form_factors
+    P = np.asarray(points, np.float64).reshape(-1, 3)
+    Nn = np.asarray(normals, np.float64).reshape(-1, 3)
+    polys = [np.asarray(q, np.float64).reshape(-1, 3) for q in polygons]
+    out = np.zeros((len(P), len(polys)))
+    if not len(P) or not polys:
+        return out
+    para = [_parallelogram(q) for q in polys]
+    quad = [j for j, g in enumerate(para) if g is not None]
+    other = [j for j, g in enumerate(para) if g is None]
+    for j in other:
+        out[:, j] = occluded_polygon_factors(P, Nn, polys[j], tracer,
+                                             min_samples=min_samples,
+                                             max_samples=max_samples, tol=tol)
+    if not quad:
+        return out
+    Q = np.stack([polys[j] for j in quad])
+    F = polygon_form_factors(P, Nn, Q)                            # (N, q)
+    ri, qj = np.nonzero(F > 0)
+    if not len(ri):
+        return out
+    o = np.stack([para[j][0] for j in quad])[qj]
+    a = np.stack([para[j][1] for j in quad])[qj]
+    b = np.stack([para[j][2] for j in quad])[qj]
+    en = np.cross(a, b)
+    en /= np.linalg.norm(en, axis=1, keepdims=True)
+    shifts = receiver_shifts(P, Nn)[ri]
+    Pp, Np = P[ri], Nn[ri]
+
+    def batch(idx, lo, hi):
+        uv = sobol_2d(lo, hi, shifts[idx])                        # (n, k, 2)
+        Y = (o[idx, None] + uv[..., :1] * a[idx, None] + uv[..., 1:] * b[idx, None])
+        e = np.broadcast_to(en[idx, None], Y.shape)
+        return Y, e, _per_sample_kernel(Pp[idx], Np[idx], Y, e, False), False
+
+    frac, _ = _adaptive(Pp, Np, tracer, batch, int(max_samples), min_samples, tol)
+    Fv = F[ri, qj]
+    val = np.where(frac == 1.0, Fv, Fv * frac)
+    cols = np.zeros_like(F)
+    cols[ri, qj] = val
+    out[:, quad] = cols
+    return out

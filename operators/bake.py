@@ -11,6 +11,9 @@ import bpy
 
 from ..addon import bake_session, scene_io
 
+#: Seconds between viewport updates of the indirect light.
+PREVIEW_SECONDS = 1.0
+
 
 def _workers(context):
     addon = context.preferences.addons.get(__package__.rpartition(".")[0])
@@ -23,9 +26,6 @@ class SHADOW_MAPS_OT_bake(bpy.types.Operator):
     bl_idname = "shadow_maps.bake"
     bl_label = "Bake Shadow Maps"
     bl_options = {'REGISTER', 'UNDO'}
-
-    #: Seconds between viewport updates of the indirect light.
-    PREVIEW_SECONDS = 1.0
 
     @classmethod
     def poll(cls, context):
@@ -137,7 +137,7 @@ class SHADOW_MAPS_OT_bake(bpy.types.Operator):
         try:
             done, total = next(self.iterator)
             if session.phase in ('INDIRECT', 'GATHER') and (
-                    time.perf_counter() - self._shown > self.PREVIEW_SECONDS):
+                    time.perf_counter() - self._shown > PREVIEW_SECONDS):
                 session.preview()
                 self._shown = time.perf_counter()
         except StopIteration:

@@ -321,3 +321,28 @@ def test_polygon_samples_area_uniform():
             A += a
             C += a * (P[i] + P[i + 1]) / 3
         np.testing.assert_allclose(pts.mean(0), poly[0] + C / A, atol=3e-3)
+
+
+def test_factor_matrix_equals_one_polygon_at_a_time():
+    """occluded_factor_matrix traces parallelograms together: same samples, same
+    factors as occluded_polygon_factors per polygon (up to the last bits of the
+    batched unoccluded kernel); other polygons go one by one, bit for bit."""
+    from shadow_maps.core.occlusion import occluded_factor_matrix
+    rng = np.random.default_rng(5)
+    floor = scenes.box((-1, -1, -0.01), (1, 1, 0.0))
+    blocker = scenes.box((-0.2, -0.2, 0.3), (0.2, 0.2, 0.35))
+    tr = visibility.build(np.concatenate([floor, blocker]))
+    P = np.c_[rng.uniform(-0.8, 0.8, (300, 2)), np.zeros(300)]
+    N = np.tile([0.0, 0.0, 1.0], (300, 1))
+    quads = [np.array([[x, y, 0.8], [x, y + 0.3, 0.8], [x + 0.3, y + 0.3, 0.8],
+                       [x + 0.3, y, 0.8]]) for x, y in rng.uniform(-0.6, 0.3, (6, 2))]
+    tri = np.array([[0.0, 0.0, 0.7], [0.0, 0.4, 0.7], [0.4, 0.0, 0.7]])
+    polys = quads + [tri]
+    M = occluded_factor_matrix(P, N, polys, tr, min_samples=4, max_samples=16)
+    for j, q in enumerate(polys):
+        one = occlusion.occluded_polygon_factors(P, N, q, tr, min_samples=4, max_samples=16)
+        if j < len(quads):
+            np.testing.assert_allclose(M[:, j], one, rtol=1e-9, atol=1e-15)
+        else:
+            assert np.array_equal(M[:, j], one)
+    assert (M[:, :len(quads)] < 0.999 * M[:, :len(quads)].max()).any()   # shadows seen
