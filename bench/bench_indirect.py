@@ -17,7 +17,7 @@ import time
 for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_v, "1")
 
-import _path  # noqa: E402,F401
+import _path  # noqa: E402,F401  (the checkout as package shadow_maps)
 from bench_bake import cornell_input  # noqa: E402
 from shadow_maps.core import bake, executors, indirect, visibility  # noqa: E402
 

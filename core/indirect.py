@@ -135,7 +135,7 @@ def buried(points, normals, tracer, lit_normals, scale):
 def texels(bake_input, result, tracer=None):
     """The baked map vertices of a direct bake as :class:`Texels` (``tracer``:
     texels inside closed geometry get no area, see :func:`buried`)."""
-    bi, views, atlas = bake_input, bake_input.views, bake_input.atlas
+    bi, atlas = bake_input, bake_input.atlas
     parts = []
     tri_area = 0.5 * np.linalg.norm(np.cross(bi.triangles[:, 1] - bi.triangles[:, 0],
                                              bi.triangles[:, 2] - bi.triangles[:, 0]), axis=1)
@@ -516,7 +516,6 @@ class Indirect:
         return self.final_irradiance
 
     def _interpolated(self):
-        tx = self.texels
         Ee = self.element_irradiance()
         idx, wts = self._corners()
         complete = (idx >= 0).all(axis=1)

@@ -450,7 +450,7 @@ def occluded_factor_matrix(points, normals, polygons, tracer, min_samples=16,
     tracer, min_samples, max_samples, tol
         As :func:`occluded_polygon_factors`.
     """
-    from .formfactor import pad_polygons, polygon_form_factors
+    from .formfactor import polygon_form_factors
     P = np.asarray(points, np.float64).reshape(-1, 3)
     Nn = np.asarray(normals, np.float64).reshape(-1, 3)
     polys = [np.asarray(q, np.float64).reshape(-1, 3) for q in polygons]

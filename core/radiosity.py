@@ -393,7 +393,6 @@ class Solver:
 
     def steps(self):
         rc = self.rc
-        G = len(self.unshot)
         capped = self.bounces is not None
         while not self.converged:
             if self.max_shots is not None and self.shots >= self.max_shots:

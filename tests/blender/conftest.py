@@ -28,6 +28,17 @@ def empty_scene():
     yield bpy.context.scene
 
 
+@pytest.fixture
+def cornell(empty_scene):
+    """The Cornell box sample, every mesh object a target, 4 cm texels."""
+    sys.path.insert(0, str(ROOT / "sample_blends"))
+    import build_samples
+    scene = build_samples.build_cornell_box()
+    scene.shadow_maps.objects = 'ALL'
+    scene.shadow_maps.texel_size = 0.04
+    return scene
+
+
 @pytest.fixture(scope="session")
 def cube_htf():
     path = SHARED_DATA / "cube.htf"

@@ -141,3 +141,17 @@ def relative_rmse(ours, reference, mask, lit_fraction=0.02):
     rmse = np.sqrt(np.mean(np.sum(diff ** 2, axis=1))) / np.sqrt(np.mean(np.sum(reference[lit] ** 2, axis=1)))
     mean = ours[lit].mean(axis=0) / reference[lit].mean(axis=0) - 1.0
     return float(rmse), mean, int(lit.sum())
+
+
+def baked_vs_cycles(scene, size=96, samples=256, max_bounces=0, emitters=("light",)):
+    """Eevee render of the baked maps vs a Cycles render of the live scene.
+
+    Renders Eevee first, switches the scene back to live lighting, renders Cycles
+    (``samples``, ``max_bounces`` diffuse bounces, no clamping) and returns
+    ``(rmse, mean, count)`` of :func:`relative_rmse` over :func:`comparison_mask`.
+    """
+    mask = comparison_mask(scene, size, set(emitters))
+    eevee, _ = render_linear(scene, eevee_engine(), size, samples=16)
+    bpy.ops.shadow_maps.live_lighting()
+    cycles, _ = render_linear(scene, 'CYCLES', size, samples=samples, max_bounces=max_bounces)
+    return relative_rmse(eevee, cycles, mask)

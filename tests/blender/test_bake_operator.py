@@ -11,8 +11,6 @@ from shadow_maps.addon import bake_session, results, scene_io
 from shadow_maps.core import executors
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT / "sample_blends"))
-import build_samples  # noqa: E402
 
 
 def snapshot():
@@ -38,14 +36,6 @@ def snapshot():
     for light in bpy.data.lights:
         state[f"light {light.name}"] = (light.type, light.energy, tuple(light.color))
     return state
-
-
-@pytest.fixture
-def cornell(empty_scene):
-    scene = build_samples.build_cornell_box()
-    scene.shadow_maps.objects = 'ALL'
-    scene.shadow_maps.texel_size = 0.04
-    return scene
 
 
 def image_bytes(image):
@@ -138,11 +128,7 @@ def test_eevee_render_of_baked_cornell_box_matches_cycles_direct_light(cornell):
     cornell.shadow_maps.indirect = False
     assert bpy.ops.shadow_maps.bake() == {'FINISHED'}
     size = 96
-    mask = rc.comparison_mask(cornell, size, {"light"})
-    eevee, _ = rc.render_linear(cornell, rc.eevee_engine(), size, samples=16)
-    bpy.ops.shadow_maps.live_lighting()
-    cycles, _ = rc.render_linear(cornell, 'CYCLES', size, samples=256, max_bounces=0)
-    rmse, mean, count = rc.relative_rmse(eevee, cycles, mask)
+    rmse, mean, count = rc.baked_vs_cycles(cornell, size, samples=256, max_bounces=0)
     print(f"\nCornell direct, Eevee(baked) vs Cycles: relative RMSE {100 * rmse:.2f} % over "
           f"{count} px, mean {np.round(100 * mean, 2)} %")
     assert count > 0.4 * size * size

@@ -15,9 +15,7 @@ from shadow_maps.addon import bake_session, cli, results, scene_io  # noqa: E402
 from shadow_maps.core import executors  # noqa: E402
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT / "sample_blends"))
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
-import build_samples  # noqa: E402
 from test_bake_operator import image_bytes, snapshot  # noqa: E402
 
 pytestmark = pytest.mark.timeout(240)
@@ -42,11 +40,10 @@ def online(monkeypatch, tmp_path):
 
 
 @pytest.fixture
-def cornell(empty_scene):
-    scene = build_samples.build_cornell_box()
-    scene.shadow_maps.objects = 'ALL'
-    scene.shadow_maps.texel_size = 0.08
-    return scene
+def cornell(cornell):
+    """The conftest's Cornell box at 8 cm texels (farm tests bake it several times)."""
+    cornell.shadow_maps.texel_size = 0.08
+    return cornell
 
 
 def free_address():

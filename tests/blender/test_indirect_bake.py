@@ -4,25 +4,14 @@ import sys
 
 import bpy
 import numpy as np
-import pytest
 
 from shadow_maps.addon import bake_session, results, scene_io
 from shadow_maps.core import executors
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT / "sample_blends"))
 sys.path.insert(0, str(ROOT / "tests" / "blender"))
-import build_samples  # noqa: E402
 import render_compare as rc  # noqa: E402
 from test_bake_operator import image_bytes, snapshot  # noqa: E402
-
-
-@pytest.fixture
-def cornell(empty_scene):
-    scene = build_samples.build_cornell_box()
-    scene.shadow_maps.objects = 'ALL'
-    scene.shadow_maps.texel_size = 0.04
-    return scene
 
 
 def test_eevee_render_of_baked_cornell_box_matches_cycles_path_traced(cornell):
@@ -40,11 +29,7 @@ def test_eevee_render_of_baked_cornell_box_matches_cycles_path_traced(cornell):
     assert cornell.shadow_maps.indirect        # the default
     assert bpy.ops.shadow_maps.bake() == {'FINISHED'}
     size = 96
-    mask = rc.comparison_mask(cornell, size, {"light"})
-    eevee, _ = rc.render_linear(cornell, rc.eevee_engine(), size, samples=16)
-    bpy.ops.shadow_maps.live_lighting()
-    cycles, _ = rc.render_linear(cornell, 'CYCLES', size, samples=1024, max_bounces=64)
-    rmse, mean, count = rc.relative_rmse(eevee, cycles, mask)
+    rmse, mean, count = rc.baked_vs_cycles(cornell, size, samples=1024, max_bounces=64)
     print(f"\nCornell direct + indirect, Eevee(baked) vs Cycles: relative RMSE {100 * rmse:.2f} % "
           f"over {count} px, mean {np.round(100 * mean, 2)} %")
     assert count > 0.4 * size * size
