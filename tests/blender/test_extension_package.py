@@ -154,3 +154,19 @@ def test_cli_bake_failures_are_exit_1_with_a_reason(tmp_path):
     assert len(errors) == 1 and "no emitters" in errors[0]
     result = run_cli("bake", str(dark), "--texel-size", "0.0001", "--memory-limit", "0.001")
     assert result.returncode == 1 and "memory budget" in result.stderr
+
+
+def test_cli_bake_indirect_options(tmp_path):
+    """--direct-only bakes without bounces; --bounces/--unshot reach the indirect pass,
+    which prints its progress; exit 0 both times."""
+    subprocess.run([str(ROOT / ".venv" / "bin" / "python"),
+                    str(ROOT / "sample_blends" / "build_samples.py"), str(tmp_path)],
+                   check=True, capture_output=True, timeout=300)
+    blend = str(tmp_path / "cornell_box.blend")
+    direct = run_cli("bake", blend, "--texel-size", "0.08", "--direct-only")
+    assert direct.returncode == 0, direct.stderr[-2000:]
+    assert "indirect light" not in direct.stdout
+    bounced = run_cli("bake", blend, "--texel-size", "0.08", "--bounces", "2", "--unshot", "0.05")
+    assert bounced.returncode == 0, bounced.stderr[-2000:]
+    assert "shadow_maps: indirect light:" in bounced.stdout
+    assert "indirect light" in [l for l in bounced.stdout.splitlines() if "Baked" in l][-1]
