@@ -344,6 +344,19 @@ class Indirect:
                  + (tx.j[lost, None] - tx.j[nodes[cand]][None]) ** 2)
             of[lost] = cand[np.argmin(d, axis=1)]
         keep = of >= 0
+        # an element whose node has no area (buried under an object, off the face)
+        # receives at its texel of largest area instead, nearest the node on ties:
+        # a buried point would receive nothing for the area it stands for
+        nodes = nodes.copy()
+        dead = np.flatnonzero(tx.area[nodes] <= 0)
+        if len(dead):
+            mine = np.flatnonzero(keep & (tx.area > 0) & np.isin(of, dead))
+            if len(mine):
+                e = of[mine]
+                d2 = (tx.i[mine] - tx.i[nodes[e]]) ** 2 + (tx.j[mine] - tx.j[nodes[e]]) ** 2
+                order = np.lexsort((d2, -tx.area[mine], e))       # per element: best first
+                first = np.r_[True, e[order][1:] != e[order][:-1]]
+                nodes[e[order][first]] = mine[order][first]
         self.element_texel = nodes                  # (Ne,) texel index of each element
         self.element_of_texel = of                  # (N,) element of each texel, -1: none
         ab = np.stack([(keys >> 21) & ((1 << 21) - 1), keys & ((1 << 21) - 1)], 1)
@@ -378,8 +391,14 @@ class Indirect:
         uniq, patch_of = np.unique(key, return_inverse=True)
         patch_of = patch_of.reshape(-1)
         M = len(uniq)
-        # bounds of the texels of each patch (through their elements)
+        # bounds of the texels of each patch (through their elements); texels with
+        # area only, where the patch has some (buried texels under an object standing
+        # on the face, or texels off the face, would shoot from where no surface is)
         ok = self._texel_ok
+        p_all = patch_of[self.element_of_texel[ok]]
+        lit_of = np.zeros(M, bool)
+        lit_of[p_all[tx.area[ok] > 0]] = True
+        ok = ok & ((tx.area > 0) | ~lit_of[patch_of[np.maximum(self.element_of_texel, 0)]])
         p_tx = patch_of[self.element_of_texel[ok]]
         big = np.iinfo(np.int64).max
         lo_i = np.full(M, big); hi_i = np.full(M, -big)
@@ -394,7 +413,8 @@ class Indirect:
         flat = (s1 - s0 < 1e-6) | (t1 - t0 < 1e-6)
         s0[flat], s1[flat] = lo_i[flat] - 0.5, hi_i[flat] + 0.5
         t0[flat], t1[flat] = lo_j[flat] - 0.5, hi_j[flat] + 0.5
-        poly, area = self._clipped(rc, pf, s0, s1, t0, t1, patch_of)
+        poly, area = self._clipped(rc, pf, s0, s1, t0, t1, patch_of,
+                                   self._cell_hulls(ok, p_tx, M))
         # A face that is not quite planar (a skewed quad, a clustered curve) bulges
         # off its view plane: move each patch to the front of its own surface, or
         # shadow rays towards it would stop on that surface.
@@ -418,7 +438,27 @@ class Indirect:
             cache[f] = _convex_hull(st)
         return cache[f]
 
-    def _clipped(self, rc, pf, s0, s1, t0, t1, patch_of):
+    def _cell_hulls(self, ok, p_tx, M):
+        """Per patch, the convex hull (K,2) of the cells of its texels ``ok``
+        (texel units; from the first and last texel of each row)."""
+        tx = self.texels
+        i, j = tx.i[ok], tx.j[ok]
+        key = p_tx * (1 << 22) + j
+        rows, inv = np.unique(key, return_inverse=True)
+        inv = inv.reshape(-1)
+        lo = np.full(len(rows), np.iinfo(np.int64).max)
+        hi = np.full(len(rows), np.iinfo(np.int64).min)
+        np.minimum.at(lo, inv, i)
+        np.maximum.at(hi, inv, i)
+        pr, jr = rows >> 22, rows & ((1 << 22) - 1)
+        pts = np.concatenate([np.stack([lo - 0.5, jr - 0.5], 1), np.stack([lo - 0.5, jr + 0.5], 1),
+                              np.stack([hi + 0.5, jr - 0.5], 1), np.stack([hi + 0.5, jr + 0.5], 1)])
+        owner = np.concatenate([pr] * 4)
+        order = np.argsort(owner, kind="stable")
+        cuts = np.searchsorted(owner[order], np.arange(M + 1))
+        return [_convex_hull(pts[order[cuts[m]:cuts[m + 1]]]) for m in range(M)]
+
+    def _clipped(self, rc, pf, s0, s1, t0, t1, patch_of, cells=None):
         """Patch rectangles cut to their face's convex hull: (M,K,3) polygons (short
         ones padded by repeating their last vertex; same front as
         :func:`.radiosity.patch_rectangles`) and their world areas (M,).
@@ -432,6 +472,8 @@ class Indirect:
         for k, f in enumerate(pf.tolist()):
             r = np.array([[s0[k], t0[k]], [s1[k], t0[k]], [s1[k], t1[k]], [s0[k], t1[k]]])
             c = _clip_convex(r, self._hull(f))
+            if cells is not None and len(cells[k]) >= 3:
+                c = _clip_convex(c, cells[k])        # only where the patch's texels are
             a = _area2(c)
             if len(c) < 3 or a <= 1e-9 * (s1[k] - s0[k]) * (t1[k] - t0[k]):
                 c, a = r, (s1[k] - s0[k]) * (t1[k] - t0[k])     # keep the rectangle

@@ -41,7 +41,9 @@ Choices
   scene) *plus* the discretisation error of sampling irradiance at map
   vertices (can be slightly negative).  Invariant, exact to rounding at every
   step: initial unshot = sum(absorbed) + sum(escaped) + unshot now.
-* Stop: unshot power < ``threshold`` x the initial one in every RGB channel, or
+* Stop: unshot power < ``threshold`` x the initial one in every RGB channel
+  (and, while the next shots reuse cached factors, on to ``free_factor`` x
+  that), or
   ``max_shots`` patch shots, or no patch with positive power.
 * ``ambient=True``: Cohen's ambient term for the energy not yet shot,
   ``albedo_r * R * sum(unshot A) / sum(A)``, ``R = 1 / (1 - mean albedo)``
@@ -258,13 +260,17 @@ class Solver:
     columns : callable, optional
         ``columns(patch_ids) -> list of (N,) factors`` replaces the
         built-in computation (e.g. spread over worker processes).
+    free_factor : float
+        Below ``threshold`` the solver goes on shooting while every shot
+        reuses cached factor columns (matrix-vector work only), down to
+        ``threshold * free_factor``; 1 stops at the threshold.
     """
 
     def __init__(self, receivers, tracer=None, threshold=0.01, max_shots=None,
                  patch_texels=8, two_sided=False, hemicube=False,
                  ambient=False, progress=None, batch=16, max_patches=None,
                  min_samples=16, max_samples=64, patches=None, bounces=None,
-                 cache_bytes=256 << 20, columns=None):
+                 cache_bytes=256 << 20, columns=None, free_factor=0.1):
         if hemicube:
             raise NotImplementedError(
                 "radiosity: hemicube form factors are not implemented; "
@@ -273,6 +279,7 @@ class Solver:
         self.rc = rc
         self.tracer = tracer
         self.columns = columns
+        self.free_factor = float(free_factor)
         self.threshold = float(threshold)
         self.max_shots = None if max_shots is None else int(max_shots)
         self.two_sided = bool(two_sided)
@@ -399,12 +406,18 @@ class Solver:
                 break
             power = self._patch_power()                         # (G,M,3)
             luma = power.sum(axis=0) @ LUMA
-            if self.unshot_fraction < self.threshold:
+            unshot = self.unshot_fraction
+            free = unshot < self.threshold       # done; go on only while it costs nothing
+            if free and unshot < self.threshold * self.free_factor:
                 self.converged = True
                 break
             k = self.batch
             if self.max_shots is not None:
                 k = min(k, self.max_shots - self.shots)
+            if free:                              # only patches whose factors are cached
+                cached = np.zeros(self.n_patches, bool)
+                cached[list(self._columns)] = True
+                luma = np.where(cached, luma, 0.0)
             order = np.lexsort((np.arange(self.n_patches), -luma))
             sel = order[:k]
             sel = sel[luma[sel] > 0]

@@ -20,10 +20,10 @@ def test_eevee_render_of_baked_cornell_box_matches_cycles_path_traced(cornell):
 
     The issue asks for 4 % relative RMSE over the lit surfaces (emitters, the
     pixels next to them and edge pixels left out) and the mean within 1 % per
-    channel.  Measured: RMSE 3.2 %, mean -2.4 % / -1.9 % / -1.4 % (R, G, B): the
-    RMSE target is met, the mean target is not (see the closing note: the bake
-    runs about 2 % dark, most in red).  The mean is checked at 3 % so that a
-    regression shows; Cycles' own noise at 1024 samples is about 1 % RMSE here.
+    channel.  Measured: RMSE 2.4 %, mean -1.06 / -1.05 / -0.74 % (R, G, B): the
+    RMSE target is met, the mean target is missed by a hair in red and green
+    (see the closing note).  The mean is checked at 1.5 %; Cycles' own noise at
+    1024 samples is about 1 % RMSE and 0.02 % on the mean here.
     """
     cornell.shadow_maps.texel_size = 0.01
     assert cornell.shadow_maps.indirect        # the default
@@ -34,7 +34,7 @@ def test_eevee_render_of_baked_cornell_box_matches_cycles_path_traced(cornell):
           f"over {count} px, mean {np.round(100 * mean, 2)} %")
     assert count > 0.4 * size * size
     assert rmse < 0.04
-    assert np.all(np.abs(mean) < 0.03)
+    assert np.all(np.abs(mean) < 0.015)
 
 
 def _session(context, executor=None):

@@ -66,7 +66,7 @@ def test_furnace_converged(rho):
 def test_furnace_ambient_preview():
     rho = 0.6
     rc = box_receivers(8, albedo=rho)
-    s = rad.Solver(rc, threshold=0.3, patch_texels=4, ambient=True)
+    s = rad.Solver(rc, threshold=0.3, patch_texels=4, ambient=True, free_factor=1.0)
     sol = s.run()
     assert sol.unshot_fraction > 0.05          # far from converged ...
     plain = s.B.mean() / (rho / (1 - rho))
