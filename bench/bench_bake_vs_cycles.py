@@ -186,7 +186,21 @@ def main():
             previous = (seconds, error)
             samples *= 2
         else:
-            print("Cycles did not reach our error below a quarter of the reference samples")
+            # extrapolate with Cycles' noise model: e(N)^2 = c (1/N + 1/N_ref) (the
+            # reference's own noise included); our error is compared without it
+            n_ref = args.reference_samples
+            samples //= 2
+            c = error ** 2 / (1.0 / samples + 1.0 / n_ref)
+            ours_true2 = ours_error ** 2 - c / n_ref
+            if ours_true2 > 0:
+                needed = c / ours_true2
+                est = seconds * needed / samples
+                print(f"Cycles did not reach our error below a quarter of the reference samples; "
+                      f"extrapolated (noise ~ 1/sqrt(N), reference noise {100 * np.sqrt(c / n_ref):.2f} % "
+                      f"removed): about {needed:.0f} samples, {est:.1f} s: ours is "
+                      f"{est / ours_seconds:.1f}x faster")
+            else:
+                print("Cycles did not reach our error below a quarter of the reference samples")
     finally:
         shadow_maps.unregister()
 

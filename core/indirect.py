@@ -741,10 +741,11 @@ def _distinct(poly):
     return P[keep]
 
 
-#: Polygons that share a receiver set are traced together, this many at a time
+#: Polygons that share a receiver set are traced together, this many at a time (a
+#: solver step of 16 patches makes two groups, for two workers)
 #: (fixed, so the grouping -- and the last bits of the result -- never depend on
 #: where the groups run).
-GROUP = 16
+GROUP = 8
 
 
 def factor_groups(tracer, points, normals, groups, min_samples, max_samples):

@@ -308,6 +308,7 @@ class Solver:
         self.B = np.zeros((len(rc), 3))
         self.irradiance = np.zeros((len(rc), 3))   # indirect E at the receivers
         self.unshot = np.zeros((G, len(rc), 3))
+        self._top = 1                         # generations [0, _top) may hold light
         if self.bounces != 0:
             self.unshot[0] = rc.radiance0
         self.dropped = np.zeros(3)
@@ -325,18 +326,19 @@ class Solver:
 
     # -- state ----------------------------------------------------------------
     def _patch_power(self):
-        """(G, M, 3) unshot power of each generation and patch."""
-        w = self.unshot * self.rc.area[None, :, None]
-        G = len(w)
-        out = np.empty((G, self.n_patches, 3))
-        for g in range(G):
-            for c in range(3):
-                out[g, :, c] = np.bincount(self.patch_of, w[g, :, c],
-                                           minlength=self.n_patches)
+        """(T, M, 3) unshot power of each live generation and patch (T = the
+        generations that can hold light yet)."""
+        t = self._top
+        w = self.unshot[:t] * self.rc.area[None, :, None]
+        M = self.n_patches
+        key = (np.arange(t)[:, None] * M + self.patch_of[None, :]).ravel()
+        out = np.empty((t, M, 3))
+        for c in range(3):
+            out[..., c] = np.bincount(key, w[..., c].ravel(), minlength=t * M).reshape(t, M)
         return np.pi * out
 
     def _unshot_power(self):
-        return np.pi * (self.unshot * self.rc.area[None, :, None]).sum(axis=(0, 1))
+        return np.pi * np.einsum("gnc,n->c", self.unshot[:self._top], self.rc.area)
 
     @property
     def unshot_fraction(self):
@@ -424,13 +426,14 @@ class Solver:
             if sel.size == 0:
                 self.converged = True
                 break
-            shot = power[:, sel]                                # (G,k,3)
+            t = self._top
+            shot = power[:, sel]                                # (T,k,3)
             L = shot / (np.pi * self.patch_area[sel])[None, :, None]
             F = self._factors(sel)                              # (N,k)
-            E = np.pi * np.einsum("nk,gkc->gnc", F, L)          # (G,N,3)
+            E = np.pi * np.einsum("nk,gkc->gnc", F, L)          # (T,N,3)
             self.shot_radiance[sel] += L.sum(axis=0)
             # shooters give their unshot away before they receive again
-            self.unshot[:, np.isin(self.patch_of, sel)] = 0.0
+            self.unshot[:t, np.isin(self.patch_of, sel)] = 0.0
             Et = E.sum(axis=0)
             dB = rc.albedo * Et / np.pi
             self.B += dB
@@ -438,8 +441,13 @@ class Solver:
             dropped = np.zeros(3)
             if capped:
                 nxt = rc.albedo[None] * E / np.pi                 # generation g -> g+1
-                self.unshot[1:] += nxt[:-1]
-                dropped = np.pi * (nxt[-1] * rc.area[:, None]).sum(0)
+                G = len(self.unshot)
+                if t < G:
+                    self.unshot[1:t + 1] += nxt
+                    self._top = t + 1
+                else:
+                    self.unshot[1:] += nxt[:-1]
+                    dropped = np.pi * (nxt[-1] * rc.area[:, None]).sum(0)
             else:
                 self.unshot[0] += dB
             self.dropped = self.dropped + dropped
