@@ -15,25 +15,32 @@ instead of on patches.  Three levels, all made of map vertices:
   sums/means of its texels', so the first bounce shoots exactly the power the
   direct bake reflected.
 * **patches** -- blocks of ``patch`` x ``patch`` elements: the shooters, as
-  the rectangle their texels' cells cover, cut to the face's rectangle (no
-  light is shot from behind a neighbouring wall).
+  the rectangle their texels' cells cover, cut to the face's convex hull and
+  to the hull of the cells that have area (no light from behind a
+  neighbouring wall or from under a box standing on the face), moved to the
+  front of their own surface.
 
-Shots carry occluded analytic factors (:func:`.occlusion.occluded_polygon_factors`);
-a patch's factor column is computed once and reused when it shoots again.
-After the solve, each texel's indirect irradiance is interpolated bilinearly
-from the four elements around it; where those four differ by more than
-``refine`` (relative, Rec. 709 luminance) -- shadow boundaries, contact
-regions -- or one of them is missing, the texel **gathers** exactly:
-``E = pi sum_m F(texel -> patch m) L_m``, ``L_m`` the total radiance patch m
-shot.  That is the same sum the solve computes at elements, so refined and
-interpolated texels agree where the field is smooth.
+Texels inside closed geometry are *buried* (:func:`buried`) and get no area.
+Shots carry occluded analytic factors (:mod:`.occlusion`); a patch's factor
+column is computed once and reused when it shoots again.  After the solve,
+each texel's indirect irradiance is interpolated bilinearly from the four
+elements around it, plus a **near-field** correction for the patches within
+``near`` element spacings: there the patch's uniform radiance is replaced by
+its elements' (``pi sum_e S_e F(texel -> cell e)`` minus the interpolated
+patch term).  Where the four elements differ by more than ``refine``
+(relative, Rec. 709 luminance) -- shadow and contact edges -- or one is
+missing, the texel **gathers** exactly: ``E = pi sum_m F(texel -> patch m)
+L_m``, ``L_m`` the total radiance patch m shot, the same sum the solve
+computes at elements.
 
 Cost: the solve is elements x patches factors (each with a few shadow rays),
-the gather refined texels x patches: it grows as N (the element and patch
-counts are bounded, ``max_elements``, ``max_patches``), not N^2.
+the texel stage near pairs x elements per patch plus gathered texels x
+patches: both grow as N (element and patch counts are bounded by
+``max_elements``), not N^2.  ``bench/bench_indirect.py`` measures it.
 
 Everything is deterministic: factors sample by receiver position
-(:mod:`.occlusion`), patches are chosen by power with index tie-breaks.
+(:mod:`.occlusion`), patches are chosen by power with index tie-breaks, and
+factor batches are grouped the same way on every executor.
 
 Nothing here imports Blender.
 """
@@ -663,17 +670,6 @@ class Indirect:
         if col is None:
             col = self._columns([m])[0]
         return col
-
-    def gather(self, points, normals):
-        """(n,3) irradiance at arbitrary receivers from everything shot so far."""
-        L = self.solver.shot_radiance
-        E = np.zeros((len(points), 3))
-        every = np.arange(len(points))
-        ms = np.flatnonzero((L @ radiosity.LUMA) > 0).tolist()
-        for m, F in zip(ms, self.pool.factors(points, normals, self.solver.polygons,
-                                              [(m, every) for m in ms])):
-            E += np.pi * F[:, None] * L[m]
-        return E
 
     def close(self):
         """Release the worker-side files (also done when the object is collected)."""
