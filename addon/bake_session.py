@@ -244,7 +244,6 @@ class BakeSession:
             result = self.run.result()
             pages = self.pages(final=True)
         finally:
-            self.cancel_indirect()
             self._shutdown()
         self._write(pages, final=True)
         if self._snapshot is not None:
@@ -257,10 +256,6 @@ class BakeSession:
             self.warnings.append(f"{len(result.two_sided)} face(s) are lit on both sides; "
                                  "the side with more light was baked")
         return result
-
-    def cancel_indirect(self):
-        """Stop the indirect pass where it is (its light so far is kept)."""
-        self.phase = 'DONE' if getattr(self, "phase", None) != 'DIRECT' else self.phase
 
     def _write(self, pages_data, final):
         layout, inputs, settings = self.layout, self.inputs, self.settings

@@ -46,6 +46,7 @@ Nothing here imports Blender.
 """
 from __future__ import annotations
 
+import shutil
 from dataclasses import dataclass
 
 import numpy as np
@@ -841,7 +842,6 @@ class FactorPool:
 
     def close(self):
         if self._tmp is not None:
-            import shutil
             shutil.rmtree(self._tmp, ignore_errors=True)
             self._tmp = None
 
