@@ -126,6 +126,8 @@ def main():
                         help="our Texel Samples setting (1: map vertex values)")
     parser.add_argument("--indirect", action="store_true",
                         help="direct + inter-reflection (ours: the scene's defaults)")
+    parser.add_argument("--save", metavar="NPZ",
+                        help="write ours, the reference and the masks per object to this .npz")
     parser.add_argument("--bounces", type=int, default=128,
                         help="with --indirect: diffuse bounces at most, both bakers")
     args = parser.parse_args()
@@ -152,6 +154,10 @@ def main():
                                              seed=1, indirect=args.indirect,
                                              bounces=args.bounces)
         ours_error = rel_rmse(ours, reference, masks)
+        if args.save:
+            np.savez_compressed(args.save, **{f"{k}/{n}": v for n in ours for k, v in (
+                ("ours", ours[n]), ("reference", reference[n]), ("mask", masks[n]),
+                ("covered", covered[n]))})
         for name, mask in masks.items():
             ratio = ours[name][mask].mean(axis=0) / reference[name][mask].mean(axis=0)
             edge = covered[name] & ~mask

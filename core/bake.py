@@ -99,6 +99,7 @@ import concurrent.futures as cf
 import dataclasses
 import hashlib
 import importlib
+import inspect
 import json
 import math
 import os
@@ -399,6 +400,10 @@ class Context:
         self.input = bake_input
         self.irradiance = irradiance if irradiance is not None else default_irradiance()
         self.quality = float(quality)
+        try:                      # irradiance functions that grow penumbrae over neighbours
+            self._spacing = "spacing" in inspect.signature(self.irradiance).parameters
+        except (TypeError, ValueError):
+            self._spacing = False
         tf = bake_input.tri_face
         order = np.argsort(tf, kind="stable")
         F = bake_input.n_faces
@@ -767,6 +772,10 @@ def make_tasks(bake_input, texels_per_task=4096):
     return tasks
 
 
+#: Rows around a task its irradiance sees (>= ``emitters.HALO``: the penumbra halo).
+HALO_ROWS = 2
+
+
 def run_task(task, context):
     """Compute one task: its map vertices' radiance on both sides.
 
@@ -790,21 +799,27 @@ def run_task(task, context):
         rad = np.zeros((n, 2, 3))
         E = np.zeros((n, 2, 3))
         hits = np.zeros(n)
+        # an irradiance that looks at neighbouring receivers (penumbra halo) sees
+        # the rows around the task too, so no value depends on the task split
+        pad = HALO_ROWS if context._spacing else 0
+        rv = int(bi.views.resolution[f][1])
+        rows = (max(0, task.row0 - pad), min(rv, task.row1 + pad))
+        extra = {"spacing": float(bi.views.texel_size[f])} if context._spacing else {}
         for offset in offsets:
             # texels of this task sampled at the offset (a texel without such a
             # sample, at the edge of the footprint, averages the others)
-            so = s if not offset.any() else sample_face(bi, f, (task.row0, task.row1),
-                                                        context=context, offset=offset)
+            so = s if not (offset.any() or pad) else sample_face(
+                bi, f, rows, context=context, offset=offset)
+            ef, eb = context.irradiance(so.points, so.normals, bi.emitters,
+                                        context.tracer, quality=context.quality, **extra)
+            Eo = np.stack([np.asarray(ef, np.float64).reshape(-1, 3),
+                           np.asarray(eb, np.float64).reshape(-1, 3)], axis=1)
             at = np.searchsorted(s.texel, so.texel)
             ok = (at < n) & (s.texel[np.minimum(at, n - 1)] == so.texel)
             if not ok.all():
-                so, at = so.take(ok), at[ok]
+                so, at, Eo = so.take(ok), at[ok], Eo[ok]
             if not len(at):
                 continue
-            ef, eb = context.irradiance(so.points, so.normals, bi.emitters,
-                                        context.tracer, quality=context.quality)
-            Eo = np.stack([np.asarray(ef, np.float64).reshape(-1, 3),
-                           np.asarray(eb, np.float64).reshape(-1, 3)], axis=1)
             alb = _albedo(bi, so)
             emi = bi.tri_emission[so.tri]
             rad[at] += emi[:, None, :] + alb[:, None, :] * Eo * (1.0 / math.pi)

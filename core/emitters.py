@@ -67,7 +67,11 @@ disks whose disk straddles the receiver's horizon, and the spot mask where it
 is neither 0 nor 1 across the emitting surface (quasi-Monte Carlo, `MASK_SAMPLES`
 points).  Visibility uses the adaptive deterministic shadow rays of
 ``core/occlusion.py``: a receiver whose first rays all reach the light gets
-the exact factor (noise-free), penumbra receivers refine.  A mesh emitter
+the exact factor (noise-free), penumbra receivers take all ``nmax`` rays.
+Given the receivers' spacing (the bake passes the texel size), receivers
+next to a penumbra are traced again with four times the first-stage rays,
+so the rim of a soft shadow, where a blocker hides only a sliver of the
+emitter, is not missed (`_one_side_refined`).  A mesh emitter
 (a group of triangles with one radiance, or a group the caller chose) gets
 one visible fraction per receiver, from rays importance-sampled over its
 triangles by their unoccluded contribution; the fraction is taken over the
@@ -430,6 +434,10 @@ def _fraction(p, n, Y, w, tracer, counts, en=None, directional=False, two_sided=
     they keep their low-discrepancy order) avoids that.
     """
     n0, nmax, tol = counts
+    if not (w <= 0).any():      # nothing to move
+        return _oc.occluded_fraction(p, n, Y, tracer, weights=w, sample_normals=en,
+                                     directional=directional, two_sided=two_sided,
+                                     min_samples=n0, max_samples=nmax, tol=tol)
     order = np.argsort(w <= 0, axis=1, kind="stable")
     w = np.take_along_axis(w, order, axis=1)
     Y = np.take_along_axis(Y, order[..., None], axis=1)
@@ -441,11 +449,16 @@ def _fraction(p, n, Y, w, tracer, counts, en=None, directional=False, two_sided=
 
 
 def _counts(quality):
+    """(first-stage rays, penumbra rays, doubling tolerance) for a quality.
+
+    Tolerance 0: a penumbra receiver always gets all ``nmax`` rays (stopping
+    when two successive estimates agree stopped too early and left noise of
+    a few per cent in wide penumbrae).
+    """
     q = max(float(quality), 1e-3)
     n0 = int(2 ** max(2, round(math.log2(16 * q))))
     nmax = int(2 ** max(round(math.log2(256 * q)), math.log2(n0)))
-    tol = 0.01 / max(q, 0.25)
-    return n0, nmax, tol
+    return n0, nmax, 0.0
 
 
 # --------------------------------------------------------------------------
@@ -470,7 +483,7 @@ def _point_zero_radius(em, P, N, tracer):
     return G
 
 
-def _sphere(em, P, N, tracer, quality, salt):
+def _sphere(em, P, N, tracer, counts, salt):
     """Sphere model (soft falloff off): G in 1/m^2 (E = I G)."""
     c, r = em.position, em.radius
     G = _li.point_light_factor(P, N, c, r)
@@ -483,9 +496,10 @@ def _sphere(em, P, N, tracer, quality, salt):
         ins = dist <= r
         G[zeros & ~ins] = 0.0
         partial = ~(ones | zeros | ins)
+    vis = np.ones(len(P))
     if not (partial.any() or shadow):
-        return G
-    n0, nmax, tol = _counts(quality)
+        return G, vis
+    n0, nmax, tol = counts
     todo = np.flatnonzero((G > 0) & (partial | shadow))
     for a in range(0, todo.size, _BLOCK):
         idx = todo[a:a + _BLOCK]
@@ -518,10 +532,11 @@ def _sphere(em, P, N, tracer, quality, salt):
             if ok.size:
                 f = _fraction(p[ok], n[ok], Y[ok], wt[ok], tracer, (n0, nmax, tol))
                 G[idx[ok]] *= f
-    return G
+                vis[idx[ok]] = f
+    return G, vis
 
 
-def _soft_disk(em, P, N, tracer, quality, salt):
+def _soft_disk(em, P, N, tracer, counts, salt):
     """Soft-falloff model: a disk of radius r at the light, facing each receiver."""
     c, r = em.position, em.radius
     v = P - c
@@ -544,9 +559,10 @@ def _soft_disk(em, P, N, tracer, quality, salt):
         part &= ~zeros
         partial = ~(ones | zeros)
     need = np.flatnonzero(part | ((G > 0) & (partial | shadow)))
+    vis = np.ones(len(P))
     if not need.size:
-        return G
-    n0, nmax, tol = _counts(quality)
+        return G, vis
+    n0, nmax, tol = counts
     for a in range(0, need.size, _BLOCK):
         idx = need[a:a + _BLOCK]
         spot_b = bool(partial[idx].any())
@@ -578,24 +594,26 @@ def _soft_disk(em, P, N, tracer, quality, salt):
                 en = np.broadcast_to(uu[ok][:, None], Y[ok].shape)
                 f = _fraction(p[ok], n[ok], Y[ok], wt[ok], tracer, (n0, nmax, tol), en=en)
                 G[idx[ok]] *= f
-    return G
+                vis[idx[ok]] = f
+    return G, vis
 
 
-def _sun(em, P, N, tracer, quality, salt):
+def _sun(em, P, N, tracer, counts, salt):
     to_sun = -em.direction
     G = _li.sun_light_factor(N, to_sun, em.angle)
+    vis = np.ones(len(P))
     if tracer is None or not em.cast_shadow:
-        return G
+        return G, vis
     on = np.flatnonzero(G > 0)
     if not on.size:
-        return G
+        return G, vis
     if em.angle <= 0:
         far = 2.0 * tracer.scale + np.linalg.norm(P[on] - tracer.center, axis=1)
         O, E, eps = _vis.shadow_segments(P[on], N[on], P[on] + far[:, None] * to_sun,
                                          tracer.scale)
         G[on[tracer.occluded(O, E, eps)]] = 0.0
-        return G
-    n0, nmax, tol = _counts(quality)
+        return G, vis
+    n0, nmax, tol = counts
     cmax = math.cos(0.5 * min(em.angle, PI))
     for a in range(0, on.size, _BLOCK):
         idx = on[a:a + _BLOCK]
@@ -605,15 +623,16 @@ def _sun(em, P, N, tracer, quality, salt):
         cos = np.maximum(np.einsum("nj,nkj->nk", n, w), 0.0)
         f = _fraction(p, n, w, cos, tracer, (n0, nmax, tol), directional=True)
         G[idx] *= f
-    return G
+        vis[idx] = f
+    return G, vis
 
 
-def _area(em, P, N, tracer, quality, salt):
+def _area(em, P, N, tracer, counts, salt):
     """Form factor F of an AREA light (E = pi L F)."""
     F = _li.area_light_factor(P, N, em.matrix, em.shape, em.size, em.size_y)
+    vis = np.ones(len(P))
     if tracer is None or not em.cast_shadow or not np.any(F > 0):
-        return F
-    counts = _counts(quality)
+        return F, vis
     nmax = counts[1]
     R, c = em.matrix[:3, :3], em.matrix[:3, 3]
     sx = float(em.size)
@@ -635,19 +654,22 @@ def _area(em, P, N, tracer, quality, salt):
         r2s = np.where(r2 > 0, r2, 1.0)
         w = (np.maximum(np.einsum("nj,nkj->nk", n, D), 0.0)
              * np.maximum(-(D @ ne), 0.0) / (r2s * r2s))
-        F[idx] *= _fraction(p, n, Y, w, tracer, counts, en=np.broadcast_to(ne, Y.shape))
-    return F
+        f = _fraction(p, n, Y, w, tracer, counts, en=np.broadcast_to(ne, Y.shape))
+        F[idx] *= f
+        vis[idx] = f
+    return F, vis
 
 
-def _mesh(em, P, N, tracer, quality, salt):
+def _mesh(em, P, N, tracer, counts, salt):
     """RGB irradiance (n, 3) from a MESH emitter (two-sided triangles)."""
     T, L = em.triangles, em.radiance
     K = len(T)
     out = np.zeros((len(P), 3))
+    vis = np.ones(len(P))
     lum = np.maximum(L @ _LUMA, 0.0)
     lum = np.where(lum > 0, lum, np.abs(L).sum(axis=1) / 3)
     shadow = tracer is not None and em.cast_shadow
-    n0, nmax, tol = _counts(quality)
+    n0, nmax, tol = counts
     e1, e2 = T[:, 1] - T[:, 0], T[:, 2] - T[:, 0]
     cr = np.cross(e1, e2)
     area = 0.5 * np.linalg.norm(cr, axis=1)
@@ -669,8 +691,9 @@ def _mesh(em, P, N, tracer, quality, salt):
                 f = _mesh_fraction(p[idx], n[idx], c[idx], C[idx], T, e1, e2, tn, area,
                                    lum, tracer, em.two_sided, n0, nmax, tol, salt)
                 E[idx] *= f[:, None]
+                vis[a + idx] = f
         out[sl] = E
-    return out
+    return out, vis
 
 
 def _mesh_fraction(p, n, c, C, T, e1, e2, tn, area, lum, tracer, two_sided, n0, nmax,
@@ -681,7 +704,7 @@ def _mesh_fraction(p, n, c, C, T, e1, e2, tn, area, lum, tracer, two_sided, n0, 
     their first ``n0`` positive-weight samples (all visible or all hidden), so
     a first pass builds only a ``2 n0`` prefix of the sample sequence; the
     receivers it leaves undecided (penumbra, or fewer than ``n0`` positive
-    samples in the prefix) are redone with all ``nmax`` samples. The sample
+    samples in the prefix) are redone with all ``nmax`` samples.  The sample
     sequence is prefix-consistent and ordered stably, so a receiver decided in
     the first pass gets exactly the value the full pass would give.
     """
@@ -701,55 +724,137 @@ def _mesh_fraction(p, n, c, C, T, e1, e2, tn, area, lum, tracer, two_sided, n0, 
 
 def _mesh_fraction_samples(p, n, c, C, T, e1, e2, tn, area, lum, tracer, two_sided, n0,
                            nmax, tol, salt):
-    """Visible fraction from the first ``nmax`` samples, and their positive-weight count."""
+    """Visible fraction from the first ``nmax`` samples, and their positive-weight count.
+
+    Sample j of a receiver picks triangle k with probability ``c_k / C`` (its
+    unoccluded contribution) from the first Sobol coordinate, reused as the
+    first barycentric coordinate, and a uniform point on it.
+    """
     uv = _oc.sobol_2d(0, nmax, _shifts(p, n, salt))                    # (n, S, 2)
-    cdf = np.cumsum(c, axis=1) / C[:, None]                            # (n, K)
-    cdf[:, -1] = 1.0
     nrec, K = c.shape
-    u = uv[..., 0]
-    # triangle per sample: searchsorted row by row via offsets
-    off = np.arange(nrec)[:, None] * 2.0
-    k = np.searchsorted((cdf + off).ravel(), (u + off).ravel(), side="right")
-    k = np.minimum(k.reshape(nrec, -1) - np.arange(nrec)[:, None] * K, K - 1)
-    k = np.maximum(k, 0)
-    lo = np.where(k > 0, np.take_along_axis(cdf, np.maximum(k - 1, 0), axis=1), 0.0)
-    hi = np.take_along_axis(cdf, k, axis=1)
-    s = np.clip((u - lo) / np.where(hi > lo, hi - lo, 1.0), 0.0, 1.0)
-    t = uv[..., 1]
+    u, t = uv[..., 0], uv[..., 1]
+    if K == 1:
+        k = np.zeros(u.shape, np.intp)
+        s, pk = u, 1.0
+    else:
+        cdf = np.cumsum(c, axis=1) / C[:, None]                        # (n, K)
+        cdf[:, -1] = 1.0
+        if K <= 8:
+            k = np.count_nonzero(u[..., None] >= cdf[:, None, :-1], axis=2)
+        else:   # searchsorted row by row via offsets
+            off = np.arange(nrec)[:, None] * 2.0
+            k = np.searchsorted((cdf + off).ravel(), (u + off).ravel(), side="right")
+            k = np.clip(k.reshape(nrec, -1) - np.arange(nrec)[:, None] * K, 0, K - 1)
+        rows = np.arange(nrec)[:, None]
+        hi = cdf[rows, k]
+        lo = np.where(k > 0, cdf[rows, np.maximum(k - 1, 0)], 0.0)
+        pk = hi - lo                                                   # P(triangle)
+        s = np.clip((u - lo) / np.where(pk > 0, pk, 1.0), 0.0, 1.0)
+        pk = c[rows, k] / C[:, None]
     fold = s + t > 1.0
     s, t = np.where(fold, 1.0 - s, s), np.where(fold, 1.0 - t, t)
-    Y = T[k, 0] + s[..., None] * e1[k] + t[..., None] * e2[k]         # (n, S, 3)
-    D = Y - p[:, None]
-    r2 = np.einsum("nkj,nkj->nk", D, D)
-    r2s = np.where(r2 > 0, r2, 1.0)
-    crs = np.maximum(np.einsum("nj,nkj->nk", n, D), 0.0)
-    ce = -np.einsum("nkj,nkj->nk", tn[k], D)
-    ce = np.abs(ce) if two_sided else np.maximum(ce, 0.0)
-    pk = np.take_along_axis(c, k, axis=1) / C[:, None]                 # P(triangle)
-    w = lum[k] * crs * ce / (r2s * r2s) * area[k] / np.where(pk > 0, pk, np.inf)
-    return (_fraction(p, n, Y, w, tracer, (n0, nmax, tol), en=tn[k], two_sided=two_sided),
+    Y = np.take(T[:, 0], k, axis=0)                                     # (n, S, 3)
+    Y += s[..., None] * np.take(e1, k, axis=0)
+    Y += t[..., None] * np.take(e2, k, axis=0)
+    Y -= p[:, None]                                                     # D = Y - p
+    r2 = np.einsum("nkj,nkj->nk", Y, Y)
+    r2[r2 <= 0] = 1.0
+    en = np.take(tn, k, axis=0)
+    crs = np.einsum("nj,nkj->nk", n, Y)
+    ce = np.einsum("nkj,nkj->nk", en, Y)
+    ce = np.abs(ce) if two_sided else np.minimum(ce, 0.0)
+    w = np.maximum(crs, 0.0) * np.abs(ce) / (r2 * r2)
+    w *= np.take(lum * area, k) if K > 1 else lum[0] * area[0]
+    if K > 1:
+        w /= np.where(pk > 0, pk, np.inf)
+    Y += p[:, None]
+    return (_fraction(p, n, Y, w, tracer, (n0, nmax, tol), en=en, two_sided=two_sided),
             np.count_nonzero(w > 0, axis=1))
 
 
-def _one_side(em, P, N, tracer, quality, salt):
+def _one_side(em, P, N, tracer, counts, salt):
+    """RGB irradiance (n, 3) and visible fraction (n,) (1: unshadowed)."""
     if em.kind == "MESH":
-        return _mesh(em, P, N, tracer, quality, salt)
+        return _mesh(em, P, N, tracer, counts, salt)
     if em.kind in ("POINT", "SPOT"):
         if em.radius <= 0:
-            G = _point_zero_radius(em, P, N, tracer)
+            G, vis = _point_zero_radius(em, P, N, tracer), np.ones(len(P))
         elif em.soft_falloff:
-            G = _soft_disk(em, P, N, tracer, quality, salt)
+            G, vis = _soft_disk(em, P, N, tracer, counts, salt)
         else:
-            G = _sphere(em, P, N, tracer, quality, salt)
-        return G[:, None] * em.color
+            G, vis = _sphere(em, P, N, tracer, counts, salt)
+        return G[:, None] * em.color, vis
     if em.kind == "SUN":
-        return _sun(em, P, N, tracer, quality, salt)[:, None] * em.color
+        G, vis = _sun(em, P, N, tracer, counts, salt)
+        return G[:, None] * em.color, vis
     if em.kind == "AREA":
-        return (PI * _area(em, P, N, tracer, quality, salt))[:, None] * em.color
+        F, vis = _area(em, P, N, tracer, counts, salt)
+        return (PI * F)[:, None] * em.color, vis
     raise ValueError(em.kind)
 
 
-def direct_irradiance(points, normals, emitters, tracer=None, quality=1.0):
+#: Receivers closer than this many ``spacing`` to a penumbra receiver get more rays.
+HALO = 2.0
+
+
+def _near_any(P, seeds, radius):
+    """(n,) bool: points within ``radius`` of a seed point (seeds themselves too).
+
+    Bucketed by cubes of side ``radius``: each seed's 27 neighbouring cubes,
+    then the exact distance.
+    """
+    out = seeds.copy()
+    S = np.flatnonzero(seeds)
+    if not S.size or radius <= 0:
+        return out
+    k = np.clip(np.floor(P / radius), -(1 << 20) + 1, (1 << 20) - 2).astype(np.int64) + (1 << 20)
+    code = (k[:, 0] << 42) | (k[:, 1] << 21) | k[:, 2]
+    order = np.argsort(code, kind="stable")
+    sc = code[order]
+    around = np.array([(dx << 42) + (dy << 21) + dz for dx in (-1, 0, 1)
+                       for dy in (-1, 0, 1) for dz in (-1, 0, 1)], np.int64)
+    want = (code[S][:, None] + around[None]).ravel()              # (S*27,)
+    lo = np.searchsorted(sc, want, side="left")
+    hi = np.searchsorted(sc, want, side="right")
+    cnt = hi - lo
+    if not cnt.sum():
+        return out
+    seed = np.repeat(np.repeat(S, 27), cnt)
+    start = np.repeat(lo - np.concatenate([[0], np.cumsum(cnt)[:-1]]), cnt)
+    cand = order[start + np.arange(cnt.sum())]
+    d = P[cand] - P[seed]
+    close = np.einsum("ij,ij->i", d, d) <= radius * radius
+    out[cand[close]] = True
+    return out
+
+
+def _one_side_refined(em, P, N, tracer, counts, salt, spacing):
+    """`_one_side`, with more rays next to penumbrae.
+
+    A receiver is judged by its first ``n0`` rays: when they all agree it
+    stops.  Just outside a penumbra a blocker hides a small part of the
+    emitter that all of them can miss.  Receivers within ``HALO`` x
+    ``spacing`` of a penumbra receiver (a receiver whose first rays did not
+    agree) are therefore traced again with four times the first-stage rays.
+    A receiver's value depends only on itself and on the first-stage verdict
+    of its neighbours, so callers that split receivers into groups pass each
+    group with the receivers around it (``bake.run_task`` adds rows).
+    """
+    E, vis = _one_side(em, P, N, tracer, counts, salt)
+    if spacing is None or tracer is None or not len(P):
+        return E
+    seeds = (vis > 0.0) & (vis < 1.0)
+    if not seeds.any():
+        return E
+    ring = np.flatnonzero(_near_any(P, seeds, HALO * float(spacing)) & ~seeds)
+    if ring.size:
+        n0, nmax, tol = counts
+        E[ring] = _one_side(em, P[ring], N[ring], tracer, (min(4 * n0, nmax), nmax, tol),
+                            salt)[0]
+    return E
+
+
+def direct_irradiance(points, normals, emitters, tracer=None, quality=1.0, spacing=None):
     """Direct RGB irradiance on both sides of receiver points.
 
     Parameters
@@ -763,8 +868,11 @@ def direct_irradiance(points, normals, emitters, tracer=None, quality=1.0):
         (``visibility.shadow_segments``), so they are not shadowed by the
         triangle they lie on.
     quality : float
-        Scales the shadow-ray counts (16 first-stage rays, up to 256 in
-        penumbrae at 1.0) and tightens the refinement tolerance.
+        Scales the shadow-ray counts (16 first-stage rays, 256 in penumbrae
+        at 1.0).
+    spacing : float, optional
+        Distance between neighbouring receivers (the texel size, m):
+        receivers next to a penumbra get more rays (`_one_side_refined`).
 
     Returns
     -------
@@ -780,5 +888,6 @@ def direct_irradiance(points, normals, emitters, tracer=None, quality=1.0):
         return out[0], out[1]
     for i, em in enumerate(emitters):
         for side, sgn in enumerate((1.0, -1.0)):
-            out[side] += _one_side(em, P, sgn * N, tracer, quality, salt=2 * i + side + 1)
+            out[side] += _one_side_refined(em, P, sgn * N, tracer, _counts(quality),
+                                           2 * i + side + 1, spacing)
     return out[0], out[1]

@@ -367,3 +367,47 @@ def test_emitter_mostly_below_horizon_not_lost():
         f1, _ = em.direct_irradiance(P, N, [e], tr)
         assert np.all(f0[:, 0] > 0), e.kind
         np.testing.assert_array_equal(f1, f0, err_msg=e.kind)
+
+
+@pytest.mark.parametrize("kind", ["AREA", "MESH", "DISK"])
+def test_penumbra_halo_catches_the_edge_of_a_soft_shadow(kind):
+    """Receivers next to a penumbra get more first-stage rays (``spacing``).
+
+    A 1 cm grid under a wide soft shadow (blocker edge at 45 degrees to the
+    emitter's sides).  Just outside the penumbra the blocker hides a little
+    of the emitter, which all of the first 16 rays can miss: such a receiver
+    gets the unshadowed value.  Counted against a converged reference
+    (quality 16), the halo must at least halve them and lower the error over
+    the grid.  (Measured: 124-202 -> 37-66 missed; the ones left lie more
+    than two texels outside the penumbra the first rays found, where less
+    than a few per cent of the emitter is hidden.)
+    """
+    g = (np.arange(60) - 30) * 0.01
+    X, Y = np.meshgrid(g, g)
+    P = np.c_[X.ravel(), Y.ravel(), np.zeros(X.size)]
+    N = np.tile([0.0, 0.0, 1.0], (len(P), 1))
+    blocker = np.array([[[-5, 5, 0.4], [5, -5, 0.4], [-5, -5, 0.4]]])   # x + y < 0
+    tr = vis.build(np.concatenate([_floor(), blocker]))
+    M = np.eye(4)
+    M[:3, 3] = [0, 0, 1.0]
+    e = {"AREA": em.Emitter.area(M, 1.0, "SQUARE", 0.4),
+         "MESH": em.mesh_emitters(_quad(0, 0, 1.0, 0.2), np.ones((2, 3)))[0],
+         "DISK": em.Emitter.point([0, 0, 1.0], 1.0, radius=0.2)}[kind]
+    ref = em.direct_irradiance(P, N, [e], tr, quality=16.0)[0][:, 0]
+    free = em.direct_irradiance(P, N, [e])[0][:, 0]
+    plain = em.direct_irradiance(P, N, [e], tr)[0][:, 0]
+    halo = em.direct_irradiance(P, N, [e], tr, spacing=0.01)[0][:, 0]
+    lit = ref > 0
+
+    def rel(x):
+        return float(np.sqrt(np.mean((x[lit] - ref[lit]) ** 2) / np.mean(ref[lit] ** 2)))
+
+    def missed(x):     # shadowed by more than 0.2 %, yet given the unshadowed value
+        return int(np.count_nonzero((ref < 0.998 * free) & (x == free)))
+    print(f"{kind}: missed {missed(plain)} -> {missed(halo)} receivers, relative RMSE "
+          f"{100 * rel(plain):.3f} -> {100 * rel(halo):.3f} %")
+    assert missed(plain) >= 10
+    assert missed(halo) <= missed(plain) // 2
+    assert rel(halo) < 0.8 * rel(plain)
+    changed = halo != plain          # only receivers at the penumbra's rim
+    assert 0 < changed.sum() < 0.25 * len(P)
