@@ -7,8 +7,12 @@ Reference: a Cycles DIFFUSE bake (direct + color; with ``--indirect`` direct +
 indirect + color, diffuse bounces unlimited, no clamping) into our ShadowMap UVs
 at many samples; ours bakes direct light only, or with ``--indirect`` its
 defaults (direct + inter-reflection). Error: relative RMSE over the texels whose centre lies on a surface
-(the light itself left out) away from chart borders. Cycles is then baked at 1, 2, 4, ... samples until
-its error is at most ours; the time it needed is compared with ours.
+(the light itself left out) away from chart borders; and the same without *contact* texels, whose
+3 x 3 neighbourhood in our map mixes exactly unlit texels with lit ones (a block standing on the
+floor, walls running into each other): there Cycles bakes the average over a texel footprint that
+is partly inside the other object, our map holds the value at the texel centre, so the two differ
+by definition, not by error. Cycles is then baked at 1, 2, 4, ... samples until its error is at
+most ours; the time it needed is compared with ours, for both sets of texels.
 """
 import argparse
 import os
@@ -59,6 +63,18 @@ def interior(mask):
     inner[[0, -1], :] = False
     inner[:, [0, -1]] = False
     return inner
+
+
+def contact_free(ours, covered):
+    """Texels whose 3 x 3 neighbourhood is not a mix of unlit (exactly 0) and lit ones."""
+    Y = ours.sum(axis=-1)
+    zero, lit = (Y == 0) & covered, (Y > 0) & covered
+    H, W = Y.shape
+
+    def any3(m):
+        p = np.pad(m, 1)
+        return np.any([p[dy:dy + H, dx:dx + W] for dy in range(3) for dx in range(3)], axis=0)
+    return ~(any3(zero) & any3(lit))
 
 
 def our_pages(obj):
@@ -118,6 +134,34 @@ def rel_rmse(values, reference, masks):
     return float(np.sqrt(np.mean(np.sum((a - b) ** 2, 1)) / np.mean(np.sum(b ** 2, 1))))
 
 
+def time_to_error(runs, col, target, n_ref, ours_seconds):
+    """Cycles' time to our error: log-log interpolation between the two runs
+    around it, or an extrapolation with Cycles' noise ~ 1/sqrt(N) when no run
+    reached it: e(N)^2 = c (1/N + 1/N_ref), the reference's own noise included
+    (our error is compared without it)."""
+    for k, run in enumerate(runs):
+        if run[col] <= target:
+            seconds = run[1]
+            if k:
+                (s0, e0), (s1, e1) = (runs[k - 1][1], runs[k - 1][col]), (run[1], run[col])
+                f = (np.log(target) - np.log(e0)) / (np.log(e1) - np.log(e0))
+                seconds = float(np.exp(np.log(s0) + f * (np.log(s1) - np.log(s0))))
+            return (f"Cycles needs about {seconds:.2f} s for our error: ours is "
+                    f"{seconds / ours_seconds:.1f}x faster")
+    samples, seconds, error = runs[-1][0], runs[-1][1], runs[-1][col]
+    c = error ** 2 / (1.0 / samples + 1.0 / n_ref)
+    true2 = target ** 2 - c / n_ref
+    if true2 <= 0:
+        return ("our error is below the reference's own noise "
+                f"({100 * np.sqrt(c / n_ref):.2f} %): use more reference samples")
+    needed = c / true2
+    est = seconds * needed / samples
+    return (f"Cycles did not reach our error below a quarter of the reference samples; "
+            f"extrapolated (noise ~ 1/sqrt(N), reference noise {100 * np.sqrt(c / n_ref):.2f} % "
+            f"removed): about {needed:.0f} samples, {est:.1f} s: ours is "
+            f"{est / ours_seconds:.1f}x faster")
+
+
 def main():
     parser = argparse.ArgumentParser()
     parser.add_argument("--texel", type=float, default=0.01)
@@ -147,6 +191,7 @@ def main():
         sizes = {o.name: results.baked_image(o).size[:] for o in objects}
         covered = {o.name: covered_texels(o, *sizes[o.name]) for o in objects}
         masks = {k: interior(m) for k, m in covered.items()}
+        away = {k: m & contact_free(ours[k], covered[k]) for k, m in masks.items()}
         texels = sum(int(m.sum()) for m in masks.values())
         bpy.ops.shadow_maps.live_lighting()
         images = setup_cycles_targets(objects, sizes)
@@ -154,6 +199,7 @@ def main():
                                              seed=1, indirect=args.indirect,
                                              bounces=args.bounces)
         ours_error = rel_rmse(ours, reference, masks)
+        ours_away = rel_rmse(ours, reference, away)
         if args.save:
             np.savez_compressed(args.save, **{f"{k}/{n}": v for n in ours for k, v in (
                 ("ours", ours[n]), ("reference", reference[n]), ("mask", masks[n]),
@@ -165,48 +211,32 @@ def main():
             print(f"  {name:12s} mean ours / reference (RGB): interior {np.round(ratio, 4)}, "
                   f"chart borders {np.round(border, 4)}")
         print(f"Cornell box, {args.texel * 100:g} cm texels, {texels} interior texels "
-              f"(of {sum(int(m.sum()) for m in covered.values())} covered)")
+              f"(of {sum(int(m.sum()) for m in covered.values())} covered), "
+              f"{sum(int(m.sum()) for m in away.values())} of them away from contacts")
         print(f"ours vs reference over all covered texels (chart borders included): "
               f"{100 * rel_rmse(ours, reference, covered):.2f} %")
         print(f"reference: Cycles {args.reference_samples} samples, {ref_seconds:.1f} s")
         print(f"ours (texel samples {args.supersample}"
               + (", direct + indirect" if args.indirect else ", direct") +
-              f"): {ours_seconds:.2f} s (whole operator), relative RMSE {100 * ours_error:.2f} %, "
-              f"peak memory of this process "
+              f"): {ours_seconds:.2f} s (whole operator), relative RMSE {100 * ours_error:.2f} % "
+              f"(away from contacts {100 * ours_away:.2f} %), peak memory of this process "
               f"{resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB")
-        previous = None
+        runs = []
         samples = 1
         while samples <= args.reference_samples // 4:
             baked, seconds = cycles_bake(scene, objects, images, samples, seed=2,
                                          indirect=args.indirect, bounces=args.bounces)
-            error = rel_rmse(baked, reference, masks)
-            print(f"  Cycles {samples:5d} samples: {seconds:7.2f} s, relative RMSE {100 * error:.2f} %")
-            if error <= ours_error:
-                if previous is not None:   # log-log interpolation between the two runs
-                    (s0, e0), (s1, e1) = previous, (seconds, error)
-                    f = (np.log(ours_error) - np.log(e0)) / (np.log(e1) - np.log(e0))
-                    seconds = float(np.exp(np.log(s0) + f * (np.log(s1) - np.log(s0))))
-                print(f"Cycles needs about {seconds:.2f} s for our error: "
-                      f"ours is {seconds / ours_seconds:.1f}x faster")
+            runs.append((samples, seconds, rel_rmse(baked, reference, masks),
+                         rel_rmse(baked, reference, away)))
+            print(f"  Cycles {samples:5d} samples: {seconds:7.2f} s, relative RMSE "
+                  f"{100 * runs[-1][2]:.2f} % (away from contacts {100 * runs[-1][3]:.2f} %)")
+            if runs[-1][2] <= ours_error and runs[-1][3] <= ours_away:
                 break
-            previous = (seconds, error)
             samples *= 2
-        else:
-            # extrapolate with Cycles' noise model: e(N)^2 = c (1/N + 1/N_ref) (the
-            # reference's own noise included); our error is compared without it
-            n_ref = args.reference_samples
-            samples //= 2
-            c = error ** 2 / (1.0 / samples + 1.0 / n_ref)
-            ours_true2 = ours_error ** 2 - c / n_ref
-            if ours_true2 > 0:
-                needed = c / ours_true2
-                est = seconds * needed / samples
-                print(f"Cycles did not reach our error below a quarter of the reference samples; "
-                      f"extrapolated (noise ~ 1/sqrt(N), reference noise {100 * np.sqrt(c / n_ref):.2f} % "
-                      f"removed): about {needed:.0f} samples, {est:.1f} s: ours is "
-                      f"{est / ours_seconds:.1f}x faster")
-            else:
-                print("Cycles did not reach our error below a quarter of the reference samples")
+        for label, col, target in (("interior texels", 2, ours_error),
+                                   ("away from contacts", 3, ours_away)):
+            print(f"{label}: " + time_to_error(runs, col, target, args.reference_samples,
+                                               ours_seconds))
     finally:
         shadow_maps.unregister()
 

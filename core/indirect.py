@@ -17,8 +17,11 @@ instead of on patches.  Three levels, all made of map vertices:
 * **patches** -- blocks of ``patch`` x ``patch`` elements: the shooters, as
   the rectangle their texels' cells cover, cut to the face's convex hull and
   to the hull of the cells that have area (no light from behind a
-  neighbouring wall or from under a box standing on the face), moved to the
-  front of their own surface.
+  neighbouring wall or from under a box standing on the face).  A patch's
+  factors are those of its pieces on the face's own triangles (exact for a
+  skewed quad or a curved cluster, whose view plane cuts through the
+  surface); its shadow rays aim at the view-plane polygon moved to the
+  front of the surface, so they do not stop on it.
 
 Texels inside closed geometry are *buried* (:func:`buried`) and get no area.
 Shots carry occluded analytic factors (:mod:`.occlusion`); a patch's factor
@@ -309,9 +312,10 @@ class Indirect:
         self.elements = rc
         self.pool = FactorPool(bake_input.triangles, tracer, executor, min_samples,
                                max_samples)
+        patch_of, poly, area, self.patch_contours = self._patches(rc)
         self.solver = radiosity.Solver(
             rc, tracer, threshold=threshold, bounces=bounces, ambient=ambient,
-            patches=self._patches(rc), batch=batch, min_samples=min_samples,
+            patches=(patch_of, poly, area), batch=batch, min_samples=min_samples,
             max_samples=max_samples, columns=self._columns)
         self.refined = 0
         self.final_irradiance = None
@@ -390,8 +394,15 @@ class Indirect:
         return np.where(den[:, None] > 0, num / np.where(den > 0, den, 1.0)[:, None], own)
 
     def _patches(self, rc, q=None):
-        """(patch_of (Ne,), polygons (M,4,3), areas (M,)) for the solver: blocks
-        of ``q`` x ``q`` elements (default ``patch``)."""
+        """(patch_of (Ne,), polygons (M,K,3), areas (M,), contours) for the
+        solver: blocks of ``q`` x ``q`` elements (default ``patch``).
+
+        ``polygons`` lie in the face's view plane, moved to the front of the
+        surface: shadow rays aim at them.  ``contours[m]`` (p, K', 3) is the same
+        patch on the face's own triangles (one piece per triangle it covers;
+        one piece on a planar face): its factors are what the patch receives and
+        shoots (:func:`factor_groups`).
+        """
         tx, views = self.texels, self.input.views
         q = self._q if q is None else q
         f_el = tx.face[self.element_texel]
@@ -421,8 +432,9 @@ class Indirect:
         flat = (s1 - s0 < 1e-6) | (t1 - t0 < 1e-6)
         s0[flat], s1[flat] = lo_i[flat] - 0.5, hi_i[flat] + 0.5
         t0[flat], t1[flat] = lo_j[flat] - 0.5, hi_j[flat] + 0.5
-        poly, area = self._clipped(rc, pf, s0, s1, t0, t1, patch_of,
-                                   self._cell_hulls(ok, p_tx, M))
+        poly, area, flat2 = self._clipped(rc, pf, s0, s1, t0, t1, patch_of,
+                                          self._cell_hulls(ok, p_tx, M))
+        contours = self._on_surface(pf, flat2, poly)
         # A face that is not quite planar (a skewed quad, a clustered curve) bulges
         # off its view plane: move each patch to the front of its own surface, or
         # shadow rays towards it would stop on that surface.
@@ -433,7 +445,68 @@ class Indirect:
         lift = np.zeros(M)
         np.maximum.at(lift, p_tx, d)
         poly = poly + (lift[:, None] * n)[:, None, :]
-        return patch_of, poly, area
+        return patch_of, poly, area, contours
+
+    def _face_triangles_2d(self, f):
+        """Face ``f``'s triangles in texel units (T,3,2) and world space (T,3,3),
+        or None when the face is planar (its view plane holds them)."""
+        cache = self.__dict__.setdefault("_tri2d", {})
+        if f not in cache:
+            bi = self.input
+            tris = bi.triangles[bi.tri_face == f]
+            views = bi.views
+            o, u, v, h = (np.asarray(x, np.float64) for x in radiosity.face_frames(views))
+            n = np.cross(u[f], v[f])
+            n /= np.linalg.norm(n)
+            dev = np.abs((tris.reshape(-1, 3) - o[f]) @ n).max() if len(tris) else 0.0
+            if dev <= 1e-4 * h[f]:
+                cache[f] = None
+            else:
+                st = views_mod.project(tris.reshape(-1, 3), np.full(3 * len(tris), f),
+                                       views).reshape(-1, 3, 2)
+                cache[f] = (st, tris)
+        return cache[f]
+
+    def _on_surface(self, pf, flat2, poly):
+        """Per patch, its 2-D polygon (texel units) cut by each triangle of a
+        non-planar face and mapped onto that triangle: (p, K, 3) pieces;
+        planar faces: the view-plane polygon itself (1, K, 3)."""
+        out = []
+        for k, f in enumerate(pf.tolist()):
+            tri = self._face_triangles_2d(f)
+            if tri is None:
+                out.append(poly[k][None].copy())
+                continue
+            st, xyz = tri
+            c = flat2[k]
+            lo, hi = c.min(axis=0), c.max(axis=0)
+            near = np.flatnonzero((st.min(axis=1) <= hi).all(axis=1)
+                                  & (st.max(axis=1) >= lo).all(axis=1))
+            pieces = []
+            for t in near.tolist():
+                a, b, d = st[t]
+                if (b - a)[0] * (d - a)[1] - (b - a)[1] * (d - a)[0] < 0:
+                    b, d = d, b
+                    A, B, D = xyz[t][0], xyz[t][2], xyz[t][1]
+                else:
+                    A, B, D = xyz[t]
+                piece = _clip_convex(c, np.array([a, b, d]))
+                if len(piece) < 3 or _area2(piece) <= 1e-12 * max(_area2(c), 1e-300):
+                    continue
+                M2 = np.array([b - a, d - a]).T                 # st = a + M2 @ (x, y)
+                xy = np.linalg.solve(M2, (piece - a).T).T
+                pieces.append(A + xy[:, :1] * (B - A) + xy[:, 1:] * (D - A))
+            if not pieces:
+                out.append(poly[k][None].copy())
+                continue
+            K = max(len(q) for q in pieces)
+            arr = np.stack([np.concatenate([q, np.repeat(q[-1:], K - len(q), axis=0)])
+                            for q in pieces])
+            # same front as the view-plane polygon
+            flip = np.einsum("ij,j->i", _newell(arr), _newell(poly[k][None])[0]) < 0
+            arr[flip] = arr[flip][:, ::-1]
+            out.append(arr)
+        return out
 
     def _hull(self, f):
         """2-D convex hull (K,2), counter-clockwise, of face ``f`` in texel units."""
@@ -502,7 +575,7 @@ class Indirect:
         out[flip] = out[flip][:, ::-1]
         scale = np.where(area > 0, np.asarray(areas2) / np.maximum(
             (s1 - s0) * (t1 - t0), 1e-300), 0.0)
-        return out, area * scale
+        return out, area * scale, polys2
 
     # -- running ----------------------------------------------------------------
     @property
@@ -597,7 +670,7 @@ class Indirect:
         pairs = self._near_pairs(np.flatnonzero(near), use)
         # near field at element resolution: each element shoots what it shot
         # (first bounce + received - still unshot), from its own cell
-        _, self._element_polys, cell_area = self._patches(self.elements, q=1)
+        _, _, cell_area = self._cells()
         S = self._shot_per_element(self.elements.radiance0 + sv.B - sv.unshot.sum(axis=0),
                                    cell_area)
         order = np.argsort(sv.patch_of, kind="stable")
@@ -610,7 +683,8 @@ class Indirect:
             ms = use[c0:c0 + chunk].tolist()
             jobs = [(m, lost) for m in ms] if len(lost) else []      # traced together
             jobs += [(m, pairs[m]) for m in ms if m in pairs]
-            factors = self.pool.factors(tx.points, tx.normals, sv.polygons, jobs)
+            factors = self.pool.factors(tx.points, tx.normals, sv.polygons, jobs,
+                                        self.patch_contours)
             for (m, t), F in zip(jobs, factors):
                 if t is lost:
                     out[t] += np.pi * F[:, None] * L[m]
@@ -619,11 +693,20 @@ class Indirect:
                     out[t] -= np.pi * Fc[:, None] * L[m]
             ejobs = [(e, pairs[m]) for m in ms if m in pairs
                      for e in self._patch_elements[m].tolist()]
-            factors = self.pool.factors(tx.points, tx.normals, self._element_polys, ejobs)
+            factors = self.pool.factors(tx.points, tx.normals, self._element_polys, ejobs,
+                                        self._element_contours)
             for (e, t), F in zip(ejobs, factors):
                 out[t] += np.pi * F[:, None] * S[e]
             yield min(1.0, (c0 + chunk) / len(use))
         self.final_irradiance = out
+
+    def _cells(self):
+        """Each element's own cell: (Ne,K,3) aiming polygons, surface contours
+        and areas (Ne,)."""
+        if getattr(self, "_element_polys", None) is None:
+            _, self._element_polys, self._cell_area, self._element_contours = \
+                self._patches(self.elements, q=1)
+        return self._element_polys, self._element_contours, self._cell_area
 
     def _shot_per_element(self, S, cell_area):
         """Element radiances rescaled so that each patch's elements shoot exactly
@@ -664,7 +747,7 @@ class Indirect:
         rc = self.elements
         every = np.arange(len(rc))
         return self.pool.factors(rc.points, rc.normals, self.solver_polygons,
-                                 [(m, every) for m in ms])
+                                 [(m, every) for m in ms], self.patch_contours)
 
     def _column(self, m):
         col = self.solver._columns.get(m)
@@ -745,20 +828,38 @@ def _distinct(poly):
 GROUP = 8
 
 
+def contour_factors(points, normals, contours):
+    """(n, M) unoccluded factors to M surfaces given as (p, K, 3) pieces each
+    (the sum over the pieces); single-piece ones in one batched call."""
+    from .formfactor import polygon_form_factors
+    F = np.zeros((len(points), len(contours)))
+    one = [k for k, c in enumerate(contours) if len(c) == 1]
+    if one:
+        K = max(contours[k].shape[1] for k in one)
+        Q = np.stack([np.concatenate([contours[k][0], np.repeat(contours[k][0][-1:],
+                                      K - contours[k].shape[1], axis=0)]) for k in one])
+        F[:, one] = polygon_form_factors(points, normals, Q)
+    for k, c in enumerate(contours):
+        if len(c) != 1:
+            F[:, k] = polygon_form_factors(points, normals, c).sum(axis=1)
+    return F
+
+
 def factor_groups(tracer, points, normals, groups, min_samples, max_samples):
     """Occluded factors for ``groups`` = list of (receiver indices (n,), polygons
-    list of (K,3)): one (n, len(polygons)) array per group, ``F(points[idx] ->
-    polygon)``; visibility through ``tracer`` (None: unoccluded)."""
-    from .formfactor import polygon_form_factors
+    list of (K,3), contours list of (p,K',3)): one (n, len(polygons)) array per
+    group, ``F(points[idx] -> contour)`` (the sum over its pieces) times the
+    visible fraction of the polygon through ``tracer`` (None: unoccluded)."""
     from .occlusion import occluded_factor_matrix
     out = []
-    for idx, polys in groups:
+    for idx, polys, contours in groups:
         P, N = points[idx], normals[idx]
+        F = contour_factors(P, N, contours)
         if tracer is None:
-            out.append(np.stack([polygon_form_factors(P, N, q[None])[:, 0] for q in polys], 1))
+            out.append(F)
         else:
             out.append(occluded_factor_matrix(P, N, polys, tracer, min_samples=min_samples,
-                                              max_samples=max_samples))
+                                              max_samples=max_samples, unoccluded=F))
     return out
 
 
@@ -791,32 +892,35 @@ class FactorPool:
             self.ref = (path, key)
 
     @staticmethod
-    def _group(polygons, jobs):
+    def _group(polygons, contours, jobs):
         """Consecutive jobs with the same receiver array, GROUP polygons at most:
-        [(idx, [polygon, ...], [job position, ...]), ...]."""
+        [(idx, [polygon, ...], [contour, ...], [job position, ...]), ...]."""
         groups = []
         for k, (m, idx) in enumerate(jobs):
             g = groups[-1] if groups else None
+            c = contours[m] if contours is not None else _distinct(polygons[m])[None]
             if g is not None and g[0] is idx and len(g[1]) < GROUP:
                 g[1].append(_distinct(polygons[m]))
-                g[2].append(k)
+                g[2].append(c)
+                g[3].append(k)
             else:
-                groups.append((idx, [_distinct(polygons[m])], [k]))
+                groups.append((idx, [_distinct(polygons[m])], [c], [k]))
         return groups
 
-    def factors(self, points, normals, polygons, jobs):
+    def factors(self, points, normals, polygons, jobs, contours=None):
         """``jobs`` = list of (polygon index, receiver indices); returns the (k,)
         factors of each job, in order.  Jobs that share one receiver array (the
-        same object) are traced together."""
-        groups = self._group(polygons, jobs)
-        plain = [(np.asarray(idx), polys) for idx, polys, _ in groups]
+        same object) are traced together.  ``contours[m]`` (p,K,3): the surface
+        whose unoccluded factor is used (default: the polygon itself)."""
+        groups = self._group(polygons, contours, jobs)
+        plain = [(np.asarray(idx), polys, cont) for idx, polys, cont, _ in groups]
         if self.ref is None or len(plain) < 2:
             results = factor_groups(self.tracer, points, normals, plain,
                                     self.min_samples, self.max_samples)
         else:
             results = self._pooled(points, normals, plain)
         out = [None] * len(jobs)
-        for (_, _, where), F in zip(groups, results):
+        for (_, _, _, where), F in zip(groups, results):
             for c, k in enumerate(where):
                 out[k] = F[:, c]
         return out
@@ -824,14 +928,14 @@ class FactorPool:
     def _pooled(self, points, normals, plain):
         from . import executors
         n = max(1, min(len(plain), 2 * self.executor.max_workers))
-        weight = np.cumsum([len(idx) * len(p) for idx, p in plain])
+        weight = np.cumsum([len(idx) * len(p) for idx, p, _ in plain])
         cuts = np.searchsorted(weight, weight[-1] * np.arange(1, n) / n)
         bounds = np.unique(np.concatenate([[0], cuts, [len(plain)]]))
         futures = []
         for a, b in zip(bounds[:-1], bounds[1:]):
             chunk = plain[a:b]
-            used = np.unique(np.concatenate([idx for idx, _ in chunk]))
-            local = [(np.searchsorted(used, idx), polys) for idx, polys in chunk]
+            used = np.unique(np.concatenate([idx for idx, _, _ in chunk]))
+            local = [(np.searchsorted(used, idx), polys, cont) for idx, polys, cont in chunk]
             futures.append(self.executor.submit(
                 executors.portable(_factor_worker), self.ref, points[used], normals[used],
                 local, self.min_samples, self.max_samples))

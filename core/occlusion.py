@@ -433,7 +433,7 @@ def _parallelogram(poly):
 
 
 def occluded_factor_matrix(points, normals, polygons, tracer, min_samples=16,
-                           max_samples=256, tol=0.01):
+                           max_samples=256, tol=0.01, unoccluded=None):
     """Occluded factors from every receiver to every polygon, (N, M).
 
     Column ``j`` equals ``occluded_polygon_factors(points, normals, polygons[j],
@@ -449,6 +449,12 @@ def occluded_factor_matrix(points, normals, polygons, tracer, min_samples=16,
         Planar convex emitters, one-sided (front by the right-hand rule).
     tracer, min_samples, max_samples, tol
         As :func:`occluded_polygon_factors`.
+    unoccluded : (N, M) float64, optional
+        The factors to scale by the visible fraction (default: the polygons'
+        own).  Given, the polygons are only where shadow rays aim, and samples
+        are weighted from both sides of them: a receiver that the factor says
+        sees the surface keeps it even if it lies behind the aiming polygon
+        (``indirect`` aims at polygons moved in front of a bulging face).
     """
     from .formfactor import polygon_form_factors
     P = np.asarray(points, np.float64).reshape(-1, 3)
@@ -457,17 +463,20 @@ def occluded_factor_matrix(points, normals, polygons, tracer, min_samples=16,
     out = np.zeros((len(P), len(polys)))
     if not len(P) or not polys:
         return out
+    given = unoccluded is not None
     para = [_parallelogram(q) for q in polys]
     quad = [j for j, g in enumerate(para) if g is not None]
     other = [j for j, g in enumerate(para) if g is None]
     for j in other:
-        out[:, j] = occluded_polygon_factors(P, Nn, polys[j], tracer,
-                                             min_samples=min_samples,
-                                             max_samples=max_samples, tol=tol)
+        out[:, j] = occluded_polygon_factors(
+            P, Nn, polys[j], tracer, two_sided=given, min_samples=min_samples,
+            max_samples=max_samples, tol=tol,
+            unoccluded=None if not given else np.asarray(unoccluded)[:, j])
     if not quad:
         return out
     Q = np.stack([polys[j] for j in quad])
-    F = polygon_form_factors(P, Nn, Q)                            # (N, q)
+    F = (polygon_form_factors(P, Nn, Q) if not given
+         else np.asarray(unoccluded, np.float64)[:, quad])       # (N, q)
     ri, qj = np.nonzero(F > 0)
     if not len(ri):
         return out
@@ -483,7 +492,7 @@ def occluded_factor_matrix(points, normals, polygons, tracer, min_samples=16,
         uv = sobol_2d(lo, hi, shifts[idx])                        # (n, k, 2)
         Y = (o[idx, None] + uv[..., :1] * a[idx, None] + uv[..., 1:] * b[idx, None])
         e = np.broadcast_to(en[idx, None], Y.shape)
-        return Y, e, _per_sample_kernel(Pp[idx], Np[idx], Y, e, False), False
+        return Y, e, _per_sample_kernel(Pp[idx], Np[idx], Y, e, given), False
 
     frac, _ = _adaptive(Pp, Np, tracer, batch, int(max_samples), min_samples, tol)
     Fv = F[ri, qj]

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from shadow_maps.core import bake, cluster, executors, indirect, layout, scenes, visibility
+from shadow_maps.core.formfactor import polygon_form_factors
 from shadow_maps.core import emitters as em
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
@@ -150,6 +151,53 @@ def test_first_bounce_matches_closed_form_factors(texel):
     up = (tx.points[:, 2] > 1e-6) & (tx.area > 0)
     mean = (Ei[up, 0] * tx.area[up]).sum() / tx.area[up].sum()
     assert mean == pytest.approx(np.pi * F_perpendicular(1, 1, 1), rel=5e-3)
+
+
+def lit_wall(points, normals, emitters, tracer=None, quality=1.0):
+    """Stand-in irradiance: pi on surfaces facing -x (radiance = albedo)."""
+    E = np.where((normals[:, 0] < -0.5)[:, None], np.pi, 0.0) * np.ones((1, 3))
+    return E, np.zeros_like(E)
+
+
+def test_skewed_wall_shoots_from_its_own_triangles():
+    """A wall that is not planar (a quad twisted by 2 cm, split in two
+    triangles, like the Cornell box's) lights the floor beside it: first
+    bounce from a uniformly lit wall (radiance 1) against a fine sum over
+    the wall's own triangles.  The patches shoot from their pieces on the
+    triangles (shadow rays aim at polygons moved in front of the wall):
+    mean within 1.5 %, the floor row at the junction within 5 %, no texel of
+    it below 90 % (measured: -0.9 %, -1.8 %, 96.6 %; shooting from the
+    view-plane polygon moved in front of the wall gave -5.4 % and a black
+    junction row: it lay behind the polygon)."""
+    floor = np.array([[[0, 0, 0], [1, 0, 0], [1, 1, 0]], [[0, 0, 0], [1, 1, 0], [0, 1, 0]]], float)
+    a, b, c, d = [1, 0, 0], [1, 0, 1], [1.02, 1, 1], [1, 1, 0]
+    wall = np.array([[a, b, c], [a, c, d]], float)              # front faces -x
+    tris = np.concatenate([floor, wall])
+    bi, res = prepare(tris, 0.05, 1.0, irradiance=lit_wall)
+    ind, Ei = solve(bi, res, visibility.build(tris), threshold=1e-9, bounces=1)
+    tx = ind.texels
+    on = (tx.points[:, 2] < 1e-6) & (tx.area > 0)
+    # reference: each wall triangle cut into 40 x 40 x 2 pieces, radiance 1
+    n = 40
+    pieces = []
+    for A, B, C in wall:
+        for i in range(n):
+            for j in range(n - i):
+                p = lambda u, v: A + u / n * (B - A) + v / n * (C - A)   # noqa: E731
+                pieces.append([p(i, j), p(i + 1, j), p(i, j + 1)])
+                if i + j < n - 1:
+                    pieces.append([p(i + 1, j), p(i + 1, j + 1), p(i, j + 1)])
+    ref = np.pi * polygon_form_factors(tx.points[on], tx.normals[on], np.array(pieces)).sum(1)
+    got = Ei[on, 0]
+    w = tx.area[on]
+    edge = tx.points[on, 0] > 1.0 - 1e-3                        # the junction row
+    print(f"skewed wall -> floor: mean {(got * w).sum() / (ref * w).sum():.4f}, junction row "
+          f"{(got[edge] * w[edge]).sum() / (ref[edge] * w[edge]).sum():.4f}, "
+          f"min {np.min(got[edge] / ref[edge]):.3f}")
+    assert (got * w).sum() / (ref * w).sum() == pytest.approx(1.0, abs=0.015)
+    assert edge.sum() >= 10
+    assert (got[edge] * w[edge]).sum() / (ref[edge] * w[edge]).sum() == pytest.approx(1.0, abs=0.05)
+    assert np.all(got[edge] > 0.9 * ref[edge])
 
 
 def room_with_box(texel=0.05):
