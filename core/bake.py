@@ -389,6 +389,13 @@ def default_irradiance():
     return emitters.direct_irradiance
 
 
+def default_halo():
+    """Texels around a receiver whose first rays `emitters.direct_irradiance`
+    looks at (``emitters.HALO``)."""
+    from . import emitters                 # noqa: PLC0415 - optional, later
+    return emitters.HALO
+
+
 class Context:
     """Per-process state of one bake input: face -> triangles, the tracer.
 
@@ -404,6 +411,8 @@ class Context:
             self._spacing = "spacing" in inspect.signature(self.irradiance).parameters
         except (TypeError, ValueError):
             self._spacing = False
+        #: rows around a task such a function looks at (``emitters.HALO`` texels)
+        self.halo_rows = int(math.ceil(default_halo())) if self._spacing else 0
         tf = bake_input.tri_face
         order = np.argsort(tf, kind="stable")
         F = bake_input.n_faces
@@ -772,10 +781,6 @@ def make_tasks(bake_input, texels_per_task=4096):
     return tasks
 
 
-#: Rows around a task its irradiance sees (>= ``emitters.HALO``: the penumbra halo).
-HALO_ROWS = 2
-
-
 def run_task(task, context):
     """Compute one task: its map vertices' radiance on both sides.
 
@@ -801,7 +806,7 @@ def run_task(task, context):
         hits = np.zeros(n)
         # an irradiance that looks at neighbouring receivers (penumbra halo) sees
         # the rows around the task too, so no value depends on the task split
-        pad = HALO_ROWS if context._spacing else 0
+        pad = context.halo_rows
         rv = int(bi.views.resolution[f][1])
         rows = (max(0, task.row0 - pad), min(rv, task.row1 + pad))
         extra = {"spacing": float(bi.views.texel_size[f])} if context._spacing else {}

@@ -797,6 +797,10 @@ def _one_side(em, P, N, tracer, counts, salt):
 HALO = 2.0
 
 
+_AROUND = np.array([(dx << 42) + (dy << 21) + dz for dx in (-1, 0, 1)
+                    for dy in (-1, 0, 1) for dz in (-1, 0, 1)], np.int64)
+
+
 def _near_any(P, seeds, radius):
     """(n,) bool: points within ``radius`` of a seed point (seeds themselves too).
 
@@ -811,9 +815,7 @@ def _near_any(P, seeds, radius):
     code = (k[:, 0] << 42) | (k[:, 1] << 21) | k[:, 2]
     order = np.argsort(code, kind="stable")
     sc = code[order]
-    around = np.array([(dx << 42) + (dy << 21) + dz for dx in (-1, 0, 1)
-                       for dy in (-1, 0, 1) for dz in (-1, 0, 1)], np.int64)
-    want = (code[S][:, None] + around[None]).ravel()              # (S*27,)
+    want = (code[S][:, None] + _AROUND[None]).ravel()             # (S*27,)
     lo = np.searchsorted(sc, want, side="left")
     hi = np.searchsorted(sc, want, side="right")
     cnt = hi - lo

@@ -454,12 +454,11 @@ class Indirect:
         if f not in cache:
             bi = self.input
             tris = bi.triangles[bi.tri_face == f]
-            views = bi.views
-            o, u, v, h = (np.asarray(x, np.float64) for x in radiosity.face_frames(views))
-            n = np.cross(u[f], v[f])
+            views, rc = bi.views, self.elements
+            n = np.cross(rc.face_u[f], rc.face_v[f])
             n /= np.linalg.norm(n)
-            dev = np.abs((tris.reshape(-1, 3) - o[f]) @ n).max() if len(tris) else 0.0
-            if dev <= 1e-4 * h[f]:
+            dev = np.abs((tris.reshape(-1, 3) - rc.face_origin[f]) @ n).max() if len(tris) else 0.0
+            if dev <= 1e-4 * rc.face_texel[f]:
                 cache[f] = None
             else:
                 st = views_mod.project(tris.reshape(-1, 3), np.full(3 * len(tris), f),
