@@ -3,7 +3,7 @@
     .venv/bin/python bench/bench_indirect.py [--texels 0.02,0.01,0.005,0.0025]
 
 For each texel size: the direct bake (process pool), then ``indirect.Indirect``
-with its defaults (elements ~4096, patches of 3 x 3 elements, occluded factors
+with its defaults (elements ~4096, patches of 2 x 2 elements, occluded factors
 over the same pool) to 1 % unshot light.  Printed per run: texels, elements,
 patches, shots, seconds for set-up (texels, elements, burial), solve and the
 texel stage (interpolation, near field, exact gathers), near-field pairs and

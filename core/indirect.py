@@ -290,7 +290,7 @@ class Indirect:
     """
 
     def __init__(self, bake_input, result, tracer=None, threshold=0.01, bounces=None,
-                 ambient=False, max_elements=4096, patch=3, near=2.0, refine=0.5,
+                 ambient=False, max_elements=4096, patch=2, near=2.0, refine=0.5,
                  min_samples=4, max_samples=16, batch=16, executor=None):
         self.input = bake_input
         self.result = result
@@ -444,6 +444,8 @@ class Indirect:
         d = np.einsum("ij,ij->i", tx.points[ok] - poly[p_tx, 0], n[p_tx])
         lift = np.zeros(M)
         np.maximum.at(lift, p_tx, d)
+        for m, c in enumerate(contours):      # the surface over the whole patch, not
+            lift[m] = max(lift[m], float(((c.reshape(-1, 3) - poly[m, 0]) @ n[m]).max()))
         poly = poly + (lift[:, None] * n)[:, None, :]
         return patch_of, poly, area, contours
 

@@ -20,10 +20,10 @@ def test_eevee_render_of_baked_cornell_box_matches_cycles_path_traced(cornell):
 
     The issue asks for 4 % relative RMSE over the lit surfaces (emitters, the
     pixels next to them and edge pixels left out) and the mean within 1 % per
-    channel.  Measured: RMSE 2.4 %, mean -1.06 / -1.05 / -0.74 % (R, G, B): the
-    RMSE target is met, the mean target is missed by a hair in red and green
-    (see the closing note).  The mean is checked at 1.5 %; Cycles' own noise at
-    1024 samples is about 1 % RMSE and 0.02 % on the mean here.
+    channel.  Measured: RMSE 2.26 %, mean -0.85 / -0.90 / -0.64 % (R, G, B);
+    with 3 x 3-element patches it was -1.02 / -1.15 / -0.79 %.  Cycles' own
+    noise at 1024 samples is about 1 % RMSE and 0.02 % on the mean here; both
+    renders are deterministic (fixed seed), so the 1 % bound is the issue's.
     """
     cornell.shadow_maps.texel_size = 0.01
     assert cornell.shadow_maps.indirect        # the default
@@ -34,7 +34,7 @@ def test_eevee_render_of_baked_cornell_box_matches_cycles_path_traced(cornell):
           f"over {count} px, mean {np.round(100 * mean, 2)} %")
     assert count > 0.4 * size * size
     assert rmse < 0.04
-    assert np.all(np.abs(mean) < 0.015)
+    assert np.all(np.abs(mean) < 0.01)
 
 
 def _session(context, executor=None):

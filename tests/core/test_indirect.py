@@ -164,11 +164,13 @@ def test_skewed_wall_shoots_from_its_own_triangles():
     triangles, like the Cornell box's) lights the floor beside it: first
     bounce from a uniformly lit wall (radiance 1) against a fine sum over
     the wall's own triangles.  The patches shoot from their pieces on the
-    triangles (shadow rays aim at polygons moved in front of the wall):
-    mean within 1.5 %, the floor row at the junction within 5 %, no texel of
-    it below 90 % (measured: -0.9 %, -1.8 %, 96.6 %; shooting from the
-    view-plane polygon moved in front of the wall gave -5.4 % and a black
-    junction row: it lay behind the polygon)."""
+    triangles; their shadow rays aim at polygons moved in front of the whole
+    patch of wall (not only of its texels' points: between them the twisted
+    surface bulges past the polygon, and rays stopped on it).  Mean within
+    1 %, the floor row at the junction within 5 %, no texel of it below 90 %
+    (measured: -0.4 %, -3.0 %, 94.3 %; the same with or without shadow rays.
+    Shooting from the view-plane polygon moved in front of the wall gave
+    -5.4 % and a black junction row: it lay behind the polygon)."""
     floor = np.array([[[0, 0, 0], [1, 0, 0], [1, 1, 0]], [[0, 0, 0], [1, 1, 0], [0, 1, 0]]], float)
     a, b, c, d = [1, 0, 0], [1, 0, 1], [1.02, 1, 1], [1, 1, 0]
     wall = np.array([[a, b, c], [a, c, d]], float)              # front faces -x
@@ -194,7 +196,7 @@ def test_skewed_wall_shoots_from_its_own_triangles():
     print(f"skewed wall -> floor: mean {(got * w).sum() / (ref * w).sum():.4f}, junction row "
           f"{(got[edge] * w[edge]).sum() / (ref[edge] * w[edge]).sum():.4f}, "
           f"min {np.min(got[edge] / ref[edge]):.3f}")
-    assert (got * w).sum() / (ref * w).sum() == pytest.approx(1.0, abs=0.015)
+    assert (got * w).sum() / (ref * w).sum() == pytest.approx(1.0, abs=0.01)
     assert edge.sum() >= 10
     assert (got[edge] * w[edge]).sum() / (ref[edge] * w[edge]).sum() == pytest.approx(1.0, abs=0.05)
     assert np.all(got[edge] > 0.9 * ref[edge])
