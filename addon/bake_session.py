@@ -105,7 +105,7 @@ class BakeSession:
             atlas=self.layout.atlas, emitters=emitters,
             tri_texture=data["tri_texture"] if textured.any() else None,
             tri_uv=data["tri_uv"] if textured.any() else None, textures=data["textures"],
-            supersample=settings.supersample)
+            supersample=settings.supersample, edge_samples=settings.edge_samples)
         self.farm = None
         if executor is None and farm is not None:
             from . import farm as addon_farm
@@ -150,7 +150,9 @@ class BakeSession:
         self.indirect = core_indirect.Indirect(
             self.bake_input, self.run.result(), context.tracer,
             threshold=settings.indirect_threshold, bounces=settings.indirect_bounces,
-            ambient=settings.indirect_ambient, executor=self._indirect_executor())
+            ambient=settings.indirect_ambient, executor=self._indirect_executor(),
+            form_factors=settings.form_factors.lower(),
+            hemicube_res=2 * (settings.hemicube_resolution // 2))
         self.unshot = self.indirect.unshot_fraction
         yield 0, 1000
         for _ in self.indirect.steps():

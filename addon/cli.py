@@ -178,6 +178,8 @@ def cmd_bake(args):
         settings.indirect, settings.indirect_bounces = args.bounces > 0, max(1, args.bounces)
     if args.unshot is not None:
         settings.indirect_threshold = args.unshot
+    if args.form_factors is not None:
+        settings.form_factors = args.form_factors.upper()
     from . import panels, scene_io
     objects = scene_io.target_objects(bpy.context, 'ALL')
     if not objects:
@@ -256,6 +258,8 @@ def build_parser():
     p.add_argument("--bounces", type=int, help="indirect bounces at most (0 = direct only)")
     p.add_argument("--unshot", type=float, help="stop bouncing when the light not yet "
                    "distributed is below this fraction of the first bounce (default 0.01)")
+    p.add_argument("--form-factors", choices=("analytic", "hemicube"),
+                   help="how bounced light finds its receivers (default: the scene's)")
     p.add_argument("--out", help="also write the maps as OpenEXR files into this folder")
     p.add_argument("--save", action="store_true",
                    help="save the .blend (maps as //shadow_maps/<scene>/*.exr beside it)")

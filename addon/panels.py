@@ -75,12 +75,16 @@ class RENDER_PT_shadow_maps(bpy.types.Panel):
         col = layout.column(heading="Bake")
         col.prop(settings, "shadow_quality")
         col.prop(settings, "supersample")
+        col.prop(settings, "edge_samples")
         col = layout.column(heading="Indirect")
         col.prop(settings, "indirect", text="Bounce Light")
         sub = col.column()
         sub.active = settings.indirect
         sub.prop(settings, "indirect_threshold")
         sub.prop(settings, "indirect_bounces")
+        sub.prop(settings, "form_factors")
+        if settings.form_factors == 'HEMICUBE':
+            sub.prop(settings, "hemicube_resolution")
         sub.prop(settings, "indirect_ambient")
         sub.prop(settings, "cancel_keeps")
         progress = context.window_manager.shadow_maps_progress

@@ -49,6 +49,11 @@ class ShadowMapsSceneSettings(bpy.types.PropertyGroup):
         "each map vertex; 2 or more average points over the central half of each texel, "
         "as a Cycles bake does (smoother sharp shadows, n² the time)",
         default=1, min=1, max=4)
+    edge_samples: IntProperty(
+        name="Edge Samples", description="Points per texel side where the light jumps "
+        "inside a texel (an object standing on a surface, a hard shadow edge): such "
+        "texels hold the mean over their footprint, as a Cycles bake does; 1: the "
+        "value at the texel's centre everywhere", default=3, min=1, max=8)
     indirect: BoolProperty(
         name="Indirect Light", description="Let light bounce between surfaces (progressive "
         "refinement radiosity on the maps); off bakes direct light only", default=True)
@@ -60,6 +65,17 @@ class ShadowMapsSceneSettings(bpy.types.PropertyGroup):
         name="Max Bounces", description="Indirect bounces at most (as Cycles' Diffuse "
         "bounces); the bake usually stops earlier, on Unshot Light", default=64, min=1,
         max=1000)
+    form_factors: EnumProperty(
+        name="Form Factors", description="How bounced light finds the surfaces it reaches",
+        items=(('ANALYTIC', "Analytic", "Exact point-to-patch factors with shadow rays "
+                "(Jacob's EQ.7); the default"),
+               ('HEMICUBE', "Hemicube", "Cohen and Greenberg's hemicube at every receiver, "
+                "cast by rays: one pass for all patches; aliases small or distant patches "
+                "and has no near-field correction between elements")),
+        default='ANALYTIC')
+    hemicube_resolution: IntProperty(
+        name="Hemicube Resolution", description="Cells across the hemicube's top face "
+        "(3 res² rays per receiver)", default=32, min=8, max=256, step=2)
     indirect_ambient: BoolProperty(
         name="Ambient Term", description="Add an estimate of the light not yet distributed "
         "(brighter previews when stopped early; leave off for final bakes)", default=False)

@@ -168,6 +168,8 @@ def main():
     parser.add_argument("--reference-samples", type=int, default=2048)
     parser.add_argument("--supersample", type=int, default=1,
                         help="our Texel Samples setting (1: map vertex values)")
+    parser.add_argument("--edge-samples", type=int, default=None,
+                        help="our Edge Samples setting (default: the scene's default)")
     parser.add_argument("--indirect", action="store_true",
                         help="direct + inter-reflection (ours: the scene's defaults)")
     parser.add_argument("--save", metavar="NPZ",
@@ -181,6 +183,8 @@ def main():
         scene.shadow_maps.objects = 'ALL'
         scene.shadow_maps.texel_size = args.texel
         scene.shadow_maps.supersample = args.supersample
+        if args.edge_samples is not None:
+            scene.shadow_maps.edge_samples = args.edge_samples
         scene.shadow_maps.indirect = args.indirect
         scene.shadow_maps.indirect_bounces = args.bounces
         t0 = time.perf_counter()

@@ -175,6 +175,15 @@ class BakeInput:
         central half of its texel (offsets ±1/8 texel for k = 2), about the
         footprint a Cycles bake averages;
         smooths aliasing of sharp shadows at k² the cost.
+    edge_samples : int
+        k > 1: where the light jumps within about a texel
+        (:func:`abrupt_texels`: an object standing on the face, a hard shadow
+        edge) a map vertex holds the mean of the k × k points that
+        ``supersample=k`` would use, which is what a Cycles bake stores there
+        (measured on the Cornell box: that grid over the central half matches
+        Cycles better than one over the whole texel); elsewhere the point
+        value, which equals that mean where the light varies smoothly.
+        Used where larger than ``supersample``; 1: point values everywhere.
     """
 
     triangles: np.ndarray
@@ -189,6 +198,7 @@ class BakeInput:
     textures: list = field(default_factory=list)
     tri_normals: np.ndarray = None
     supersample: int = 1
+    edge_samples: int = 3
 
     def __post_init__(self):
         self.triangles = np.ascontiguousarray(self.triangles, np.float64).reshape(-1, 3, 3)
@@ -213,6 +223,7 @@ class BakeInput:
             raise ValueError(f"tri_face refers to face {self.tri_face.max()} >= {F}")
         self.emitters = list(self.emitters or [])
         self.supersample = max(1, int(self.supersample))
+        self.edge_samples = max(1, int(self.edge_samples))
 
     @property
     def n_faces(self):
@@ -806,10 +817,12 @@ def run_task(task, context):
         hits = np.zeros(n)
         # an irradiance that looks at neighbouring receivers (penumbra halo) sees
         # the rows around the task too, so no value depends on the task split
-        pad = context.halo_rows
+        # edge texels compare their neighbours' values: two rows around the task
+        pad = max(context.halo_rows, 2 if bi.edge_samples > bi.supersample else 0)
         rv = int(bi.views.resolution[f][1])
         rows = (max(0, task.row0 - pad), min(rv, task.row1 + pad))
         extra = {"spacing": float(bi.views.texel_size[f])} if context._spacing else {}
+        first = None
         for offset in offsets:
             # texels of this task sampled at the offset (a texel without such a
             # sample, at the edge of the footprint, averages the others)
@@ -819,6 +832,8 @@ def run_task(task, context):
                                         context.tracer, quality=context.quality, **extra)
             Eo = np.stack([np.asarray(ef, np.float64).reshape(-1, 3),
                            np.asarray(eb, np.float64).reshape(-1, 3)], axis=1)
+            if first is None:
+                first = (so, Eo)
             at = np.searchsorted(s.texel, so.texel)
             ok = (at < n) & (s.texel[np.minimum(at, n - 1)] == so.texel)
             if not ok.all():
@@ -833,12 +848,135 @@ def run_task(task, context):
         hits = np.maximum(hits, 1.0)
         rad /= hits[:, None, None]
         E /= hits[:, None, None]
+        if bi.edge_samples > bi.supersample:
+            edge = np.flatnonzero(abrupt_texels(s, *first) & s.inside)
+            if len(edge):
+                got, r_edge, E_edge = texel_mean(bi, context, f, s.take(edge))
+                rad[edge[got]], E[edge[got]] = r_edge, E_edge
         area = float(bi.views.texel_size[f]) ** 2
         Y = luminance(E)                                 # (n, 2)
         for k in range(3):
             power[k] = Y[cls == k].sum(axis=0) * area
     return TaskResult(task.index, f, s.texel, rad, s.inside, power, counts,
                       time.perf_counter() - t0, t1 - t0)
+
+
+#: A map vertex holds its texel's mean (``edge_samples``) where the
+#: luminance range over its 3 x 3 neighbourhood exceeds this fraction of the
+#: largest value in its 5 x 5 one: the light jumps within about a texel.  A
+#: smooth ramp (a penumbra wider than a few texels) stays below it.
+EDGE_CONTRAST = 0.6
+
+
+def _window(G, r, op):
+    """``op``-reduce (np.maximum / np.minimum) of a (2, H + 2r, W + 2r) grid
+    over (2r+1)^2 windows: (2, H, W)."""
+    H, W = G.shape[1] - 2 * r, G.shape[2] - 2 * r
+    out = G[:, r:r + H, r:r + W].copy()
+    for dy in range(-r, r + 1):
+        for dx in range(-r, r + 1):
+            if dx or dy:
+                op(out, G[:, r + dy:r + dy + H, r + dx:r + dx + W], out=out)
+    return out
+
+
+def abrupt_texels(s, near, E_near):
+    """(n,) bool: map vertices of ``s`` where the light jumps within about a
+    texel, on either side (:data:`EDGE_CONTRAST`), judged from the inside map
+    vertices of ``near`` -- a sampling of the same face's rows around them
+    (two rows more on each side) -- and their irradiance ``E_near`` (m, 2, 3).
+
+    A map vertex's point value is its texel's mean wherever the light varies
+    smoothly (linearly) across the texel; not where it jumps: a box standing on
+    the face buries part of the texel, a hard shadow edge crosses it.
+    """
+    n = len(s.texel)
+    keep = near.inside
+    if not n or not keep.any():
+        return np.zeros(n, bool)
+    Y = luminance(E_near[keep])                            # (m, 2)
+    ii, jj = near.i[keep], near.j[keep]
+    i0, j0 = min(ii.min(), s.i.min()), min(jj.min(), s.j.min())
+    W = max(ii.max(), s.i.max()) - i0 + 1
+    H = max(jj.max(), s.j.max()) - j0 + 1
+    hi = np.full((2, H + 4, W + 4), -np.inf)
+    hi[:, jj - j0 + 2, ii - i0 + 2] = Y.T
+    lo = np.where(np.isfinite(hi), hi, np.inf)
+    top3 = _window(hi[:, 1:-1, 1:-1], 1, np.maximum)
+    low3 = _window(lo[:, 1:-1, 1:-1], 1, np.minimum)
+    top5 = _window(hi, 2, np.maximum)
+    at = (slice(None), s.j - j0, s.i - i0)
+    t5 = top5[at]
+    return ((t5 > 0) & (top3[at] - low3[at] > EDGE_CONTRAST * t5)).any(axis=0)
+
+
+def _locate(bi, context, f, q):
+    """Triangle (global index, -1: off the face) and barycentrics (m, 3) of
+    texel-grid points ``q`` (m, 2) on face ``f`` (lowest triangle on ties)."""
+    tris = context.face_triangles(f) if context is not None else np.flatnonzero(bi.tri_face == f)
+    m = len(q)
+    tri = np.full(m, -1, np.int64)
+    bary = np.zeros((m, 3))
+    if not len(tris) or not m:
+        return tri, bary
+    st = views_mod.project(bi.triangles[tris].reshape(-1, 3), np.full(3 * len(tris), f),
+                           bi.views).reshape(-1, 3, 2)
+    a, d, e = st[:, 0], st[:, 1] - st[:, 0], st[:, 2] - st[:, 0]
+    den = _cross2(d, e)
+    good = np.abs(den) > 1e-12 * np.maximum(1.0, np.abs(d).sum(1) * np.abs(e).sum(1))
+    safe = np.where(good, den, 1.0)
+    step = max(1, (1 << 20) // len(tris))
+    for c0 in range(0, m, step):
+        x = q[c0:c0 + step, None, :] - a[None]              # (c, T, 2)
+        w1 = _cross2(x, e[None]) / safe
+        w2 = _cross2(d[None], x) / safe
+        w0 = 1.0 - w1 - w2
+        tol = -1e-9
+        hit = good[None] & (w0 >= tol) & (w1 >= tol) & (w2 >= tol)
+        k = np.argmax(hit, axis=1)
+        ok = hit[np.arange(len(k)), k]
+        r = np.arange(len(k))[ok]
+        tri[c0 + r] = tris[k[ok]]
+        b = np.stack([w0[r, k[ok]], w1[r, k[ok]], w2[r, k[ok]]], 1)
+        b = np.maximum(b, 0.0)
+        bary[c0 + r] = b / b.sum(axis=1, keepdims=True)
+    return tri, bary
+
+
+def texel_mean(bi, context, f, s):
+    """Radiance and irradiance of map vertices ``s`` of face ``f`` averaged over
+    ``edge_samples`` x ``edge_samples`` points of their texels
+    (:func:`subsample_offsets`; those off the face are left out; each point's
+    irradiance computed on its own, at the bake's quality).
+
+    Returns ``got`` (n,) bool (False: no point on the face, keep the point
+    value), radiance and irradiance (k, 2, 3) of the others.
+    """
+    off = subsample_offsets(int(bi.edge_samples))
+    n = len(s.texel)
+    q = (np.stack([s.i, s.j], 1).astype(np.float64)[:, None, :] + off[None]).reshape(-1, 2)
+    tri, bary = _locate(bi, context, f, q)
+    owner = np.repeat(np.arange(n), len(off))
+    ok = tri >= 0
+    owner, tri, bary = owner[ok], tri[ok], bary[ok]
+    sub = Samples(s.texel[owner], s.i[owner], s.j[owner], tri, bary,
+                  np.ones(len(tri), bool), np.zeros(len(tri), bool))
+    sub = dataclasses.replace(sub, bary=_inset(bi, sub))
+    P, N = _tri_geometry(bi, sub)
+    ef, eb = context.irradiance(P, N, bi.emitters, context.tracer,
+                                quality=context.quality)
+    Eo = np.stack([np.asarray(ef, np.float64).reshape(-1, 3),
+                   np.asarray(eb, np.float64).reshape(-1, 3)], axis=1)
+    r = bi.tri_emission[tri][:, None, :] + _albedo(bi, sub)[:, None, :] * Eo * (1.0 / math.pi)
+    cnt = np.bincount(owner, minlength=n).astype(np.float64)
+    got = cnt > 0
+    R = np.zeros((n, 6)); Es = np.zeros((n, 6))
+    for k in range(6):
+        R[:, k] = np.bincount(owner, r.reshape(-1, 6)[:, k], minlength=n)
+        Es[:, k] = np.bincount(owner, Eo.reshape(-1, 6)[:, k], minlength=n)
+    R = (R[got] / cnt[got, None]).reshape(-1, 2, 3)
+    Es = (Es[got] / cnt[got, None]).reshape(-1, 2, 3)
+    return got, R, Es
 
 
 # -- worker side: plain arguments in, plain results out ----------------------

@@ -86,7 +86,7 @@ SCENE_PREFIX = "shadow_maps_scene"
 _KEY_VERSION = 1
 #: BakeInput fields every task of a scene depends on.
 SCENE_FIELDS = ("triangles", "tri_albedo", "tri_emission", "tri_texture", "tri_uv",
-                "textures", "tri_normals", "emitters", "supersample")
+                "textures", "tri_normals", "emitters", "supersample", "edge_samples")
 
 
 class FarmError(RuntimeError):
@@ -313,7 +313,7 @@ def _face_input(scene, spec):
         views=views_mod.Views(**spec["view"]), atlas=None, emitters=scene["emitters"],
         tri_texture=sub("tri_texture"), tri_uv=sub("tri_uv"),
         textures=scene["textures"], tri_normals=sub("tri_normals"),
-        supersample=scene["supersample"])
+        supersample=scene["supersample"], edge_samples=scene.get("edge_samples", 1))
 
 
 def _face_task(blob, scene_hash, spec, face_hash, rows, quality, irradiance, env):

@@ -19,7 +19,7 @@ import numpy as np
 from . import formfactor as _ff
 
 __all__ = ["delta_form_factors", "cell_weights", "cell_directions",
-           "hemicube_form_factors"]
+           "hemicube_form_factors", "receiver_rows"]
 
 
 def _centres(res):
@@ -178,3 +178,63 @@ def hemicube_form_factors(point, normal, cast_fn, res, n_items=None, offset=0.0,
     if hit.any() and ids[hit].max() >= size:
         raise ValueError("an id is >= n_items")
     return np.bincount(ids[hit], weights=w[hit], minlength=size).astype(np.float64)
+
+
+def receiver_rows(points, normals, tracer, items, n_items, res=32, exact=True,
+                  offset=1e-6, rays_per_batch=1 << 18):
+    """Hemicube form factors from many receivers to every item, by ray casting.
+
+    Each receiver's hemicube (``3 res^2`` cells, its frame from
+    :func:`.formfactor.tangent_frames`) is cast through ``tracer`` in batches;
+    the item each cell's ray hits first gets the cell's delta factor.
+
+    Parameters
+    ----------
+    points, normals : (R, 3) float64
+        Receivers and their unit normals.
+    tracer : visibility.Tracer
+        Closest hits (``tracer.intersect``).
+    items : callable
+        ``items(origins, dirs, t, tri) -> (r,) int64``: the item a ray hit
+        (-1: none, e.g. the back of a surface or a triangle without an item).
+    n_items : int
+    res : int
+        Even hemicube resolution.
+    exact : bool
+        Exact cell factors (see :func:`delta_form_factors`): a receiver's row
+        sums to 1 when everything around it is an item.
+    offset : float
+        Ray origins are moved this far along the normal (scene units).
+
+    Returns
+    -------
+    ndarray of float64, (R, n_items)
+    """
+    P = np.asarray(points, np.float64).reshape(-1, 3)
+    N = np.asarray(normals, np.float64).reshape(-1, 3)
+    N = N / np.linalg.norm(N, axis=1, keepdims=True)
+    R, M = len(P), int(n_items)
+    out = np.zeros((R, M))
+    if not R or not M:
+        return out
+    loc = _local_points(int(res))
+    loc /= np.linalg.norm(loc, axis=1, keepdims=True)         # (C, 3)
+    w = cell_weights(int(res), exact)
+    C = len(w)
+    T, B = _ff.tangent_frames(N)
+    step = max(1, int(rays_per_batch) // C)
+    for r0 in range(0, R, step):
+        r1 = min(R, r0 + step)
+        D = (loc[None, :, :1] * T[r0:r1, None] + loc[None, :, 1:2] * B[r0:r1, None]
+             + loc[None, :, 2:] * N[r0:r1, None]).reshape(-1, 3)
+        O = np.repeat(P[r0:r1] + offset * N[r0:r1], C, axis=0)
+        t, tri, _, _ = tracer.intersect(O, D)
+        ids = np.full(len(D), -1, np.int64)
+        hit = tri >= 0
+        if hit.any():
+            ids[hit] = np.asarray(items(O[hit], D[hit], t[hit], tri[hit]), np.int64)
+        ok = ids >= 0
+        row = np.repeat(np.arange(r1 - r0), C)
+        out[r0:r1] = np.bincount(row[ok] * M + ids[ok], weights=np.tile(w, r1 - r0)[ok],
+                                 minlength=(r1 - r0) * M).reshape(r1 - r0, M)
+    return out

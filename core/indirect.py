@@ -143,6 +143,18 @@ def buried(points, normals, tracer, lit_normals, scale):
     return back.reshape(n, -1).all(axis=1)
 
 
+def lit_normals(bake_input, result):
+    """(T,3) per scene triangle: the normal of the side its face was baked on
+    (zero for triangles that were not baked)."""
+    bi = bake_input
+    side = np.asarray(result.side)
+    tf = bi.tri_face
+    f = np.maximum(tf, 0)
+    sign = np.where(side[f] == 1, -1.0, 1.0)
+    return np.where((tf >= 0)[:, None] & (side[f] >= 0)[:, None],
+                    np.asarray(bi.views.normal)[f] * sign[:, None], 0.0)
+
+
 def texels(bake_input, result, tracer=None):
     """The baked map vertices of a direct bake as :class:`Texels` (``tracer``:
     texels inside closed geometry get no area, see :func:`buried`)."""
@@ -171,12 +183,8 @@ def texels(bake_input, result, tracer=None):
     tx = Texels(*cols)
     if tracer is not None:
         scale = float(np.ptp(bi.triangles.reshape(-1, 3), axis=0).max())
-        side = np.asarray(result.side)
-        tf = bi.tri_face
-        sign = np.where(side[np.maximum(tf, 0)] == 1, -1.0, 1.0)
-        lit = np.where((tf >= 0)[:, None] & (side[np.maximum(tf, 0)] >= 0)[:, None],
-                       np.asarray(bi.views.normal)[np.maximum(tf, 0)] * sign[:, None], 0.0)
-        lost = buried(tx.points, tx.normals, tracer, lit, scale) & (tx.area > 0)
+        lost = buried(tx.points, tx.normals, tracer, lit_normals(bi, result), scale) \
+            & (tx.area > 0)
         if lost.any():
             keep = tx.area.copy()
             keep[lost] = 0.0
@@ -254,6 +262,76 @@ def _newell(polys):
     return np.cross(polys, np.roll(polys, -1, axis=1)).sum(axis=1)
 
 
+@dataclass
+class HitItems:
+    """What a ray hit, as an element or patch of the solve (for the hemicube).
+
+    A hit on the baked side of a baked face belongs to the element of the map
+    vertex nearest the hit point in the face's map; a hit on the back of a
+    surface, or on a triangle that was not baked, to nothing (-1).  Plain
+    arrays (``vars(items)`` rebuilds it in a worker process).
+
+    Attributes
+    ----------
+    tri_face : (T,) int64
+    lit : (T,3) float64
+        :func:`lit_normals`.
+    centre, u_axis, v_axis : (F,3) float64
+    origin : (F,2) float64
+    texel_size : (F,) float64
+        The faces' views (see :func:`.views.project`).
+    start, width, height : (F,) int64
+        Where face f's map starts in ``element``, its ``res_u`` and ``res_v``.
+    element : (sum res_u res_v,) int64
+        Element of every map vertex of the baked faces (-1: none).
+    item : (Ne,) int64
+        The item of each element (its patch, or itself).
+    """
+
+    tri_face: np.ndarray
+    lit: np.ndarray
+    centre: np.ndarray
+    u_axis: np.ndarray
+    v_axis: np.ndarray
+    origin: np.ndarray
+    texel_size: np.ndarray
+    start: np.ndarray
+    width: np.ndarray
+    height: np.ndarray
+    element: np.ndarray
+    item: np.ndarray
+
+    def __call__(self, origins, dirs, t, tri):
+        """Item (r,) of each ray's first hit (``tri`` >= 0 at distance ``t``)."""
+        out = np.full(len(tri), -1, np.int64)
+        f = self.tri_face[tri]
+        front = (f >= 0) & (np.einsum("ij,ij->i", self.lit[tri], dirs) < 0)
+        k = np.flatnonzero(front)
+        if not len(k):
+            return out
+        fk = f[k]
+        q = origins[k] + t[k, None] * dirs[k] - self.centre[fk]
+        h = self.texel_size[fk]
+        s = (np.einsum("ij,ij->i", q, self.u_axis[fk]) - self.origin[fk, 0]) / h
+        r = (np.einsum("ij,ij->i", q, self.v_axis[fk]) - self.origin[fk, 1]) / h
+        i = np.clip(np.rint(s), 0, self.width[fk] - 1).astype(np.int64)
+        j = np.clip(np.rint(r), 0, self.height[fk] - 1).astype(np.int64)
+        e = self.element[self.start[fk] + j * self.width[fk] + i]
+        out[k] = np.where(e >= 0, self.item[np.maximum(e, 0)], -1)
+        return out
+
+
+def _hemicube_worker(ref, points, normals, items, n_items, res):
+    from .hemicube import receiver_rows
+    tracer = _tracer_for(ref)
+    return receiver_rows(points, normals, tracer, HitItems(**items), n_items, res,
+                         offset=_HC_OFFSET * tracer.scale)
+
+
+#: Hemicube ray origins leave the receiver's surface by this fraction of the scene size.
+_HC_OFFSET = 1e-6
+
+
 class Indirect:
     """Inter-reflection solve for a finished direct bake.
 
@@ -287,11 +365,32 @@ class Indirect:
         Where factor batches run (a :class:`.executors.ProcessExecutor`
         spreads them over its workers); default: in this process.  The maps
         do not depend on it.
+    form_factors : {'analytic', 'hemicube'}
+        How shots find their receivers.  'analytic': occluded analytic
+        factors (:mod:`.occlusion`, the default).  'hemicube': Cohen and
+        Greenberg's hemicube at every receiver, cast by rays
+        (:func:`.hemicube.receiver_rows`), one item buffer per receiver for
+        all patches at once; the texels between elements are interpolated
+        (no near-field correction), texels at shadow and contact edges gather
+        through their own hemicube.  Needs a tracer.
+    hemicube_res : int
+        Hemicube resolution (even; ``3 res^2`` rays per receiver).
     """
 
     def __init__(self, bake_input, result, tracer=None, threshold=0.01, bounces=None,
                  ambient=False, max_elements=4096, patch=2, near=2.0, refine=0.5,
-                 min_samples=4, max_samples=16, batch=16, executor=None):
+                 min_samples=4, max_samples=16, batch=16, executor=None,
+                 form_factors="analytic", hemicube_res=32):
+        if form_factors not in ("analytic", "hemicube"):
+            raise ValueError(f"form_factors must be 'analytic' or 'hemicube', "
+                             f"not {form_factors!r}")
+        if form_factors == "hemicube" and tracer is None:
+            raise ValueError("hemicube form factors need a tracer")
+        self.form_factors = form_factors
+        self.hemicube_res = int(hemicube_res)
+        if self.hemicube_res < 2 or self.hemicube_res % 2:
+            raise ValueError("hemicube_res must be an even integer >= 2")
+        self._hc_columns = None
         self.input = bake_input
         self.result = result
         self.tracer = tracer
@@ -667,6 +766,16 @@ class Indirect:
         amb = sv.ambient_irradiance() if sv.ambient else np.zeros(3)
         out[lost] = amb
         L = sv.shot_radiance
+        if self.form_factors == "hemicube":
+            self.refined, self.near_pairs = len(lost), 0
+            yield 0.0
+            step = 256
+            for c0 in range(0, len(lost), step):
+                t = lost[c0:c0 + step]
+                out[t] += np.pi * self._hemicube_rows(tx.points[t], tx.normals[t]) @ L
+                yield min(1.0, (c0 + step) / len(lost))
+            self.final_irradiance = out
+            return
         use = np.flatnonzero((L @ radiosity.LUMA) > 0)
         pairs = self._near_pairs(np.flatnonzero(near), use)
         # near field at element resolution: each element shoots what it shot
@@ -743,9 +852,52 @@ class Indirect:
         ends = np.r_[starts[1:], len(pm)]
         return {int(pm[a]): pt[a:b] for a, b in zip(starts.tolist(), ends.tolist())}
 
+    def _hit_items(self, level):
+        """:class:`HitItems` naming hits by ``level`` 'patch' or 'element'."""
+        if getattr(self, "_item_map", None) is None:
+            tx, views = self.texels, self.input.views
+            res = np.asarray(views.resolution, np.int64).reshape(-1, 2)
+            baked = np.zeros(len(res), bool)
+            baked[np.unique(tx.face)] = True
+            size = np.where(baked, res[:, 0] * res[:, 1], 0)
+            start = np.concatenate([[0], np.cumsum(size)[:-1]]).astype(np.int64)
+            element = np.full(int(size.sum()), -1, np.int64)
+            ok = self.element_of_texel >= 0
+            fo = tx.face[ok]
+            element[start[fo] + tx.j[ok] * res[fo, 0] + tx.i[ok]] = self.element_of_texel[ok]
+            for f in np.flatnonzero(baked).tolist():     # map vertices without a texel:
+                ru, rv = res[f]                          # a neighbour's element
+                g = element[start[f]:start[f] + ru * rv].reshape(rv, ru)
+                for _ in range(3):
+                    if (g >= 0).all():
+                        break
+                    pad = np.pad(g, 1, constant_values=-1)
+                    near = np.max([pad[1 + dy:rv + 1 + dy, 1 + dx:ru + 1 + dx]
+                                   for dy, dx in ((0, 1), (0, -1), (1, 0), (-1, 0))], axis=0)
+                    g[...] = np.where(g >= 0, g, near)
+            self._item_map = (start, res, element)
+        start, res, element = self._item_map
+        item = self.solver.patch_of if level == "patch" else np.arange(len(self.elements))
+        v = self.input.views
+        return HitItems(self.input.tri_face, lit_normals(self.input, self.result),
+                        np.asarray(v.centre, np.float64), np.asarray(v.u_axis, np.float64),
+                        np.asarray(v.v_axis, np.float64), np.asarray(v.origin, np.float64),
+                        np.asarray(v.texel_size, np.float64), start, res[:, 0].copy(),
+                        res[:, 1].copy(), element, np.asarray(item, np.int64))
+
+    def _hemicube_rows(self, points, normals, level="patch"):
+        """(R, M) hemicube factors from receivers to every patch (or element)."""
+        items = self._hit_items(level)
+        n = self.solver.n_patches if level == "patch" else len(self.elements)
+        return self.pool.rows(points, normals, items, n, self.hemicube_res)
+
     def _columns(self, ms):
         """Solver hook: factor columns (elements x patch) for patches ``ms``."""
         rc = self.elements
+        if self.form_factors == "hemicube":
+            if self._hc_columns is None:       # one item buffer per element, all patches
+                self._hc_columns = self._hemicube_rows(rc.points, rc.normals)
+            return [self._hc_columns[:, m].copy() for m in ms]
         every = np.arange(len(rc))
         return self.pool.factors(rc.points, rc.normals, self.solver_polygons,
                                  [(m, every) for m in ms], self.patch_contours)
@@ -944,6 +1096,22 @@ class FactorPool:
         for fut in futures:
             out.extend(fut.result())
         return out
+
+    def rows(self, points, normals, items, n_items, res):
+        """(R, n_items) hemicube factors (:func:`.hemicube.receiver_rows`),
+        receivers split over the executor's workers."""
+        from . import executors
+        R = len(points)
+        if self.ref is None or R < 64:
+            from .hemicube import receiver_rows
+            return receiver_rows(points, normals, self.tracer, items, n_items, res,
+                                 offset=_HC_OFFSET * self.tracer.scale)
+        n = max(1, min(R // 32, 2 * self.executor.max_workers))
+        cuts = np.linspace(0, R, n + 1).astype(int)
+        futures = [self.executor.submit(executors.portable(_hemicube_worker), self.ref,
+                                        points[a:b], normals[a:b], vars(items), n_items, res)
+                   for a, b in zip(cuts[:-1], cuts[1:])]
+        return np.concatenate([f.result() for f in futures])
 
     def close(self):
         if self._tmp is not None:

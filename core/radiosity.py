@@ -63,10 +63,19 @@ Choices
   area) but is emitted from slightly the wrong place.
 * Escaped also counts light stopped by geometry that has no receivers (a
   blocker in the tracer but not in the maps).
-* ``hemicube=True`` is not implemented (raises ``NotImplementedError``).
+* ``hemicube=True``: factors from Cohen & Greenberg's hemicube at every
+  receiver (``hemicube_res``, exact cell factors), cast by rays against the
+  patches themselves (:func:`patch_hemicube_rows`): the patches are the whole
+  scene (a ``tracer`` is not used), they hide each other, and a patch seen
+  from its back hides what is behind it and receives nothing (unless
+  ``two_sided``).  All factors are computed at the first shot.
 * Bounce cap (``bounces``): unshot light is kept per generation, so the
   number of reflections is known; the last generation is received but not
-  shot again.
+  shot again.  A new generation whose power would be below
+  :data:`NEGLIGIBLE` of the initial power is merged into the one before
+  (its light may take one bounce more than the cap; energy is unchanged):
+  otherwise a cap of 64 bounces keeps 64 generations of which all but the
+  first 20 or so hold nothing measurable, and every step pays for them.
 
 Nothing here imports Blender.
 """
@@ -77,6 +86,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .formfactor import polygon_form_factors
+
+#: A generation holding less than this fraction of the initial power (in
+#: every channel) is not opened; its light joins the generation before.
+NEGLIGIBLE = 1e-7
 
 __all__ = ["Receivers", "Step", "Solution", "Solver", "solve", "LUMA",
            "face_frames"]
@@ -270,11 +283,7 @@ class Solver:
                  patch_texels=8, two_sided=False, hemicube=False,
                  ambient=False, progress=None, batch=16, max_patches=None,
                  min_samples=16, max_samples=64, patches=None, bounces=None,
-                 cache_bytes=256 << 20, columns=None, free_factor=0.1):
-        if hemicube:
-            raise NotImplementedError(
-                "radiosity: hemicube form factors are not implemented; "
-                "use the analytic kernel (hemicube=False)")
+                 cache_bytes=256 << 20, columns=None, free_factor=0.1, hemicube_res=64):
         rc = receivers if isinstance(receivers, Receivers) else Receivers(**receivers)
         self.rc = rc
         self.tracer = tracer
@@ -303,6 +312,10 @@ class Solver:
             self.patch_texels = p
             self.patch_of, self.polygons, self.patch_area = _patches(rc, p)
         self.n_patches = len(self.polygons)
+        if hemicube and columns is None:
+            self.columns = self._hemicube_columns
+            self._hemicube = None
+            self.hemicube_res = int(hemicube_res)
         self.bounces = None if bounces is None else max(0, int(bounces))
         G = 1 if self.bounces is None else max(1, self.bounces)
         self.B = np.zeros((len(rc), 3))
@@ -372,6 +385,13 @@ class Solver:
                         patch_texels=self.patch_texels)
 
     # -- shooting -------------------------------------------------------------
+    def _hemicube_columns(self, ms):
+        if self._hemicube is None:
+            self._hemicube = patch_hemicube_rows(self.rc.points, self.rc.normals,
+                                                 self.polygons, self.hemicube_res,
+                                                 self.two_sided)
+        return [self._hemicube[:, m].copy() for m in ms]
+
     def _factors(self, sel):
         """(N, k) factors from every receiver to patches ``sel`` (cached)."""
         rc = self.rc
@@ -442,7 +462,11 @@ class Solver:
             if capped:
                 nxt = rc.albedo[None] * E / np.pi                 # generation g -> g+1
                 G = len(self.unshot)
-                if t < G:
+                last = np.pi * (nxt[-1] * rc.area[:, None]).sum(0)
+                if t < G and np.all(last <= NEGLIGIBLE * self.initial):
+                    self.unshot[1:t] += nxt[:-1]          # merged into generation t - 1
+                    self.unshot[t - 1] += nxt[-1]
+                elif t < G:
                     self.unshot[1:t + 1] += nxt
                     self._top = t + 1
                 else:
@@ -469,6 +493,32 @@ class Solver:
         for _ in self.steps():
             pass
         return self.solution()
+
+
+def patch_hemicube_rows(points, normals, polygons, res=64, two_sided=False):
+    """(N, M) hemicube factors from receivers to (M,K,3) patch polygons, the
+    patches being the only geometry (:func:`.hemicube.receiver_rows`)."""
+    from . import visibility
+    from .hemicube import receiver_rows
+    poly = np.asarray(polygons, np.float64)
+    M, K = poly.shape[:2]
+    tris = np.concatenate([np.stack([poly[:, 0], poly[:, k], poly[:, k + 1]], 1)
+                           for k in range(1, K - 1)])              # fans, (M*(K-2),3,3)
+    owner = np.tile(np.arange(M), K - 2)
+    area2 = np.linalg.norm(np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0]), axis=1)
+    keep = area2 > 1e-12 * max(float(area2.max()), 1e-300)
+    tris, owner = tris[keep], owner[keep]
+    normal = np.cross(poly, np.roll(poly, -1, axis=1)).sum(axis=1)     # Newell
+    tracer = visibility.build(tris)
+
+    def items(origins, dirs, t, tri):
+        m = owner[tri]
+        if two_sided:
+            return m
+        return np.where(np.einsum("ij,ij->i", normal[m], dirs) < 0, m, -1)
+
+    return receiver_rows(points, normals, tracer, items, M, res,
+                         offset=1e-6 * tracer.scale)
 
 
 def solve(receivers, tracer=None, threshold=0.01, max_shots=None, patch_texels=8,

@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from shadow_maps.core import bake, cluster, executors, layout, scenes, views
+from shadow_maps.core import bake, cluster, emitters, executors, layout, scenes, views
 
 SERIAL = executors.SerialExecutor()
 
@@ -399,3 +399,62 @@ def test_supersampling_averages_the_central_half_of_each_texel():
     point = bake.bake(make_input(quad, face=np.zeros(len(quad), int), texel=0.04,
                                  albedo=albedo, emitters=[light]), SERIAL, irradiance=point_lights)
     assert not np.array_equal(point.pages[0], res.pages[0])
+
+
+def _floor_with_box(texel=0.02):
+    floor = scenes.quad_grid([-0.5, -0.5, 0], [1.0, 0, 0], [0, 1.0, 0], 1, 1)
+    block = scenes.box([-0.13, -0.11, 0.0], [0.13, 0.17, 0.25])
+    tris = np.concatenate([floor, block])
+    light = emitters.from_blender_light(
+        "POINT", np.array([[1, 0, 0, 0.4], [0, 1, 0, -0.3], [0, 0, 1, 1.2], [0, 0, 0, 1.0]]),
+        energy=200.0)
+    bi = make_input(tris, texel=texel, albedo=0.8, up=(0, 1, 0))
+    bi.emitters = [light]
+    return bi
+
+
+def test_texels_where_the_light_jumps_hold_their_texel_mean():
+    """A box standing on a floor under a point light: the texels along the foot
+    of the box and along the hard shadow edge hold the mean of their texel's
+    central half (what a Cycles bake stores), the others their point value; and
+    the maps still do not depend on how the bake is split into tasks."""
+    bi = _floor_with_box()
+    assert bi.edge_samples == 3
+    res = bake.bake(bi, SERIAL, texels_per_task=10 ** 9)
+    point_bi = _floor_with_box()
+    point_bi.edge_samples = 1
+    point = bake.bake(point_bi, SERIAL, texels_per_task=10 ** 9)
+    f = int(bi.tri_face[0])                                  # the floor
+    s = bake.sample_face(bi, f)
+    ox, oy = bi.atlas.offset[f]
+    page = int(bi.atlas.page[f])
+    got = res.pages[page][oy + s.j, ox + s.i, 0].astype(np.float64)
+    pt = point.pages[page][oy + s.j, ox + s.i, 0].astype(np.float64)
+    changed = np.flatnonzero(s.inside & (got != pt))
+    # the foot of the box (perimeter 1.08 m) and the shadow's outline, a texel or two wide
+    assert 60 < len(changed) < 0.1 * s.inside.sum()
+    # reference: the mean over 8 x 8 points of the texel's central half
+    tracer = bake.Context(bi).tracer
+    v, h = bi.views, float(bi.views.texel_size[f])
+    c = ((np.arange(8) + 0.5) / 8 - 0.5) * 0.5
+    ref = np.zeros(len(changed))
+    normal = np.asarray(v.normal[f])
+    for dx in c:
+        for dy in c:
+            p = s.points[changed] + (dx * v.u_axis[f] + dy * v.v_axis[f]) * h
+            under = np.all((p[:, :2] > [-0.13, -0.11]) & (p[:, :2] < [0.13, 0.17]), axis=1)
+            E, _ = emitters.direct_irradiance(p, np.tile(normal, (len(p), 1)), bi.emitters,
+                                              tracer)
+            ref += np.where(under, 0.0, 0.8 * E[:, 0] / math.pi) / 64
+    err_mean = np.abs(got[changed] - ref)
+    err_point = np.abs(pt[changed] - ref)
+    scale = pt[s.inside].max()
+    # a 3 x 3 mean against an 8 x 8 one across a jump (measured: 5 % of the
+    # jump at most, RMS 0.12 of the point values' error)
+    assert err_mean.max() < 0.1 * scale
+    assert np.sqrt(np.mean(err_mean ** 2)) < 0.25 * np.sqrt(np.mean(err_point ** 2))
+    # unchanged elsewhere, and the same maps whatever the task split
+    other = bake.bake(bi, SERIAL, texels_per_task=97)
+    assert other.n_tasks > res.n_tasks
+    for a, b in zip(res.pages, other.pages):
+        assert a.tobytes() == b.tobytes()

@@ -153,6 +153,37 @@ def test_first_bounce_matches_closed_form_factors(texel):
     assert mean == pytest.approx(np.pi * F_perpendicular(1, 1, 1), rel=5e-3)
 
 
+def test_hemicube_form_factors_pass_the_furnace_and_the_closed_forms():
+    """form_factors='hemicube' (ray-cast hemicube at every element, all patches
+    in one item buffer): the closed furnace box converges to E / (1 - rho)
+    (every cell sees a patch; measured 1e-5); one bounce between unit squares,
+    parallel and perpendicular, 5 cm texels, 32 cells across: within 1 % of
+    Howell's closed forms (measured +0.10 % / +0.11 %; with 16 cells -0.76 % /
+    +0.69 %, the hemicube's aliasing)."""
+    rho, E = 0.5, 1.0
+    tris = scenes.closed_box(n=2).triangles
+    bi, res = prepare(tris, 0.1, rho, emission=np.full((len(tris), 3), E))
+    ind, Ei = solve(bi, res, visibility.build(tris), threshold=1e-4,
+                    form_factors="hemicube", hemicube_res=16)
+    tx = ind.texels
+    total = E + tx.radiance0 + tx.albedo * Ei / np.pi
+    np.testing.assert_allclose(total[tx.area > 0], E / (1 - rho), rtol=5e-3)
+
+    wall = np.array([[[0, 0, 0], [0, 1, 0], [0, 1, 1]], [[0, 0, 0], [0, 1, 1], [0, 0, 1]]], float)
+    for other, lit, F in ((_unit_square(1.0, False), lit_below_half, F_parallel(1, 1, 1)),
+                          (wall, lit_floor, F_perpendicular(1, 1, 1))):
+        tris = np.concatenate([_unit_square(0.0, True), other])
+        bi, res = prepare(tris, 0.05, 1.0, irradiance=lit)
+        ind, Ei = solve(bi, res, visibility.build(tris), threshold=1e-9, bounces=1,
+                        form_factors="hemicube", hemicube_res=32)
+        tx = ind.texels
+        rec = (tx.radiance0[:, 0] == 0) & (tx.area > 0)           # the unlit square
+        mean = (Ei[rec, 0] * tx.area[rec]).sum() / tx.area[rec].sum()
+        assert mean == pytest.approx(np.pi * F, rel=1e-2)
+    with pytest.raises(ValueError, match="tracer"):
+        indirect.Indirect(bi, res, None, form_factors="hemicube")
+
+
 def lit_wall(points, normals, emitters, tracer=None, quality=1.0):
     """Stand-in irradiance: pi on surfaces facing -x (radiance = albedo)."""
     E = np.where((normals[:, 0] < -0.5)[:, None], np.pi, 0.0) * np.ones((1, 3))

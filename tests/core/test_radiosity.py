@@ -215,10 +215,34 @@ def test_blocker_casts_indirect_shadow():
     assert np.all(occ.radiance[floor, 0] <= free.radiance[floor, 0] * (1 + 1e-9))
 
 
-def test_hemicube_not_implemented_and_max_patches():
+def test_hemicube_solver_matches_the_analytic_one():
+    """hemicube=True: the same cube with one emitting wall as above, factors from
+    a ray-cast hemicube at every receiver.  In a closed box every cell sees a
+    patch, so each row sums to 1 to rounding (exact cell factors).  Against the
+    analytic kernel a hemicube aliases: with 16 cells across (patches of 4 x 4
+    receivers) the wall means agree within 1.5 % (measured 0.77 %; 1.9 % with
+    32 cells, 0.05 % with 64, where the receiver-wise error is 3.5 %, 2.7 %,
+    0.5 %)."""
+    rho, n = 0.5, 16
+    rc = box_receivers(n, albedo=rho, radiance0=np.zeros(1))
+    emitter = np.array([[0, 0, 0], [0, 1, 0], [0, 1, 1], [0, 0, 1.0]])
+    Fe = polygon_form_factors(rc.points, rc.normals, emitter[None])[:, 0]
+    rc.radiance0 = np.repeat((rho * Fe)[:, None], 3, 1)
+    ana = rad.solve(rc, threshold=1e-4, patch_texels=4)
+    s = rad.Solver(rc, threshold=1e-4, patch_texels=4, hemicube=True, hemicube_res=16)
+    hc = s.run()
+    rows = rad.patch_hemicube_rows(rc.points, rc.normals, s.polygons, 16)
+    assert np.abs(rows.sum(axis=1) - 1).max() < 1e-9
+    own = s.patch_of
+    assert rows[np.arange(len(rc)), own].max() == 0.0     # a flat patch never sees itself
+    a = np.array([ana.radiance[rc.face == k, 0].mean() for k in range(6)])
+    h = np.array([hc.radiance[rc.face == k, 0].mean() for k in range(6)])
+    np.testing.assert_allclose(h, a, rtol=0.015)
+    assert np.abs(hc.radiance[:, 0] / ana.radiance[:, 0] - 1).max() < 0.05
+
+
+def test_max_patches():
     rc = box_receivers(8)
-    with pytest.raises(NotImplementedError):
-        rad.solve(rc, hemicube=True)
     s = rad.Solver(rc, patch_texels=1, max_patches=30)
     assert s.n_patches <= 30 and s.patch_texels > 1
     assert s.patch_area.sum() == pytest.approx(6.0)
