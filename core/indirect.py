@@ -79,6 +79,8 @@ class Texels:
         World area the map vertex stands for (m^2), 0 outside the face.
     radiance0 : (N,3) float64
         Reflected radiance of the direct bake (page value minus emission).
+    buried : (N,) bool
+        Inside closed geometry (:func:`buried`; all False without a tracer).
     """
     face: np.ndarray
     i: np.ndarray
@@ -88,6 +90,7 @@ class Texels:
     albedo: np.ndarray
     area: np.ndarray
     radiance0: np.ndarray
+    buried: np.ndarray = None
 
     def __len__(self):
         return len(self.face)
@@ -181,15 +184,83 @@ def texels(bake_input, result, tracer=None):
     cols = [np.concatenate(c) for c in zip(*parts)]
     cols[5] = np.clip(cols[5], 0.0, 1.0)
     tx = Texels(*cols)
+    tx.buried = np.zeros(len(tx), bool)
     if tracer is not None:
         scale = float(np.ptp(bi.triangles.reshape(-1, 3), axis=0).max())
         lost = buried(tx.points, tx.normals, tracer, lit_normals(bi, result), scale) \
             & (tx.area > 0)
+        tx.buried = lost
         if lost.any():
             keep = tx.area.copy()
             keep[lost] = 0.0
             tx.area = keep
     return tx
+
+
+def partly_buried(bake_input, result, tx, tracer):
+    """Map vertices whose texel is partly inside closed geometry (next to the
+    foot of a box standing on the face): ``(idx (k,), visible (k,), donor
+    (k, 8))``.
+
+    ``visible`` is the fraction of the texel's ``edge_samples`` x
+    ``edge_samples`` points (those a direct bake averages where the light
+    jumps, :func:`.bake.texel_mean`) that are not buried; ``donor`` the texels
+    (-1: none) whose indirect light stands for the visible part: the map vertex
+    itself, or where it is buried, its unburied 8-neighbours.  A Cycles bake
+    averages such a texel's points, the buried ones black: the indirect light
+    there is ``visible`` times that of the visible surface.
+    """
+    empty = (np.zeros(0, np.int64), np.zeros(0), np.zeros((0, 8), np.int64))
+    bi = bake_input
+    if tracer is None or bi.edge_samples <= 1 or not tx.buried.any():
+        return empty
+    N = len(tx)
+    code = (tx.face << 42) | (tx.j << 21) | tx.i
+    order = np.argsort(code, kind="stable")
+    sc = code[order]
+    nb = np.array([(dy, dx) for dy in (-1, 0, 1) for dx in (-1, 0, 1) if dy or dx])
+
+    def lookup(i, j, f):
+        want = (f << 42) | (j << 21) | i
+        at = np.minimum(np.searchsorted(sc, want), N - 1)
+        hit = (sc[at] == want) & (i >= 0) & (j >= 0)
+        return np.where(hit, order[at], -1)
+
+    ni = tx.i[:, None] + nb[None, :, 1]
+    nj = tx.j[:, None] + nb[None, :, 0]
+    nbr = lookup(ni, nj, np.repeat(tx.face[:, None], 8, axis=1))        # (N, 8)
+    nb_buried = np.where(nbr >= 0, tx.buried[np.maximum(nbr, 0)], False)
+    live = (tx.area > 0) | tx.buried
+    cand = np.flatnonzero(live & (tx.buried | nb_buried.any(axis=1))
+                          & ~(tx.buried & (nb_buried | (nbr < 0)).all(axis=1)))
+    if not len(cand):
+        return empty
+    off = bake_mod.subsample_offsets(bi.edge_samples)
+    K = len(off)
+    vis = np.zeros(len(cand))
+    cnt = np.zeros(len(cand))
+    lit = lit_normals(bi, result)
+    scale = float(np.ptp(bi.triangles.reshape(-1, 3), axis=0).max())
+    for f in np.unique(tx.face[cand]).tolist():
+        sel = np.flatnonzero(tx.face[cand] == f)
+        c = cand[sel]
+        q = (np.stack([tx.i[c], tx.j[c]], 1).astype(np.float64)[:, None] + off[None])
+        tri, bary = bake_mod._locate(bi, None, f, q.reshape(-1, 2))
+        owner = np.repeat(sel, K)
+        ok = tri >= 0
+        P = np.einsum("nk,nkd->nd", bary[ok], bi.triangles[tri[ok]])
+        Nrm = np.repeat(tx.normals[c], K, axis=0)[ok]
+        out = buried(P, Nrm, tracer, lit, scale)
+        np.add.at(cnt, owner[ok], 1.0)
+        np.add.at(vis, owner[ok], (~out).astype(np.float64))
+    visible = np.where(cnt > 0, vis / np.maximum(cnt, 1.0), 1.0)
+    donor = np.full((len(cand), 8), -1, np.int64)
+    own = ~tx.buried[cand]
+    donor[own, 0] = cand[own]
+    nbc = nbr[cand[~own]]
+    good = (nbc >= 0) & ~tx.buried[np.maximum(nbc, 0)] & (tx.area[np.maximum(nbc, 0)] > 0)
+    donor[~own] = np.where(good, nbc, -1)
+    return cand, visible, donor
 
 
 def choose_stride(n_texels, max_elements):
@@ -774,7 +845,7 @@ class Indirect:
                 t = lost[c0:c0 + step]
                 out[t] += np.pi * self._hemicube_rows(tx.points[t], tx.normals[t]) @ L
                 yield min(1.0, (c0 + step) / len(lost))
-            self.final_irradiance = out
+            self.final_irradiance = self._partly_buried(out)
             return
         use = np.flatnonzero((L @ radiosity.LUMA) > 0)
         pairs = self._near_pairs(np.flatnonzero(near), use)
@@ -808,7 +879,22 @@ class Indirect:
             for (e, t), F in zip(ejobs, factors):
                 out[t] += np.pi * F[:, None] * S[e]
             yield min(1.0, (c0 + chunk) / len(use))
-        self.final_irradiance = out
+        self.final_irradiance = self._partly_buried(out)
+
+    def _partly_buried(self, out):
+        """Texels partly inside closed geometry get the visible fraction of the
+        indirect light of their visible surface (:func:`partly_buried`)."""
+        idx, visible, donor = partly_buried(self.input, self.result, self.texels,
+                                            self.tracer)
+        if not len(idx):
+            return out
+        have = donor >= 0
+        n = have.sum(axis=1)
+        E = np.einsum("kd,kdc->kc", have.astype(np.float64), out[np.maximum(donor, 0)])
+        E = np.where(n[:, None] > 0, E / np.maximum(n, 1)[:, None], out[idx])
+        out = out.copy()
+        out[idx] = visible[:, None] * E
+        return out
 
     def _cells(self):
         """Each element's own cell: (Ne,K,3) aiming polygons, surface contours

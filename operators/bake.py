@@ -50,7 +50,8 @@ class SHADOW_MAPS_OT_bake(bpy.types.Operator):
         extra = ""
         ind = getattr(self.session, "indirect", None)
         if ind is not None:
-            extra = (f", indirect light {ind.solver.shots} shots, "
+            how = "hemicube" if ind.form_factors == "hemicube" else "analytic factors"
+            extra = (f", indirect light {ind.solver.shots} shots ({how}), "
                      f"{100 * ind.unshot_fraction:.2f} % unshot"
                      + (" (stopped early)" if stopped else ""))
         self.report({'INFO'}, f"Baked {result.texels:,} texels of {len(self.session.objects)} "

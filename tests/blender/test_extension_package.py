@@ -169,4 +169,9 @@ def test_cli_bake_indirect_options(tmp_path):
     bounced = run_cli("bake", blend, "--texel-size", "0.08", "--bounces", "2", "--unshot", "0.05")
     assert bounced.returncode == 0, bounced.stderr[-2000:]
     assert "shadow_maps: indirect light:" in bounced.stdout
-    assert "indirect light" in [l for l in bounced.stdout.splitlines() if "Baked" in l][-1]
+    summary = [l for l in bounced.stdout.splitlines() if "Baked" in l][-1]
+    assert "indirect light" in summary and "(analytic factors)" in summary
+    cube = run_cli("bake", blend, "--texel-size", "0.08", "--bounces", "2", "--unshot", "0.05",
+                   "--form-factors", "hemicube")
+    assert cube.returncode == 0, cube.stderr[-2000:]
+    assert "(hemicube)" in [l for l in cube.stdout.splitlines() if "Baked" in l][-1]

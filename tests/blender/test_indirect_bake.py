@@ -77,6 +77,43 @@ def test_bake_with_indirect_is_brighter_deterministic_and_saved_in_the_images(co
     assert {o.name: image_bytes(results.baked_image(o)) for o in objects} == first
 
 
+def test_hemicube_form_factors_through_the_operator(cornell):
+    """Form Factors = Hemicube reaches the indirect pass: the maps differ from the
+    analytic bake's; the indirect light they add agrees on the mean of the walls,
+    floor and ceiling within 2 % (measured 0.01-1.3 % at 4 cm texels and 16 cells
+    across, 0.2-0.6 % with 32).  On the blocks the hemicube gives more (measured
+    +5 to +8 % on the short block, +1.4 to +2 % on the tall one, the same with 32
+    cells): it has no near-field correction, so the floor around a block's foot
+    shines on it with its patches' mean, brighter than the contact shadow there."""
+    objects = [o for o in scene_io.target_objects(bpy.context, 'ALL') if o.name != "light"]
+
+    def means():
+        out = {}
+        for o in objects:
+            image = results.baked_image(o)
+            px = np.empty(image.size[0] * image.size[1] * 4, np.float32)
+            image.pixels.foreach_get(px)
+            px = px.reshape(-1, 4)
+            out[o.name] = px[px[:, 3] > 0, :3].astype(np.float64).mean(axis=0)
+        return out
+
+    cornell.shadow_maps.indirect = False
+    assert bpy.ops.shadow_maps.bake() == {'FINISHED'}
+    direct = means()
+    cornell.shadow_maps.indirect = True
+    assert cornell.shadow_maps.form_factors == 'ANALYTIC'      # the default
+    assert bpy.ops.shadow_maps.bake() == {'FINISHED'}
+    analytic = means()
+    cornell.shadow_maps.form_factors = 'HEMICUBE'
+    cornell.shadow_maps.hemicube_resolution = 16
+    assert bpy.ops.shadow_maps.bake() == {'FINISHED'}
+    cube = means()
+    for name in analytic:
+        a, h = analytic[name] - direct[name], cube[name] - direct[name]
+        assert not np.array_equal(a, h)
+        np.testing.assert_allclose(h, a, rtol=0.1 if "block" in name else 0.02)
+
+
 def test_stopped_indirect_pass_restores_the_scene_exactly(cornell):
     """Esc during the indirect pass with 'Keep Partial Bake' off: the preview that was
     shown is undone -- for a scene never baked, and for one baked before."""
