@@ -6,13 +6,15 @@
 Reference: a Cycles DIFFUSE bake (direct + color; with ``--indirect`` direct +
 indirect + color, diffuse bounces unlimited, no clamping) into our ShadowMap UVs
 at many samples; ours bakes direct light only, or with ``--indirect`` its
-defaults (direct + inter-reflection). Error: relative RMSE over the texels whose centre lies on a surface
-(the light itself left out) away from chart borders; and the same without *contact* texels, whose
-3 x 3 neighbourhood in our map mixes exactly unlit texels with lit ones (a block standing on the
-floor, walls running into each other): there Cycles bakes the average over a texel footprint that
-is partly inside the other object, our map holds the value at the texel centre, so the two differ
-by definition, not by error. Cycles is then baked at 1, 2, 4, ... samples until its error is at
-most ours; the time it needed is compared with ours, for both sets of texels.
+defaults (direct + inter-reflection).  Error: relative RMSE over the texels whose centre lies
+on a surface (the light itself left out) away from chart borders; and the same without *contact*
+texels, whose 3 x 3 neighbourhood in our map mixes exactly unlit texels with lit ones (a block
+standing on the floor, walls running into each other).  There Cycles bakes the mean over the
+texel, part of which is inside the other object; ours does the same where the light jumps (Edge
+Samples, 3 x 3 points; with ``--edge-samples 1`` our map holds the value at the texel centre and
+the two differ there by definition, not by error).  Cycles is then baked at 1, 2, 4, ... samples until its error is at
+most ours; the time it needed is compared with ours, for both sets of texels.  Timings:
+the fastest of ``--repeat`` runs, ours and Cycles' alike (the same bake, the same seed).
 """
 import argparse
 import os
@@ -174,6 +176,9 @@ def main():
                         help="direct + inter-reflection (ours: the scene's defaults)")
     parser.add_argument("--save", metavar="NPZ",
                         help="write ours, the reference and the masks per object to this .npz")
+    parser.add_argument("--repeat", type=int, default=2,
+                        help="time our bake and each Cycles run this many times, keep the "
+                        "fastest (this machine's timings vary by up to 2x between runs)")
     parser.add_argument("--bounces", type=int, default=128,
                         help="with --indirect: diffuse bounces at most, both bakers")
     args = parser.parse_args()
@@ -187,9 +192,11 @@ def main():
             scene.shadow_maps.edge_samples = args.edge_samples
         scene.shadow_maps.indirect = args.indirect
         scene.shadow_maps.indirect_bounces = args.bounces
-        t0 = time.perf_counter()
-        bpy.ops.shadow_maps.bake()
-        ours_seconds = time.perf_counter() - t0
+        ours_seconds = np.inf
+        for _ in range(max(1, args.repeat)):
+            t0 = time.perf_counter()
+            bpy.ops.shadow_maps.bake()
+            ours_seconds = min(ours_seconds, time.perf_counter() - t0)
         objects = [o for o in scene.objects if o.type == 'MESH' and o.name != "light"]
         ours = {o.name: our_pages(o) for o in objects}
         sizes = {o.name: results.baked_image(o).size[:] for o in objects}
@@ -228,8 +235,11 @@ def main():
         runs = []
         samples = 1
         while samples <= args.reference_samples // 4:
-            baked, seconds = cycles_bake(scene, objects, images, samples, seed=2,
-                                         indirect=args.indirect, bounces=args.bounces)
+            seconds = np.inf
+            for _ in range(max(1, args.repeat)):
+                baked, dt = cycles_bake(scene, objects, images, samples, seed=2,
+                                        indirect=args.indirect, bounces=args.bounces)
+                seconds = min(seconds, dt)
             runs.append((samples, seconds, rel_rmse(baked, reference, masks),
                          rel_rmse(baked, reference, away)))
             print(f"  Cycles {samples:5d} samples: {seconds:7.2f} s, relative RMSE "

@@ -692,9 +692,17 @@ class Indirect:
 
     def _cell_hulls(self, ok, p_tx, M):
         """Per patch, the convex hull (K,2) of the cells of its texels ``ok``
-        (texel units; from the first and last texel of each row)."""
+        (texel units; from the first and last texel of each row); None where
+        they fill their bounding rectangle (most patches)."""
         tx = self.texels
         i, j = tx.i[ok], tx.j[ok]
+        big = np.iinfo(np.int64).max
+        lo_i, hi_i = np.full(M, big), np.full(M, -big)
+        lo_j, hi_j = np.full(M, big), np.full(M, -big)
+        np.minimum.at(lo_i, p_tx, i); np.maximum.at(hi_i, p_tx, i)
+        np.minimum.at(lo_j, p_tx, j); np.maximum.at(hi_j, p_tx, j)
+        n = np.bincount(p_tx, minlength=M)
+        full = (n > 0) & (n == (hi_i - lo_i + 1) * (hi_j - lo_j + 1))
         key = p_tx * (1 << 22) + j
         rows, inv = np.unique(key, return_inverse=True)
         inv = inv.reshape(-1)
@@ -708,7 +716,8 @@ class Indirect:
         owner = np.concatenate([pr] * 4)
         order = np.argsort(owner, kind="stable")
         cuts = np.searchsorted(owner[order], np.arange(M + 1))
-        return [_convex_hull(pts[order[cuts[m]:cuts[m + 1]]]) for m in range(M)]
+        return [None if full[m] else _convex_hull(pts[order[cuts[m]:cuts[m + 1]]])
+                for m in range(M)]
 
     def _clipped(self, rc, pf, s0, s1, t0, t1, patch_of, cells=None):
         """Patch rectangles cut to their face's convex hull: (M,K,3) polygons (short
@@ -720,11 +729,23 @@ class Indirect:
         come from where no surface is.
         """
         rect, area = radiosity.patch_rectangles(rc, pf, s0, s1, t0, t1, patch_of)
+        corners = np.stack([np.stack([s0, t0], 1), np.stack([s1, t0], 1),
+                            np.stack([s1, t1], 1), np.stack([s0, t1], 1)], 1)   # (M,4,2)
+        within = np.zeros(len(pf), bool)        # rectangle inside its face's hull: no cut
+        for f in np.unique(pf).tolist():
+            sel = np.flatnonzero(pf == f)
+            H = self._hull(f)
+            if len(H) < 3:
+                continue
+            a, e = H, np.roll(H, -1, axis=0) - H                         # (Kh,2)
+            x = corners[sel][:, :, None, :] - a[None, None]              # (m,4,Kh,2)
+            side = e[None, None, :, 0] * x[..., 1] - e[None, None, :, 1] * x[..., 0]
+            within[sel] = (side >= 0).all(axis=(1, 2))
         polys2, areas2 = [], []
         for k, f in enumerate(pf.tolist()):
-            r = np.array([[s0[k], t0[k]], [s1[k], t0[k]], [s1[k], t1[k]], [s0[k], t1[k]]])
-            c = _clip_convex(r, self._hull(f))
-            if cells is not None and len(cells[k]) >= 3:
+            r = corners[k]
+            c = r if within[k] else _clip_convex(r, self._hull(f))
+            if cells is not None and cells[k] is not None and len(cells[k]) >= 3:
                 c = _clip_convex(c, cells[k])        # only where the patch's texels are
             a = _area2(c)
             if len(c) < 3 or a <= 1e-9 * (s1[k] - s0[k]) * (t1[k] - t0[k]):
