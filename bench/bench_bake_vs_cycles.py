@@ -13,8 +13,9 @@ standing on the floor, walls running into each other).  There Cycles bakes the m
 texel, part of which is inside the other object; ours does the same where the light jumps (Edge
 Samples, 3 x 3 points; with ``--edge-samples 1`` our map holds the value at the texel centre and
 the two differ there by definition, not by error).  Cycles is then baked at 1, 2, 4, ... samples until its error is at
-most ours; the time it needed is compared with ours, for both sets of texels.  Timings:
-the fastest of ``--repeat`` runs, ours and Cycles' alike (the same bake, the same seed).
+most ours; the time it needed is compared with ours, for both sets of texels.  Timings: ours,
+the first bake (it also clusters and lays out the maps; the bakes after it, printed too, reuse
+that); Cycles, the fastest of ``--repeat`` runs of each sample count.
 """
 import argparse
 import os
@@ -177,8 +178,8 @@ def main():
     parser.add_argument("--save", metavar="NPZ",
                         help="write ours, the reference and the masks per object to this .npz")
     parser.add_argument("--repeat", type=int, default=2,
-                        help="time our bake and each Cycles run this many times, keep the "
-                        "fastest (this machine's timings vary by up to 2x between runs)")
+                        help="bake ours and each Cycles run this many times; Cycles keeps the "
+                        "fastest (timings on a shared machine vary by up to 2x)")
     parser.add_argument("--bounces", type=int, default=128,
                         help="with --indirect: diffuse bounces at most, both bakers")
     args = parser.parse_args()
@@ -192,11 +193,14 @@ def main():
             scene.shadow_maps.edge_samples = args.edge_samples
         scene.shadow_maps.indirect = args.indirect
         scene.shadow_maps.indirect_bounces = args.bounces
-        ours_seconds = np.inf
+        # our first bake includes clustering, views and the atlas (Cycles bakes into the
+        # UVs it made); a bake again reuses them: the ratio uses the first bake
+        times = []
         for _ in range(max(1, args.repeat)):
             t0 = time.perf_counter()
             bpy.ops.shadow_maps.bake()
-            ours_seconds = min(ours_seconds, time.perf_counter() - t0)
+            times.append(time.perf_counter() - t0)
+        ours_seconds = times[0]
         objects = [o for o in scene.objects if o.type == 'MESH' and o.name != "light"]
         ours = {o.name: our_pages(o) for o in objects}
         sizes = {o.name: results.baked_image(o).size[:] for o in objects}
@@ -229,7 +233,9 @@ def main():
         print(f"reference: Cycles {args.reference_samples} samples, {ref_seconds:.1f} s")
         print(f"ours (texel samples {args.supersample}"
               + (", direct + indirect" if args.indirect else ", direct") +
-              f"): {ours_seconds:.2f} s (whole operator), relative RMSE {100 * ours_error:.2f} % "
+              f"): {ours_seconds:.2f} s (whole operator, first bake"
+              + (f"; baked again: {min(times[1:]):.2f} s" if len(times) > 1 else "") +
+              f"), relative RMSE {100 * ours_error:.2f} % "
               f"(away from contacts {100 * ours_away:.2f} %), peak memory of this process "
               f"{resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB")
         runs = []
