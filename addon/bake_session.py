@@ -21,8 +21,9 @@ from ..core import executors
 from ..core import indirect as core_indirect
 
 
-#: Below this many sample points a bake runs in Blender's process (no worker start-up).
-SMALL_BAKE_TEXELS = 32768
+#: Below this many sample points a bake runs in Blender's process (no worker start-up;
+#: measured on 2 cores: a fresh pool is as fast from about 9,000 texels, 15 % faster at 20,000).
+SMALL_BAKE_TEXELS = 8192
 #: From this many texels the indirect pass spreads its form factors over worker processes.
 INDIRECT_POOL_TEXELS = 4096
 
@@ -117,7 +118,9 @@ class BakeSession:
         elif executor is None:
             # Starting worker processes costs about half a second: small bakes run here.
             points = self.bake_input.n_texels() * self.bake_input.supersample ** 2
-            small = points < SMALL_BAKE_TEXELS
+            # the indirect pass starts a pool anyway: the direct pass uses it too
+            pooled = settings.indirect and self.bake_input.n_texels() >= INDIRECT_POOL_TEXELS
+            small = points < SMALL_BAKE_TEXELS and not pooled
             executor = (executors.SerialExecutor() if small
                         else executors.ProcessExecutor(workers or None))
             self._own_executor = executor
