@@ -356,7 +356,7 @@ class HitItems:
     element : (sum res_u res_v,) int64
         Element of every map vertex of the baked faces (-1: none).
     item : (Ne,) int64
-        The item of each element (its patch, or itself).
+        The item of each element (its patch).
     """
 
     tri_face: np.ndarray
@@ -439,11 +439,11 @@ class Indirect:
     form_factors : {'analytic', 'hemicube'}
         How shots find their receivers.  'analytic': occluded analytic
         factors (:mod:`.occlusion`, the default).  'hemicube': Cohen and
-        Greenberg's hemicube at every receiver, cast by rays
-        (:func:`.hemicube.receiver_rows`), one item buffer per receiver for
-        all patches at once; the texels between elements are interpolated
-        (no near-field correction), texels at shadow and contact edges gather
-        through their own hemicube.  Needs a tracer.
+        Greenberg's hemicube at every element, cast by rays
+        (:func:`.hemicube.receiver_rows`): one item buffer per element gives
+        its factors to all patches at once.  The texel stage is the same for
+        both (near field and exact gathers with analytic factors).  Needs a
+        tracer.
     hemicube_res : int
         Hemicube resolution (even; ``3 res^2`` rays per receiver).
     """
@@ -858,16 +858,6 @@ class Indirect:
         amb = sv.ambient_irradiance() if sv.ambient else np.zeros(3)
         out[lost] = amb
         L = sv.shot_radiance
-        if self.form_factors == "hemicube":
-            self.refined, self.near_pairs = len(lost), 0
-            yield 0.0
-            step = 256
-            for c0 in range(0, len(lost), step):
-                t = lost[c0:c0 + step]
-                out[t] += np.pi * self._hemicube_rows(tx.points[t], tx.normals[t]) @ L
-                yield min(1.0, (c0 + step) / len(lost))
-            self.final_irradiance = self._partly_buried(out)
-            return
         use = np.flatnonzero((L @ radiosity.LUMA) > 0)
         pairs = self._near_pairs(np.flatnonzero(near), use)
         # near field at element resolution: each element shoots what it shot
@@ -959,8 +949,8 @@ class Indirect:
         ends = np.r_[starts[1:], len(pm)]
         return {int(pm[a]): pt[a:b] for a, b in zip(starts.tolist(), ends.tolist())}
 
-    def _hit_items(self, level):
-        """:class:`HitItems` naming hits by ``level`` 'patch' or 'element'."""
+    def _hit_items(self):
+        """:class:`HitItems` naming hits by the patch they belong to."""
         if getattr(self, "_item_map", None) is None:
             tx, views = self.texels, self.input.views
             res = np.asarray(views.resolution, np.int64).reshape(-1, 2)
@@ -984,7 +974,7 @@ class Indirect:
                     g[...] = np.where(g >= 0, g, near)
             self._item_map = (start, res, element)
         start, res, element = self._item_map
-        item = self.solver.patch_of if level == "patch" else np.arange(len(self.elements))
+        item = self.solver.patch_of
         v = self.input.views
         return HitItems(self.input.tri_face, lit_normals(self.input, self.result),
                         np.asarray(v.centre, np.float64), np.asarray(v.u_axis, np.float64),
@@ -992,11 +982,10 @@ class Indirect:
                         np.asarray(v.texel_size, np.float64), start, res[:, 0].copy(),
                         res[:, 1].copy(), element, np.asarray(item, np.int64))
 
-    def _hemicube_rows(self, points, normals, level="patch"):
-        """(R, M) hemicube factors from receivers to every patch (or element)."""
-        items = self._hit_items(level)
-        n = self.solver.n_patches if level == "patch" else len(self.elements)
-        return self.pool.rows(points, normals, items, n, self.hemicube_res)
+    def _hemicube_rows(self, points, normals):
+        """(R, M) hemicube factors from receivers to every patch."""
+        return self.pool.rows(points, normals, self._hit_items(), self.solver.n_patches,
+                              self.hemicube_res)
 
     def _columns(self, ms):
         """Solver hook: factor columns (elements x patch) for patches ``ms``."""
