@@ -83,7 +83,8 @@ def test_hemicube_form_factors_through_the_operator(cornell):
     floor and ceiling within 2 % (measured 0.01-1.3 % at 4 cm texels and 16 cells
     across, 0.2-0.6 % with 32).  On the blocks the hemicube gives more (measured
     +5 to +8 % on the short block, +1.4 to +2 % on the tall one, the same with 32
-    cells; not diagnosed, see docs/bake.md): 10 % there."""
+    cells: its rays reach the strip of floor along a block's foot that the analytic
+    patches leave out, see docs/bake.md): 10 % there."""
     objects = [o for o in scene_io.target_objects(bpy.context, 'ALL') if o.name != "light"]
 
     def means():
