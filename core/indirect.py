@@ -335,12 +335,13 @@ def _newell(polys):
 
 @dataclass
 class HitItems:
-    """What a ray hit, as an element or patch of the solve (for the hemicube).
+    """What a ray hit, as a patch of the solve (for the hemicube).
 
-    A hit on the baked side of a baked face belongs to the element of the map
-    vertex nearest the hit point in the face's map; a hit on the back of a
-    surface, or on a triangle that was not baked, to nothing (-1).  Plain
-    arrays (``vars(items)`` rebuilds it in a worker process).
+    A hit on the baked side of a baked face belongs to the item (patch) of
+    the element of the map vertex nearest the hit point in the face's map; a
+    hit on the back of a surface, or on a triangle that was not baked, to
+    nothing (-1).  Plain arrays (``vars(items)`` rebuilds it in a worker
+    process); it has the fields :func:`.views.project` reads.
 
     Attributes
     ----------
@@ -381,12 +382,9 @@ class HitItems:
         if not len(k):
             return out
         fk = f[k]
-        q = origins[k] + t[k, None] * dirs[k] - self.centre[fk]
-        h = self.texel_size[fk]
-        s = (np.einsum("ij,ij->i", q, self.u_axis[fk]) - self.origin[fk, 0]) / h
-        r = (np.einsum("ij,ij->i", q, self.v_axis[fk]) - self.origin[fk, 1]) / h
-        i = np.clip(np.rint(s), 0, self.width[fk] - 1).astype(np.int64)
-        j = np.clip(np.rint(r), 0, self.height[fk] - 1).astype(np.int64)
+        st = views_mod.project(origins[k] + t[k, None] * dirs[k], fk, self)  # view fields
+        i = np.clip(np.rint(st[:, 0]), 0, self.width[fk] - 1).astype(np.int64)
+        j = np.clip(np.rint(st[:, 1]), 0, self.height[fk] - 1).astype(np.int64)
         e = self.element[self.start[fk] + j * self.width[fk] + i]
         out[k] = np.where(e >= 0, self.item[np.maximum(e, 0)], -1)
         return out
