@@ -69,9 +69,9 @@ class ShadowMapsSceneSettings(bpy.types.PropertyGroup):
         name="Form Factors", description="How bounced light finds the surfaces it reaches",
         items=(('ANALYTIC', "Analytic", "Exact point-to-patch factors with shadow rays "
                 "(Jacob's EQ.7); the default"),
-               ('HEMICUBE', "Hemicube", "Cohen and Greenberg's hemicube at every receiver, "
+               ('HEMICUBE', "Hemicube", "Cohen and Greenberg's hemicube at every element, "
                 "cast by rays: one pass for all patches; aliases small or distant patches "
-                "and has no near-field correction between elements")),
+                "(texels between elements are refined with analytic factors either way)")),
         default='ANALYTIC')
     hemicube_resolution: IntProperty(
         name="Hemicube Resolution", description="Cells across the hemicube's top face "
