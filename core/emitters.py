@@ -89,10 +89,10 @@ from . import occlusion as _oc
 from . import visibility as _vis
 
 __all__ = ["Emitter", "from_blender_light", "mesh_emitters", "direct_irradiance",
-           "spot_mask_dirs", "MASK_SAMPLES"]
+           "polygon_factors", "surface_factors", "spot_mask_dirs", "MASK_SAMPLES"]
 
 PI = math.pi
-KINDS = ("POINT", "SPOT", "SUN", "AREA", "MESH")
+KINDS = ("POINT", "SPOT", "SUN", "AREA", "MESH", "POLYGON")
 #: Quasi-Monte Carlo points for partial spot masks and straddling soft disks.
 MASK_SAMPLES = 1024
 #: Receivers per work block (bounds the (n, samples, 3) arrays).
@@ -112,11 +112,11 @@ class Emitter:
 
     Attributes
     ----------
-    kind : {'POINT', 'SPOT', 'SUN', 'AREA', 'MESH'}
+    kind : {'POINT', 'SPOT', 'SUN', 'AREA', 'MESH', 'POLYGON'}
     color : (3,) float
         POINT / SPOT: radiant intensity I [W/sr] (spot: the unmasked
         intensity); SUN: irradiance on a surface facing the sun [W/m^2];
-        AREA: radiance [W/(m^2 sr)].  Unused by MESH.
+        AREA, POLYGON: radiance [W/(m^2 sr)].  Unused by MESH.
     matrix : (4, 4) float
         Object-to-world matrix (position = column 3, the light travels
         along local -Z).  Unused by MESH.
@@ -139,7 +139,16 @@ class Emitter:
     radiance : (K, 3) float
         MESH radiance per triangle.
     two_sided : bool
-        MESH emits from both sides (Cycles: True).
+        MESH emits from both sides (Cycles: True); POLYGON: see ``surface``.
+    polygon : (K, 3) float
+        POLYGON: a planar convex polygon of uniform radiance, front by the
+        right-hand rule -- a patch of the indirect pass shooting the light
+        it received (``indirect``).  Shadow rays aim at it.
+    surface : (p, K', 3) float, optional
+        POLYGON: the surface whose form factor counts, in pieces (a patch on
+        its face's own triangles); default the polygon.  Given, receivers on
+        both sides of the polygon see it (its shadow rays are weighted from
+        both sides, since the polygon is only where they aim).
     cast_shadow : bool
         Trace shadow rays (Blender ``use_shadow``).
     name : str
@@ -159,6 +168,8 @@ class Emitter:
     triangles: np.ndarray = None
     radiance: np.ndarray = None
     two_sided: bool = True
+    polygon: np.ndarray = None
+    surface: np.ndarray = None
     cast_shadow: bool = True
     name: str = ""
 
@@ -180,6 +191,11 @@ class Emitter:
             R = np.broadcast_to(R.reshape(-1, 3) if R.size != 3 else R.reshape(1, 3),
                                 (len(T), 3)).copy()
             self.triangles, self.radiance = T, R
+        if self.kind == "POLYGON":
+            self.polygon = _ff.distinct_vertices(np.asarray(self.polygon, dtype=np.float64).reshape(-1, 3))
+            if self.surface is not None:
+                self.surface = np.asarray(self.surface, dtype=np.float64).reshape(
+                    -1, *np.shape(self.surface)[-2:])
 
     # -- geometry ---------------------------------------------------------
     @classmethod
@@ -210,6 +226,12 @@ class Emitter:
         """AREA emitter (front = local -Z) of radiance L."""
         return cls("AREA", color=np.broadcast_to(radiance, 3), matrix=matrix,
                    shape=shape, size=size, size_y=size if size_y is None else size_y, **kw)
+
+    @classmethod
+    def from_polygon(cls, polygon, radiance, surface=None, **kw):
+        """POLYGON emitter: uniform radiance L on a planar convex polygon."""
+        return cls("POLYGON", color=np.broadcast_to(radiance, 3), polygon=polygon,
+                   surface=surface, **kw)
 
     @property
     def position(self):
@@ -628,7 +650,8 @@ def _sun(em, P, N, tracer, counts, salt):
 
 
 def _area(em, P, N, tracer, counts, salt):
-    """Form factor F of an AREA light (E = pi L F)."""
+    """Form factor F of a DISK or ELLIPSE AREA light (E = pi L F); square and
+    rectangular ones are POLYGON emitters (`polygon_factors`)."""
     F = _li.area_light_factor(P, N, em.matrix, em.shape, em.size, em.size_y)
     vis = np.ones(len(P))
     if tracer is None or not em.cast_shadow or not np.any(F > 0):
@@ -772,6 +795,82 @@ def _mesh_fraction_samples(p, n, c, C, T, e1, e2, tn, area, lum, tracer, two_sid
             np.count_nonzero(w > 0, axis=1))
 
 
+def surface_factors(points, normals, surfaces, two_sided=False):
+    """(n, M) unoccluded factors to M surfaces given as (p, K, 3) pieces each
+    (the sum over the pieces); single-piece ones in one batched call."""
+    F = np.zeros((len(points), len(surfaces)))
+    one = [k for k, c in enumerate(surfaces) if len(c) == 1]
+    if one:
+        K = max(surfaces[k].shape[1] for k in one)
+        Q = np.stack([np.concatenate([surfaces[k][0], np.repeat(surfaces[k][0][-1:],
+                                      K - surfaces[k].shape[1], axis=0)]) for k in one])
+        F[:, one] = _ff.polygon_form_factors(points, normals, Q, two_sided=two_sided)
+    for k, c in enumerate(surfaces):
+        if len(c) != 1:
+            F[:, k] = _ff.polygon_form_factors(points, normals, c,
+                                               two_sided=two_sided).sum(axis=1)
+    return F
+
+
+def polygon_factors(points, normals, polygons, tracer=None, surfaces=None,
+                    counts=(16, 256, 0.0), salt=0, two_sided=False):
+    """Occluded form factors (n, M) from receivers to uniform polygons.
+
+    The one path for polygon light of every bounce: rectangular AREA lights
+    and POLYGON emitters in `direct_irradiance`, the patches of the
+    indirect pass (``indirect.factor_groups``) and of ``radiosity.Solver``
+    all come here.  Irradiance from polygon m of radiance L_m is
+    ``pi L_m F[:, m]``.
+
+    Parameters
+    ----------
+    points, normals : (n, 3) float
+        Receivers and unit normals (the side they see).
+    polygons : list of (K, 3) float
+        Planar convex polygons, front by the right-hand rule; shadow rays
+        aim at them.
+    tracer : visibility.Tracer, optional
+        None: unoccluded factors.
+    surfaces : list of (p, K', 3) float, optional
+        The surfaces whose unoccluded factor counts (default: the polygons);
+        given, each polygon's shadow rays are weighted from both of its sides.
+    counts : (int, int, float)
+        First-stage rays, rays at most, doubling tolerance
+        (``occlusion.occluded_factor_matrix``).
+    salt : int
+        Decorrelates the sample sequences of different emitters.
+    two_sided : bool
+        The polygons emit from both faces.
+
+    Returns
+    -------
+    (n, M) float
+        ``F_unoccluded * visible fraction``.
+    """
+    P = np.ascontiguousarray(points, np.float64).reshape(-1, 3)
+    Nn = np.ascontiguousarray(normals, np.float64).reshape(-1, 3)
+    polys = [_ff.distinct_vertices(q) for q in polygons]
+    own = surfaces is None
+    F = surface_factors(P, Nn, [q[None] for q in polys] if own else surfaces,
+                        two_sided=two_sided)
+    if tracer is None or not len(P) or not polys:
+        return F
+    n0, nmax, tol = counts
+    return _oc.occluded_factor_matrix(P, Nn, polys, tracer, min_samples=n0,
+                                      max_samples=nmax, tol=tol, unoccluded=F, salt=salt)
+
+
+def _polygon(em, P, N, tracer, counts, salt):
+    """Form factor F of a POLYGON emitter (E = pi L F), and its visible fraction."""
+    surfaces = None if em.surface is None else [em.surface]
+    F0 = polygon_factors(P, N, [em.polygon], None, surfaces)[:, 0]
+    if tracer is None or not em.cast_shadow or not np.any(F0 > 0):
+        return F0, np.ones(len(P))
+    F = polygon_factors(P, N, [em.polygon], tracer, surfaces, counts, salt)[:, 0]
+    vis = np.where(F0 > 0, F / np.where(F0 > 0, F0, 1.0), 1.0)
+    return F, vis
+
+
 def _one_side(em, P, N, tracer, counts, salt):
     """RGB irradiance (n, 3) and visible fraction (n,) (1: unshadowed)."""
     if em.kind == "MESH":
@@ -787,8 +886,15 @@ def _one_side(em, P, N, tracer, counts, salt):
     if em.kind == "SUN":
         G, vis = _sun(em, P, N, tracer, counts, salt)
         return G[:, None] * em.color, vis
+    if em.kind == "AREA" and em.shape in ("SQUARE", "RECTANGLE"):
+        return _one_side(Emitter.from_polygon(em.area_polygon(), em.color,
+                                              cast_shadow=em.cast_shadow),
+                         P, N, tracer, counts, salt)
     if em.kind == "AREA":
         F, vis = _area(em, P, N, tracer, counts, salt)
+        return (PI * F)[:, None] * em.color, vis
+    if em.kind == "POLYGON":
+        F, vis = _polygon(em, P, N, tracer, counts, salt)
         return (PI * F)[:, None] * em.color, vis
     raise ValueError(em.kind)
 

@@ -52,6 +52,7 @@ __all__ = [
     "polygon_form_factor",
     "polygon_geometry",
     "pad_polygons",
+    "distinct_vertices",
     "tangent_frames",
 ]
 
@@ -110,6 +111,15 @@ def pad_polygons(polygons, counts=None):
         src = np.where(kk[None, :] < counts[:, None], kk[None, :], last[:, None])
         polys = np.take_along_axis(polys, src[:, :, None], axis=1)
     return polys, counts
+
+
+def distinct_vertices(poly):
+    """A (K, 3) polygon without its repeated (padding) vertices."""
+    P = np.asarray(poly, np.float64)
+    keep = np.ones(len(P), bool)
+    keep[1:] = np.any(P[1:] != P[:-1], axis=1)
+    keep[0] = len(P) < 2 or np.any(P[0] != P[-1]) or keep[1:].sum() == 0
+    return P[keep]
 
 
 def polygon_geometry(polys):

@@ -55,9 +55,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import bake as bake_mod
+from . import emitters
 from . import radiosity
 from . import uv_raster
 from . import views as views_mod
+from .formfactor import distinct_vertices
 
 __all__ = ["Texels", "texels", "Indirect", "add_to_pages", "choose_stride"]
 
@@ -1059,54 +1061,28 @@ def _tracer_for(ref):
     return tracer
 
 
-def _distinct(poly):
-    """A (K,3) polygon without its repeated (padding) vertices."""
-    P = np.asarray(poly, np.float64)
-    keep = np.ones(len(P), bool)
-    keep[1:] = np.any(P[1:] != P[:-1], axis=1)
-    keep[0] = len(P) < 2 or np.any(P[0] != P[-1]) or keep[1:].sum() == 0
-    return P[keep]
-
-
 #: Polygons that share a receiver set are traced together, this many at a time (a
 #: solver step of 16 patches makes two groups, for two workers)
 #: (fixed, so the grouping -- and the last bits of the result -- never depend on
 #: where the groups run).
 GROUP = 8
-
-
-def contour_factors(points, normals, contours):
-    """(n, M) unoccluded factors to M surfaces given as (p, K, 3) pieces each
-    (the sum over the pieces); single-piece ones in one batched call."""
-    from .formfactor import polygon_form_factors
-    F = np.zeros((len(points), len(contours)))
-    one = [k for k, c in enumerate(contours) if len(c) == 1]
-    if one:
-        K = max(contours[k].shape[1] for k in one)
-        Q = np.stack([np.concatenate([contours[k][0], np.repeat(contours[k][0][-1:],
-                                      K - contours[k].shape[1], axis=0)]) for k in one])
-        F[:, one] = polygon_form_factors(points, normals, Q)
-    for k, c in enumerate(contours):
-        if len(c) != 1:
-            F[:, k] = polygon_form_factors(points, normals, c).sum(axis=1)
-    return F
+#: Doubling tolerance of the patches' shadow rays (``occlusion.occluded_factor_matrix``).
+PATCH_TOL = 0.01
 
 
 def factor_groups(tracer, points, normals, groups, min_samples, max_samples):
     """Occluded factors for ``groups`` = list of (receiver indices (n,), polygons
     list of (K,3), contours list of (p,K',3)): one (n, len(polygons)) array per
     group, ``F(points[idx] -> contour)`` (the sum over its pieces) times the
-    visible fraction of the polygon through ``tracer`` (None: unoccluded)."""
-    from .occlusion import occluded_factor_matrix
+    visible fraction of the polygon through ``tracer`` (None: unoccluded).
+
+    The patches are polygon emitters: this is `emitters.polygon_factors`, the
+    path a rectangular area light's direct light takes too."""
     out = []
     for idx, polys, contours in groups:
-        P, N = points[idx], normals[idx]
-        F = contour_factors(P, N, contours)
-        if tracer is None:
-            out.append(F)
-        else:
-            out.append(occluded_factor_matrix(P, N, polys, tracer, min_samples=min_samples,
-                                              max_samples=max_samples, unoccluded=F))
+        out.append(emitters.polygon_factors(points[idx], normals[idx], polys, tracer,
+                                            surfaces=contours,
+                                            counts=(min_samples, max_samples, PATCH_TOL)))
     return out
 
 
@@ -1145,13 +1121,13 @@ class FactorPool:
         groups = []
         for k, (m, idx) in enumerate(jobs):
             g = groups[-1] if groups else None
-            c = contours[m] if contours is not None else _distinct(polygons[m])[None]
+            c = contours[m] if contours is not None else distinct_vertices(polygons[m])[None]
             if g is not None and g[0] is idx and len(g[1]) < GROUP:
-                g[1].append(_distinct(polygons[m]))
+                g[1].append(distinct_vertices(polygons[m]))
                 g[2].append(c)
                 g[3].append(k)
             else:
-                groups.append((idx, [_distinct(polygons[m])], [c], [k]))
+                groups.append((idx, [distinct_vertices(polygons[m])], [c], [k]))
         return groups
 
     def factors(self, points, normals, polygons, jobs, contours=None):

@@ -27,7 +27,11 @@ traced rays all agree stop: all visible gives f = 1 and F_occ == F exactly
 sample count, reusing the rays already traced, until two successive
 estimates differ by at most ``tol`` or ``max_samples`` is reached.  A small
 blocker that all of the first ``min_samples`` rays miss is missed: raise
-``min_samples`` for scenes with small gaps or blockers.
+``min_samples`` for scenes with small gaps or blockers.  A receiver that
+sees part of a polygon below its horizon (a wall patch seen from the floor
+beside it, an area light straddling a tilted receiver's plane) takes the
+polygon's samples with positive weight first, so its first rays are ones
+that count.
 
 Receivers for which no sample has a positive weight get f = 0 (nothing is
 known about their visibility; F is then zero or tiny).
@@ -356,9 +360,43 @@ def _per_sample_kernel(P, N, Y, en, two_sided):
     return np.where(good, w, 0.0)
 
 
+def _straddles(P, N, polygons):
+    """(n,) bool: some vertex of ``polygons`` (n, K, 3) lies on or below the
+    tangent plane of receiver P (n, 3) with normal N: part of its samples have
+    no weight."""
+    h = np.einsum("nkj,nj->nk", polygons - P[:, None, :], N)
+    return (h <= 0).any(axis=1)
+
+
+def _positive_first(gen, n_max, straddle):
+    """Wrap ``gen(idx, lo, hi)`` (a sample batch) so that receivers flagged in
+    ``straddle`` see their samples with positive weight first (stable, over all
+    ``n_max``), as `emitters` orders a light's samples: a receiver is judged
+    by its first rays, and rays towards the part of a polygon below its
+    horizon count for nothing."""
+    if not straddle.any():
+        return gen
+
+    def batch(idx, lo, hi):
+        Y, en, w, directional = gen(idx, lo, hi)
+        s = np.flatnonzero(straddle[idx])
+        if not s.size:
+            return Y, en, w, directional
+        Ya, ea, wa, _ = gen(idx[s], 0, n_max)
+        order = np.argsort(wa <= 0, axis=1, kind="stable")[:, lo:hi]
+        Y, w = np.array(Y), np.array(w)
+        Y[s] = np.take_along_axis(Ya, order[..., None], axis=1)
+        w[s] = np.take_along_axis(wa, order, axis=1)
+        if en is not None:
+            en = np.array(en)
+            en[s] = np.take_along_axis(np.asarray(ea), order[..., None], axis=1)
+        return Y, en, w, directional
+    return batch
+
+
 def occluded_polygon_factors(points, normals, polygon, tracer, two_sided=False,
                              min_samples=16, max_samples=256, tol=0.01,
-                             unoccluded=None, return_details=False):
+                             unoccluded=None, return_details=False, salt=0):
     """Form factors from receivers to one emitter polygon, with occlusion.
 
     Parameters
@@ -383,6 +421,12 @@ def occluded_polygon_factors(points, normals, polygon, tracer, two_sided=False,
         two_sided=two_sided)[:, 0]``.
     return_details : bool
         Also return the visible fraction and the rays traced per receiver.
+    salt : int
+        Decorrelates the sample sequences of different emitters
+        (:func:`receiver_shifts`).
+
+    Receivers for which part of the polygon lies below their horizon trace
+    the samples with positive weight first.
 
     Returns
     -------
@@ -400,7 +444,7 @@ def occluded_polygon_factors(points, normals, polygon, tracer, two_sided=False,
                                           two_sided=two_sided)[:, 0]
     F = np.asarray(unoccluded, np.float64).reshape(-1)
     n_e, _, mapper = _polygon_map(poly)
-    shifts = receiver_shifts(P, Nn)
+    shifts = receiver_shifts(P, Nn, salt)
 
     def batch(idx, lo, hi):
         Y = mapper(sobol_2d(lo, hi, shifts[idx]))              # (n, k, 3)
@@ -412,8 +456,10 @@ def occluded_polygon_factors(points, normals, polygon, tracer, two_sided=False,
     frac = np.zeros(len(P))
     rays = np.zeros(len(P), np.int64)
     if todo.size:
+        straddle = _straddles(P[todo], Nn[todo], np.broadcast_to(poly, (todo.size,) + poly.shape))
         f, r = _adaptive(P[todo], Nn[todo], tracer,
-                         lambda i, lo, hi: batch(todo[i], lo, hi),
+                         _positive_first(lambda i, lo, hi: batch(todo[i], lo, hi),
+                                         int(max_samples), straddle),
                          int(max_samples), min_samples, tol)
         frac[todo], rays[todo] = f, r
     out = np.where(frac == 1.0, F, F * frac)
@@ -433,7 +479,7 @@ def _parallelogram(poly):
 
 
 def occluded_factor_matrix(points, normals, polygons, tracer, min_samples=16,
-                           max_samples=256, tol=0.01, unoccluded=None):
+                           max_samples=256, tol=0.01, unoccluded=None, salt=0):
     """Occluded factors from every receiver to every polygon, (N, M).
 
     Column ``j`` equals ``occluded_polygon_factors(points, normals, polygons[j],
@@ -455,6 +501,8 @@ def occluded_factor_matrix(points, normals, polygons, tracer, min_samples=16,
         are weighted from both sides of them: a receiver that the factor says
         sees the surface keeps it even if it lies behind the aiming polygon
         (``indirect`` aims at polygons moved in front of a bulging face).
+    salt : int
+        As :func:`occluded_polygon_factors`.
     """
     from .formfactor import polygon_form_factors
     P = np.asarray(points, np.float64).reshape(-1, 3)
@@ -470,7 +518,7 @@ def occluded_factor_matrix(points, normals, polygons, tracer, min_samples=16,
     for j in other:
         out[:, j] = occluded_polygon_factors(
             P, Nn, polys[j], tracer, two_sided=given, min_samples=min_samples,
-            max_samples=max_samples, tol=tol,
+            max_samples=max_samples, tol=tol, salt=salt,
             unoccluded=None if not given else np.asarray(unoccluded)[:, j])
     if not quad:
         return out
@@ -485,7 +533,7 @@ def occluded_factor_matrix(points, normals, polygons, tracer, min_samples=16,
     b = np.stack([para[j][2] for j in quad])[qj]
     en = np.cross(a, b)
     en /= np.linalg.norm(en, axis=1, keepdims=True)
-    shifts = receiver_shifts(P, Nn)[ri]
+    shifts = receiver_shifts(P, Nn, salt)[ri]
     Pp, Np = P[ri], Nn[ri]
 
     def batch(idx, lo, hi):
@@ -494,7 +542,9 @@ def occluded_factor_matrix(points, normals, polygons, tracer, min_samples=16,
         e = np.broadcast_to(en[idx, None], Y.shape)
         return Y, e, _per_sample_kernel(Pp[idx], Np[idx], Y, e, given), False
 
-    frac, _ = _adaptive(Pp, Np, tracer, batch, int(max_samples), min_samples, tol)
+    straddle = _straddles(Pp, Np, Q[qj])
+    frac, _ = _adaptive(Pp, Np, tracer, _positive_first(batch, int(max_samples), straddle),
+                        int(max_samples), min_samples, tol)
     Fv = F[ri, qj]
     val = np.where(frac == 1.0, Fv, Fv * frac)
     cols = np.zeros_like(F)

@@ -51,8 +51,9 @@ Choices
   the energy bookkeeping).
 * ``tracer=None`` skips visibility (convex enclosures such as a box, or a
   quick preview); with a tracer the factors come from
-  :func:`occlusion.occluded_polygon_factors` (deterministic, keyed by
-  receiver), one patch at a time.
+  :func:`emitters.polygon_factors` (deterministic, keyed by receiver), the
+  function that gives a rectangular area light's direct light: a patch's
+  shot is a polygon emitter's light.
 * ``two_sided`` is passed to the factor kernels: patches reflect from both
   sides (receivers behind a patch's plane receive too).
 * A patch's rectangle is the bounding box of its vertices' cells.  Where a
@@ -85,7 +86,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .formfactor import polygon_form_factors
+from .emitters import polygon_factors
 
 #: A generation holding less than this fraction of the initial power (in
 #: every channel) is not opened; its light joins the generation before.
@@ -266,7 +267,7 @@ class Solver:
         what it reflects is added to the radiance but never shot
         (``Step.dropped``).  None: unlimited.
     min_samples, max_samples : int
-        Shadow rays per receiver and patch (:func:`occlusion.occluded_polygon_factors`).
+        Shadow rays per receiver and patch (:func:`emitters.polygon_factors`).
     cache_bytes : int
         Factor columns (receivers x patch, with visibility) are kept and
         reused when a patch shoots again, up to this many bytes.
@@ -399,17 +400,10 @@ class Solver:
         if need:
             if self.columns is not None:
                 cols = np.stack(self.columns(need), axis=1)
-            elif self.tracer is None:
-                cols = polygon_form_factors(rc.points, rc.normals, self.polygons[need],
-                                            two_sided=self.two_sided)
-            else:
-                from .occlusion import occluded_polygon_factors
-                cols = np.empty((len(rc), len(need)))
-                for k, m in enumerate(need):
-                    cols[:, k] = occluded_polygon_factors(
-                        rc.points, rc.normals, self.polygons[m], self.tracer,
-                        two_sided=self.two_sided, min_samples=self.min_samples,
-                        max_samples=self.max_samples)
+            else:       # patches are polygon emitters: the direct light's path
+                cols = polygon_factors(rc.points, rc.normals, list(self.polygons[need]),
+                                       self.tracer, two_sided=self.two_sided,
+                                       counts=(self.min_samples, self.max_samples, 0.01))
             fresh = dict(zip(need, cols.T))
             for m, col in fresh.items():
                 if self._cache_left >= col.nbytes:

@@ -346,6 +346,46 @@ def test_deterministic_and_batch_independent():
     assert np.any((frac > 0.05) & (frac < 0.95))
 
 
+def test_area_lights_and_patches_take_one_path():
+    """Emitter light and shot light go through one function.
+
+    A square AREA light, the same square as a POLYGON emitter and the same
+    square as a patch of the indirect pass (``indirect.FactorPool``, the
+    factors its solve and texel stage shoot with) give the same light:
+    identical where the light is fully seen (all three are the exact
+    unoccluded factor there; the patch's 4 first-stage rays miss a
+    blocker's sliver a little more often than the light's 16) and within the
+    patches' coarser shadow-ray budget in the penumbra.
+    """
+    from shadow_maps.core import indirect
+    P, N = _plane_points(400, half=1.0, seed=5)
+    tris = np.concatenate([_floor(), _quad(0.1, 0, 0.5, 0.2)])
+    tr = vis.build(tris)
+    M = np.eye(4)
+    M[:3, 3] = [0, 0, 1.0]
+    L = 2.0
+    area = em.Emitter.area(M, L, "SQUARE", 0.6)
+    poly = em.Emitter.from_polygon(area.area_polygon(), L)
+    a = em.direct_irradiance(P, N, [area], tr)[0]
+    b = em.direct_irradiance(P, N, [poly], tr)[0]
+    np.testing.assert_array_equal(a, b)
+    F = em.polygon_factors(P, N, [poly.polygon], tr, counts=em._counts(1.0), salt=1)
+    np.testing.assert_array_equal(a[:, 0], PI * L * F[:, 0])
+    free = PI * L * em.polygon_factors(P, N, [poly.polygon])[:, 0]
+    # as a patch: 16 rays at most per receiver (the indirect pass's default 4 / 16)
+    pool = indirect.FactorPool(tris, tr, None, min_samples=4, max_samples=16)
+    shot = PI * L * pool.factors(P, N, [poly.polygon], [(0, np.arange(len(P)))])[0]
+    lit = a[:, 0] == free
+    pen = (a[:, 0] > 0.02 * free) & (a[:, 0] < 0.98 * free)
+    assert lit.sum() > 100 and pen.sum() > 20
+    # 4 first-stage rays miss a blocker's sliver more often than 16 do
+    same = shot[lit] == a[lit, 0]
+    assert same.mean() > 0.97
+    np.testing.assert_allclose(shot[lit], a[lit, 0], rtol=0.05)
+    err = np.abs(shot[pen] - a[pen, 0]) / free[pen]
+    assert err.mean() < 0.06 and abs((shot[pen] - a[pen, 0]).sum()) < 0.02 * free[pen].sum()
+
+
 def test_emitter_mostly_below_horizon_not_lost():
     """Receivers that see only a sliver of the emitter above their horizon keep it.
 
