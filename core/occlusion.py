@@ -147,8 +147,11 @@ def _polygon_map(polygon):
     else:
         A = np.array([0.5 * np.dot(np.cross(P[i] - P[0], P[i + 1] - P[0]), normal)
                       for i in range(1, K - 1)])
-        if np.any(A < 0):
+        # near-repeated vertices (a patch clipped at a triangle's corner) give
+        # fan triangles of rounding-size area of either sign
+        if np.any(A < -1e-9 * np.abs(A).sum()):
             raise ValueError("emitter polygon must be convex")
+        A = np.maximum(A, 0.0)
         cdf = np.concatenate([[0.0], np.cumsum(A) / A.sum()])
         cdf[-1] = 1.0
 

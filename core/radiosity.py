@@ -29,6 +29,12 @@ Choices
   call of N x batch), ties broken by the lower patch index (deterministic).
   Patches shot together do not see each other's energy of this step; it goes
   to their unshot and is shot later, so the fixed point is unchanged.
+  When the ``batch`` brightest patches all have their factor column cached,
+  the step shoots every cached patch that holds light instead (a *sweep*,
+  one matrix product, no new factors): in a closed, bright room the unshot
+  light falls by only about (1 - albedo) / patches per shot, and the tens of
+  thousands of shots it needs would otherwise be taken ``batch`` at a time
+  (a 4 m room, albedo 0.7, 10 cm texels: 8,000 shots, 500 steps to 1 %).
 * Cost per shot is O(N).  Shots to converge grow with the number of patches,
   so with a fixed ``patch_texels`` total cost grows as N * patches ~ N^2 /
   patch_texels^2.  ``max_patches`` bounds the patch count (patch_texels is
@@ -43,7 +49,7 @@ Choices
   step: initial unshot = sum(absorbed) + sum(escaped) + unshot now.
 * Stop: unshot power < ``threshold`` x the initial one in every RGB channel
   (and, while the next shots reuse cached factors, on to ``free_factor`` x
-  that), or
+  that, unless what is left lies with patches that never shot), or
   ``max_shots`` patch shots, or no patch with positive power.
 * ``ambient=True``: Cohen's ambient term for the energy not yet shot,
   ``albedo_r * R * sum(unshot A) / sum(A)``, ``R = 1 / (1 - mean albedo)``
@@ -427,16 +433,20 @@ class Solver:
             if free and unshot < self.threshold * self.free_factor:
                 self.converged = True
                 break
-            k = self.batch
-            if self.max_shots is not None:
-                k = min(k, self.max_shots - self.shots)
+            cached = np.zeros(self.n_patches, bool)
+            cached[list(self._columns)] = True
             if free:                              # only patches whose factors are cached
-                cached = np.zeros(self.n_patches, bool)
-                cached[list(self._columns)] = True
                 luma = np.where(cached, luma, 0.0)
+                if luma.sum() <= self.threshold * self.free_factor * self.initial_luma:
+                    self.converged = True         # the rest lies with never-shot patches
+                    break
             order = np.lexsort((np.arange(self.n_patches), -luma))
-            sel = order[:k]
-            sel = sel[luma[sel] > 0]
+            order = order[luma[order] > 0]
+            sel = order[:self.batch]
+            if sel.size and cached[sel].all():    # a sweep: every cached lit patch at once
+                sel = order[cached[order]]
+            if self.max_shots is not None:
+                sel = sel[:self.max_shots - self.shots]
             if sel.size == 0:
                 self.converged = True
                 break
@@ -444,7 +454,7 @@ class Solver:
             shot = power[:, sel]                                # (T,k,3)
             L = shot / (np.pi * self.patch_area[sel])[None, :, None]
             F = self._factors(sel)                              # (N,k)
-            E = np.pi * np.einsum("nk,gkc->gnc", F, L)          # (T,N,3)
+            E = np.pi * np.matmul(F[None], L)                   # (T,N,3)
             self.shot_radiance[sel] += L.sum(axis=0)
             # shooters give their unshot away before they receive again
             self.unshot[:t, np.isin(self.patch_of, sel)] = 0.0

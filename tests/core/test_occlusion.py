@@ -323,6 +323,28 @@ def test_polygon_samples_area_uniform():
         np.testing.assert_allclose(pts.mean(0), poly[0] + C / A, atol=3e-3)
 
 
+def test_polygon_with_nearly_repeated_vertices_is_sampled(tracer):
+    """A patch clipped at a triangle's corner can keep two vertices a rounding
+    error apart (seen on a torus): its fan has a triangle of area ~1e-17 of
+    either sign.  It is still convex; it is sampled like the clean polygon."""
+    clean = np.array([[0.05, 0.89, 0.78], [0.11, 0.82, 0.81], [0.12, 0.91, 0.94],
+                      [0.04, 0.97, 0.88]])
+    e = 1e-16
+    noisy = np.array([clean[0], clean[0] + [e, -e, e], clean[1], clean[2],
+                      clean[2] + [-e, e, 0], clean[3]])
+    for poly in (noisy, noisy[::-1]):
+        a = occlusion.polygon_samples(poly, 0, 1024)
+        b = occlusion.polygon_samples(clean if poly is noisy else clean[::-1], 0, 1024)
+        np.testing.assert_allclose(a.mean(0), b.mean(0), atol=2e-3)
+    P = np.array([[0.0, 0.5, 0.3]])
+    N = np.array([[0.0, 0.6, 0.8]])
+    f = occlusion.occluded_polygon_factors(P, N, noisy[::-1], tracer, two_sided=True)
+    g = occlusion.occluded_polygon_factors(P, N, clean[::-1], tracer, two_sided=True)
+    assert f[0] > 0 and f[0] == pytest.approx(g[0], rel=1e-9)
+    with pytest.raises(ValueError, match="convex"):
+        occlusion.polygon_samples(clean[[0, 2, 1, 3]], 0, 16)
+
+
 def test_factor_matrix_equals_one_polygon_at_a_time():
     """occluded_factor_matrix traces parallelograms together: same samples, same
     factors as occluded_polygon_factors per polygon (up to the last bits of the

@@ -161,6 +161,45 @@ def test_matches_dense_linear_solve():
     assert err < 1e-5                       # measured 3e-7
 
 
+def test_closed_bright_room_converges_in_few_steps():
+    """A closed box of albedo 0.9 with a bounce cap (the add-on's mode), one
+    wall of albedo 0.05 cut into one-texel patches: many small patches that
+    hold light but are always the dimmest (as on a curved object's clusters).
+
+    Before sweeps the solve took one step per 16 shots, and the go-on-while-
+    free phase (below the threshold, shooting cached patches only) never
+    ended while the small patches, never shot, held light: it ran to
+    ``max_shots`` (measured: 30,000 shots in 1,875 steps, not converged).
+    Now it converges in about 60 steps (measured 56), and energy balances."""
+    n = 16
+    rc = box_receivers(n, albedo=0.9, radiance0=np.zeros(1))
+    rc.albedo = np.full((len(rc), 3), 0.9)
+    rc.albedo[rc.face == 5] = 0.05
+    rc.radiance0 = np.where((rc.face == 0)[:, None], 1.0, 0.0) * np.ones(3)
+    key = np.where(rc.face == 5, rad._patch_keys(rc, 1), rad._patch_keys(rc, 4))
+    uniq, inv = np.unique(key, return_inverse=True)
+    inv = inv.reshape(-1)
+    M = len(uniq)
+    lo_i, hi_i = np.full(M, 1 << 30), np.full(M, -1)
+    lo_j, hi_j = lo_i.copy(), hi_i.copy()
+    np.minimum.at(lo_i, inv, rc.ij[:, 0]); np.maximum.at(hi_i, inv, rc.ij[:, 0])
+    np.minimum.at(lo_j, inv, rc.ij[:, 1]); np.maximum.at(hi_j, inv, rc.ij[:, 1])
+    poly, area = rad.patch_rectangles(rc, uniq >> 42, lo_i - 0.5, hi_i + 0.5,
+                                      lo_j - 0.5, hi_j + 0.5, inv)
+    s = rad.Solver(rc, patches=(inv, poly, area), threshold=0.01, bounces=64,
+                   max_shots=30_000)
+    sol = s.run()
+    assert sol.converged and sol.unshot_fraction < 0.01 and s.shots < 30_000
+    assert len(sol.history) < 150, len(sol.history)
+    # the invariant holds to rounding; closed box: next to nothing escapes
+    # (the discretisation only: measured 1.7e-5 of the initial power)
+    absorbed = sum(st.absorbed for st in sol.history)
+    escaped = sum(st.escaped for st in sol.history)
+    np.testing.assert_allclose(absorbed + escaped + s._unshot_power(), s.initial,
+                               rtol=1e-9)
+    assert np.all(np.abs(escaped) < 1e-4 * s.initial)
+
+
 def test_determinism_and_early_stop():
     rng = np.random.default_rng(3)
     rc = box_receivers(8, albedo=0.5)
