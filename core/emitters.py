@@ -26,6 +26,8 @@ AREA                     radiance L [W/(m^2 sr)]      L = S / (pi A)  /  L = S /
                                                       pi/4 sx sy)
 MESH (emission shader)   radiance per triangle        L = emission color x strength
                          [W/(m^2 sr)], both sides
+POLYGON (no Blender      radiance L [W/(m^2 sr)] on   -- (a patch of the indirect
+light)                   a convex polygon             pass shooting its light)
 =======================  ===========================  ============================
 
 Geometry and semantics (Cycles 4.5):
@@ -48,6 +50,10 @@ Geometry and semantics (Cycles 4.5):
 * AREA: emits from its front (local -Z) only, Lambertian.  ``spread`` < 180
   degrees is not modelled (recorded in ``Emitter.spread``; treated as 180).
 * MESH: emissive triangles emit from both sides (Cycles).
+* POLYGON: one-sided uniform polygon; square and rectangular AREA lights are
+  evaluated as POLYGON emitters, through `polygon_factors`, the function the
+  indirect pass shoots its patches with: polygon light of every bounce takes
+  one path.
 
 Measured (Cycles 4.5 CPU bakes, 32x32 texels, adaptive sampling off; the
 same constants hold in Blender 5.0.1, unoccluded check): every conversion
@@ -832,8 +838,10 @@ def polygon_factors(points, normals, polygons, tracer=None, surfaces=None,
     tracer : visibility.Tracer, optional
         None: unoccluded factors.
     surfaces : list of (p, K', 3) float, optional
-        The surfaces whose unoccluded factor counts (default: the polygons);
-        given, each polygon's shadow rays are weighted from both of its sides.
+        The surfaces whose unoccluded factor counts (default: the polygons).
+        Shadow rays are weighted from both sides of the polygon: the factor
+        decides which receivers see it (a patch's polygon, moved in front of
+        a bulging face, is only where its rays aim).
     counts : (int, int, float)
         First-stage rays, rays at most, doubling tolerance
         (``occlusion.occluded_factor_matrix``).
