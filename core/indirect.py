@@ -399,6 +399,9 @@ def _hemicube_worker(ref, points, normals, items, n_items, res):
                          offset=_HC_OFFSET * tracer.scale)
 
 
+#: Largest gain on what elements pass on of a shot (its measured reach over the
+#: factors' sum; a shot is never passed on above what lands, however small the sum).
+REACH_CLIP = 1.5
 #: Hemicube ray origins leave the receiver's surface by this fraction of the scene size.
 _HC_OFFSET = 1e-6
 
@@ -446,12 +449,23 @@ class Indirect:
         tracer.
     hemicube_res : int
         Hemicube resolution (even; ``3 res^2`` rays per receiver).
+    reach_rays : int
+        Analytic factors: rays per patch that measure the share of its light
+        landing on a receiving surface (:func:`patch_reach`); what the
+        elements pass on of a shot is scaled to that share
+        (``radiosity.Solver.transfer``, gain at most ``REACH_CLIP``), what they
+        show is not.  Elements sample irradiance at points, which beside a
+        junction miss much of what a patch sends into the corner or overshoot
+        it (a closed room lost 0.5 % of every shot, ~1.5 % of its bounce
+        light in all); the texels' interpolation integrates a shot better
+        than the elements' sum, so the maps keep the factors' own light.
+        0: off.
     """
 
     def __init__(self, bake_input, result, tracer=None, threshold=0.01, bounces=None,
                  ambient=False, max_elements=4096, patch=2, near=2.0, refine=0.5,
                  min_samples=4, max_samples=16, batch=16, executor=None,
-                 form_factors="analytic", hemicube_res=32):
+                 form_factors="analytic", hemicube_res=32, reach_rays=1024):
         if form_factors not in ("analytic", "hemicube"):
             raise ValueError(f"form_factors must be 'analytic' or 'hemicube', "
                              f"not {form_factors!r}")
@@ -462,6 +476,7 @@ class Indirect:
         if self.hemicube_res < 2 or self.hemicube_res % 2:
             raise ValueError("hemicube_res must be an even integer >= 2")
         self._hc_columns = None
+        self.reach_rays = int(reach_rays)
         self.input = bake_input
         self.result = result
         self.tracer = tracer
@@ -995,8 +1010,24 @@ class Indirect:
                 self._hc_columns = self._hemicube_rows(rc.points, rc.normals)
             return [self._hc_columns[:, m].copy() for m in ms]
         every = np.arange(len(rc))
-        return self.pool.factors(rc.points, rc.normals, self.solver_polygons,
+        cols = self.pool.factors(rc.points, rc.normals, self.solver_polygons,
                                  [(m, every) for m in ms], self.patch_contours)
+        if self.reach_rays <= 0 or self.tracer is None:
+            return cols
+        # what the elements receive of a shot, against the share of its light
+        # that really lands on a receiving surface (rays)
+        ms = np.asarray(ms, np.int64)
+        got = np.array([rc.area @ c for c in cols]) / self.solver.patch_area[ms]
+        want = self._reach(ms)
+        scale = np.where(got > 0, want / np.where(got > 0, got, 1.0), 1.0)
+        self.solver.transfer[ms] = np.minimum(scale, REACH_CLIP)
+        return cols
+
+    def _reach(self, ms):
+        """(k,) share of the light of patches ``ms`` that lands on a receiving
+        surface (:func:`patch_reach`), over the executor's workers."""
+        return self.pool.reach(self.solver_polygons, np.asarray(ms, np.int64),
+                               self._hit_items(), self.reach_rays)
 
     def _column(self, m):
         col = self.solver._columns.get(m)
@@ -1084,6 +1115,45 @@ def factor_groups(tracer, points, normals, groups, min_samples, max_samples):
                                             surfaces=contours,
                                             counts=(min_samples, max_samples, PATCH_TOL)))
     return out
+
+
+def patch_reach(tracer, items, polygons, ms, rays):
+    """(k,) fraction of the light of patches ``ms`` whose first hit is a
+    receiving surface (``items`` >= 0: the lit side of a baked face with an
+    element).  ``rays`` cosine-distributed rays per patch from points spread
+    over its polygon (``polygons[m]``, front = its Newell normal), a Sobol
+    sequence shifted by the patch index (deterministic, whatever the batch)."""
+    from .formfactor import tangent_frames
+    from .occlusion import polygon_samples, sobol_2d
+    ms = np.asarray(ms, np.int64)
+    out = np.zeros(len(ms))
+    step = max(1, (1 << 18) // max(1, rays))
+    for a in range(0, len(ms), step):
+        part = ms[a:a + step]
+        O, D = [], []
+        for m in part.tolist():
+            poly = distinct_vertices(polygons[m])
+            n = _newell(poly[None])[0]
+            n /= np.linalg.norm(n)
+            sh = np.array([[(m * 0x9E3779B1) & 0xFFFFFFFF,
+                            (m * 0x85EBCA77 + 0x165667B1) & 0xFFFFFFFF]], np.uint32)
+            d2 = emitters._concentric(sobol_2d(0, rays, sh[:, ::-1])[0])
+            z = np.sqrt(np.maximum(0.0, 1.0 - (d2 * d2).sum(1)))
+            t_, b_ = (x[0] for x in tangent_frames(n[None]))
+            O.append(polygon_samples(poly, 0, rays, sh)[0] + _HC_OFFSET * tracer.scale * n)
+            D.append(d2[:, :1] * t_ + d2[:, 1:] * b_ + z[:, None] * n)
+        O, D = np.concatenate(O), np.concatenate(D)
+        t, tri, _, _ = tracer.intersect(O, D)
+        hit = np.flatnonzero(tri >= 0)
+        ok = np.zeros(len(O), bool)
+        if hit.size:
+            ok[hit] = items(O[hit], D[hit], t[hit], tri[hit]) >= 0
+        out[a:a + len(part)] = ok.reshape(len(part), rays).mean(axis=1)
+    return out
+
+
+def _reach_worker(ref, items, polygons, ms, rays):
+    return patch_reach(_tracer_for(ref), HitItems(**items), polygons, ms, rays)
 
 
 def _factor_worker(ref, points, normals, groups, min_samples, max_samples):
@@ -1180,6 +1250,18 @@ class FactorPool:
         cuts = np.linspace(0, R, n + 1).astype(int)
         futures = [self.executor.submit(executors.portable(_hemicube_worker), self.ref,
                                         points[a:b], normals[a:b], vars(items), n_items, res)
+                   for a, b in zip(cuts[:-1], cuts[1:])]
+        return np.concatenate([f.result() for f in futures])
+
+    def reach(self, polygons, ms, items, rays):
+        """:func:`patch_reach` for patches ``ms``, split over the executor's workers."""
+        from . import executors
+        if self.ref is None or len(ms) < 64:
+            return patch_reach(self.tracer, items, polygons, ms, rays)
+        n = max(1, min(len(ms) // 32, 2 * self.executor.max_workers))
+        cuts = np.linspace(0, len(ms), n + 1).astype(int)
+        futures = [self.executor.submit(executors.portable(_reach_worker), self.ref,
+                                        vars(items), polygons, ms[a:b], rays)
                    for a, b in zip(cuts[:-1], cuts[1:])]
         return np.concatenate([f.result() for f in futures])
 

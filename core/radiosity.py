@@ -334,6 +334,11 @@ class Solver:
         self.dropped = np.zeros(3)
         #: (M,3) radiance each patch has shot so far (all generations).
         self.shot_radiance = np.zeros((self.n_patches, 3))
+        #: (M,) scale of what receivers pass on (reflect into unshot) of each
+        #: patch's shot, against what they show (``irradiance``, ``B``); set by
+        #: a ``columns`` hook that knows how much of a shot really lands
+        #: (``indirect.Indirect``, measured by rays).  1: the factors' own.
+        self.transfer = np.ones(self.n_patches)
         self._columns = {}
         self._cache_left = int(cache_bytes)
         self.shots = 0
@@ -454,14 +459,21 @@ class Solver:
             shot = power[:, sel]                                # (T,k,3)
             L = shot / (np.pi * self.patch_area[sel])[None, :, None]
             F = self._factors(sel)                              # (N,k)
-            E = np.pi * np.matmul(F[None], L)                   # (T,N,3)
+            E = np.pi * np.matmul(F[None], L)                   # (T,N,3) shown
+            s = self.transfer[sel]
+            if np.any(s != 1.0):                                # passed on
+                Es = np.pi * np.matmul(F[None], L * s[None, :, None])
+            else:
+                Es = E
             self.shot_radiance[sel] += L.sum(axis=0)
             # shooters give their unshot away before they receive again
             self.unshot[:t, np.isin(self.patch_of, sel)] = 0.0
+            Ek = E.sum(axis=0)
+            self.B += rc.albedo * Ek / np.pi
+            self.irradiance += Ek
+            E = Es
             Et = E.sum(axis=0)
             dB = rc.albedo * Et / np.pi
-            self.B += dB
-            self.irradiance += Et
             dropped = np.zeros(3)
             if capped:
                 nxt = rc.albedo[None] * E / np.pi                 # generation g -> g+1

@@ -269,6 +269,50 @@ def test_no_light_under_a_resting_box_and_deterministic_whatever_the_executor():
         assert a.tobytes() == b.tobytes() == c.tobytes()
 
 
+def test_shots_land_where_the_rays_land():
+    """What the elements pass on of a patch's shot is the share of its light
+    that rays from the patch see land on a receiving surface.
+
+    Point-sampled element irradiance misses much of what a patch beside a
+    junction sends into the corner (closed rooms lost ~0.5 % of every shot)
+    or overshoots it.  Closed room: every ray of a floor patch lands on a
+    receiver (reach 1, up to the rays that hit the lamp, which is not baked);
+    scaled by ``Solver.transfer``, elements pass on exactly that share (unless
+    clipped); the factor columns themselves (what the maps show) are kept."""
+    bi, res = room_with_box(texel=0.05)
+    tr = visibility.build(bi.triangles)
+    ind = indirect.Indirect(bi, res, tr)
+    sv = ind.solver
+    ms = np.arange(sv.n_patches)
+    reach = ind._reach(ms)
+    c = sv.polygons.mean(axis=1)
+    up = np.cross(sv.polygons[:, 1] - sv.polygons[:, 0],
+                  sv.polygons[:, 2] - sv.polygons[:, 0])[:, 2]
+    by_box = np.all(np.abs(c[:, :2] - 0.5) < 0.2, axis=1)
+    floor = (c[:, 2] < 1e-3) & (up > 0) & ~by_box
+    assert floor.sum() > 20
+    assert np.all(reach[floor] > 0.97)                # a little light hits the lamp
+    # the box's bottom and the floor under it send nothing anywhere; floor
+    # patches that reach under the box's edge lose what starts under it
+    under = (c[:, 2] < 1e-3) & np.all(np.abs(c[:, :2] - 0.5) < 0.1, axis=1)
+    assert under.sum() >= 4 and np.all(reach[under] == 0)
+    assert reach.max() <= 1.0
+    raw = np.array([ind.elements.area @ col for col in ind._columns(list(ms))]) / sv.patch_area
+    got = raw * sv.transfer             # what the elements pass on
+    live = (raw > 0) & (reach > 0)
+    ratio = np.where(live, reach / np.where(live, raw, 1.0), 1.0)
+    free = live & (ratio < indirect.REACH_CLIP)
+    assert free.sum() > 0.9 * live.sum()
+    np.testing.assert_allclose(got[free], reach[free], rtol=1e-12)
+    assert np.all(got[live] <= reach[live] * (1 + 1e-12))   # never more than lands
+    # the raw columns are off by several per cent for patches beside a junction
+    assert np.abs(ratio[live] - 1).max() > 0.05
+    with executors.ProcessExecutor(2) as ex:
+        pooled = indirect.Indirect(bi, res, tr, executor=ex)
+        assert pooled._reach(ms).tobytes() == reach.tobytes()
+        pooled.close()
+
+
 def test_live_preview_and_stop_early():
     """Between steps the interpolated maps are valid and brighten; a stopped solve
     keeps the light shot so far, which is less than the converged light."""
