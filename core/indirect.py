@@ -1025,9 +1025,14 @@ class Indirect:
 
     def _reach(self, ms):
         """(k,) share of the light of patches ``ms`` that lands on a receiving
-        surface (:func:`patch_reach`), over the executor's workers."""
-        return self.pool.reach(self.solver_polygons, np.asarray(ms, np.int64),
-                               self._hit_items(), self.reach_rays)
+        surface (:func:`patch_reach`); every patch's at the first call, in one
+        batch over the executor's workers (a step's few new patches alone
+        would run in this process)."""
+        if getattr(self, "_reach_all", None) is None:
+            every = np.arange(self.solver.n_patches)
+            self._reach_all = self.pool.reach(self.solver_polygons, every,
+                                              self._hit_items(), self.reach_rays)
+        return self._reach_all[np.asarray(ms, np.int64)]
 
     def _column(self, m):
         col = self.solver._columns.get(m)

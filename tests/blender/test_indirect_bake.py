@@ -20,7 +20,7 @@ def test_eevee_render_of_baked_cornell_box_matches_cycles_path_traced(cornell):
 
     The issue asks for 4 % relative RMSE over the lit surfaces (emitters, the
     pixels next to them and edge pixels left out) and the mean within 1 % per
-    channel.  Measured: RMSE 2.26 %, mean -0.86 / -0.90 / -0.63 % (R, G, B);
+    channel.  Measured: RMSE 2.26 %, mean -0.82 / -0.78 / -0.62 % (R, G, B);
     with 3 x 3-element patches it was -1.02 / -1.15 / -0.79 %.  Cycles' own
     noise at 1024 samples is about 1 % RMSE and 0.02 % on the mean here; both
     renders are deterministic (fixed seed), so the 1 % bound is the issue's.
