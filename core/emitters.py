@@ -819,7 +819,7 @@ def surface_factors(points, normals, surfaces, two_sided=False):
 
 
 def polygon_factors(points, normals, polygons, tracer=None, surfaces=None,
-                    counts=(16, 256, 0.0), salt=0, two_sided=False):
+                    counts=(16, 256, 0.0), salt=0, two_sided=False, unoccluded=None):
     """Occluded form factors (n, M) from receivers to uniform polygons.
 
     The one path for polygon light of every bounce: rectangular AREA lights
@@ -849,6 +849,9 @@ def polygon_factors(points, normals, polygons, tracer=None, surfaces=None,
         Decorrelates the sample sequences of different emitters.
     two_sided : bool
         The polygons emit from both faces.
+    unoccluded : (n, M) float, optional
+        The unoccluded factors, when the caller has them already (this
+        function's own result with ``tracer=None``).
 
     Returns
     -------
@@ -858,9 +861,11 @@ def polygon_factors(points, normals, polygons, tracer=None, surfaces=None,
     P = np.ascontiguousarray(points, np.float64).reshape(-1, 3)
     Nn = np.ascontiguousarray(normals, np.float64).reshape(-1, 3)
     polys = [_ff.distinct_vertices(q) for q in polygons]
-    own = surfaces is None
-    F = surface_factors(P, Nn, [q[None] for q in polys] if own else surfaces,
-                        two_sided=two_sided)
+    if unoccluded is not None:
+        F = np.asarray(unoccluded, np.float64).reshape(len(P), len(polys))
+    else:
+        F = surface_factors(P, Nn, [q[None] for q in polys] if surfaces is None else surfaces,
+                            two_sided=two_sided)
     if tracer is None or not len(P) or not polys:
         return F
     n0, nmax, tol = counts
@@ -874,7 +879,8 @@ def _polygon(em, P, N, tracer, counts, salt):
     F0 = polygon_factors(P, N, [em.polygon], None, surfaces)[:, 0]
     if tracer is None or not em.cast_shadow or not np.any(F0 > 0):
         return F0, np.ones(len(P))
-    F = polygon_factors(P, N, [em.polygon], tracer, surfaces, counts, salt)[:, 0]
+    F = polygon_factors(P, N, [em.polygon], tracer, surfaces, counts, salt,
+                        unoccluded=F0[:, None])[:, 0]
     vis = np.where(F0 > 0, F / np.where(F0 > 0, F0, 1.0), 1.0)
     return F, vis
 

@@ -477,6 +477,7 @@ class Indirect:
             raise ValueError("hemicube_res must be an even integer >= 2")
         self._hc_columns = None
         self.reach_rays = int(reach_rays)
+        self._reach_all = None                  # (M,) patch_reach of every patch, once
         self.input = bake_input
         self.result = result
         self.tracer = tracer
@@ -1028,7 +1029,7 @@ class Indirect:
         surface (:func:`patch_reach`); every patch's at the first call, in one
         batch over the executor's workers (a step's few new patches alone
         would run in this process)."""
-        if getattr(self, "_reach_all", None) is None:
+        if self._reach_all is None:
             every = np.arange(self.solver.n_patches)
             self._reach_all = self.pool.reach(self.solver_polygons, every,
                                               self._hit_items(), self.reach_rays)
@@ -1135,19 +1136,19 @@ def patch_reach(tracer, items, polygons, ms, rays):
     step = max(1, (1 << 18) // max(1, rays))
     for a in range(0, len(ms), step):
         part = ms[a:a + step]
-        O, D = [], []
-        for m in part.tolist():
-            poly = distinct_vertices(polygons[m])
-            n = _newell(poly[None])[0]
-            n /= np.linalg.norm(n)
-            sh = np.array([[(m * 0x9E3779B1) & 0xFFFFFFFF,
-                            (m * 0x85EBCA77 + 0x165667B1) & 0xFFFFFFFF]], np.uint32)
-            d2 = emitters._concentric(sobol_2d(0, rays, sh[:, ::-1])[0])
-            z = np.sqrt(np.maximum(0.0, 1.0 - (d2 * d2).sum(1)))
-            t_, b_ = (x[0] for x in tangent_frames(n[None]))
-            O.append(polygon_samples(poly, 0, rays, sh)[0] + _HC_OFFSET * tracer.scale * n)
-            D.append(d2[:, :1] * t_ + d2[:, 1:] * b_ + z[:, None] * n)
-        O, D = np.concatenate(O), np.concatenate(D)
+        n = _newell(np.asarray(polygons, np.float64)[part])
+        n /= np.linalg.norm(n, axis=1, keepdims=True)                      # (k,3)
+        sh = np.stack([(part * 0x9E3779B1) & 0xFFFFFFFF,
+                       (part * 0x85EBCA77 + 0x165667B1) & 0xFFFFFFFF], 1).astype(np.uint32)
+        d2 = emitters._concentric(sobol_2d(0, rays, sh[:, ::-1]))          # (k,R,2)
+        z = np.sqrt(np.maximum(0.0, 1.0 - (d2 * d2).sum(-1)))
+        t_, b_ = tangent_frames(n)
+        D = (d2[..., :1] * t_[:, None] + d2[..., 1:] * b_[:, None]
+             + z[..., None] * n[:, None]).reshape(-1, 3)
+        O = np.concatenate([polygon_samples(distinct_vertices(polygons[m]), 0, rays,
+                                            sh[c:c + 1])[0]
+                            for c, m in enumerate(part.tolist())])
+        O += np.repeat(_HC_OFFSET * tracer.scale * n, rays, axis=0)
         t, tri, _, _ = tracer.intersect(O, D)
         hit = np.flatnonzero(tri >= 0)
         ok = np.zeros(len(O), bool)
@@ -1242,33 +1243,34 @@ class FactorPool:
             out.extend(fut.result())
         return out
 
-    def rows(self, points, normals, items, n_items, res):
-        """(R, n_items) hemicube factors (:func:`.hemicube.receiver_rows`),
-        receivers split over the executor's workers."""
+    def _spread(self, worker, count, job):
+        """``worker(ref, *job(a, b))`` over slices [a, b) of ``count`` items (32 at
+        least), on the executor's workers; the results concatenated in order."""
         from . import executors
-        R = len(points)
-        if self.ref is None or R < 64:
-            from .hemicube import receiver_rows
-            return receiver_rows(points, normals, self.tracer, items, n_items, res,
-                                 offset=_HC_OFFSET * self.tracer.scale)
-        n = max(1, min(R // 32, 2 * self.executor.max_workers))
-        cuts = np.linspace(0, R, n + 1).astype(int)
-        futures = [self.executor.submit(executors.portable(_hemicube_worker), self.ref,
-                                        points[a:b], normals[a:b], vars(items), n_items, res)
+        n = max(1, min(count // 32, 2 * self.executor.max_workers))
+        cuts = np.linspace(0, count, n + 1).astype(int)
+        futures = [self.executor.submit(executors.portable(worker), self.ref, *job(a, b))
                    for a, b in zip(cuts[:-1], cuts[1:])]
         return np.concatenate([f.result() for f in futures])
 
+    def rows(self, points, normals, items, n_items, res):
+        """(R, n_items) hemicube factors (:func:`.hemicube.receiver_rows`),
+        receivers split over the executor's workers."""
+        if self.ref is None or len(points) < 64:
+            from .hemicube import receiver_rows
+            return receiver_rows(points, normals, self.tracer, items, n_items, res,
+                                 offset=_HC_OFFSET * self.tracer.scale)
+        plain = vars(items)
+        return self._spread(_hemicube_worker, len(points), lambda a, b: (
+            points[a:b], normals[a:b], plain, n_items, res))
+
     def reach(self, polygons, ms, items, rays):
         """:func:`patch_reach` for patches ``ms``, split over the executor's workers."""
-        from . import executors
         if self.ref is None or len(ms) < 64:
             return patch_reach(self.tracer, items, polygons, ms, rays)
-        n = max(1, min(len(ms) // 32, 2 * self.executor.max_workers))
-        cuts = np.linspace(0, len(ms), n + 1).astype(int)
-        futures = [self.executor.submit(executors.portable(_reach_worker), self.ref,
-                                        vars(items), polygons, ms[a:b], rays)
-                   for a, b in zip(cuts[:-1], cuts[1:])]
-        return np.concatenate([f.result() for f in futures])
+        plain = vars(items)
+        return self._spread(_reach_worker, len(ms), lambda a, b: (
+            plain, polygons, ms[a:b], rays))
 
     def close(self):
         if self._tmp is not None:
