@@ -70,28 +70,6 @@ class BakeSession:
         except ValueError as error:
             raise BakeError(str(error)) from None
         self.warnings += data["warnings"]
-
-        # Faces: the object's own clustering when it has one, else cluster now (in memory).
-        settings = self.settings
-        arrays, self.faces = [], []
-        for obj, mesh in zip(self.objects, data["receiver_mesh"]):
-            faces = mesh["faces"]
-            if faces is None or len(faces) != len(mesh["offsets"]) - 1:
-                faces = core_cluster.cluster_polygons(
-                    mesh["points"], mesh["offsets"], mesh["indices"], settings.cluster_angle,
-                    settings.cluster_epsilon, materials=mesh["material"],
-                    keep_materials=settings.keep_materials).face
-            arrays.append((mesh["points"], mesh["offsets"], mesh["indices"], faces))
-            self.faces.append(faces)
-        self.layout, inputs = scene_io.build_layout(self.objects, settings, arrays=arrays)
-        self.inputs = inputs
-
-        # Triangles of the receivers get their (global) face; the rest only occlude / emit.
-        tri_face = np.full(len(data["triangles"]), -1, np.int64)
-        for k in range(len(self.objects)):
-            sel = data["tri_receiver"] == k
-            tri_face[sel] = inputs["face"][inputs["poly_start"][k] + data["tri_polygon"][sel]]
-
         emitters = scene_lights.scene_emitters(depsgraph)
         emissive = np.any(data["tri_emission"] > 0.0, axis=1)
         if emissive.any():
@@ -99,54 +77,99 @@ class BakeSession:
                                                    data["tri_emission"][emissive])
         if not emitters:
             raise BakeError("no emitters: the scene has no light and no emissive material")
+        self._data, self._emitters = data, emitters
+        self.farm = None
+        self._own_executor = None
+        self._executor = executor
+        if executor is None and farm is not None:
+            from . import farm as addon_farm
+            try:
+                self._executor = self.farm = addon_farm.connect(farm)
+            except addon_farm.FarmError as error:
+                raise BakeError(str(error)) from None
+            self._own_executor = self._executor
+        self.run = None
+        self.layout = None
+        self._snapshot = None
+        self.phase, self.unshot = 'LAYOUT', 1.0
+        self.prepare_seconds = time.perf_counter() - t0
+        self.started = time.perf_counter()
+        self.phase_started = self.started
+
+    @property
+    def total(self):
+        """Texels of the direct pass (0 until the layout is done)."""
+        return self.run.total if self.run is not None else 0
+
+    def _layout_steps(self):
+        """Faces, charts, views, atlas and the bake's tasks: yields (step, steps)."""
+        data, settings = self._data, self.settings
+        n = len(self.objects) + 2
+        # Faces: the object's own clustering when it has one, else cluster now (in memory).
+        arrays = []
+        for k, (obj, mesh) in enumerate(zip(self.objects, data["receiver_mesh"])):
+            faces = mesh["faces"]
+            if faces is None or len(faces) != len(mesh["offsets"]) - 1:
+                faces = core_cluster.cluster_polygons(
+                    mesh["points"], mesh["offsets"], mesh["indices"], settings.cluster_angle,
+                    settings.cluster_epsilon, materials=mesh["material"],
+                    keep_materials=settings.keep_materials).face
+            arrays.append((mesh["points"], mesh["offsets"], mesh["indices"], faces))
+            yield k + 1, n
+        self.layout, inputs = scene_io.build_layout(self.objects, settings, arrays=arrays)
+        self.faces = inputs["object_faces"]
+        self.inputs = inputs
+        yield n - 1, n
+
+        # Triangles of the receivers get their (global) face; the rest only occlude / emit.
+        tri_face = np.full(len(data["triangles"]), -1, np.int64)
+        for k in range(len(self.objects)):
+            sel = data["tri_receiver"] == k
+            tri_face[sel] = inputs["face"][inputs["poly_start"][k] + data["tri_polygon"][sel]]
         textured = data["tri_texture"] >= 0
         self.bake_input = core_bake.BakeInput(
             triangles=data["triangles"], tri_face=tri_face, tri_albedo=data["tri_albedo"],
             tri_emission=data["tri_emission"], views=self.layout.views,
-            atlas=self.layout.atlas, emitters=emitters,
+            atlas=self.layout.atlas, emitters=self._emitters,
             tri_texture=data["tri_texture"] if textured.any() else None,
             tri_uv=data["tri_uv"] if textured.any() else None, textures=data["textures"],
-            supersample=settings.supersample, edge_samples=settings.edge_samples)
-        self.farm = None
-        if executor is None and farm is not None:
-            from . import farm as addon_farm
-            try:
-                executor = self.farm = addon_farm.connect(farm)
-            except addon_farm.FarmError as error:
-                raise BakeError(str(error)) from None
-            self._own_executor = executor
-        elif executor is None:
+            supersample=settings.supersample, edge_samples=settings.edge_samples,
+            face_group=inputs["face_object"])
+        self._data = None
+        executor = self._executor
+        if executor is None:
             # Starting worker processes costs about half a second: small bakes run here.
             points = self.bake_input.n_texels() * self.bake_input.supersample ** 2
             # the indirect pass starts a pool anyway: the direct pass uses it too
             pooled = settings.indirect and self.bake_input.n_texels() >= INDIRECT_POOL_TEXELS
             small = points < SMALL_BAKE_TEXELS and not pooled
             executor = (executors.SerialExecutor() if small
-                        else executors.ProcessExecutor(workers or None))
+                        else executors.ProcessExecutor(self.workers or None))
             self._own_executor = executor
-        else:
-            self._own_executor = None
         self.run = core_bake.Bake(self.bake_input, executor, quality=settings.shadow_quality)
-        self.total = self.run.total
-        self._snapshot = None
-        self.phase, self.unshot = 'DIRECT', 1.0
-        self.prepare_seconds = time.perf_counter() - t0
-        self.started = time.perf_counter()
+        yield n, n
 
     def steps(self, timeout=None):
         """Yield (done, total) as the bake proceeds.
 
-        :attr:`phase` says what the numbers count: ``'DIRECT'`` texels,
-        then (with ``settings.indirect``) ``'INDIRECT'`` (one yield per batch
-        of shots; :attr:`unshot` is the fraction of the first bounce not yet
-        distributed) and ``'GATHER'`` (texel refinement, done/total in per
-        mille).  ``timeout=0`` never waits (for a modal operator's timer ticks).
+        :attr:`phase` says what the numbers count: ``'LAYOUT'`` (faces, charts,
+        maps: steps), ``'DIRECT'`` texels, then (with ``settings.indirect``)
+        ``'PREPARE'`` (the indirect pass's texels, elements, patches and first
+        factors, per mille), ``'INDIRECT'`` (one yield per batch of shots;
+        :attr:`unshot` is the fraction of the first bounce not yet distributed)
+        and ``'GATHER'`` (texel refinement, done/total in per mille).
+        ``timeout=0`` never waits (for a modal operator's timer ticks).
         """
+        self.phase = 'LAYOUT'
+        self.phase_started = time.perf_counter()
+        if self.run is None:
+            yield from self._layout_steps()
         self.phase = 'DIRECT'
+        self.phase_started = time.perf_counter()
         yield from self.run.steps(timeout=timeout)
         if not self.settings.indirect or self.run.cancelled:
             return
-        self.phase = 'INDIRECT'
+        self.phase = 'PREPARE'
         self.phase_started = time.perf_counter()
         settings = self.settings
         context = core_bake.Context(self.bake_input)
@@ -155,7 +178,14 @@ class BakeSession:
             threshold=settings.indirect_threshold, bounces=settings.indirect_bounces,
             ambient=settings.indirect_ambient, executor=self._indirect_executor(),
             form_factors=settings.form_factors.lower(),
-            hemicube_res=2 * (settings.hemicube_resolution // 2))
+            hemicube_res=2 * (settings.hemicube_resolution // 2), lazy=True)
+        yield 0, 1000
+        for fraction in self.indirect.setup_steps():
+            yield int(500 * fraction), 1000
+        for fraction in self.indirect.factor_steps():
+            yield 500 + int(500 * fraction), 1000
+        self.phase = 'INDIRECT'
+        self.phase_started = time.perf_counter()
         self.unshot = self.indirect.unshot_fraction
         yield 0, 1000
         for _ in self.indirect.steps():
@@ -171,7 +201,7 @@ class BakeSession:
         """A local process pool for the indirect pass: the bake's own, or one started
         for it when the direct pass ran here (a small bake) or on the farm (farm
         workers cannot read the indirect pass's local files)."""
-        ex = getattr(self.run, "_executor", None)
+        ex = getattr(self.run, "_executor", None) if self.run is not None else None
         if isinstance(ex, executors.ProcessExecutor):
             return ex
         if self.bake_input.n_texels() < INDIRECT_POOL_TEXELS:
@@ -189,10 +219,12 @@ class BakeSession:
                 return None
             elapsed = time.perf_counter() - self.phase_started
             return elapsed * math.log(u / goal) / math.log(u0 / u)
-        if phase == 'GATHER':
+        if phase in ('GATHER', 'PREPARE'):
             elapsed = time.perf_counter() - self.phase_started
             return None if done <= 0 else elapsed * (1000 - done) / done
-        elapsed = time.perf_counter() - self.started
+        if phase == 'LAYOUT':
+            return None
+        elapsed = time.perf_counter() - self.phase_started
         return None if done <= 0 else elapsed * (self.total - done) / done
 
     def pages(self, final=True):
@@ -200,7 +232,7 @@ class BakeSession:
         (``final=False``: the indirect light shot so far, interpolated)."""
         result = self.run.result()
         ind = getattr(self, "indirect", None)
-        if ind is None:
+        if ind is None or not hasattr(ind, "solver"):       # stopped before its first shot
             return result.pages
         if final and ind.final_irradiance is not None:
             return ind.pages()
@@ -208,7 +240,8 @@ class BakeSession:
 
     def cancel(self):
         """Stop the bake; nothing has been written to the scene."""
-        self.run.cancel()
+        if self.run is not None:
+            self.run.cancel()
         self._shutdown()
 
     def _shutdown(self):

@@ -258,7 +258,7 @@ def build_parser():
     p.add_argument("--bounces", type=int, help="indirect bounces at most (0 = direct only)")
     p.add_argument("--unshot", type=float, help="stop bouncing when the light not yet "
                    "distributed is below this fraction of the first bounce (default 0.01)")
-    p.add_argument("--form-factors", choices=("analytic", "hemicube"),
+    p.add_argument("--form-factors", choices=("auto", "analytic", "hemicube"),
                    help="how bounced light finds its receivers (default: the scene's)")
     p.add_argument("--out", help="also write the maps as OpenEXR files into this folder")
     p.add_argument("--save", action="store_true",

@@ -83,7 +83,7 @@ class RENDER_PT_shadow_maps(bpy.types.Panel):
         sub.prop(settings, "indirect_threshold")
         sub.prop(settings, "indirect_bounces")
         sub.prop(settings, "form_factors")
-        if settings.form_factors == 'HEMICUBE':
+        if settings.form_factors != 'ANALYTIC':
             sub.prop(settings, "hemicube_resolution")
         sub.prop(settings, "indirect_ambient")
         sub.prop(settings, "cancel_keeps")
@@ -97,6 +97,12 @@ class RENDER_PT_shadow_maps(bpy.types.Panel):
             elif progress.phase == 'GATHER':
                 col.progress(factor=progress.done / max(progress.total, 1),
                              text=f"Indirect: refining texels{eta} (Esc stops)")
+            elif progress.phase == 'PREPARE':
+                col.progress(factor=progress.done / max(progress.total, 1),
+                             text=f"Indirect: preparing{eta} (Esc stops)")
+            elif progress.phase == 'LAYOUT':
+                col.progress(factor=progress.done / max(progress.total, 1),
+                             text="Preparing the maps (Esc cancels)")
             else:
                 col.progress(factor=progress.done / max(progress.total, 1),
                              text=f"{progress.done:,} / {progress.total:,} texels{eta} "

@@ -16,6 +16,11 @@ class ShadowMapsSceneSettings(bpy.types.PropertyGroup):
         name="Weld Distance", description="Vertices closer than this count as shared "
         "(the report's htfclust -e), in metres", default=1e-5, min=0.0, soft_max=0.01,
         precision=6, subtype='DISTANCE', unit='LENGTH')
+    chart_angle: FloatProperty(
+        name="Chart Angle", description="Faces narrower than two texels join a neighbouring "
+        "face's map while its polygons stay within this angle of its view: thin strips of "
+        "curved objects share maps instead of costing two texel columns each; 0 keeps every "
+        "face apart", default=60.0, min=0.0, max=85.0, precision=1)
     keep_materials: BoolProperty(
         name="Keep Materials Apart", description="Polygons of different materials never "
         "share a face", default=False)
@@ -67,12 +72,15 @@ class ShadowMapsSceneSettings(bpy.types.PropertyGroup):
         max=1000)
     form_factors: EnumProperty(
         name="Form Factors", description="How bounced light finds the surfaces it reaches",
-        items=(('ANALYTIC', "Analytic", "Exact point-to-patch factors with shadow rays "
-                "(Jacob's EQ.7); the default"),
+        items=(('AUTO', "Automatic", "Analytic factors for scenes of few patches, the "
+                "hemicube for scenes of many (its cost does not grow with the number of "
+                "patches); the default"),
+               ('ANALYTIC', "Analytic", "Exact point-to-patch factors with shadow rays "
+                "(Jacob's EQ.7)"),
                ('HEMICUBE', "Hemicube", "Cohen and Greenberg's hemicube at every element, "
                 "cast by rays: one pass for all patches; aliases small or distant patches "
                 "(texels between elements are refined with analytic factors either way)")),
-        default='ANALYTIC')
+        default='AUTO')
     hemicube_resolution: IntProperty(
         name="Hemicube Resolution", description="Cells across the hemicube's top face "
         "(3 res² rays per receiver)", default=32, min=8, max=256, step=2)

@@ -559,7 +559,10 @@ def layout_record(result, inputs, k, settings):
 def build_layout(objects, settings, arrays=None):
     """Views, atlas and UVs of the objects' maps with the scene settings; writes nothing.
 
-    ``arrays`` as in :func:`layout_inputs`. Returns (core ``Layout``, the inputs dict).
+    ``arrays`` as in :func:`layout_inputs`. Small faces join their neighbours' charts
+    (``settings.chart_angle``, 0: off); the inputs dict then holds the faces used
+    (``face``, ``face_object``, ``face_texel_size``, ``n_faces``, and per object
+    ``object_faces``). Returns (core ``Layout``, the inputs dict).
     """
     from ..core import layout as layout_mod
     inputs = layout_inputs(objects, object_texel_size, arrays=arrays)
@@ -568,5 +571,18 @@ def build_layout(objects, settings, arrays=None):
         inputs["points"], inputs["offsets"], inputs["indices"], inputs["face"],
         settings.texel_size, max_resolution=settings.max_resolution, margin=settings.margin,
         atlas_size=settings.atlas_size, face_texel_size=inputs["face_texel_size"],
-        face_group=group, n_faces=inputs["n_faces"])
+        face_group=group, n_faces=inputs["n_faces"], chart_angle=settings.chart_angle,
+        epsilon=settings.cluster_epsilon, face_object=inputs["face_object"])
+    face = result.face
+    poly_object = inputs["face_object"][inputs["face"]]
+    F = int(face.max()) + 1 if len(face) else 0
+    face_object = np.zeros(F, np.int64)
+    face_object[face] = poly_object
+    face_texel = np.full(F, np.nan)
+    face_texel[face] = inputs["face_texel_size"][inputs["face"]]
+    start = inputs["poly_start"]
+    first = np.searchsorted(face_object, np.arange(len(objects)))
+    inputs.update(face=face, face_object=face_object, face_texel_size=face_texel, n_faces=F,
+                  object_faces=[face[start[k]:start[k + 1]] - first[k]
+                                for k in range(len(objects))])
     return result, inputs

@@ -44,14 +44,9 @@ def cornell_input(texel, radiance):
     is_light = names == "light"
     emi = np.zeros((T, 3))
     emi[is_light] = radiance
-    try:
-        from shadow_maps.core import emitters
-        ems = emitters.mesh_emitters(tris[is_light], emi[is_light])
-        irr, which = emitters.direct_irradiance, "emitters.direct_irradiance (MESH light)"
-    except ImportError:
-        c = tris[is_light].reshape(-1, 3).mean(0) - [0, 0.005, 0]
-        ems = [{"position": c.tolist(), "intensity": [radiance * 0.01365] * 3}]
-        irr, which = bake.shadowed_point_irradiance, "stand-in shadowed point light"
+    from shadow_maps.core import direct, emitters
+    ems = emitters.mesh_emitters(tris[is_light], emi[is_light])
+    irr, which = direct.direct_irradiance, "direct.direct_irradiance (MESH light)"
     bi = bake.BakeInput(tris, face, alb, emi, lay.views, lay.atlas, emitters=ems)
     return bi, lay, irr, which
 

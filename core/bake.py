@@ -1,34 +1,14 @@
 """The bake: radiosity at every map vertex, as independent tasks.
 
-Data flow (report §4.3): for every face being baked, every map vertex
-``r_ij`` of its view is turned into a surface point, the irradiance there is
-evaluated on both sides of the surface, and the outgoing radiance
-``emission + albedo * E / pi`` of the chosen side is written to the face's
-texel ``offset_f + (i, j)`` of its atlas page.
-
-Sampling (:func:`sample_face`)
-------------------------------
-Our views are orthographic along the view normal, so the report's ray from
-the view point through ``r_ij`` hits the face where the face's own
-triangles, projected into the map's texel grid (:func:`.views.project`),
-contain ``(i, j)``.  :func:`.uv_raster.texel_hits` (centre sampling, on the
-face's whole grid, so the result never depends on how the bake is split into
-tasks) gives the containing triangle (ties: the lowest triangle index);
-barycentrics in the projection give the exact 3-D point, and the triangle
-gives normal, albedo and emission.  No ray is cast, so no other surface can
-be hit in front of the face.  A sample on a triangle edge (the face's border) is
-moved :data:`EDGE_INSET` texels into its triangle (see :func:`_inset`).
-
-Map vertices outside every triangle of the face but in its bilinear
-footprint (``texel_hits(halfwidth=1)``: bilinear filtering at some point of
-the face reads them) are evaluated at the **nearest point of the face** in
-the projection (closest point over the face's triangles, ties: lowest
-index), not at the extrapolated plane point, which can lie inside a
-neighbouring wall.  The remaining texels of the face's rectangle and its
-margin ring are filled by dilation (``atlas.margin`` passes; each empty
-texel takes the mean of its filled 8-neighbours of the same face; the ring
-is exclusive to the face, see :mod:`.atlas`, and the dilation runs on the
-face's own window, so two faces never mix).
+Data flow (report §4.3): every map vertex ``r_ij`` of every baked face is
+turned into a surface point (:mod:`.sampling`), the irradiance there is
+evaluated on both sides of the surface (:mod:`.direct`), and the outgoing
+radiance ``emission + albedo * E / pi`` of the chosen side is written to the
+face's texel ``offset_f + (i, j)`` of its atlas page.  The remaining texels
+of a face's rectangle and its margin ring are filled by dilation (``margin``
+passes; each empty texel takes the mean of its filled 8-neighbours of the
+same face; the ring is exclusive to the face, see :mod:`.atlas`, so two faces
+never mix).
 
 Sides
 -----
@@ -45,27 +25,29 @@ footprint vertices; ties go to the front.  Vertices on the face's boundary
 are left out of the rule because shadow rays from the back of a solid's
 convex corner edge can leak (measured on the Cornell box blocks: the back of
 a block face gets light along its corner column only), which would flip a
-face that gets no front light to its back.  A room
-box with outward normals lit from inside therefore bakes its inside; a floor
-lit from above its upper side.  ``BakeResult.two_sided`` lists the faces
-whose weaker side still receives more than ``significant`` (10 %) of the
-stronger side's power, for the UI to report.  Emission is counted once on
-either side (Blender's emissive faces emit on both sides).
+face that gets no front light to its back.  A room box with outward normals
+lit from inside therefore bakes its inside; a floor lit from above its upper
+side.  ``BakeResult.two_sided`` lists the faces whose weaker side still
+receives more than ``significant`` (10 %) of the stronger side's power, for
+the UI to report.  Emission is counted once on either side (Blender's
+emissive faces emit on both sides).
 
 Tasks and determinism
 ---------------------
-:func:`make_tasks` splits every face's map-vertex rows into chunks of about
-``texels_per_task`` map vertices (one face per task).  :func:`run_task`
-computes one chunk.  A texel's value depends only on the input and the
-texel (its face's full-grid sampling, its own surface point); nothing is
-shared between tasks and nothing depends on call order, so the result is
-bit-identical whatever the executor, worker count, task size or completion
-order -- provided the irradiance function computes each point
-independently of the other points of its batch (``emitters`` keys its sample
-sequences by point; a numpy reduction over a batch would break this).
-Per-face power sums (diagnostics and the side rule) are added in task
-order: identical for a given task size, equal up to rounding across task
-sizes (a face whose two sides tie to the last bit could flip).
+:func:`make_tasks` cuts the baked faces, in index order, into blocks of about
+``texels_per_task`` map vertices: many small faces share a block, a large
+face is split by rows; blocks never mix faces of different ``face_group``
+(objects), so a block depends only on its own object's faces.  :func:`run_task`
+samples all rows of a block at once, evaluates the irradiance of all its
+points in one call and returns one row per map vertex.  A texel's value
+depends only on the input and the texel: its sample (its face's triangles),
+its own shadow rays (keyed by its position), the first-stage verdict of its
+neighbours within two texels (the penumbra ring, `direct.HALO`) and their
+first-stage irradiance (where the light jumps, :func:`abrupt_texels`); a
+block sees two rows around every split face, so no value depends on the
+block split, the executor, the worker count or the completion order.  Per-
+face power sums (the side rule) are added in texel order after the bake:
+identical whatever the split.
 
 Running it
 ----------
@@ -97,8 +79,6 @@ from __future__ import annotations
 import collections
 import concurrent.futures as cf
 import dataclasses
-import hashlib
-import importlib
 import inspect
 import json
 import math
@@ -112,18 +92,19 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import executors as executors_mod
-from . import uv_raster
-from . import views as views_mod
+from . import plain as plain_mod
+from . import sampling
 
-__all__ = ["BakeInput", "Task", "TaskResult", "BakeResult", "Samples",
-           "Context", "Bake", "bake", "make_tasks", "run_task", "sample_face",
-           "point_light_irradiance", "shadowed_point_irradiance",
-           "default_irradiance", "luminance", "worker_cache_info",
-           "SIGNIFICANT"]
+__all__ = ["BakeInput", "Task", "TaskResult", "BakeResult", "Texels", "Context", "Bake",
+           "bake", "make_tasks", "run_task", "abrupt_texels", "texel_mean",
+           "default_irradiance", "luminance", "worker_cache_info", "SIGNIFICANT",
+           "EDGE_CONTRAST"]
 
 #: A face's weaker side counts as lit when it gets more than this fraction
 #: of the stronger side's power.
 SIGNIFICANT = 0.1
+#: Map vertices per task: a block of many small faces, or rows of a large one.
+TEXELS_PER_TASK = 8192
 _LUMA = np.array([0.2126, 0.7152, 0.0722])
 
 
@@ -184,6 +165,9 @@ class BakeInput:
         Cycles better than one over the whole texel); elsewhere the point
         value, which equals that mean where the light varies smoothly.
         Used where larger than ``supersample``; 1: point values everywhere.
+    face_group : (F,) int64, optional
+        Group of each face (its object): tasks never mix groups, so the
+        tasks of an object are the same whatever else is baked with it.
     """
 
     triangles: np.ndarray
@@ -199,6 +183,7 @@ class BakeInput:
     tri_normals: np.ndarray = None
     supersample: int = 1
     edge_samples: int = 3
+    face_group: np.ndarray = None
 
     def __post_init__(self):
         self.triangles = np.ascontiguousarray(self.triangles, np.float64).reshape(-1, 3, 3)
@@ -224,6 +209,8 @@ class BakeInput:
         self.emitters = list(self.emitters or [])
         self.supersample = max(1, int(self.supersample))
         self.edge_samples = max(1, int(self.edge_samples))
+        if self.face_group is not None:
+            self.face_group = np.asarray(self.face_group, np.int64).reshape(F)
 
     @property
     def n_faces(self):
@@ -239,176 +226,46 @@ class BakeInput:
     # -- plain form ------------------------------------------------------
     def to_plain(self):
         """Builtins and numpy arrays only (no project classes): see
-        :func:`_to_plain`."""
-        return _to_plain({f.name: getattr(self, f.name)
-                          for f in dataclasses.fields(self)})
+        :func:`.plain.to_plain`."""
+        return plain_mod.to_plain({f.name: getattr(self, f.name)
+                                   for f in dataclasses.fields(self)})
 
     @classmethod
     def from_plain(cls, plain):
-        return cls(**_from_plain(plain))
+        return cls(**plain_mod.from_plain(plain))
 
     def content_hash(self):
         """SHA-1 (hex) of the plain form."""
-        return _hash_plain(self.to_plain())
+        return plain_mod.hash_plain(self.to_plain())
 
     def save(self, path):
         """Write as ``.npz``: arrays as entries, the structure as JSON
         (loads with ``allow_pickle=False``)."""
-        _save_plain(path, self.to_plain())
+        plain_mod.save_plain(path, self.to_plain())
 
     @classmethod
     def load(cls, path):
-        return cls.from_plain(_load_plain(path))
+        return cls.from_plain(plain_mod.load_plain(path))
 
 
-# -- plain codec: dataclasses / functions of this core package travel by name
-def _core_sub(modname):
-    """``X`` for a module of this core package (any alias), else None."""
-    pkg = __package__ or ""
-    for root in {pkg, executors_mod.ALIAS}:
-        if root and modname.startswith(root + "."):
-            return modname[len(root) + 1:]
-    return None
-
-
-def _resolve(kind_mod, name):
-    if kind_mod.startswith("core:"):
-        mod = importlib.import_module("." + kind_mod[5:], __package__)
-    else:
-        mod = importlib.import_module(kind_mod)
-    obj = mod
-    for part in name.split("."):
-        obj = getattr(obj, part)
-    return obj
-
-
-def _modref(modname):
-    sub = _core_sub(modname)
-    return "core:" + sub if sub is not None else modname
-
-
-def _to_plain(obj):
-    if obj is None or isinstance(obj, (bool, int, float, str, np.ndarray)):
-        return obj
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, dict):
-        return {"__kind__": "dict",
-                "items": [[_to_plain(k), _to_plain(v)] for k, v in obj.items()]}
-    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        cls = type(obj)
-        return {"__kind__": "dataclass", "module": _modref(cls.__module__),
-                "name": cls.__qualname__,
-                "fields": {f.name: _to_plain(getattr(obj, f.name))
-                           for f in dataclasses.fields(obj)}}
-    if isinstance(obj, tuple) and hasattr(obj, "_fields"):
-        cls = type(obj)
-        return {"__kind__": "namedtuple", "module": _modref(cls.__module__),
-                "name": cls.__qualname__,
-                "fields": {k: _to_plain(v) for k, v in zip(obj._fields, obj)}}
-    if isinstance(obj, (list, tuple)):
-        return {"__kind__": type(obj).__name__, "items": [_to_plain(v) for v in obj]}
-    if callable(obj) and hasattr(obj, "__qualname__") and hasattr(obj, "__module__"):
-        return {"__kind__": "function", "module": _modref(obj.__module__),
-                "name": obj.__qualname__}
-    raise TypeError(f"cannot send {type(obj).__name__} to a worker")
-
-
-def _from_plain(obj):
-    if not isinstance(obj, dict):
-        return obj
-    kind = obj.get("__kind__")
-    if kind == "dict":
-        return {_from_plain(k): _from_plain(v) for k, v in obj["items"]}
-    if kind == "list":
-        return [_from_plain(v) for v in obj["items"]]
-    if kind == "tuple":
-        return tuple(_from_plain(v) for v in obj["items"])
-    if kind == "function":
-        return _resolve(obj["module"], obj["name"])
-    if kind in ("dataclass", "namedtuple"):
-        cls = _resolve(obj["module"], obj["name"])
-        vals = {k: _from_plain(v) for k, v in obj["fields"].items()}
-        if kind == "namedtuple":
-            return cls(**vals)
-        init = {f.name for f in dataclasses.fields(cls) if f.init}
-        inst = cls(**{k: v for k, v in vals.items() if k in init})
-        for k, v in vals.items():
-            if k not in init:
-                object.__setattr__(inst, k, v)
-        return inst
-    if kind is None and not obj:
-        return {}
-    raise ValueError(f"bad plain object {kind!r}")
-
-
-def _split_arrays(obj, arrays):
-    if isinstance(obj, np.ndarray):
-        arrays.append(obj)
-        return {"__array__": len(arrays) - 1}
-    if isinstance(obj, dict):
-        return {k: _split_arrays(v, arrays) for k, v in obj.items()}
-    if isinstance(obj, list):
-        return [_split_arrays(v, arrays) for v in obj]
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return {"__float__": repr(obj)}
-    return obj
-
-
-def _join_arrays(obj, arrays):
-    if isinstance(obj, dict):
-        if "__array__" in obj and len(obj) == 1:
-            return arrays[obj["__array__"]]
-        if "__float__" in obj and len(obj) == 1:
-            return float(obj["__float__"])
-        return {k: _join_arrays(v, arrays) for k, v in obj.items()}
-    if isinstance(obj, list):
-        return [_join_arrays(v, arrays) for v in obj]
-    return obj
-
-
-def _hash_plain(plain):
-    arrays = []
-    meta = json.dumps(_split_arrays(plain, arrays), sort_keys=True)
-    h = hashlib.sha1(meta.encode())
-    for a in arrays:
-        a = np.ascontiguousarray(a)
-        h.update(str((a.dtype.str, a.shape)).encode())
-        h.update(a.tobytes())
-    return h.hexdigest()
-
-
-def _save_plain(path, plain):
-    arrays = []
-    meta = json.dumps(_split_arrays(plain, arrays))
-    np.savez(path, __meta__=np.array(meta),
-             **{f"a{k}": a for k, a in enumerate(arrays)})
-
-
-def _load_plain(path):
-    with np.load(path, allow_pickle=False) as z:
-        meta = json.loads(str(z["__meta__"]))
-        n = sum(1 for k in z.files if k.startswith("a"))
-        arrays = [z[f"a{k}"] for k in range(n)]
-    return _join_arrays(meta, arrays)
 
 
 # --------------------------------------------------------------- context ---
 def default_irradiance():
-    """``emitters.direct_irradiance`` (ImportError while it does not exist)."""
-    from . import emitters                 # noqa: PLC0415 - optional, later
-    return emitters.direct_irradiance
+    """``direct.direct_irradiance``."""
+    from . import direct
+    return direct.direct_irradiance
 
 
-def default_halo():
-    """Texels around a receiver whose first rays `emitters.direct_irradiance`
-    looks at (``emitters.HALO``)."""
-    from . import emitters                 # noqa: PLC0415 - optional, later
-    return emitters.HALO
+def _takes(fn, name):
+    try:
+        return name in inspect.signature(fn).parameters
+    except (TypeError, ValueError):
+        return False
 
 
 class Context:
-    """Per-process state of one bake input: face -> triangles, the tracer.
+    """Per-process state of one bake input: the faces' triangles, the tracer.
 
     Built once per process (serial: in the parent; workers: cached by the
     input's content hash).  ``tracer`` is built on first use.
@@ -418,25 +275,11 @@ class Context:
         self.input = bake_input
         self.irradiance = irradiance if irradiance is not None else default_irradiance()
         self.quality = float(quality)
-        try:                      # irradiance functions that grow penumbrae over neighbours
-            self._spacing = "spacing" in inspect.signature(self.irradiance).parameters
-        except (TypeError, ValueError):
-            self._spacing = False
-        #: rows around a task such a function looks at (``emitters.HALO`` texels)
-        self.halo_rows = int(math.ceil(default_halo())) if self._spacing else 0
-        tf = bake_input.tri_face
-        order = np.argsort(tf, kind="stable")
-        F = bake_input.n_faces
-        valid = order[tf[order] >= 0]
-        self._face_tris = valid
-        self._face_off = np.searchsorted(tf[valid], np.arange(F + 1))
+        #: the irradiance function takes a penumbra ring (``direct.direct_irradiance``)
+        self.ring = _takes(self.irradiance, "ring")
+        self.faces = sampling.FaceTriangles(bake_input.tri_face, bake_input.n_faces)
         self._tracer = None
         self._lock = threading.Lock()
-        self._samples = collections.OrderedDict()   # face -> full-grid samples
-
-    def face_triangles(self, f):
-        """Global indices of face ``f``'s triangles, ascending."""
-        return self._face_tris[self._face_off[f]:self._face_off[f + 1]]
 
     @property
     def tracer(self):
@@ -446,350 +289,146 @@ class Context:
                 self._tracer = visibility.build(self.input.triangles)
             return self._tracer
 
-    def face_samples(self, f, offset=(0.0, 0.0)):
-        """Full-grid :class:`Samples` of face ``f`` at a sub-texel offset (LRU cache)."""
-        key = (f, float(offset[0]), float(offset[1]))
-        keep = 2 * len(subsample_offsets(self.input.supersample)) + 1
-        with self._lock:
-            s = self._samples.get(key)
-            if s is not None:
-                self._samples.move_to_end(key)
-                return s
-        s = _sample_face_full(self.input, f, self.face_triangles(f), offset)
-        with self._lock:
-            self._samples[key] = s
-            while len(self._samples) > keep:
-                self._samples.popitem(last=False)
-        return s
-
-
-# -------------------------------------------------------------- sampling ---
-@dataclass
-class Samples:
-    """Surface points of a face's map vertices (one row per texel).
-
-    Attributes
-    ----------
-    texel : (n,) int64
-        Flat map index ``j * res_u + i``, ascending.
-    i, j : (n,) int64
-    tri : (n,) int64
-        Global index of the triangle the point lies on.
-    bary : (n, 3) float64
-        Barycentrics of the point in that triangle (>= 0, sum 1).
-    inside : (n,) bool
-        True: ``(i, j)`` lies in the projected face (the point projects to
-        it); False: footprint vertex, evaluated at the face's nearest point.
-    interior : (n,) bool
-        Inside, and so are its four grid neighbours.
-    points, normals : (n, 3) float64
-        Surface point and unit normal (oriented to the view normal); only
-        filled by :func:`sample_face`.
-    """
-
-    texel: np.ndarray
-    i: np.ndarray
-    j: np.ndarray
-    tri: np.ndarray
-    bary: np.ndarray
-    inside: np.ndarray
-    interior: np.ndarray
-    points: np.ndarray = None
-    normals: np.ndarray = None
-
-    def take(self, sel):
-        return Samples(*(None if getattr(self, f.name) is None
-                         else getattr(self, f.name)[sel]
-                         for f in dataclasses.fields(self)))
-
-
-def _cross2(a, b):
-    return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
-
-
-def _bary2(p, a, b, c):
-    """Barycentrics of p in 2-D triangles (nan where degenerate)."""
-    d = _cross2(b - a, c - a)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        l1 = _cross2(p - a, c - a) / d
-        l2 = _cross2(b - a, p - a) / d
-    return np.stack([1.0 - l1 - l2, l1, l2], axis=-1), d
-
-
-def _closest2(p, a, b, c):
-    """Closest point of 2-D triangles to p: barycentrics (K,3), squared dist."""
-    bary, d = _bary2(p, a, b, c)
-    inside = (d != 0) & np.all(bary >= 0, axis=-1)
-    best = np.full(len(p), np.inf)
-    out = np.zeros((len(p), 3))
-    V = (a, b, c)
-    for k0, k1 in ((0, 1), (1, 2), (2, 0)):
-        P, Q = V[k0], V[k1]
-        e = Q - P
-        ee = np.einsum("ij,ij->i", e, e)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = np.einsum("ij,ij->i", p - P, e) / ee
-        t = np.where(ee > 0, np.clip(t, 0.0, 1.0), 0.0)
-        q = P + t[:, None] * e
-        d2 = np.einsum("ij,ij->i", p - q, p - q)
-        better = d2 < best
-        best = np.where(better, d2, best)
-        nb = np.zeros((len(p), 3))
-        nb[:, k0] = 1.0 - t
-        nb[:, k1] = t
-        out = np.where(better[:, None], nb, out)
-    out = np.where(inside[:, None], bary, out)
-    best = np.where(inside, 0.0, best)
-    return out, best
-
-
-def _first_per_texel(lin, key2=None, tri=None):
-    """Index of the first entry per distinct ``lin`` after sorting by
-    (lin, key2, tri)."""
-    keys = [k for k in (tri, key2) if k is not None] + [lin]
-    o = np.lexsort(keys)
-    ls = lin[o]
-    first = np.ones(len(ls), bool)
-    first[1:] = ls[1:] != ls[:-1]
-    return o[first]
-
-
-def subsample_offsets(k):
-    """(k*k, 2) offsets in texels: a k × k grid over the central half of a texel."""
-    if k <= 1:
-        return np.zeros((1, 2))
-    c = ((np.arange(k) + 0.5) / k - 0.5) * 0.5
-    return np.stack(np.meshgrid(c, c, indexing="xy"), axis=-1).reshape(-1, 2)
-
-
-def _sample_face_full(bi, f, tris, offset=(0.0, 0.0)):
-    """Samples of all map vertices of face f (no points/normals yet).
-
-    ``offset`` (texels): sample the plane position ``(i, j) + offset`` for map
-    vertex ``(i, j)`` instead of the vertex itself (supersampling).
-    """
-    ru, rv = (int(x) for x in bi.views.resolution[f])
-    empty = np.zeros(0, np.int64)
-    if len(tris) == 0:
-        return Samples(empty, empty, empty, empty, np.zeros((0, 3)),
-                       np.zeros(0, bool), np.zeros(0, bool))
-    V = bi.triangles[tris]
-    st = views_mod.project(V.reshape(-1, 3), np.full(3 * len(tris), f),
-                           bi.views).reshape(-1, 3, 2) - np.asarray(offset, np.float64)
-    px = st + 0.5                                   # texel centres at +0.5
-    # inside: centre sampling, non-degenerate projections only
-    t_in, y_in, x_in = uv_raster.texel_hits(px, ru, rv, halfwidth=0.0)
-    p_in = np.stack([x_in, y_in], axis=1).astype(np.float64)
-    b_in, d_in = _bary2(p_in, st[t_in, 0], st[t_in, 1], st[t_in, 2])
-    ok = d_in != 0
-    t_in, p_in, b_in = t_in[ok], p_in[ok], b_in[ok]
-    lin_in = (y_in[ok] * ru + x_in[ok]).astype(np.int64)
-    k = _first_per_texel(lin_in, tri=t_in)
-    lin_in, t_in, b_in = lin_in[k], t_in[k], b_in[k]
-    b_in = np.clip(b_in, 0.0, None)
-    b_in /= b_in.sum(axis=1, keepdims=True)
-    # footprint: halfwidth 1, minus inside; candidates within 1.5 (any
-    # triangle nearer than the L-inf-1 one is within sqrt(2) < 1.5)
-    _, ys, xs = uv_raster.texel_hits(px, ru, rv, halfwidth=1.0)
-    lin_sup = np.unique(ys * ru + xs)
-    lin_out = np.setdiff1d(lin_sup, lin_in, assume_unique=True)
-    if len(lin_out):
-        tc, yc, xc = uv_raster.texel_hits(px, ru, rv, halfwidth=1.5)
-        lc = yc * ru + xc
-        keep = np.isin(lc, lin_out)
-        tc, lc = tc[keep], lc[keep]
-        pc = np.stack([lc % ru, lc // ru], axis=1).astype(np.float64)
-        bc, d2 = _closest2(pc, st[tc, 0], st[tc, 1], st[tc, 2])
-        k = _first_per_texel(lc, key2=d2, tri=tc)
-        lin_o, t_o, b_o = lc[k], tc[k], bc[k]
-    else:
-        lin_o, t_o, b_o = empty, empty, np.zeros((0, 3))
-    lin = np.concatenate([lin_in, lin_o])
-    tri = np.concatenate([t_in, t_o])
-    bary = np.concatenate([b_in, b_o])
-    inside = np.concatenate([np.ones(len(lin_in), bool), np.zeros(len(lin_o), bool)])
-    o = np.argsort(lin, kind="stable")
-    lin = lin[o]
-    inside = inside[o]
-    g = np.zeros((rv + 2, ru + 2), bool)
-    g[1 + lin[inside] // ru, 1 + lin[inside] % ru] = True
-    core = (g[1:-1, 1:-1] & g[:-2, 1:-1] & g[2:, 1:-1] & g[1:-1, :-2]
-            & g[1:-1, 2:]).reshape(-1)
-    return Samples(texel=lin, i=lin % ru, j=lin // ru, tri=tris[tri[o]],
-                   bary=bary[o], inside=inside, interior=core[lin])
-
-
-#: Samples on a triangle's edge are moved this far into it (in texels).
-EDGE_INSET = 1e-3
-
-
-def _inset(bi, s):
-    """Barycentrics (n,3) with samples on a triangle edge moved :data:`EDGE_INSET`
-    texels towards the triangle's centroid.
-
-    A map vertex on a face's border (and a footprint vertex, evaluated at the
-    face's nearest point) lies on a triangle edge; at a wall junction that point
-    also lies in the neighbouring wall's plane, where the wall's form factor is 0
-    instead of its limit, and the junction would bake dark.
-    """
-    b = s.bary
-    edge = b.min(axis=1) <= 1e-12
-    if not edge.any():
-        return b
-    V = bi.triangles[s.tri[edge]]
-    P = np.einsum("nk,nkd->nd", b[edge], V)
-    d = np.linalg.norm(V.mean(axis=1) - P, axis=1)
-    h = np.asarray(bi.views.texel_size)[bi.tri_face[s.tri[edge]]]
-    lam = np.minimum(EDGE_INSET * h / np.maximum(d, 1e-300), 0.5)[:, None]
-    out = b.copy()
-    out[edge] = (1.0 - lam) * b[edge] + lam / 3.0
-    return out
-
-
-def _tri_geometry(bi, s):
-    """Points and oriented unit normals of samples (barycentrics as given)."""
-    V = bi.triangles[s.tri]
-    P = np.einsum("nk,nkd->nd", s.bary, V)
-    g = np.cross(V[:, 1] - V[:, 0], V[:, 2] - V[:, 0])
-    gl = np.linalg.norm(g, axis=1)
-    vn = np.asarray(bi.views.normal)[bi.tri_face[s.tri]]
-    g = np.where(gl[:, None] > 0, g / np.where(gl > 0, gl, 1.0)[:, None], vn)
-    sign = np.where(np.einsum("ij,ij->i", g, vn) < 0, -1.0, 1.0)
-    if bi.tri_normals is not None:
-        n = np.einsum("nk,nkd->nd", s.bary, bi.tri_normals[s.tri])
-        nl = np.linalg.norm(n, axis=1)
-        n = np.where(nl[:, None] > 0, n / np.where(nl > 0, nl, 1.0)[:, None], g)
-    else:
-        n = g
-    return P, n * sign[:, None]
-
-
-def sample_face(bake_input, f, rows=None, context=None, offset=(0.0, 0.0)):
-    """Surface points of face ``f``'s map vertices (module doc).
-
-    Parameters
-    ----------
-    bake_input : BakeInput
-    f : int
-    rows : (int, int), optional
-        Only map-vertex rows ``j0 <= j < j1``.
-    context : Context, optional
-        Reuses its cached full-grid sampling.
-
-    Returns
-    -------
-    Samples, with ``points`` and ``normals``.
-    """
-    if context is not None:
-        full = context.face_samples(int(f), offset)
-    else:
-        tf = bake_input.tri_face
-        full = _sample_face_full(bake_input, int(f), np.flatnonzero(tf == f), offset)
-    s = full
-    if rows is not None:
-        j0, j1 = rows
-        ru = int(bake_input.views.resolution[f][0])
-        a, b = np.searchsorted(full.texel, [j0 * ru, j1 * ru])
-        s = full.take(slice(a, b))
-    s = dataclasses.replace(s, bary=_inset(bake_input, s))
-    P, N = _tri_geometry(bake_input, s)
-    s = dataclasses.replace(s, points=P, normals=N)
-    return s
-
-
-def _albedo(bi, s):
-    alb = bi.tri_albedo[s.tri]
-    if bi.tri_texture is None or not len(s.tri):
-        return alb
-    tex = bi.tri_texture[s.tri]
-    out = alb.copy()
-    for k in np.unique(tex[tex >= 0]):
-        sel = np.flatnonzero(tex == k)
-        uv = np.einsum("nk,nkd->nd", s.bary[sel], bi.tri_uv[s.tri[sel]])
-        out[sel] *= _bilinear_repeat(bi.textures[k], uv)
-    return out
-
-
-def _bilinear_repeat(img, uv):
-    h, w = img.shape[:2]
-    x = uv[:, 0] * w - 0.5
-    y = uv[:, 1] * h - 0.5
-    x0 = np.floor(x)
-    y0 = np.floor(y)
-    fx = (x - x0)[:, None]
-    fy = (y - y0)[:, None]
-    x0 = x0.astype(np.int64) % w
-    y0 = y0.astype(np.int64) % h
-    x1 = (x0 + 1) % w
-    y1 = (y0 + 1) % h
-    im = img.astype(np.float64)[..., :3]
-    return ((im[y0, x0] * (1 - fx) + im[y0, x1] * fx) * (1 - fy)
-            + (im[y1, x0] * (1 - fx) + im[y1, x1] * fx) * fy)
-
 
 # ----------------------------------------------------------------- tasks ---
 @dataclass(frozen=True)
 class Task:
-    """Map-vertex rows ``row0 <= j < row1`` of one face."""
+    """Map-vertex rows ``row0[k] <= j < row1[k]`` of faces ``faces[k]``."""
     index: int
-    face: int
-    row0: int
-    row1: int
+    faces: tuple
+    row0: tuple
+    row1: tuple
     n_texels: int          # map vertices in the rows (upper bound of work)
 
 
 @dataclass
 class TaskResult:
-    """What :func:`run_task` returns.
+    """What :func:`run_task` returns: one row per evaluated map vertex.
 
     Attributes
     ----------
-    index, face : int
-    texels : (n,) int64
-        Flat map index ``j * res_u + i`` of each computed map vertex.
-    radiance : (n, 2, 3) float64
+    index : int
+    keys : (n,) int64
+        Texel keys (`sampling.texel_keys`: face, i, j), ascending.
+    tri : (n,) int64
+    bary : (n, 3) float64
+        The sample (after the edge inset; `sampling.surface` rebuilds its point).
+    inside, interior : (n,) bool
+    radiance : (n, 2, 3) float32
         Outgoing radiance on the front (``[:, 0]``, the view normal's side)
         and back (``[:, 1]``) side.
-    inside : (n,) bool
-    power : (3, 2) float64
-        ``power[k, side]``: ``sum(Y(E)) * texel**2`` over interior (k=0),
-        other inside (k=1) and footprint (k=2) samples.
-    counts : (3,) int64
-        Number of samples of each class.
+    luma : (n, 2) float64
+        Luminance of the irradiance on either side (the side rule's power).
     seconds, sample_seconds : float
         Wall time of the task, and of its sampling part (not part of the
         deterministic output).
     """
     index: int
-    face: int
-    texels: np.ndarray
-    radiance: np.ndarray
+    keys: np.ndarray
+    tri: np.ndarray
+    bary: np.ndarray
     inside: np.ndarray
-    power: np.ndarray
-    counts: np.ndarray
+    interior: np.ndarray
+    radiance: np.ndarray
+    luma: np.ndarray
     seconds: float = 0.0
     sample_seconds: float = 0.0
 
 
 def make_tasks(bake_input, texels_per_task=4096):
-    """Split every face's map into row chunks of ~``texels_per_task``.
-
-    Faces without triangles get no task.  Returns a list of :class:`Task`
-    ordered by face, then row.
-    """
-    res = np.asarray(bake_input.views.resolution, np.int64)
-    has = np.zeros(bake_input.n_faces, bool)
-    tf = bake_input.tri_face
+    """Cut the baked faces (those with triangles) into blocks of about
+    ``texels_per_task`` map vertices: consecutive small faces of one
+    ``face_group`` share a block, a face with more map vertices is split into
+    row ranges.  Returns a list of :class:`Task`, ordered by face then row."""
+    bi = bake_input
+    res = np.asarray(bi.views.resolution, np.int64).reshape(-1, 2)
+    has = np.zeros(bi.n_faces, bool)
+    tf = bi.tri_face
     has[tf[tf >= 0]] = True
-    tasks = []
+    faces = np.flatnonzero(has)
     n = max(1, int(texels_per_task))
-    for f in np.flatnonzero(has).tolist():
-        ru, rv = int(res[f, 0]), int(res[f, 1])
-        rows = max(1, min(rv, int(round(n / ru))))
-        for r0 in range(0, rv, rows):
-            r1 = min(rv, r0 + rows)
-            tasks.append(Task(len(tasks), f, r0, r1, (r1 - r0) * ru))
-    return tasks
+    ru, rv = res[faces, 0], res[faces, 1]
+    size = ru * rv
+    # segments: whole small faces, row ranges of large ones
+    rows = np.where(size > n, np.maximum(1, np.minimum(rv, np.round(n / ru))), rv).astype(np.int64)
+    pieces = -(-rv // rows)
+    seg_face = np.repeat(faces, pieces)
+    k = np.arange(pieces.sum()) - np.repeat(np.cumsum(pieces) - pieces, pieces)
+    seg_r0 = k * np.repeat(rows, pieces)
+    seg_r1 = np.minimum(seg_r0 + np.repeat(rows, pieces), np.repeat(rv, pieces))
+    seg_n = (seg_r1 - seg_r0) * np.repeat(ru, pieces)
+    big = np.repeat(size > n, pieces)
+    group = (np.zeros(len(seg_face), np.int64) if bi.face_group is None
+             else bi.face_group[seg_face])
+    # a new block at a split face, a new group, or when the running count passes n
+    tasks = []
+    cur, cur_n = [], 0
+    for s in range(len(seg_face)):
+        start = (not cur or big[s] or big[cur[-1]] or group[s] != group[cur[-1]]
+                 or cur_n + seg_n[s] > n)
+        if start and cur:
+            tasks.append(cur)
+            cur, cur_n = [], 0
+        cur.append(s)
+        cur_n += int(seg_n[s])
+    if cur:
+        tasks.append(cur)
+    return [Task(t, tuple(seg_face[c].tolist()), tuple(seg_r0[c].tolist()),
+                 tuple(seg_r1[c].tolist()), int(seg_n[c].sum()))
+            for t, c in enumerate(tasks)]
+
+
+#: Grid offsets of the receivers a penumbra texel sends to a second look
+#: (within `direct.HALO` = 2 texels).
+_RING = np.array([(di, dj) for dj in range(-2, 3) for di in range(-2, 3)
+                  if 0 < di * di + dj * dj <= 4], np.int64)
+
+
+def _grid_ring(keys, core):
+    """``ring(seeds)`` for ``direct.direct_irradiance``: the ``core`` texels
+    within two texels of a seed on the same face (``keys`` sorted)."""
+    def ring(seeds):
+        out = np.zeros(len(keys), bool)
+        if seeds.any():
+            at = sampling.find_keys(keys, sampling.neighbour_keys(keys[seeds], _RING))
+            out[at[at >= 0]] = True
+        return out & core & ~seeds
+    return ring
+
+
+def _rows_with_pad(bi, task, pad):
+    faces = np.asarray(task.faces, np.int64)
+    r0 = np.asarray(task.row0, np.int64)
+    r1 = np.asarray(task.row1, np.int64)
+    rv = np.asarray(bi.views.resolution, np.int64)[faces, 1]
+    return faces, r0, r1, np.maximum(r0 - pad, 0), np.minimum(r1 + pad, rv)
+
+
+def _radiance(bi, s, E):
+    """(n, 2, 3) outgoing radiance of samples ``s`` with irradiance E (n, 2, 3)."""
+    alb = sampling.albedo(bi, s)
+    return bi.tri_emission[s.tri][:, None, :] + alb[:, None, :] * E * (1.0 / math.pi)
+
+
+def _irradiance(context, s, ring=None, first_stage=False):
+    """Both sides' irradiance (n, 2, 3) of samples ``s`` [and the first stage's]."""
+    bi = context.input
+    kw = {"ring": ring} if (ring is not None and context.ring) else {}
+    if first_stage and context.ring:
+        kw["first_stage"] = True
+        ef, eb, f1, b1 = context.irradiance(s.points, s.normals, bi.emitters, context.tracer,
+                                            quality=context.quality, **kw)
+        E1 = np.stack([np.asarray(f1, np.float64).reshape(-1, 3),
+                       np.asarray(b1, np.float64).reshape(-1, 3)], axis=1)
+    else:
+        ef, eb = context.irradiance(s.points, s.normals, bi.emitters, context.tracer,
+                                    quality=context.quality, **kw)
+        E1 = None
+    E = np.stack([np.asarray(ef, np.float64).reshape(-1, 3),
+                  np.asarray(eb, np.float64).reshape(-1, 3)], axis=1)
+    if first_stage:
+        return E, (E if E1 is None else E1)
+    return E
 
 
 def run_task(task, context):
@@ -802,62 +441,51 @@ def run_task(task, context):
         context = Context(context)
     t0 = time.perf_counter()
     bi = context.input
-    f = int(task.face)
-    s = sample_face(bi, f, (task.row0, task.row1), context=context)
+    edge = bi.edge_samples > bi.supersample
+    # rows around split faces: the ring's and the edge test's neighbours
+    pad = 2 if (context.ring or edge) else 0
+    faces, r0, r1, p0, p1 = _rows_with_pad(bi, task, pad)
+
+    def core_of(samples):           # the task's own rows (faces are ascending)
+        seg = np.searchsorted(faces, samples.face)
+        return (samples.j >= r0[seg]) & (samples.j < r1[seg])
+
+    s_all = sampling.surface(bi, sampling.sample_rows(bi, context.faces, faces, p0, p1))
+    s = s_all.take(core_of(s_all))
     t1 = time.perf_counter()
-    n = len(s.texel)
+    n = len(s)
     rad = np.zeros((n, 2, 3))
-    power = np.zeros((3, 2))
-    cls = np.where(s.interior, 0, np.where(s.inside, 1, 2))
-    counts = np.bincount(cls, minlength=3).astype(np.int64)
+    E = np.zeros((n, 2, 3))
     if n:
-        offsets = subsample_offsets(bi.supersample)
-        rad = np.zeros((n, 2, 3))
-        E = np.zeros((n, 2, 3))
+        offsets = sampling.subsample_offsets(bi.supersample)
         hits = np.zeros(n)
-        # an irradiance that looks at neighbouring receivers (penumbra halo) sees
-        # the rows around the task too, so no value depends on the task split
-        # edge texels compare their neighbours' values: two rows around the task
-        pad = max(context.halo_rows, 2 if bi.edge_samples > bi.supersample else 0)
-        rv = int(bi.views.resolution[f][1])
-        rows = (max(0, task.row0 - pad), min(rv, task.row1 + pad))
-        extra = {"spacing": float(bi.views.texel_size[f])} if context._spacing else {}
         first = None
+        keys = s.keys
         for offset in offsets:
-            # texels of this task sampled at the offset (a texel without such a
-            # sample, at the edge of the footprint, averages the others)
-            so = s if not (offset.any() or pad) else sample_face(
-                bi, f, rows, context=context, offset=offset)
-            ef, eb = context.irradiance(so.points, so.normals, bi.emitters,
-                                        context.tracer, quality=context.quality, **extra)
-            Eo = np.stack([np.asarray(ef, np.float64).reshape(-1, 3),
-                           np.asarray(eb, np.float64).reshape(-1, 3)], axis=1)
+            so = s_all if not offset.any() else sampling.surface(bi, sampling.sample_rows(
+                bi, context.faces, faces, p0, p1, offset=offset))
+            ko = so.keys
+            Eo, E1 = _irradiance(context, so, ring=_grid_ring(ko, core_of(so)),
+                                 first_stage=True)
             if first is None:
-                first = (so, Eo)
-            at = np.searchsorted(s.texel, so.texel)
-            ok = (at < n) & (s.texel[np.minimum(at, n - 1)] == so.texel)
-            if not ok.all():
-                so, at, Eo = so.take(ok), at[ok], Eo[ok]
-            if not len(at):
+                first = (ko, so.inside, E1)
+            at = sampling.find_keys(keys, ko)
+            ok = at >= 0
+            if not ok.any():
                 continue
-            alb = _albedo(bi, so)
-            emi = bi.tri_emission[so.tri]
-            rad[at] += emi[:, None, :] + alb[:, None, :] * Eo * (1.0 / math.pi)
-            E[at] += Eo
-            hits[at] += 1.0
+            rad[at[ok]] += _radiance(bi, so.take(ok), Eo[ok])
+            E[at[ok]] += Eo[ok]
+            hits[at[ok]] += 1.0
         hits = np.maximum(hits, 1.0)
         rad /= hits[:, None, None]
         E /= hits[:, None, None]
-        if bi.edge_samples > bi.supersample:
-            edge = np.flatnonzero(abrupt_texels(s, *first) & s.inside)
-            if len(edge):
-                got, r_edge, E_edge = texel_mean(bi, context, f, s.take(edge))
-                rad[edge[got]], E[edge[got]] = r_edge, E_edge
-        area = float(bi.views.texel_size[f]) ** 2
-        Y = luminance(E)                                 # (n, 2)
-        for k in range(3):
-            power[k] = Y[cls == k].sum(axis=0) * area
-    return TaskResult(task.index, f, s.texel, rad, s.inside, power, counts,
+        if edge:
+            jump = np.flatnonzero(abrupt_texels(keys, *first) & s.inside)
+            if len(jump):
+                got, r_edge, E_edge = texel_mean(bi, context, s.take(jump))
+                rad[jump[got]], E[jump[got]] = r_edge, E_edge
+    return TaskResult(task.index, s.keys, s.tri, s.bary, s.inside, s.interior,
+                      rad.astype(np.float32), luminance(E),
                       time.perf_counter() - t0, t1 - t0)
 
 
@@ -866,111 +494,62 @@ def run_task(task, context):
 #: largest value in its 5 x 5 one: the light jumps within about a texel.  A
 #: smooth ramp (a penumbra wider than a few texels) stays below it.
 EDGE_CONTRAST = 0.6
+_WIN5 = np.array([(di, dj) for dj in range(-2, 3) for di in range(-2, 3)], np.int64)
+_IN3 = (np.abs(_WIN5) <= 1).all(axis=1)
 
 
-def _window(G, r, op):
-    """``op``-reduce (np.maximum / np.minimum) of a (2, H + 2r, W + 2r) grid
-    over (2r+1)^2 windows: (2, H, W)."""
-    H, W = G.shape[1] - 2 * r, G.shape[2] - 2 * r
-    out = G[:, r:r + H, r:r + W].copy()
-    for dy in range(-r, r + 1):
-        for dx in range(-r, r + 1):
-            if dx or dy:
-                op(out, G[:, r + dy:r + dy + H, r + dx:r + dx + W], out=out)
-    return out
-
-
-def abrupt_texels(s, near, E_near):
-    """(n,) bool: map vertices of ``s`` where the light jumps within about a
-    texel, on either side (:data:`EDGE_CONTRAST`), judged from the inside map
-    vertices of ``near`` -- a sampling of the same face's rows around them
-    (two rows more on each side) -- and their irradiance ``E_near`` (m, 2, 3).
+def abrupt_texels(keys, near_keys, near_inside, E_near):
+    """(n,) bool: texels ``keys`` where the light jumps within about a texel, on
+    either side (:data:`EDGE_CONTRAST`), judged from the inside map vertices of a
+    sampling around them (``near_keys`` ascending, two rows more on each side)
+    and their first-stage irradiance ``E_near`` (m, 2, 3).
 
     A map vertex's point value is its texel's mean wherever the light varies
     smoothly (linearly) across the texel; not where it jumps: a box standing on
     the face buries part of the texel, a hard shadow edge crosses it.
     """
-    n = len(s.texel)
-    keep = near.inside
-    if not n or not keep.any():
+    keys = np.asarray(keys, np.int64)
+    n = len(keys)
+    if not n or not np.any(near_inside):
         return np.zeros(n, bool)
-    Y = luminance(E_near[keep])                            # (m, 2)
-    ii, jj = near.i[keep], near.j[keep]
-    i0, j0 = min(ii.min(), s.i.min()), min(jj.min(), s.j.min())
-    W = max(ii.max(), s.i.max()) - i0 + 1
-    H = max(jj.max(), s.j.max()) - j0 + 1
-    hi = np.full((2, H + 4, W + 4), -np.inf)
-    hi[:, jj - j0 + 2, ii - i0 + 2] = Y.T
-    lo = np.where(np.isfinite(hi), hi, np.inf)
-    top3 = _window(hi[:, 1:-1, 1:-1], 1, np.maximum)
-    low3 = _window(lo[:, 1:-1, 1:-1], 1, np.minimum)
-    top5 = _window(hi, 2, np.maximum)
-    at = (slice(None), s.j - j0, s.i - i0)
-    t5 = top5[at]
-    return ((t5 > 0) & (top3[at] - low3[at] > EDGE_CONTRAST * t5)).any(axis=0)
+    Y = luminance(E_near)                                   # (m, 2)
+    at = sampling.find_keys(near_keys, sampling.neighbour_keys(keys, _WIN5))   # (n, 25)
+    ok = at >= 0
+    ok[ok] = np.asarray(near_inside)[at[ok]]
+    v = Y[np.maximum(at, 0)]                                # (n, 25, 2)
+    hi = np.where(ok[..., None], v, -np.inf)
+    lo = np.where(ok[..., None], v, np.inf)
+    top5 = hi.max(axis=1)
+    top3 = hi[:, _IN3].max(axis=1)
+    low3 = lo[:, _IN3].min(axis=1)
+    return ((top5 > 0) & (top3 - low3 > EDGE_CONTRAST * top5)).any(axis=1)
 
 
-def _locate(bi, context, f, q):
-    """Triangle (global index, -1: off the face) and barycentrics (m, 3) of
-    texel-grid points ``q`` (m, 2) on face ``f`` (lowest triangle on ties)."""
-    tris = context.face_triangles(f) if context is not None else np.flatnonzero(bi.tri_face == f)
-    m = len(q)
-    tri = np.full(m, -1, np.int64)
-    bary = np.zeros((m, 3))
-    if not len(tris) or not m:
-        return tri, bary
-    st = views_mod.project(bi.triangles[tris].reshape(-1, 3), np.full(3 * len(tris), f),
-                           bi.views).reshape(-1, 3, 2)
-    a, d, e = st[:, 0], st[:, 1] - st[:, 0], st[:, 2] - st[:, 0]
-    den = _cross2(d, e)
-    good = np.abs(den) > 1e-12 * np.maximum(1.0, np.abs(d).sum(1) * np.abs(e).sum(1))
-    safe = np.where(good, den, 1.0)
-    step = max(1, (1 << 20) // len(tris))
-    for c0 in range(0, m, step):
-        x = q[c0:c0 + step, None, :] - a[None]              # (c, T, 2)
-        w1 = _cross2(x, e[None]) / safe
-        w2 = _cross2(d[None], x) / safe
-        w0 = 1.0 - w1 - w2
-        tol = -1e-9
-        hit = good[None] & (w0 >= tol) & (w1 >= tol) & (w2 >= tol)
-        k = np.argmax(hit, axis=1)
-        ok = hit[np.arange(len(k)), k]
-        r = np.arange(len(k))[ok]
-        tri[c0 + r] = tris[k[ok]]
-        b = np.stack([w0[r, k[ok]], w1[r, k[ok]], w2[r, k[ok]]], 1)
-        b = np.maximum(b, 0.0)
-        bary[c0 + r] = b / b.sum(axis=1, keepdims=True)
-    return tri, bary
-
-
-def texel_mean(bi, context, f, s):
-    """Radiance and irradiance of map vertices ``s`` of face ``f`` averaged over
+def texel_mean(bi, context, s):
+    """Radiance and irradiance of map vertices ``s`` averaged over
     ``edge_samples`` x ``edge_samples`` points of their texels
-    (:func:`subsample_offsets`; those off the face are left out; each point's
+    (`sampling.subsample_offsets`; those off the face are left out; each point's
     irradiance computed on its own, at the bake's quality).
 
     Returns ``got`` (n,) bool (False: no point on the face, keep the point
     value), radiance and irradiance (k, 2, 3) of the others.
     """
-    off = subsample_offsets(int(bi.edge_samples))
-    n = len(s.texel)
+    off = sampling.subsample_offsets(int(bi.edge_samples))
+    n = len(s)
     q = (np.stack([s.i, s.j], 1).astype(np.float64)[:, None, :] + off[None]).reshape(-1, 2)
-    tri, bary = _locate(bi, context, f, q)
     owner = np.repeat(np.arange(n), len(off))
+    tri, bary = sampling.locate(bi, context.faces, s.face[owner], q)
     ok = tri >= 0
     owner, tri, bary = owner[ok], tri[ok], bary[ok]
-    sub = Samples(s.texel[owner], s.i[owner], s.j[owner], tri, bary,
-                  np.ones(len(tri), bool), np.zeros(len(tri), bool))
-    sub = dataclasses.replace(sub, bary=_inset(bi, sub))
-    P, N = _tri_geometry(bi, sub)
-    ef, eb = context.irradiance(P, N, bi.emitters, context.tracer,
-                                quality=context.quality)
-    Eo = np.stack([np.asarray(ef, np.float64).reshape(-1, 3),
-                   np.asarray(eb, np.float64).reshape(-1, 3)], axis=1)
-    r = bi.tri_emission[tri][:, None, :] + _albedo(bi, sub)[:, None, :] * Eo * (1.0 / math.pi)
+    sub = sampling.Samples(s.face[owner], s.i[owner], s.j[owner], tri, bary,
+                           np.ones(len(tri), bool), np.zeros(len(tri), bool))
+    sub = sampling.surface(bi, sub)
+    Eo = _irradiance(context, sub)
+    r = _radiance(bi, sub, Eo)
     cnt = np.bincount(owner, minlength=n).astype(np.float64)
     got = cnt > 0
-    R = np.zeros((n, 6)); Es = np.zeros((n, 6))
+    R = np.zeros((n, 6))
+    Es = np.zeros((n, 6))
     for k in range(6):
         R[:, k] = np.bincount(owner, r.reshape(-1, 6)[:, k], minlength=n)
         Es[:, k] = np.bincount(owner, Eo.reshape(-1, 6)[:, k], minlength=n)
@@ -1001,7 +580,7 @@ def _worker_context(ref):
             return ctx
     bi = BakeInput.load(path)
     _STATS["loads"] += 1
-    irr = _from_plain(irradiance)
+    irr = plain_mod.from_plain(irradiance)
     ctx = Context(bi, irr, quality)
     with _CTX_LOCK:
         _CONTEXTS[key] = ctx
@@ -1010,17 +589,51 @@ def _worker_context(ref):
     return ctx
 
 
+def result_fields(r):
+    """A :class:`TaskResult` as a tuple of its fields (no copies)."""
+    return tuple(getattr(r, f.name) for f in dataclasses.fields(r))
+
+
 def _worker_run(task_tuple, ref):
     """Worker entry: ``task_tuple`` = Task fields, ``ref`` = (input path,
     content hash, plain irradiance function, quality).  Returns the
     TaskResult's fields as a tuple."""
     ctx = _worker_context(ref)
-    r = run_task(Task(*task_tuple), ctx)
-    return (r.index, r.face, r.texels, r.radiance, r.inside, r.power, r.counts,
-            r.seconds, r.sample_seconds)
+    return result_fields(run_task(Task(*task_tuple), ctx))
 
 
 # ---------------------------------------------------------------- result ---
+@dataclass
+class Texels:
+    """Every baked map vertex of a finished bake (N rows, sorted by key).
+
+    Attributes
+    ----------
+    keys : (N,) int64
+        `sampling.texel_keys` (face, i, j).
+    tri : (N,) int64
+    bary : (N, 3) float64
+        The sample, as baked (edge inset applied).
+    inside, interior : (N,) bool
+    radiance : (N, 3) float32
+        Outgoing radiance of the baked side (emission included).
+    """
+    keys: np.ndarray
+    tri: np.ndarray
+    bary: np.ndarray
+    inside: np.ndarray
+    interior: np.ndarray
+    radiance: np.ndarray
+
+    def __len__(self):
+        return len(self.keys)
+
+    def samples(self):
+        """As `sampling.Samples` (no points)."""
+        f, i, j = sampling.key_parts(self.keys)
+        return sampling.Samples(f, i, j, self.tri, self.bary, self.inside, self.interior)
+
+
 @dataclass
 class BakeResult:
     """A finished bake.
@@ -1035,9 +648,8 @@ class BakeResult:
         Baked side per face: 0 front (view normal), 1 back, -1 not baked.
     power : (F, 2) float64
         Received power per face and side, over the vertex class the side
-        rule used (interior, else inside, else footprint; module doc).
-        Summed per task in task order: exactly reproducible for a given
-        task size, equal up to rounding across task sizes.
+        rule used (interior, else inside, else footprint; module doc),
+        summed in texel order (the same whatever the task split).
     two_sided : list of int
         Faces whose weaker side gets > ``significant`` of the stronger's.
     texels : int
@@ -1047,6 +659,9 @@ class BakeResult:
     task_seconds, sample_seconds : float
         Sums over tasks of their wall time and of its sampling part.
     n_tasks : int
+    baked : Texels
+        Every map vertex with its sample and radiance (the indirect pass
+        starts from it).
     """
     pages: list
     side: np.ndarray
@@ -1057,75 +672,129 @@ class BakeResult:
     task_seconds: float
     sample_seconds: float
     n_tasks: int
+    baked: Texels = None
 
 
-def _dilate(img, filled, passes):
-    """``passes`` rounds of 8-neighbour mean dilation on one window."""
-    h, w = filled.shape
+_AROUND8 = [(dy, dx) for dy in (-1, 0, 1) for dx in (-1, 0, 1) if dx or dy]
+
+
+def dilate(img, filled, owner, passes):
+    """``passes`` rounds of 8-neighbour mean dilation of a page ``img`` (H, W, C)
+    where ``filled`` (H, W); a texel takes only neighbours of the same
+    ``owner`` (H, W) int (-1: nobody's, never filled).  Returns (img, filled)."""
+    H, W = filled.shape
+    img = np.array(img, np.float64)
+    filled = np.array(filled, bool)
     for _ in range(int(passes)):
-        if filled.all():
+        todo = (~filled) & (owner >= 0)
+        if not todo.any():
             break
-        acc = np.zeros((h + 2, w + 2, img.shape[2]))
-        cnt = np.zeros((h + 2, w + 2))
-        fv = np.where(filled[..., None], img, 0.0)
-        for dy in (-1, 0, 1):
-            for dx in (-1, 0, 1):
-                if dx == 0 and dy == 0:
-                    continue
-                acc[1 + dy:h + 1 + dy, 1 + dx:w + 1 + dx] += fv
-                cnt[1 + dy:h + 1 + dy, 1 + dx:w + 1 + dx] += filled
-        acc = acc[1:h + 1, 1:w + 1]
-        cnt = cnt[1:h + 1, 1:w + 1]
-        new = (~filled) & (cnt > 0)
+        acc = np.zeros_like(img)
+        cnt = np.zeros((H, W))
+        for dy, dx in _AROUND8:
+            ys = slice(max(dy, 0), H + min(dy, 0))        # target rows
+            yn = slice(max(-dy, 0), H + min(-dy, 0))      # their neighbours' rows
+            xs = slice(max(dx, 0), W + min(dx, 0))
+            xn = slice(max(-dx, 0), W + min(-dx, 0))
+            ok = filled[yn, xn] & (owner[yn, xn] == owner[ys, xs])
+            acc[ys, xs] += np.where(ok[..., None], img[yn, xn], 0.0)
+            cnt[ys, xs] += ok
+        new = todo & (cnt > 0)
         img = np.where(new[..., None], acc / np.maximum(cnt, 1)[..., None], img)
         filled = filled | new
     return img, filled
 
 
-def _assemble(bi, results, significant, t_start):
+def window_pixels(atlas, views, faces):
+    """Every page pixel of the windows (map plus margin ring) of ``faces``:
+    (owner position in ``faces``, page, x, y) as (n,) int64 arrays."""
+    faces = np.asarray(faces, np.int64)
+    m = int(atlas.margin)
+    res = np.asarray(views.resolution, np.int64)[faces]
+    w, h = res[:, 0] + 2 * m, res[:, 1] + 2 * m
+    n = w * h
+    owner = np.repeat(np.arange(len(faces)), n)
+    local = np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)
+    off = np.asarray(atlas.offset, np.int64)[faces]
+    x = off[owner, 0] - m + local % w[owner]
+    y = off[owner, 1] - m + local // w[owner]
+    return owner, np.asarray(atlas.page, np.int64)[faces][owner], x, y
+
+
+def fill_pages(bi, faces, keys, values, pages=None, add=False):
+    """Write per-map-vertex ``values`` (N, 3) at ``keys`` into atlas pages, each
+    face's window dilated as the bake fills it.
+
+    ``pages`` given: values are written (``add``: added) into copies of them;
+    else new float32 RGBA pages with alpha 1 where filled.  ``faces``: the
+    faces whose windows are filled (every face of ``keys``).
+    """
     views, atlas = bi.views, bi.atlas
+    faces = np.asarray(faces, np.int64)
+    new = pages is None
+    out = ([np.zeros((int(h), int(w), 4), np.float32) for w, h in np.asarray(atlas.page_sizes)]
+           if new else [p.copy() for p in pages])
+    f, i, j = sampling.key_parts(keys)
+    fpage = np.asarray(atlas.page, np.int64)
+    off = np.asarray(atlas.offset, np.int64)
+    owner, wpage, wx, wy = window_pixels(atlas, views, faces)
+    tpage, tx, ty = fpage[f], off[f, 0] + i, off[f, 1] + j
+    for p in np.unique(wpage).tolist():
+        H, W = out[p].shape[:2]
+        sel = wpage == p
+        ys, xs = wy[sel], wx[sel]
+        y0, y1, x0, x1 = ys.min(), ys.max() + 1, xs.min(), xs.max() + 1
+        own = np.full((y1 - y0, x1 - x0), -1, np.int64)
+        own[ys - y0, xs - x0] = faces[owner[sel]]
+        img = np.zeros((y1 - y0, x1 - x0, 3))
+        filled = np.zeros((y1 - y0, x1 - x0), bool)
+        t = tpage == p
+        img[ty[t] - y0, tx[t] - x0] = values[t]
+        filled[ty[t] - y0, tx[t] - x0] = True
+        img, filled = dilate(img, filled, own, atlas.margin)
+        sub = out[p][y0:y1, x0:x1]
+        if add:
+            sub[..., :3] += np.where(filled[..., None], img, 0.0).astype(np.float32)
+        else:
+            sub[..., :3] = np.where(filled[..., None], img, sub[..., :3])
+        if new:
+            sub[..., 3] = np.where(filled, 1.0, sub[..., 3])
+    return out
+
+
+def _assemble(bi, results, significant, t_start):
+    views = bi.views
     F = bi.n_faces
-    results = sorted(results, key=lambda r: r.index)
-    power = np.zeros((F, 3, 2))
-    counts = np.zeros((F, 3), np.int64)
-    baked = np.zeros(F, bool)
-    by_face = collections.defaultdict(list)
-    for r in results:                         # task order: deterministic sums
-        power[r.face] += r.power
-        counts[r.face] += r.counts
-        baked[r.face] = True
-        by_face[r.face].append(r)
-    cls = np.argmax(counts > 0, axis=1)       # first class with samples
-    pw = power[np.arange(F), cls]
+    fields = [np.concatenate([getattr(r, name) for r in results]) if results else None
+              for name in ("keys", "tri", "bary", "inside", "interior", "radiance", "luma")]
+    if not results or not len(fields[0]):
+        keys = np.zeros(0, np.int64)
+        fields = [keys, keys, np.zeros((0, 3)), np.zeros(0, bool), np.zeros(0, bool),
+                  np.zeros((0, 2, 3), np.float32), np.zeros((0, 2))]
+    order = np.argsort(fields[0], kind="stable")
+    keys, tri, bary, inside, interior, rad, luma = (a[order] for a in fields)
+    face = keys >> 42
+    cls = np.where(interior, 0, np.where(inside, 1, 2))
+    slot = face * 3 + cls
+    area = np.asarray(views.texel_size, np.float64)[face] ** 2
+    power = np.stack([np.bincount(slot, luma[:, k] * area, minlength=3 * F)
+                      for k in range(2)], axis=1).reshape(F, 3, 2)
+    counts = np.bincount(slot, minlength=3 * F).reshape(F, 3)
+    baked = counts.sum(axis=1) > 0
+    first = np.argmax(counts > 0, axis=1)                  # first class with samples
+    pw = power[np.arange(F), first]
     side = np.where(pw[:, 1] > pw[:, 0], 1, 0).astype(np.int8)
     side[~baked] = -1
-    hi = pw.max(axis=1)
-    lo = pw.min(axis=1)
+    hi, lo = pw.max(axis=1), pw.min(axis=1)
     two_sided = np.flatnonzero(baked & (hi > 0) & (lo > significant * hi)).tolist()
-    pages = [np.zeros((int(h), int(w), 4), np.float32)
-             for w, h in np.asarray(atlas.page_sizes)]
-    m = int(atlas.margin)
-    texels = 0
-    for f, rs in by_face.items():
-        ru, rv = (int(x) for x in views.resolution[f])
-        win = np.zeros((rv + 2 * m, ru + 2 * m, 3))
-        filled = np.zeros((rv + 2 * m, ru + 2 * m), bool)
-        for r in rs:
-            j, i = np.divmod(r.texels, ru)
-            win[j + m, i + m] = r.radiance[:, side[f]]
-            filled[j + m, i + m] = True
-            texels += len(r.texels)
-        win, filled = _dilate(win, filled, m)
-        ox, oy = (int(x) for x in atlas.offset[f])
-        page = pages[int(atlas.page[f])]
-        sub = page[oy - m:oy + rv + m, ox - m:ox + ru + m]
-        sub[..., :3] = np.where(filled[..., None], win, sub[..., :3])
-        sub[..., 3] = np.where(filled, 1.0, sub[..., 3])
+    mine = rad[np.arange(len(keys)), np.maximum(side[face], 0)]
+    pages = fill_pages(bi, np.flatnonzero(baked), keys, mine)
+    texels = Texels(keys, tri, bary, inside, interior, mine.astype(np.float32))
     return BakeResult(pages=pages, side=side, power=pw, two_sided=two_sided,
-                      texels=texels, seconds=time.perf_counter() - t_start,
+                      texels=len(keys), seconds=time.perf_counter() - t_start,
                       task_seconds=float(sum(r.seconds for r in results)),
                       sample_seconds=float(sum(r.sample_seconds for r in results)),
-                      n_tasks=len(results))
+                      n_tasks=len(results), baked=texels)
 
 
 # ------------------------------------------------------------------ Bake ---
@@ -1142,7 +811,7 @@ class Bake:
         pending tasks are cancelled.
     irradiance : callable, optional
         ``f(points, normals, emitters, tracer, quality=...) -> (E_front,
-        E_back)``; default ``emitters.direct_irradiance``.  With a process
+        E_back)``; default ``direct.direct_irradiance``.  With a process
         executor it must be a module-level function importable in a worker
         (functions of this core package always are).
     quality : float
@@ -1155,7 +824,7 @@ class Bake:
     """
 
     def __init__(self, bake_input, executor=None, irradiance=None, quality=1.0,
-                 texels_per_task=4096, significant=SIGNIFICANT, window=None):
+                 texels_per_task=TEXELS_PER_TASK, significant=SIGNIFICANT, window=None):
         self.input = bake_input
         self.irradiance = irradiance if irradiance is not None else default_irradiance()
         self.quality = float(quality)
@@ -1192,17 +861,17 @@ class Bake:
             return lambda t: ex.submit(run_task, t, ctx), lambda r: r
         self._tmp = tempfile.mkdtemp(prefix="shadow_maps_bake_")
         plain = self.input.to_plain()
-        key = _hash_plain(plain)
+        key = plain_mod.hash_plain(plain)
         path = os.path.join(self._tmp, f"{key}.npz")
-        _save_plain(path, plain)
-        irr = _to_plain(self.irradiance)
+        plain_mod.save_plain(path, plain)
+        irr = plain_mod.to_plain(self.irradiance)
         # workers cache (input, irradiance, quality) under this key
         ctx_key = f"{key}:{json.dumps(irr, sort_keys=True)}:{self.quality!r}"
         ref = (path, ctx_key, irr, self.quality)
         fn = executors_mod.portable(_worker_run)
 
         def submit(t):
-            return ex.submit(fn, dataclasses.astuple(t), ref)
+            return ex.submit(fn, tuple(getattr(t, f.name) for f in dataclasses.fields(t)), ref)
         return submit, lambda r: TaskResult(*r)
 
     def steps(self, timeout=None):
@@ -1288,44 +957,3 @@ def bake(bake_input, executor=None, progress=None, **kwargs):
     return Bake(bake_input, executor, **kwargs).run(progress)
 
 
-# ------------------------------------------------------------- stand-in ---
-def point_light_irradiance(points, normals, emitters, tracer=None, quality=1.0):
-    """Stand-in irradiance: unoccluded point lights, both sides.
-
-    ``emitters``: dicts ``{"position": (3,), "intensity": (3,) W/sr}``;
-    ``E = I * max(+-cos, 0) / d**2`` on the front (+) and back (-) side.
-    For benches and tests while ``emitters.direct_irradiance`` is missing.
-    """
-    P = np.asarray(points, np.float64)
-    N = np.asarray(normals, np.float64)
-    Ef = np.zeros((len(P), 3))
-    Eb = np.zeros((len(P), 3))
-    for e in emitters:
-        d = np.asarray(e["position"], np.float64) - P
-        r2 = np.einsum("ij,ij->i", d, d)
-        c = np.einsum("ij,ij->i", d, N) / np.sqrt(r2)
-        I = np.asarray(e["intensity"], np.float64)
-        Ef += I * (np.maximum(c, 0.0) / r2)[:, None]
-        Eb += I * (np.maximum(-c, 0.0) / r2)[:, None]
-    return Ef, Eb
-
-
-def shadowed_point_irradiance(points, normals, emitters, tracer, quality=1.0):
-    """Stand-in irradiance: point lights (as :func:`point_light_irradiance`)
-    with one shadow ray per point and light through ``tracer``."""
-    from . import visibility
-    P = np.asarray(points, np.float64)
-    N = np.asarray(normals, np.float64)
-    Ef = np.zeros((len(P), 3))
-    Eb = np.zeros((len(P), 3))
-    for e in emitters:
-        L = np.broadcast_to(np.asarray(e["position"], np.float64), P.shape)
-        d = L - P
-        r2 = np.einsum("ij,ij->i", d, d)
-        c = np.einsum("ij,ij->i", d, N) / np.sqrt(r2)
-        O, E, eps = visibility.shadow_segments(P, N, L, tracer.scale, two_sided=True)
-        vis = ~tracer.occluded(O, E, eps)
-        I = np.asarray(e["intensity"], np.float64)
-        Ef += I * (np.where(vis, np.maximum(c, 0.0), 0.0) / r2)[:, None]
-        Eb += I * (np.where(vis, np.maximum(-c, 0.0), 0.0) / r2)[:, None]
-    return Ef, Eb

@@ -53,7 +53,7 @@ __all__ = [
     "ClusterResult", "cluster_polygons", "cluster_triangles", "weld_vertices",
     "connected_components", "polygon_area_vectors", "polygon_edges",
     "adjacent_polygon_pairs", "fan_triangles", "find_projection_overlaps",
-    "MAX_BOUND_DEG",
+    "merge_small_faces", "MAX_BOUND_DEG",
 ]
 
 #: The normal bound is capped here so every face stays strictly front-facing.
@@ -917,53 +917,12 @@ def cluster_polygons(points, poly_offsets, poly_indices, angle_deg, epsilon,
         if mat.size != M:
             raise ValueError(f"materials must have one entry per polygon ({M}), "
                              f"got {mat.size}")
-    cos_sim = np.cos(np.radians(w))                  # neighbour rule: dot > cos w
-    bound = min(w, MAX_BOUND_DEG)
-    cos_b = np.cos(np.radians(bound)) - 1e-12        # face rule: dot >= cos b
-    bin_size = np.radians(bound) / np.sqrt(2.0) * (1.0 - 1e-9)
-    stats = dict(rounds=0, bound_splits=0, overlap_splits=0, merges=0,
-                 fallback_faces=0)
-
-    pid = weld_vertices(pts, epsilon)
-    with np.errstate(invalid="ignore", over="ignore"):
-        av, scale = _area_vectors(pts, off, idx)
-    pnormal, parea = _unit(av)
-    counts = np.diff(off)
-    with np.errstate(invalid="ignore", over="ignore"):
-        degenerate = ~((parea * parea > _DEGENERATE_REL * scale * scale)
-                       & np.isfinite(parea) & (counts >= 3))
-    pnormal[degenerate] = 0.0
-    parea = np.where(degenerate, 0.0, parea)
-    av = np.where(degenerate[:, None], 0.0, av)
-
-    pairs = adjacent_polygon_pairs(pid, off, idx)
-    if mat is not None and keep_materials and pairs.size:
-        pairs = pairs[mat[pairs[:, 0]] == mat[pairs[:, 1]]]
-    pa, pb = pairs[:, 0], pairs[:, 1]
-
-    # ---- non-degenerate polygons, compact numbering ---------------------
-    nd = np.flatnonzero(~degenerate)
-    Mn = nd.size
-    loc = np.full(M, -1, np.int64)
-    loc[nd] = np.arange(Mn)
-    n = pnormal[nd]
-    A = parea[nd]
-    AV = av[nd]
-    both = (~degenerate[pa]) & (~degenerate[pb])
-    sa, sb = loc[pa[both]], loc[pb[both]]
-    sim = np.einsum("ij,ij->i", n[sa], n[sb]) > cos_sim
-    sa, sb = sa[sim], sb[sim]
-
-    # fan triangles for the overlap test (real positions, welded vertex ids)
-    tris, tri_poly = fan_triangles(off, idx)
-    keep_t = ~degenerate[tri_poly]
-    ctx = _Context(n=n, A=A, AV=AV, sa=sa, sb=sb, cos_b=cos_b,
-                   bin_size=bin_size,
-                   cos_wide=np.cos(np.radians(min(_WIDE * bound, 180.0))),
-                   tris=tris[keep_t], tri_loc=loc[tri_poly[keep_t]],
-                   pos=pts, pid=pid, seam=2.0 * float(epsilon),
-                   centroid=lambda: _poly_centroids(pts, off, idx, nd),
-                   stats=stats)
+    ctx, prep = _prepare(pts, off, idx, w, w, epsilon,
+                         mat if keep_materials else None)
+    stats, degenerate, pa, pb = ctx.stats, prep["degenerate"], prep["pa"], prep["pb"]
+    nd, Mn, sa, sb = prep["nd"], prep["Mn"], ctx.sa, ctx.sb
+    av, pnormal, parea = prep["av"], prep["pnormal"], prep["parea"]
+    pid = ctx.pid
     if Mn:
         lab = connected_components(Mn, sa, sb)
         lab, _ = _enforce(ctx, lab, check_overlap=False)   # normal bound
@@ -1022,6 +981,142 @@ def cluster_polygons(points, poly_offsets, poly_indices, angle_deg, epsilon,
                          degenerate=deg.astype(np.int64), normal=fn, area=farea,
                          max_angle_deg=maxang, point_id=pid,
                          poly_normal=pnormal, poly_area=parea, stats=stats)
+
+
+def _prepare(pts, off, idx, neighbour_deg, bound_deg, epsilon, mat=None):
+    """The shared set-up of clustering and merging: welded points, polygon
+    normals and areas, "angle < neighbour_deg" edges between non-degenerate
+    polygons (of one material when ``mat`` is given) and the :class:`_Context`
+    for a normal bound of ``bound_deg``."""
+    M = off.size - 1
+    cos_sim = np.cos(np.radians(neighbour_deg))     # neighbour rule: dot > cos w
+    bound = min(bound_deg, MAX_BOUND_DEG)
+    cos_b = np.cos(np.radians(bound)) - 1e-12        # face rule: dot >= cos b
+    bin_size = np.radians(bound) / np.sqrt(2.0) * (1.0 - 1e-9)
+    stats = dict(rounds=0, bound_splits=0, overlap_splits=0, merges=0,
+                 fallback_faces=0)
+
+    pid = weld_vertices(pts, epsilon)
+    with np.errstate(invalid="ignore", over="ignore"):
+        av, scale = _area_vectors(pts, off, idx)
+    pnormal, parea = _unit(av)
+    counts = np.diff(off)
+    with np.errstate(invalid="ignore", over="ignore"):
+        degenerate = ~((parea * parea > _DEGENERATE_REL * scale * scale)
+                       & np.isfinite(parea) & (counts >= 3))
+    pnormal[degenerate] = 0.0
+    parea = np.where(degenerate, 0.0, parea)
+    av = np.where(degenerate[:, None], 0.0, av)
+
+    pairs = adjacent_polygon_pairs(pid, off, idx)
+    if mat is not None and pairs.size:
+        pairs = pairs[mat[pairs[:, 0]] == mat[pairs[:, 1]]]
+    pa, pb = pairs[:, 0], pairs[:, 1]
+
+    # ---- non-degenerate polygons, compact numbering ---------------------
+    nd = np.flatnonzero(~degenerate)
+    Mn = nd.size
+    loc = np.full(M, -1, np.int64)
+    loc[nd] = np.arange(Mn)
+    n = pnormal[nd]
+    A = parea[nd]
+    AV = av[nd]
+    both = (~degenerate[pa]) & (~degenerate[pb])
+    sa, sb = loc[pa[both]], loc[pb[both]]
+    sim = np.einsum("ij,ij->i", n[sa], n[sb]) > cos_sim
+    sa, sb = sa[sim], sb[sim]
+
+    # fan triangles for the overlap test (real positions, welded vertex ids)
+    tris, tri_poly = fan_triangles(off, idx)
+    keep_t = ~degenerate[tri_poly]
+    ctx = _Context(n=n, A=A, AV=AV, sa=sa, sb=sb, cos_b=cos_b,
+                   bin_size=bin_size,
+                   cos_wide=np.cos(np.radians(min(_WIDE * bound, 180.0))),
+                   tris=tris[keep_t], tri_loc=loc[tri_poly[keep_t]],
+                   pos=pts, pid=pid, seam=2.0 * float(epsilon),
+                   centroid=lambda: _poly_centroids(pts, off, idx, nd),
+                   stats=stats)
+    return ctx, dict(degenerate=degenerate, pa=pa, pb=pb, nd=nd, Mn=Mn, av=av,
+                     pnormal=pnormal, parea=parea)
+
+
+def merge_small_faces(points, poly_offsets, poly_indices, face, small, angle_deg,
+                      epsilon, groups=None, rounds=3):
+    """Let small faces join their neighbours (charts of small faces).
+
+    Faces whose maps would cost many texels for their area (narrower than a
+    couple of texels: a strip of a column, a facet of a turned baluster) join
+    the adjacent face of most similar normal, many at once, while the merged
+    face keeps every polygon within ``angle_deg`` of its mean normal and
+    projects without overlap (the two guarantees of :func:`cluster_polygons`,
+    with a looser bound).  Faces that are not small take part only as targets
+    of a small neighbour; which faces are small is asked again after each
+    round.
+
+    Parameters
+    ----------
+    points : (P,3) float
+    poly_offsets, poly_indices : CSR polygons (as :func:`cluster_polygons`)
+    face : (M,) int
+        Face index per polygon (0..F-1).
+    small : callable
+        ``small(face) -> (F,) bool`` for a face labelling (M,) numbered 0..F-1.
+    angle_deg : float
+        Normal bound of merged faces (capped at :data:`MAX_BOUND_DEG`).
+    epsilon : float
+        Weld distance.
+    groups : (M,) int, optional
+        Polygons of different groups (objects) never share a face.
+    rounds : int
+        Merge passes at most.
+
+    Returns
+    -------
+    (M,) int64
+        New face index per polygon, numbered by lowest polygon index.
+    """
+    pts = _as_points(points)
+    off, idx = _check_csr(poly_offsets, poly_indices, pts.shape[0])
+    face = _relabel_faces(np.asarray(face, np.int64).ravel())
+    M = off.size - 1
+    if M == 0:
+        return face
+    w = float(angle_deg)
+    ctx = prep = None
+    for _ in range(int(rounds)):
+        want = np.asarray(small(face), bool).ravel()
+        if not want.any():
+            break
+        if ctx is None:
+            ctx, prep = _prepare(pts, off, idx, min(2.0 * w, 179.0), w, epsilon,
+                                 None if groups is None else np.asarray(groups, np.int64))
+            nd = prep["nd"]
+            if not prep["Mn"]:
+                break
+        f_nd = face[nd]
+        first = np.full(int(face.max()) + 1, prep["Mn"], np.int64)
+        np.minimum.at(first, f_nd, np.arange(prep["Mn"]))
+        lab = first[f_nd]                               # lowest polygon of the face
+        merges = ctx.stats["merges"]
+        lab = _merge_pass(ctx, lab, allowed=want[f_nd], check_overlap=True, spread=False)
+        if ctx.stats["merges"] == merges:
+            break
+        # every old face follows its non-degenerate polygons (degenerate ones with it)
+        new_of_face = np.arange(int(face.max()) + 1, dtype=np.int64) + M
+        new_of_face[f_nd] = nd[lab]
+        face = _relabel_faces(new_of_face[face])
+    return face
+
+
+def _relabel_faces(labels):
+    """Face numbers 0..F-1 in the order of each face's lowest polygon index."""
+    labels = np.asarray(labels, np.int64)
+    uniq, inv = np.unique(labels, return_inverse=True)
+    low = np.full(uniq.size, labels.size, np.int64)
+    np.minimum.at(low, inv.reshape(-1), np.arange(labels.size))
+    rank = np.empty(uniq.size, np.int64)
+    rank[np.argsort(low, kind="stable")] = np.arange(uniq.size)
+    return rank[inv.reshape(-1)]
 
 
 @dataclass
@@ -1252,7 +1347,7 @@ def _poly_centroids(pts, off, idx, nd):
     return c[nd]
 
 
-def _merge_pass(ctx, lab, allowed=None, check_overlap=False):
+def _merge_pass(ctx, lab, allowed=None, check_overlap=False, spread=True):
     """Merge adjacent faces while the normal bound still holds.
 
     Faces are nodes, "angle < w" edges between them are merge candidates.
@@ -1274,6 +1369,9 @@ def _merge_pass(ctx, lab, allowed=None, check_overlap=False):
     allowed : (Mn,) bool, optional
         Only pairs touching a face with an allowed polygon are candidates.
     check_overlap : bool
+    spread : bool
+        A face that merged an allowed face is allowed too (default); False:
+        only when it was allowed itself.
 
     Returns
     -------
@@ -1373,7 +1471,8 @@ def _merge_pass(ctx, lab, allowed=None, check_overlap=False):
         ia, ib, ea, eb = ia[m], ib[m], ea[m], eb[m]
         mt = touched[ea] | touched[eb]
         if ok_face is not None:
-            np.logical_or.at(ok_face, ma, ok_face[mb])
+            if spread:
+                np.logical_or.at(ok_face, ma, ok_face[mb])
             mt &= ok_face[ea] | ok_face[eb]
         c_a = np.concatenate([c_a, ea[mt]])
         c_b = np.concatenate([c_b, eb[mt]])

@@ -29,12 +29,16 @@ class Layout:
         UV of every polygon corner, page offset included (UDIM convention).
     poly_page : (M,) int64
         Page of every polygon (global index into ``atlas.page_sizes``).
+    face : (M,) int64
+        Face of every polygon: the input's, or the charts small faces were
+        merged into (``chart_angle``).
     """
 
     views: views_mod.Views
     atlas: atlas_mod.Atlas
     loop_uv: np.ndarray
     poly_page: np.ndarray
+    face: np.ndarray = None
 
     @property
     def n_texels(self):
@@ -48,9 +52,15 @@ def udim_offset(page):
     return np.stack([page % 10, page // 10], axis=-1).astype(np.float64)
 
 
+#: A face narrower than this many texels (in its map) is small: it joins a
+#: neighbour's chart when ``chart_angle`` is given.
+SMALL_FACE_TEXELS = 2.0
+
+
 def build_layout(points, poly_offsets, poly_indices, face, texel_size, *,
                  max_resolution=2048, margin=2, atlas_size=4096, face_texel_size=None,
-                 face_group=None, up=(0.0, 0.0, 1.0), n_faces=None):
+                 face_group=None, up=(0.0, 0.0, 1.0), n_faces=None, chart_angle=None,
+                 epsilon=1e-5, face_object=None):
     """Views, atlas and corner UVs for clustered polygons.
 
     Parameters
@@ -77,6 +87,18 @@ def build_layout(points, poly_offsets, poly_indices, face, texel_size, *,
     up : (3,) float
         World up (Blender: +Z) for the views' up vectors.
     n_faces : int, optional
+    chart_angle : float, optional
+        Faces narrower than :data:`SMALL_FACE_TEXELS` texels join their
+        neighbours while every polygon of the merged face stays within this
+        angle (degrees) of its view normal (`cluster.merge_small_faces`): a
+        strip of a curved column costs two map columns however thin it is,
+        a chart of several strips costs its width.  ``Layout.face`` holds the
+        faces used.
+    epsilon : float
+        Weld distance of the chart merge.
+    face_object : (F,) int, optional
+        Faces of different objects never merge (default: ``face_group``);
+        ``face_texel_size`` must be uniform within an object.
 
     Returns
     -------
@@ -85,6 +107,11 @@ def build_layout(points, poly_offsets, poly_indices, face, texel_size, *,
     offsets = np.asarray(poly_offsets, np.int64)
     indices = np.asarray(poly_indices, np.int64)
     face = np.asarray(face, np.int64)
+    if chart_angle:
+        face, face_texel_size, face_group, n_faces = _charts(
+            points, offsets, indices, face, texel_size, face_texel_size, face_group,
+            face_group if face_object is None else face_object, max_resolution, up,
+            float(chart_angle), float(epsilon))
     views = views_mod.compute_views(points, offsets, indices, face, texel_size,
                                     max_resolution=max_resolution,
                                     face_texel_size=face_texel_size, up=up,
@@ -96,7 +123,41 @@ def build_layout(points, poly_offsets, poly_indices, face, texel_size, *,
     uv = atlas_mod.uv_from_plane(st, loop_face, packed)
     tile = page_tiles(packed)
     uv += udim_offset(tile[packed.page[loop_face]])
-    return Layout(views=views, atlas=packed, loop_uv=uv, poly_page=packed.page[face])
+    return Layout(views=views, atlas=packed, loop_uv=uv, poly_page=packed.page[face],
+                  face=face)
+
+
+def _charts(points, offsets, indices, face, texel_size, face_texel_size, face_group,
+            face_object, max_resolution, up, angle, epsilon):
+    """Small faces merged into charts: (face, face_texel_size, face_group, n_faces)."""
+    from . import cluster
+    group = None if face_object is None else np.asarray(face_object, np.int64)[face]
+    tex = None
+    if face_texel_size is not None:
+        tex = np.asarray(face_texel_size, np.float64)
+        # faces of one group share the override: keyed by group (or one value)
+        poly_tex = tex[face]
+
+    def small(labels):
+        m = int(labels.max()) + 1
+        ft = None
+        if tex is not None:
+            ft = np.full(m, np.nan)
+            ft[labels] = poly_tex
+        v = views_mod.compute_views(points, offsets, indices, labels, texel_size,
+                                    max_resolution=max_resolution, face_texel_size=ft,
+                                    up=up, n_faces=m)
+        narrow = (v.extent / v.texel_size[:, None]).min(axis=1)
+        return narrow < SMALL_FACE_TEXELS
+
+    new = cluster.merge_small_faces(points, offsets, indices, face, small, angle, epsilon,
+                                    groups=group)
+    m = int(new.max()) + 1 if len(new) else 0
+    first = np.full(m, -1, np.int64)
+    first[new[::-1]] = np.arange(len(new))[::-1]        # a polygon of every new face
+    out_tex = None if tex is None else poly_tex[first]
+    out_group = None if face_group is None else np.asarray(face_group, np.int64)[face[first]]
+    return new, out_tex, out_group, m
 
 
 def page_tiles(packed):

@@ -57,7 +57,7 @@ Choices
   the energy bookkeeping).
 * ``tracer=None`` skips visibility (convex enclosures such as a box, or a
   quick preview); with a tracer the factors come from
-  :func:`emitters.polygon_factors` (deterministic, keyed by receiver), the
+  :func:`occlusion.polygon_factors` (deterministic, keyed by receiver), the
   function that gives a rectangular area light's direct light: a patch's
   shot is a polygon emitter's light.
 * ``two_sided`` is passed to the factor kernels: patches reflect from both
@@ -92,7 +92,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .emitters import polygon_factors
+from .occlusion import polygon_factors
 
 #: A generation holding less than this fraction of the initial power (in
 #: every channel) is not opened; its light joins the generation before.
@@ -273,7 +273,7 @@ class Solver:
         what it reflects is added to the radiance but never shot
         (``Step.dropped``).  None: unlimited.
     min_samples, max_samples : int
-        Shadow rays per receiver and patch (:func:`emitters.polygon_factors`).
+        Shadow rays per receiver and patch (:func:`occlusion.polygon_factors`).
     cache_bytes : int
         Factor columns (receivers x patch, with visibility) are kept and
         reused when a patch shoots again, up to this many bytes.
@@ -290,7 +290,7 @@ class Solver:
                  patch_texels=8, two_sided=False, hemicube=False,
                  ambient=False, progress=None, batch=16, max_patches=None,
                  min_samples=16, max_samples=64, patches=None, bounces=None,
-                 cache_bytes=256 << 20, columns=None, free_factor=0.1, hemicube_res=64):
+                 cache_bytes=768 << 20, columns=None, free_factor=0.1, hemicube_res=64):
         rc = receivers if isinstance(receivers, Receivers) else Receivers(**receivers)
         self.rc = rc
         self.tracer = tracer
@@ -339,8 +339,14 @@ class Solver:
         #: a ``columns`` hook that knows how much of a shot really lands
         #: (``indirect.Indirect``, measured by rays).  1: the factors' own.
         self.transfer = np.ones(self.n_patches)
+        #: (N, M) factor columns of every patch shot so far (``have``), when they
+        #: fit ``cache_bytes``; else a dict of the columns that fit
+        self.matrix = None
+        self.have = np.zeros(self.n_patches, bool)
         self._columns = {}
         self._cache_left = int(cache_bytes)
+        if len(rc) * self.n_patches * 8 <= self._cache_left:
+            self.matrix = np.zeros((len(rc), self.n_patches), order="F")
         self.shots = 0
         self.history = []
         self.initial = np.pi * (rc.radiance0 * rc.area[:, None]).sum(axis=0)
@@ -402,28 +408,63 @@ class Solver:
             self._hemicube = patch_hemicube_rows(self.rc.points, self.rc.normals,
                                                  self.polygons, self.hemicube_res,
                                                  self.two_sided)
-        return [self._hemicube[:, m].copy() for m in ms]
+            self.set_matrix(np.asfortranarray(self._hemicube))
+        return [self._hemicube[:, m] for m in ms]
+
+    def set_matrix(self, matrix):
+        """Give every patch's factor column at once ((N, M), e.g. the hemicube's):
+        no column is computed or copied again."""
+        self.matrix = np.asarray(matrix)
+        self.have[:] = True
+        self._columns = {}
+
+    def column(self, m):
+        """(N,) factor column of patch ``m`` (None if not known yet)."""
+        if self.have[m]:
+            return self.matrix[:, m] if self.matrix is not None else self._columns[m]
+        return None
 
     def _factors(self, sel):
         """(N, k) factors from every receiver to patches ``sel`` (cached)."""
         rc = self.rc
-        need = [m for m in sel.tolist() if m not in self._columns]
+        need = [m for m in sel.tolist() if not self.have[m]]
+        fresh = {}
         if need:
             if self.columns is not None:
-                cols = np.stack(self.columns(need), axis=1)
+                cols = self.columns(need)
+                if self.have[need].all():        # the hook gave the whole matrix
+                    cols = None
+                else:
+                    cols = np.stack(cols, axis=1)
             else:       # patches are polygon emitters: the direct light's path
                 cols = polygon_factors(rc.points, rc.normals, list(self.polygons[need]),
                                        self.tracer, two_sided=self.two_sided,
                                        counts=(self.min_samples, self.max_samples, 0.01))
-            fresh = dict(zip(need, cols.T))
-            for m, col in fresh.items():
-                if self._cache_left >= col.nbytes:
-                    self._columns[m] = np.ascontiguousarray(col)
-                    self._cache_left -= col.nbytes
-        else:
-            fresh = {}
+            if cols is not None:
+                for m, col in zip(need, cols.T):
+                    if self.matrix is not None:
+                        self.matrix[:, m] = col
+                        self.have[m] = True
+                    elif self._cache_left >= col.nbytes:
+                        self._columns[m] = np.ascontiguousarray(col)
+                        self._cache_left -= col.nbytes
+                        self.have[m] = True
+                    else:
+                        fresh[m] = col
+        if self.matrix is not None:
+            return self.matrix[:, sel]
         return np.stack([self._columns[m] if m in self._columns else fresh[m]
                          for m in sel.tolist()], axis=1)
+
+    def _shoot(self, sel, L):
+        """(T, N, 3) irradiance at the receivers from patches ``sel`` shooting
+        radiance ``L`` (T, k, 3): one product with the whole matrix when the
+        shooters are most of it (a sweep), else with their columns."""
+        if self.matrix is not None and len(sel) > 0.25 * self.n_patches and self.have[sel].all():
+            full = np.zeros((L.shape[0], self.n_patches, 3))
+            full[:, sel] = L
+            return np.pi * np.matmul(self.matrix[None], full)
+        return np.pi * np.matmul(self._factors(sel)[None], L)
 
     def steps(self):
         rc = self.rc
@@ -438,8 +479,7 @@ class Solver:
             if free and unshot < self.threshold * self.free_factor:
                 self.converged = True
                 break
-            cached = np.zeros(self.n_patches, bool)
-            cached[list(self._columns)] = True
+            cached = self.have
             if free:                              # only patches whose factors are cached
                 luma = np.where(cached, luma, 0.0)
                 if luma.sum() <= self.threshold * self.free_factor * self.initial_luma:
@@ -458,11 +498,10 @@ class Solver:
             t = self._top
             shot = power[:, sel]                                # (T,k,3)
             L = shot / (np.pi * self.patch_area[sel])[None, :, None]
-            F = self._factors(sel)                              # (N,k)
-            E = np.pi * np.matmul(F[None], L)                   # (T,N,3) shown
+            E = self._shoot(sel, L)                             # (T,N,3) shown
             s = self.transfer[sel]
             if np.any(s != 1.0):                                # passed on
-                Es = np.pi * np.matmul(F[None], L * s[None, :, None])
+                Es = self._shoot(sel, L * s[None, :, None])
             else:
                 Es = E
             self.shot_radiance[sel] += L.sum(axis=0)

@@ -42,7 +42,7 @@ def _half(conservative, halfwidth):
     return 0.5 if conservative else 0.0
 
 
-def texel_hits(uv_tris, width, height, conservative=False, halfwidth=None):
+def texel_hits(uv_tris, width, height, conservative=False, halfwidth=None, window=None):
     """Texels selected by each triangle, as sparse (triangle, y, x) triples.
 
     Parameters
@@ -51,6 +51,10 @@ def texel_hits(uv_tris, width, height, conservative=False, halfwidth=None):
         Triangle vertices in pixel units (``uv * (width, height)``).
     width, height : int
         Image size in texels; texels outside it are dropped.
+    window : (T, 4) int array, optional
+        Per triangle, the texels it may select: ``x0 <= x < x1``,
+        ``y0 <= y < y1`` as ``(x0, y0, x1, y1)``, inside the image (the
+        triangles of many faces' maps rasterized at once, each in its own grid).
     conservative : bool
         False: texel centres inside the closed triangle.  True: texels any
         part of which touches the triangle.
@@ -71,6 +75,9 @@ def texel_hits(uv_tris, width, height, conservative=False, halfwidth=None):
     empty = np.zeros(0, np.int64)
     if len(tris) == 0 or width <= 0 or height <= 0:
         return empty, empty.copy(), empty.copy()
+    if window is None:
+        window = np.array([[0, 0, width, height]], np.int64)
+    window = np.asarray(window, np.int64).reshape(-1, 4)
     a, b, c = tris[:, 0], tris[:, 1], tris[:, 2]
     # Orient counter-clockwise so that "inside" is E >= 0 for every edge.
     area2 = ((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1])
@@ -100,10 +107,10 @@ def texel_hits(uv_tris, width, height, conservative=False, halfwidth=None):
     x1 = np.floor(hi[:, 0] + h + _EPS - 0.5).astype(np.int64)
     y0 = np.ceil(lo[:, 1] - h - _EPS - 0.5).astype(np.int64)
     y1 = np.floor(hi[:, 1] + h + _EPS - 0.5).astype(np.int64)
-    x0 = np.maximum(x0, 0)
-    y0 = np.maximum(y0, 0)
-    x1 = np.minimum(x1, width - 1)
-    y1 = np.minimum(y1, height - 1)
+    x0 = np.maximum(x0, np.maximum(window[:, 0], 0))
+    y0 = np.maximum(y0, np.maximum(window[:, 1], 0))
+    x1 = np.minimum(x1, np.minimum(window[:, 2], width) - 1)
+    y1 = np.minimum(y1, np.minimum(window[:, 3], height) - 1)
     bw = x1 - x0 + 1
     bh = y1 - y0 + 1
     live = np.flatnonzero((bw > 0) & (bh > 0) & np.isfinite(tris).all(axis=(1, 2)))

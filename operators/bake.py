@@ -13,6 +13,10 @@ from ..addon import bake_session, scene_io
 
 #: Seconds between viewport updates of the indirect light.
 PREVIEW_SECONDS = 1.0
+#: A progress line is printed at least this often (seconds) while the bake runs.
+LINE_SECONDS = 5.0
+#: Phases of the indirect pass: Esc there keeps the maps so far (Keep Partial Bake).
+KEEPS = ('PREPARE', 'INDIRECT', 'GATHER')
 
 
 def _workers(context):
@@ -49,7 +53,7 @@ class SHADOW_MAPS_OT_bake(bpy.types.Operator):
             self.report({'WARNING'}, warning)
         extra = ""
         ind = getattr(self.session, "indirect", None)
-        if ind is not None:
+        if ind is not None and hasattr(ind, "solver"):
             how = "hemicube" if ind.form_factors == "hemicube" else "analytic factors"
             extra = (f", indirect light {ind.solver.shots} shots ({how}), "
                      f"{100 * ind.unshot_fraction:.2f} % unshot"
@@ -59,24 +63,32 @@ class SHADOW_MAPS_OT_bake(bpy.types.Operator):
         return {'FINISHED'}
 
     def _line(self, done, total):
-        """One progress line (None when nothing new is worth printing)."""
+        """One progress line (None when nothing new is worth printing: the same
+        step of the same phase, less than :data:`LINE_SECONDS` after the last)."""
         session = self.session
         phase = session.phase
         eta = session.eta(done)
         left = f", {eta:.0f} s left" if eta is not None else ""
-        if phase == 'DIRECT':
+        if phase == 'LAYOUT':
+            key = (phase, done)
+            text = f"preparing the maps ({done}/{total} steps)"
+        elif phase == 'DIRECT':
             percent = int(100 * done / max(total, 1))
             key = (phase, percent // 10)
             text = f"bake {percent:3d}% ({done:,}/{total:,} texels{left})"
+        elif phase == 'PREPARE':
+            key = (phase, done // 250)
+            text = f"indirect light: preparing elements and patches {done / 10:.0f}%{left}"
         elif phase == 'INDIRECT':
             key = (phase, int(-4 * math.log10(max(session.unshot, 1e-9))))
             text = f"indirect light: {100 * session.unshot:.2f} % unshot{left}"
         else:
             key = (phase, done // 250)
             text = f"indirect light: refining texels {done / 10:.0f}%{left}"
-        if key == self._last:
+        now = time.perf_counter()
+        if key == self._last and now - self._printed < LINE_SECONDS:
             return None
-        self._last = key
+        self._last, self._printed = key, now
         return text
 
     def execute(self, context):
@@ -86,7 +98,7 @@ class SHADOW_MAPS_OT_bake(bpy.types.Operator):
         except bake_session.BakeError as error:
             self.report({'ERROR'}, str(error))
             return {'CANCELLED'}
-        self._last = None
+        self._last, self._printed = None, time.perf_counter()
         try:
             for done, total in self.iterator:
                 line = self._line(done, total)
@@ -128,7 +140,7 @@ class SHADOW_MAPS_OT_bake(bpy.types.Operator):
         session = self.session
         if event.type == 'ESC':
             self._end_ui(context)
-            if session.phase in ('INDIRECT', 'GATHER') and context.scene.shadow_maps.cancel_keeps:
+            if session.phase in KEEPS and context.scene.shadow_maps.cancel_keeps:
                 return self._finish(context, stopped=True)
             session.rollback()
             self.report({'WARNING'}, "Bake cancelled; the scene is unchanged")
@@ -156,10 +168,10 @@ class SHADOW_MAPS_OT_bake(bpy.types.Operator):
         progress.unshot = getattr(session, "unshot", 1.0)
         context.window_manager.progress_update(done if session.phase == 'DIRECT' else 0)
         if context.workspace is not None:
-            self._last = None
+            self._last, self._printed = None, 0.0
             context.workspace.status_text_set(
                 f"Shadow Maps: {self._line(done, total)} (Esc "
-                + ("stops" if session.phase != 'DIRECT' else "cancels") + ")")
+                + ("stops" if session.phase in KEEPS else "cancels") + ")")
         for area in context.screen.areas if context.screen else ():
             if area.type in ('PROPERTIES', 'VIEW_3D'):
                 area.tag_redraw()

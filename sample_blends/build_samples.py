@@ -5,7 +5,8 @@
 Writes ``cornell_box.blend`` (the published Cornell box geometry and albedos,
 light radiance 17 12 4), ``sun_room.blend`` (a room lit by a sun through a
 window plus an area light) and ``light_types.blend`` (one of each Blender light
-type and an emissive mesh) into ``out_dir`` (default: this folder).
+type and an emissive mesh) and ``atrium.blend`` (the procedural architectural
+scene of ``atrium.py``, the scale bench's) into ``out_dir`` (default: this folder).
 Geometry comes from ``core/scenes.py``; the world is black, so all light is the
 scene's own.
 """
@@ -18,6 +19,7 @@ import numpy as np
 
 HERE = pathlib.Path(__file__).resolve().parent
 ROOT = HERE.parent
+sys.path.insert(0, str(HERE))
 
 
 def _core_scenes():
@@ -202,8 +204,48 @@ def build_light_types():
     return scene
 
 
+def polygon_object(name, part, material, collection):
+    """One object from an ``atrium.Part`` (polygons in world space), in bulk."""
+    mesh = bpy.data.meshes.new(name)
+    mesh.vertices.add(len(part.points))
+    mesh.vertices.foreach_set("co", part.points.astype(np.float32).ravel())
+    mesh.loops.add(len(part.indices))
+    mesh.loops.foreach_set("vertex_index", part.indices.astype(np.int32))
+    n = len(part.offsets) - 1
+    mesh.polygons.add(n)
+    mesh.polygons.foreach_set("loop_start", part.offsets[:-1].astype(np.int32))
+    mesh.polygons.foreach_set("loop_total", np.diff(part.offsets).astype(np.int32))
+    mesh.polygons.foreach_set("use_smooth", np.full(n, part.smooth))
+    mesh.update(calc_edges=True)
+    mesh.validate(verbose=False)
+    mesh.materials.append(material)
+    obj = bpy.data.objects.new(name, mesh)
+    collection.objects.link(obj)
+    return obj
+
+
+def build_atrium(detail=1.0):
+    """The procedural atrium of ``atrium.py`` (about 100,000 triangles in 50 objects):
+    a sun through the roof opening, a rectangular area light and a point light."""
+    import atrium
+    scene = reset()
+    sc = atrium.atrium(detail)
+    mats = {k: diffuse_material(k.title(), c) for k, c in atrium.COLORS.items()}
+    for part in sc.parts:
+        polygon_object(part.name, part, mats[part.color], scene.collection)
+    for light in sc.lights:
+        data = bpy.data.lights.new(light.name, light.kind)
+        for key, value in light.props.items():
+            setattr(data, key, value)
+        obj = bpy.data.objects.new(light.name, data)
+        scene.collection.objects.link(obj)
+        obj.location, obj.rotation_euler = light.location, light.rotation
+    add_camera(scene, *atrium.CAMERA, lens=18.0, sensor=36.0)
+    return scene
+
+
 BUILDERS = {"cornell_box": build_cornell_box, "sun_room": build_sun_room,
-            "light_types": build_light_types}
+            "light_types": build_light_types, "atrium": build_atrium}
 
 
 def main(out_dir=HERE):

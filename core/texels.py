@@ -1,0 +1,280 @@
+"""The baked map vertices as receivers of the indirect pass (plain arrays).
+
+Every map vertex a direct bake evaluated stands for the part of its face
+inside its cell ``[i - 1/2, i + 1/2] x [j - 1/2, j + 1/2]`` (texel units),
+measured by rasterizing the face at 4 x 4 points per cell (small faces up to
+16 x 16), scaled so a face's texels add up to its area.  Texels inside closed
+geometry are *buried* (:func:`buried`) and get no area.  All of it is
+vectorized over the faces.
+
+Nothing here imports Blender.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import sampling
+from . import uv_raster
+from . import views as views_mod
+
+__all__ = ["Texels", "texels", "texels_steps", "lit_normals", "buried", "partly_buried",
+           "cell_coverage"]
+
+_SUB = 4                # coverage samples per cell and axis (at least)
+_SUB_FACE = 1 << 16     # small faces get up to 16 x 16 per cell, this many in all
+_CHUNK = 1 << 20        # coverage points rasterized at once
+_RECEIVERS = 1 << 15    # receivers of the burial test traced at once
+#: Directions (cosine-spread over the hemisphere, local frame) of the burial test.
+BURIAL_RAYS = 8
+
+
+@dataclass
+class Texels:
+    """Every baked map vertex (N rows, sorted by texel key).
+
+    Attributes
+    ----------
+    face, i, j : (N,) int64
+    points, normals : (N,3) float64
+        Surface point; unit normal of the baked side.
+    albedo : (N,3) float64
+    area : (N,) float64
+        World area the map vertex stands for (m^2), 0 outside the face or buried.
+    radiance0 : (N,3) float64
+        Reflected radiance of the direct bake (baked value minus emission).
+    buried : (N,) bool
+        Inside closed geometry (:func:`buried`; all False without a tracer).
+    tri : (N,) int64
+    bary : (N,3) float64
+        The sample the direct bake took.
+    """
+    face: np.ndarray
+    i: np.ndarray
+    j: np.ndarray
+    points: np.ndarray
+    normals: np.ndarray
+    albedo: np.ndarray
+    area: np.ndarray
+    radiance0: np.ndarray
+    buried: np.ndarray = None
+    tri: np.ndarray = None
+    bary: np.ndarray = None
+
+    def __len__(self):
+        return len(self.face)
+
+    @property
+    def keys(self):
+        return sampling.texel_keys(self.face, self.i, self.j)
+
+
+def lit_normals(bake_input, side):
+    """(T,3) per scene triangle: the normal of the side its face was baked on
+    (zero for triangles that were not baked); ``side`` (F,) as ``BakeResult.side``."""
+    bi = bake_input
+    side = np.asarray(side)
+    tf = bi.tri_face
+    f = np.maximum(tf, 0)
+    sign = np.where(side[f] == 1, -1.0, 1.0)
+    return np.where((tf >= 0)[:, None] & (side[f] >= 0)[:, None],
+                    np.asarray(bi.views.normal)[f] * sign[:, None], 0.0)
+
+
+def cell_coverage(bi, ft, face, i, j):
+    """(n,) fraction of each map vertex's cell covered by its face (0..1), the
+    faces rasterized at ``k`` x ``k`` points per cell, many faces at once (in
+    chunks of about :data:`_CHUNK` points)."""
+    return _run(_coverage_steps(bi, ft, face, i, j))
+
+
+def _run(gen):
+    """The return value of a generator of progress fractions."""
+    try:
+        while True:
+            next(gen)
+    except StopIteration as stop:
+        return stop.value
+
+
+def _coverage_steps(bi, ft, face, i, j):
+    face = np.asarray(face, np.int64)
+    out = np.zeros(len(face))
+    if not len(face):
+        return out
+    faces = np.unique(face)
+    res = np.asarray(bi.views.resolution, np.int64)[faces]
+    k = np.clip(np.sqrt(_SUB_FACE / np.prod(res, axis=1)).astype(np.int64), _SUB, 16)
+    cost = np.cumsum(np.prod(res, axis=1) * k * k)
+    cuts = np.unique(np.concatenate([[0], np.searchsorted(cost, np.arange(1, cost[-1] // _CHUNK + 1)
+                                                          * _CHUNK, side="right"), [len(faces)]]))
+    want = sampling.texel_keys(face, i, j)
+    for c0, c1 in zip(cuts[:-1], cuts[1:]):
+        fs, kf, rs = faces[c0:c1], k[c0:c1], res[c0:c1]
+        tri, owner = ft.gather(fs)
+        if not len(tri):
+            continue
+        st = views_mod.project(bi.triangles[tri].reshape(-1, 3), np.repeat(fs[owner], 3),
+                               bi.views).reshape(-1, 3, 2)
+        kt = kf[owner].astype(np.float64)
+        sub = (st + 0.5) * kt[:, None, None]   # sub-cell centres at ((a + 0.5) / k - 0.5)
+        win = np.stack([np.zeros(len(tri), np.int64), np.zeros(len(tri), np.int64),
+                        rs[owner, 0] * kf[owner], rs[owner, 1] * kf[owner]], 1)
+        t, y, x = uv_raster.texel_hits(sub, int(win[:, 2].max()), int(win[:, 3].max()),
+                                       halfwidth=0.0, window=win)
+        keys = np.unique(sampling.texel_keys(fs[owner[t]], x, y))   # sub-samples, once each
+        sf, sx, sy = sampling.key_parts(keys)
+        ks = kf[np.searchsorted(fs, sf)]
+        cell, cnt = np.unique(sampling.texel_keys(sf, sx // ks, sy // ks), return_counts=True)
+        at = sampling.find_keys(cell, want)
+        ok = at >= 0
+        kc = kf[np.searchsorted(fs, cell[at[ok]] >> 42)]
+        out[ok] = cnt[at[ok]] / (kc * kc)
+        yield c1 / len(faces)
+    return out
+
+
+def buried(points, normals, tracer, lit, scale):
+    """(n,) bool: texels inside closed geometry (under a box resting on a floor,
+    the part of a wall inside another wall): every test ray hits a baked
+    surface from its unlit side.
+
+    ``lit`` (T,3): per scene triangle, the normal of the side its face was baked
+    on (:func:`lit_normals`; zero for triangles that are not baked: they never
+    bury).  Winding does not matter.  Such texels neither receive nor reflect
+    light; they get no area, so patches do not shoot from under the objects on
+    them.
+    """
+    n = len(points)
+    if tracer is None or n == 0:
+        return np.zeros(n, bool)
+    if n > _RECEIVERS:
+        return np.concatenate([buried(points[a:a + _RECEIVERS], normals[a:a + _RECEIVERS],
+                                      tracer, lit, scale) for a in range(0, n, _RECEIVERS)])
+    from .occlusion import sobol_2d
+    uv = sobol_2d(1, 1 + BURIAL_RAYS)                       # (k, 2), same for all
+    r, phi = np.sqrt(0.05 + 0.9 * uv[:, 0]), 2 * np.pi * uv[:, 1]
+    local = np.stack([r * np.cos(phi), r * np.sin(phi), np.sqrt(1 - r * r)], 1)
+    N = normals
+    a = np.where(np.abs(N[:, :1]) < 0.9, np.array([[1.0, 0, 0]]), np.array([[0, 1.0, 0]]))
+    a = np.cross(N, a)
+    a /= np.linalg.norm(a, axis=1, keepdims=True)
+    b = np.cross(N, a)
+    D = (local[None, :, :1] * a[:, None] + local[None, :, 1:2] * b[:, None]
+         + local[None, :, 2:] * N[:, None]).reshape(-1, 3)
+    O = np.repeat(points + 1e-6 * scale * N, len(local), axis=0)
+    _, tri, _, _ = tracer.intersect(O, D)
+    hit = tri >= 0
+    back = np.zeros(len(tri), bool)
+    back[hit] = np.einsum("ij,ij->i", lit[tri[hit]], D[hit]) > 0
+    return back.reshape(n, -1).all(axis=1)
+
+
+def _scale(bi):
+    return float(np.ptp(bi.triangles.reshape(-1, 3), axis=0).max())
+
+
+def texels(bake_input, result, tracer=None, faces=None):
+    """The baked map vertices of a direct bake as :class:`Texels` (``tracer``:
+    texels inside closed geometry get no area, see :func:`buried`).
+
+    ``faces`` (`sampling.FaceTriangles`, optional) saves rebuilding the index.
+    """
+    return _run(texels_steps(bake_input, result, tracer, faces))
+
+
+def texels_steps(bake_input, result, tracer=None, faces=None):
+    """:func:`texels` as a generator of progress fractions (returns the Texels)."""
+    bi = bake_input
+    baked = result.baked
+    if baked is None or not len(baked):
+        raise ValueError("indirect light: nothing was baked")
+    ft = faces if faces is not None else sampling.FaceTriangles(bi.tri_face, bi.n_faces)
+    s = sampling.surface(bi, baked.samples(), inset=False)
+    side = np.asarray(result.side)
+    sign = np.where(side[s.face] == 1, -1.0, 1.0)
+    alb = np.clip(sampling.albedo(bi, s), 0.0, 1.0)
+    direct = np.asarray(baked.radiance, np.float64)
+    cov = yield from _part(_coverage_steps(bi, ft, s.face, s.i, s.j), 0.0, 0.5)
+    V = bi.triangles
+    tri_area = 0.5 * np.linalg.norm(np.cross(V[:, 1] - V[:, 0], V[:, 2] - V[:, 0]), axis=1)
+    F = bi.n_faces
+    face_area = np.bincount(np.maximum(bi.tri_face, 0), tri_area * (bi.tri_face >= 0),
+                            minlength=F)
+    total = np.bincount(s.face, cov, minlength=F)
+    area = cov * np.where(total > 0, face_area / np.where(total > 0, total, 1.0), 0.0)[s.face]
+    tx = Texels(face=s.face, i=s.i, j=s.j, points=s.points, normals=s.normals * sign[:, None],
+                albedo=alb, area=area,
+                radiance0=np.maximum(direct - bi.tri_emission[s.tri], 0.0),
+                buried=np.zeros(len(s), bool), tri=s.tri, bary=s.bary)
+    if tracer is not None:
+        live = np.flatnonzero(tx.area > 0)
+        lit, scale = lit_normals(bi, side), _scale(bi)
+        lost = np.zeros(len(live), bool)
+        for a in range(0, len(live), _RECEIVERS):
+            b = live[a:a + _RECEIVERS]
+            lost[a:a + len(b)] = buried(tx.points[b], tx.normals[b], tracer, lit, scale)
+            yield 0.5 + 0.5 * (a + len(b)) / len(live)
+        tx.buried[live[lost]] = True
+        tx.area = np.where(tx.buried, 0.0, tx.area)
+    return tx
+
+
+def _part(gen, lo, hi):
+    try:
+        while True:
+            yield lo + (hi - lo) * next(gen)
+    except StopIteration as stop:
+        return stop.value
+
+
+_AROUND8 = np.array([(di, dj) for dj in (-1, 0, 1) for di in (-1, 0, 1) if di or dj],
+                    np.int64)
+
+
+def partly_buried(bake_input, side, tx, tracer, faces=None):
+    """Map vertices whose texel is partly inside closed geometry (next to the
+    foot of a box standing on the face): ``(idx (k,), visible (k,), donor
+    (k, 8))``.
+
+    ``visible`` is the fraction of the texel's ``edge_samples`` x
+    ``edge_samples`` points (those a direct bake averages where the light
+    jumps, ``bake.texel_mean``) that are not buried; ``donor`` the texels
+    (-1: none) whose indirect light stands for the visible part: the map vertex
+    itself, or where it is buried, its unburied 8-neighbours.  A Cycles bake
+    averages such a texel's points, the buried ones black: the indirect light
+    there is ``visible`` times that of the visible surface.
+    """
+    empty = (np.zeros(0, np.int64), np.zeros(0), np.zeros((0, 8), np.int64))
+    bi = bake_input
+    if tracer is None or bi.edge_samples <= 1 or not tx.buried.any():
+        return empty
+    keys = tx.keys
+    nbr = sampling.find_keys(keys, sampling.neighbour_keys(keys, _AROUND8))    # (N, 8)
+    nb_buried = np.where(nbr >= 0, tx.buried[np.maximum(nbr, 0)], False)
+    live = (tx.area > 0) | tx.buried
+    cand = np.flatnonzero(live & (tx.buried | nb_buried.any(axis=1))
+                          & ~(tx.buried & (nb_buried | (nbr < 0)).all(axis=1)))
+    if not len(cand):
+        return empty
+    ft = faces if faces is not None else sampling.FaceTriangles(bi.tri_face, bi.n_faces)
+    off = sampling.subsample_offsets(bi.edge_samples)
+    K = len(off)
+    q = (np.stack([tx.i[cand], tx.j[cand]], 1).astype(np.float64)[:, None] + off[None])
+    owner = np.repeat(np.arange(len(cand)), K)
+    tri, bary = sampling.locate(bi, ft, np.repeat(tx.face[cand], K), q.reshape(-1, 2))
+    ok = tri >= 0
+    P = np.einsum("nk,nkd->nd", bary[ok], bi.triangles[tri[ok]])
+    Nrm = np.repeat(tx.normals[cand], K, axis=0)[ok]
+    out = buried(P, Nrm, tracer, lit_normals(bi, side), _scale(bi))
+    cnt = np.bincount(owner[ok], minlength=len(cand)).astype(np.float64)
+    vis = np.bincount(owner[ok], (~out).astype(np.float64), minlength=len(cand))
+    visible = np.where(cnt > 0, vis / np.maximum(cnt, 1.0), 1.0)
+    donor = np.full((len(cand), 8), -1, np.int64)
+    own = ~tx.buried[cand]
+    donor[own, 0] = cand[own]
+    nbc = nbr[cand[~own]]
+    good = (nbc >= 0) & ~tx.buried[np.maximum(nbc, 0)] & (tx.area[np.maximum(nbc, 0)] > 0)
+    donor[~own] = np.where(good, nbc, -1)
+    return cand, visible, donor
