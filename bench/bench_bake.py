@@ -4,11 +4,9 @@ Scene: ``core/scenes.py``'s Cornell box, scaled from millimetres to metres,
 clustered (``cluster.cluster_polygons``, 5 degrees) and laid out
 (``layout.build_layout``) at ``--texel`` (default 1 cm).  Emitter: the
 ceiling light quad as a MESH emitter (``emitters.mesh_emitters``, radiance
-``--radiance``) through ``emitters.direct_irradiance`` when core/emitters.py
-exists, else the stand-in ``bake.shadowed_point_irradiance`` (a point light
-just below the light quad, one shadow ray per texel); the output says which.
+``--radiance``) through ``direct.direct_irradiance``.
 
-Printed: texels, sampling time (full-grid sampling of every face, once),
+Printed: texels, sampling time (every face's map vertices, once),
 per-task overhead (serial: time per extra task when the same bake is split
 into ~16x more tasks; pool: round trip of an empty call), and the total bake
 time serially and through ProcessExecutor with 1 and 2 workers (pool start
@@ -27,7 +25,7 @@ import time  # noqa: E402
 import numpy as np  # noqa: E402
 
 import _path  # noqa: E402,F401
-from shadow_maps.core import bake, cluster, executors, layout, scenes  # noqa: E402
+from shadow_maps.core import bake, cluster, executors, layout, sampling, scenes  # noqa: E402
 
 
 def cornell_input(texel, radiance):
@@ -49,6 +47,15 @@ def cornell_input(texel, radiance):
     irr, which = direct.direct_irradiance, "direct.direct_irradiance (MESH light)"
     bi = bake.BakeInput(tris, face, alb, emi, lay.views, lay.atlas, emitters=ems)
     return bi, lay, irr, which
+
+
+def _unoccluded_point(points, normals, emitters, tracer=None, quality=1.0):
+    """A nearly free irradiance (one unoccluded point light): the bake's own cost."""
+    d = np.asarray(emitters[0]["position"]) - points
+    r2 = np.einsum("ij,ij->i", d, d)
+    c = np.einsum("ij,ij->i", d, normals) / np.sqrt(r2)
+    E = (np.maximum(c, 0.0) / r2)[:, None] * np.asarray(emitters[0]["intensity"])
+    return E, np.zeros_like(E)
 
 
 def timed_bake(bi, ex, irr, tpt):
@@ -74,7 +81,7 @@ def main():
 
     ctx = bake.Context(bi, irr)
     t = time.perf_counter()
-    n_samp = sum(len(ctx.face_samples(f).texel) for f in range(bi.n_faces))
+    n_samp = len(sampling.sample_rows(bi, ctx.faces, np.arange(bi.n_faces)))
     t_samp = time.perf_counter() - t
     print(f"sampling: {n_samp} texels evaluated (map vertices on or beside "
           f"their face), {t_samp * 1e3:.1f} ms "
@@ -97,7 +104,7 @@ def main():
           f"({res_small.n_tasks} tasks of ~{n_small}: {dt_small:.3f} s)")
     same = all(x.tobytes() == y.tobytes() for x, y in zip(ref.pages, res_small.pages))
     # the bake's own per-task cost: a nearly free irradiance, 1 vs ~n tasks
-    cheap = bake.point_light_irradiance
+    cheap = _unoccluded_point
     ems, bi.emitters = bi.emitters, [{"position": [0.278, 0.5, 0.28],
                                       "intensity": [1.0, 1.0, 1.0]}]
     t_big = min(timed_bake(bi, serial, cheap, 10 ** 9)[0] for _ in range(a.repeat))

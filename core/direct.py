@@ -101,12 +101,24 @@ def _spot_trivial(em, P, spread):
     return th + spread <= inner - eps, th - spread >= outer + eps
 
 
-def _shadow(P, N, tracer, gen, counts, straddle):
+def _shadow(P, N, tracer, gen, counts, straddle, masked=None):
     """Visible fraction (n,) of receivers from a lazy sample generator ``gen(idx,
     lo, hi)`` (see `occlusion.adaptive_fraction`); receivers flagged in
-    ``straddle`` may have samples of zero weight and see their positive ones first."""
+    ``straddle`` may have samples of zero weight and see their positive ones
+    first, found among the first ``nmax`` samples -- among the first
+    `MASK_SAMPLES` for those flagged ``masked`` (a spot cone or the horizon cuts
+    their emitter; their factor is a mean over that many)."""
     n0, nmax, tol = counts
-    return _oc.adaptive_fraction(P, N, tracer, gen, nmax, n0, tol, straddle=straddle)
+    if masked is None or not np.any(masked):
+        return _oc.adaptive_fraction(P, N, tracer, gen, nmax, n0, tol, straddle=straddle)
+    out = np.zeros(len(P))
+    for group, window in ((~masked, nmax), (masked, MASK_SAMPLES)):
+        g = np.flatnonzero(group)
+        if g.size:
+            out[g] = _oc.adaptive_fraction(
+                P[g], N[g], tracer, lambda idx, lo, hi, g=g: gen(g[idx], lo, hi), nmax, n0,
+                tol, straddle=straddle[g], window=window)
+    return out
 
 
 def _fraction(p, n, Y, w, tracer, counts, en=None, two_sided=False):
@@ -197,7 +209,7 @@ def _sphere(em, P, N, tracer, counts, salt):
 
     straddle = inside[todo] | partial[todo] | (np.einsum("ij,ij->i", N[todo], axis[todo])
                                                < sa[todo] + 1e-12)
-    f = _shadow(P[todo], N[todo], tracer, gen, counts, straddle)
+    f = _shadow(P[todo], N[todo], tracer, gen, counts, straddle, masked=partial[todo])
     G[todo] *= f
     vis[todo] = f
     return G, vis
@@ -270,7 +282,8 @@ def _soft_disk(em, P, N, tracer, counts, salt):
             kern = np.where(partial[k, None], m * kern, kern)
         return Y, np.broadcast_to(u[k, None], Y.shape), kern, False
 
-    f = _shadow(P[todo], N[todo], tracer, gen, counts, part[todo] | partial[todo])
+    f = _shadow(P[todo], N[todo], tracer, gen, counts, part[todo] | partial[todo],
+                masked=part[todo] | partial[todo])
     G[todo] *= f
     vis[todo] = f
     return G, vis

@@ -7,29 +7,31 @@ when it is made, so the extension works without the farm.
 
 Tasks and keys
 --------------
-A bake task (:class:`.bake.Task`: rows of one face) is sent as what its
-values depend on and nothing else:
+A bake task (:class:`.bake.Task`: rows of one face, or a block of whole small
+faces of one object) is sent as what its values depend on and nothing else:
 
 * the **scene** -- every triangle with albedo, emission, textures, UVs,
   shading normals, the emitters, the supersampling (:func:`scene_plain`):
   one Dask task of key ``shadow_maps_scene-<hash>`` that returns the scene
   as ``.npz`` bytes (no pickles), so the farm holds each scene once however
   many clients bake it, and recomputes it from its spec if a worker dies;
-* the **face** -- the global indices of its triangles (into the scene) and
-  its view (every :class:`.views.Views` field, one row; :func:`face_spec`);
+* each of its **faces** -- the global indices of its triangles (into the
+  scene) and its view (every :class:`.views.Views` field, one row;
+  :func:`face_spec`);
 * the rows, quality, irradiance function, and the environment (core
   content hash, numpy version, visibility backend and Embree version).
 
-Not the face's index in the bake nor its atlas placement: a worker bakes the
-face as face 0 of a bake input holding only its triangles (values and order
-as in the scene; the tracer is built from the whole scene), which gives the
-same numbers bit for bit (see :mod:`.bake`: a texel depends only on its
-face's triangles, view and the scene), and the client re-labels the result
-with its own task index and face.  The task's Dask key is the SHA-1 of all
-that (:func:`task_key`), so two sessions baking overlapping selections
-submit the same keys for the faces they share and the scheduler runs each
-once; results also go to a :class:`.task_cache.TaskCache` on the client,
-consulted before submitting.
+Not the faces' indices in the bake nor their atlas placement: a worker bakes
+the task's faces as faces 0..k-1 of a bake input holding only their triangles
+(values and order as in the scene; the tracer is built from the whole scene),
+which gives the same numbers bit for bit (see :mod:`.bake`: a texel depends
+only on its face's triangles, view and the scene), and the client re-labels
+the result with its own task index, faces and triangles.  The task's Dask key
+is the SHA-1 of all that (:func:`task_key`), so two sessions baking
+overlapping selections submit the same keys for the tasks they share (the
+bake's tasks never mix objects: an object's blocks are the same whatever else
+is baked) and the scheduler runs each once; results also go to a
+:class:`.task_cache.TaskCache` on the client, consulted before submitting.
 
 How the core reaches the workers
 --------------------------------
@@ -70,12 +72,14 @@ import numpy as np
 from . import __version__ as CORE_VERSION
 from . import bake as bake_mod
 from . import executors as executors_mod
+from . import plain as plain_mod
+from . import sampling
 from . import task_cache as task_cache_mod
 from . import views as views_mod
 
 __all__ = ["DaskExecutor", "FarmError", "DASK_VERSION", "DEFAULT_TIMEOUT",
            "core_digest", "core_zip", "environment", "check_environment",
-           "scene_plain", "face_spec", "task_key", "worker_stats", "worker_info"]
+           "scene_plain", "face_spec", "spec_hash", "task_key", "worker_stats", "worker_info"]
 
 #: The Dask / distributed version the extension bundles and workers need.
 DASK_VERSION = "2025.12.0"
@@ -83,7 +87,7 @@ DASK_VERSION = "2025.12.0"
 DEFAULT_TIMEOUT = 5.0
 KEY_PREFIX = "shadow_maps"
 SCENE_PREFIX = "shadow_maps_scene"
-_KEY_VERSION = 1
+_KEY_VERSION = 2
 #: BakeInput fields every task of a scene depends on.
 SCENE_FIELDS = ("triangles", "tri_albedo", "tri_emission", "tri_texture", "tri_uv",
                 "textures", "tri_normals", "emitters", "supersample", "edge_samples")
@@ -187,17 +191,17 @@ def check_environment(want, have):
 # ---------------------------------------------------------- task parts ---
 def scene_plain(bake_input):
     """The scene part of a bake input (:data:`SCENE_FIELDS`), plain form."""
-    return bake_mod._to_plain({k: getattr(bake_input, k) for k in SCENE_FIELDS})
+    return plain_mod.to_plain({k: getattr(bake_input, k) for k in SCENE_FIELDS})
 
 
 def _encode(plain):
     buf = io.BytesIO()
-    bake_mod._save_plain(buf, plain)
+    plain_mod.save_plain(buf, plain)
     return buf.getvalue()
 
 
 def _decode(blob):
-    return bake_mod._load_plain(io.BytesIO(blob))
+    return plain_mod.load_plain(io.BytesIO(blob))
 
 
 def face_spec(bake_input, f, tris):
@@ -222,29 +226,32 @@ def face_spec(bake_input, f, tris):
     return {"tris": np.ascontiguousarray(tris, np.int64), "view": view}
 
 
-def _spec_hash(spec):
-    return bake_mod._hash_plain(bake_mod._to_plain(spec))
+def spec_hash(spec):
+    """Content hash of a :func:`face_spec`."""
+    return plain_mod.hash_plain(plain_mod.to_plain(spec))
 
 
-def task_key(env, scene_hash, face_hash, rows, quality, irradiance):
+def task_key(env, scene_hash, face_hashes, rows, quality, irradiance):
     """The Dask key (and cache key) of one task: ``shadow_maps-<sha1>``.
 
     Parameters
     ----------
     env : dict
         Task environment (``core``, ``numpy``, ``backend``, ``embreex``).
-    scene_hash, face_hash : str
-        Content hashes of :func:`scene_plain` and :func:`face_spec`.
-    rows : (int, int)
-        Map-vertex rows ``row0 <= j < row1``.
+    scene_hash : str
+        Content hash of :func:`scene_plain`.
+    face_hashes : list of str
+        Content hashes of the task's faces' :func:`face_spec`, in task order.
+    rows : list of (int, int)
+        Per face, the map-vertex rows ``row0 <= j < row1``.
     quality : float
     irradiance : dict
         Plain form of the irradiance function.
     """
     parts = [_KEY_VERSION, env["core"], env["numpy"], env["backend"],
              env.get("embreex") if env["backend"] == "embree" else None,
-             scene_hash, face_hash, int(rows[0]), int(rows[1]), repr(float(quality)),
-             irradiance]
+             scene_hash, list(face_hashes), [[int(a), int(b)] for a, b in rows],
+             repr(float(quality)), irradiance]
     h = hashlib.sha1(json.dumps(parts, sort_keys=True).encode())
     return f"{KEY_PREFIX}-{h.hexdigest()}"
 
@@ -275,9 +282,9 @@ def _scene(blob, scene_hash, backend):
             _SCENES.move_to_end(scene_hash)
             return entry
     plain = _decode(blob)
-    if bake_mod._hash_plain(plain) != scene_hash:
+    if plain_mod.hash_plain(plain) != scene_hash:
         raise FarmError("the scene sent to the farm does not match its hash")
-    scene = bake_mod._from_plain(plain)
+    scene = plain_mod.from_plain(plain)
     entry = {"scene": scene, "tracer": None, "lock": threading.Lock(), "backend": backend}
     with _W_LOCK:
         _WSTATS["scene_loads"] += 1
@@ -300,28 +307,34 @@ def _scene_tracer(entry):
     return get
 
 
-def _face_input(scene, spec):
-    tris = np.asarray(spec["tris"], np.int64)
+def _faces_input(scene, specs):
+    """A bake input of the task's faces only (faces 0..k-1, their triangles in
+    task order) over the scene's values; the tracer covers the whole scene."""
+    tris = [np.asarray(sp["tris"], np.int64) for sp in specs]
+    allt = np.concatenate(tris) if tris else np.zeros(0, np.int64)
+    tri_face = np.repeat(np.arange(len(specs)), [len(t) for t in tris])
 
     def sub(name):
         a = scene[name]
-        return None if a is None else np.asarray(a)[tris]
+        return None if a is None else np.asarray(a)[allt]
 
+    view = {name: np.concatenate([np.asarray(sp["view"][name]) for sp in specs])
+            for name in specs[0]["view"]}
     return bake_mod.BakeInput(
-        triangles=sub("triangles"), tri_face=np.zeros(len(tris), np.int64),
+        triangles=sub("triangles"), tri_face=tri_face,
         tri_albedo=sub("tri_albedo"), tri_emission=sub("tri_emission"),
-        views=views_mod.Views(**spec["view"]), atlas=None, emitters=scene["emitters"],
+        views=views_mod.Views(**view), atlas=None, emitters=scene["emitters"],
         tri_texture=sub("tri_texture"), tri_uv=sub("tri_uv"),
         textures=scene["textures"], tri_normals=sub("tri_normals"),
-        supersample=scene["supersample"], edge_samples=scene.get("edge_samples", 1))
+        supersample=scene["supersample"], edge_samples=scene.get("edge_samples", 1)), allt
 
 
-def _face_task(blob, scene_hash, spec, face_hash, rows, quality, irradiance, env):
-    """Worker entry: one task's values (see module doc).
+def _face_task(blob, scene_hash, specs, face_hashes, rows, quality, irradiance, env):
+    """Worker entry: one task's values (see module doc), its faces numbered
+    0..k-1 in task order and its triangles as the sub-input's.
 
-    Returns ``(texels, radiance, inside, power, counts, seconds,
-    sample_seconds)`` (the :class:`.bake.TaskResult` fields after index and
-    face)."""
+    Returns the :class:`.bake.TaskResult` fields after ``index`` (texel keys and
+    triangles local to the task: the client maps them back)."""
     with _W_LOCK:
         _WSTATS["tasks"] += 1
     problems = check_environment(env, environment())
@@ -329,22 +342,24 @@ def _face_task(blob, scene_hash, spec, face_hash, rows, quality, irradiance, env
         raise FarmError(f"worker {platform.node()} differs from the client: "
                         + "; ".join(problems))
     entry = _scene(blob, scene_hash, env["backend"])
-    ckey = (scene_hash, face_hash, json.dumps(irradiance, sort_keys=True), float(quality))
+    ckey = (scene_hash, tuple(face_hashes), json.dumps(irradiance, sort_keys=True),
+            float(quality))
     with _W_LOCK:
         ctx = _FACES.get(ckey)
         if ctx is not None:
             _FACES.move_to_end(ckey)
     if ctx is None:
-        ctx = _FaceContext(_face_input(entry["scene"], spec),
-                           bake_mod._from_plain(irradiance), quality, _scene_tracer(entry))
+        bi, _ = _faces_input(entry["scene"], specs)
+        ctx = _FaceContext(bi, plain_mod.from_plain(irradiance), quality, _scene_tracer(entry))
         with _W_LOCK:
             _FACES[ckey] = ctx
             while len(_FACES) > 16:
                 _FACES.popitem(last=False)
-    r0, r1 = (int(x) for x in rows)
-    ru = int(np.asarray(spec["view"]["resolution"])[0, 0])
-    r = bake_mod.run_task(bake_mod.Task(0, 0, r0, r1, (r1 - r0) * ru), ctx)
-    return (r.texels, r.radiance, r.inside, r.power, r.counts, r.seconds, r.sample_seconds)
+    k = len(specs)
+    r0 = tuple(int(a) for a, _ in rows)
+    r1 = tuple(int(b) for _, b in rows)
+    r = bake_mod.run_task(bake_mod.Task(0, tuple(range(k)), r0, r1, 0), ctx)
+    return bake_mod.result_fields(r)[1:]
 
 
 def worker_stats():
@@ -564,33 +579,43 @@ class DaskExecutor(executors_mod.Executor):
         wrap(result) -> TaskResult, release())``; see the module doc."""
         bi = bake.input
         plain = scene_plain(bi)
-        scene_hash = bake_mod._hash_plain(plain)
-        irr = bake_mod._to_plain(bake.irradiance)
+        scene_hash = plain_mod.hash_plain(plain)
+        irr = plain_mod.to_plain(bake.irradiance)
         quality = float(bake.quality)
-        tf = bi.tri_face
-        order = np.argsort(tf, kind="stable")
-        valid = order[tf[order] >= 0]
-        off = np.searchsorted(tf[valid], np.arange(bi.n_faces + 1))
+        ft = sampling.FaceTriangles(bi.tri_face, bi.n_faces)
         specs = {}
         held = []
         state = {"scene": None}
         fn = executors_mod.portable(_face_task)
         cache = self.cache
+        names = [f.name for f in dataclasses.fields(bake_mod.TaskResult)][1:]
+
+        def spec_of(f):
+            if f not in specs:
+                spec = face_spec(bi, f, ft.of(f))
+                specs[f] = (spec, spec_hash(spec))
+            return specs[f]
+
+        def relabel(t, fields):
+            """Task-local faces and triangles back to the bake's."""
+            out = dict(zip(names, fields))
+            faces = np.asarray(t.faces, np.int64)
+            lf, i, j = sampling.key_parts(out["keys"])
+            out["keys"] = sampling.texel_keys(faces[lf], i, j)
+            tris = np.concatenate([specs[f][0]["tris"] for f in t.faces])
+            out["tri"] = tris[np.asarray(out["tri"], np.int64)]
+            return (int(t.index),) + tuple(out[n] for n in names)
 
         def submit(t):
-            f = int(t.face)
-            if f not in specs:
-                spec = face_spec(bi, f, valid[off[f]:off[f + 1]])
-                specs[f] = (spec, _spec_hash(spec))
-            spec, face_hash = specs[f]
-            key = task_key(self.env, scene_hash, face_hash, (t.row0, t.row1), quality, irr)
-            label = (int(t.index), f)
+            pairs = [spec_of(int(f)) for f in t.faces]
+            face_hashes = [h for _, h in pairs]
+            rows = [(int(a), int(b)) for a, b in zip(t.row0, t.row1)]
+            key = task_key(self.env, scene_hash, face_hashes, rows, quality, irr)
             hit = cache.get(key) if cache is not None else None
-            if hit is not None:
+            if hit is not None and all(n in hit for n in names[:-2]):
                 fut = cf.Future()
-                fut.set_result(label + (hit["texels"], hit["radiance"], hit["inside"],
-                                        hit["power"], hit["counts"],
-                                        float(hit["seconds"]), 0.0))
+                fut.set_result(relabel(t, [hit[n] for n in names[:-2]]
+                                       + [float(hit["seconds"]), 0.0]))
                 with self._lock:
                     self.stats["cached"] += 1
                 return fut
@@ -598,8 +623,8 @@ class DaskExecutor(executors_mod.Executor):
                 state["scene"] = self.client.submit(bytes, _encode(plain), pure=False,
                                                     key=f"{SCENE_PREFIX}-{scene_hash}")
                 held.append(state["scene"])
-            df = self.client.submit(fn, state["scene"], scene_hash, spec, face_hash,
-                                    (int(t.row0), int(t.row1)), quality, irr, self.env,
+            df = self.client.submit(fn, state["scene"], scene_hash, [sp for sp, _ in pairs],
+                                    face_hashes, rows, quality, irr, self.env,
                                     key=key, pure=False)
             held.append(df)
             with self._lock:
@@ -607,11 +632,10 @@ class DaskExecutor(executors_mod.Executor):
 
             def on_result(r):
                 if cache is not None:
-                    cache.put(key, dict(zip(("texels", "radiance", "inside", "power",
-                                             "counts", "seconds"), r[:6])))
+                    cache.put(key, dict(zip(names, r)))
                 with self._lock:
                     self.stats["done"] += 1
-                return label + tuple(r)
+                return relabel(t, r)
             return self._link(df, on_result, key)
 
         def release():

@@ -465,7 +465,12 @@ class Indirect:
         C = self._column_matrix(use)                      # (Ne, |use|) factor columns
         yield 0.02
         ref = CORRECT * np.maximum(Yt, FLOOR * max(mean, 0.0))
-        pt, pm = yield from _within(self._near_pairs(np.arange(len(tx)), use, ref), 0.02, 0.2)
+        # an element's own texel keeps what the solve gave it (its factors are the solve's)
+        others = np.ones(len(tx), bool)
+        others[self.element_texel] = False
+        ref = np.where(others, ref, np.inf)
+        pt, pm = yield from _within(self._near_pairs(np.flatnonzero(others), use, ref),
+                                    0.02, 0.2)
         et, em = yield from _within(self._edge_pairs(idx, w, tot, C, use, Lm, ref), 0.2, 0.25)
         n = np.int64(len(tx))
         pairs = np.unique(np.concatenate([pm * n + pt, em * n + et]))
@@ -520,7 +525,7 @@ class Indirect:
         hi, lo = np.where(any_, hi, 0.0), np.where(any_, lo, 0.0)
         uneven = any_ & (hi - lo > self.refine * 0.5 * (hi + lo))
         uneven |= (tot > 0) & (tot < 1.0 - 1e-9)          # a missing corner: judge it too
-        cand = np.flatnonzero(uneven)
+        cand = np.flatnonzero(uneven & np.isfinite(ref))
         empty = (np.zeros(0, np.int64), np.zeros(0, np.int64))
         if not len(cand) or not len(use):
             return empty

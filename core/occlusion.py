@@ -283,7 +283,7 @@ def _adaptive(points, normals, tracer, batch, n_max, min_samples, tol):
 
 # -- public -------------------------------------------------------------------
 def adaptive_fraction(points, normals, tracer, batch, n_max, min_samples, tol=0.0,
-                      straddle=None):
+                      straddle=None, window=None):
     """Weighted visible fraction (N,) of receivers from lazily generated samples.
 
     ``batch(idx, lo, hi)`` returns ``(ends (n, k, 3), end_normals or None,
@@ -291,11 +291,11 @@ def adaptive_fraction(points, normals, tracer, batch, n_max, min_samples, tol=0.
     [lo, hi): the samples are built stage by stage, so a receiver whose first
     ``min_samples`` rays agree never builds the rest.  ``straddle`` (N,) bool:
     receivers that may have samples of zero weight (part of the emitter below
-    their horizon); they trace their positive-weight samples first (see the
-    module doc).
+    their horizon); they trace their positive-weight samples first, found
+    among the first ``window`` samples (default ``n_max``; see the module doc).
     """
     if straddle is not None and np.any(straddle):
-        batch = _positive_first(batch, int(n_max), np.asarray(straddle, bool))
+        batch = _positive_first(batch, int(n_max), np.asarray(straddle, bool), window)
     return _adaptive(points, normals, tracer, batch, int(n_max), min_samples, tol)[0]
 
 
@@ -407,21 +407,22 @@ def _straddles(P, N, polygons):
     return (h <= 0).any(axis=1)
 
 
-def _positive_first(gen, n_max, straddle):
+def _positive_first(gen, n_max, straddle, window=None):
     """Wrap ``gen(idx, lo, hi)`` (a sample batch) so that receivers flagged in
-    ``straddle`` see their samples with positive weight first (stable, over all
-    ``n_max``), as `emitters` orders a light's samples: a receiver is judged
-    by its first rays, and rays towards the part of a polygon below its
-    horizon count for nothing."""
+    ``straddle`` see their samples with positive weight first (stable, over the
+    first ``window`` samples, default ``n_max``): a receiver is judged by its
+    first rays, and rays towards the part of a polygon below its horizon, or
+    outside a spot cone, count for nothing."""
     if not straddle.any():
         return gen
+    window = int(max(n_max, window or 0))
 
     def batch(idx, lo, hi):
         Y, en, w, directional = gen(idx, lo, hi)
         s = np.flatnonzero(straddle[idx])
         if not s.size:
             return Y, en, w, directional
-        Ya, ea, wa, _ = gen(idx[s], 0, n_max)
+        Ya, ea, wa, _ = gen(idx[s], 0, window)
         order = np.argsort(wa <= 0, axis=1, kind="stable")[:, lo:hi]
         Y, w = np.array(Y), np.array(w)
         Y[s] = np.take_along_axis(Ya, order[..., None], axis=1)

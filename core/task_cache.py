@@ -29,8 +29,9 @@ __all__ = ["TaskCache", "default_dir", "ENV_VAR", "FIELDS"]
 #: Environment variable naming the cache directory.
 ENV_VAR = "SHADOW_MAPS_CACHE"
 #: Stored arrays of one task result: name -> dtype.
-FIELDS = {"texels": np.int64, "radiance": np.float64, "inside": np.bool_,
-          "power": np.float64, "counts": np.int64, "seconds": np.float64}
+FIELDS = {"keys": np.int64, "tri": np.int64, "bary": np.float64, "inside": np.bool_,
+          "interior": np.bool_, "radiance": np.float32, "luma": np.float64,
+          "seconds": np.float64}
 _KEY = re.compile(r"[0-9A-Za-z_.\-]{8,200}")
 
 
@@ -59,10 +60,11 @@ def default_dir():
 
 def _valid(arrays):
     try:
-        n = arrays["texels"].shape
-        return (len(n) == 1 and arrays["radiance"].shape == (n[0], 2, 3)
-                and arrays["inside"].shape == n and arrays["power"].shape == (3, 2)
-                and arrays["counts"].shape == (3,) and arrays["seconds"].shape == ())
+        n = arrays["keys"].shape
+        return (len(n) == 1 and arrays["tri"].shape == n and arrays["bary"].shape == (n[0], 3)
+                and arrays["inside"].shape == n and arrays["interior"].shape == n
+                and arrays["radiance"].shape == (n[0], 2, 3) and arrays["luma"].shape == (n[0], 2)
+                and arrays["seconds"].shape == ())
     except (KeyError, AttributeError):
         return False
 
@@ -95,8 +97,10 @@ class TaskCache:
     def get(self, key):
         """The stored result of ``key``: dict of :data:`FIELDS` arrays, or None.
 
-        ``texels`` (n,) int64, ``radiance`` (n, 2, 3) float64, ``inside``
-        (n,) bool, ``power`` (3, 2) float64, ``counts`` (3,) int64,
+        The :class:`.bake.TaskResult` arrays of a task as its worker returned
+        them (faces and triangles local to the task): ``keys`` (n,) int64,
+        ``tri`` (n,) int64, ``bary`` (n, 3) float64, ``inside``, ``interior``
+        (n,) bool, ``radiance`` (n, 2, 3) float32, ``luma`` (n, 2) float64, and
         ``seconds`` () float64 (the task's wall time when it ran).
         """
         path = self.path(key)

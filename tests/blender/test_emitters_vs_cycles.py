@@ -4,7 +4,7 @@ Each test builds a small scene (a 2 m receiver plane with UVs = its xy
 scaled to [0, 1], one emitter, mostly a blocker for a penumbra), Cycles
 bakes DIFFUSE with pass filter {DIRECT, COLOR} into a 32x32 float image
 twice (two seeds), and compares with ``albedo * E / pi`` from
-``core.emitters.direct_irradiance``.
+``core.direct.direct_irradiance``.
 
 Cycles' bake jitters its samples around the texel centre.  Measured on a
 hard (point light) shadow edge, 256 and 1024 samples: a box of 0.5 texel
@@ -30,6 +30,7 @@ import numpy as np
 import pytest
 
 from shadow_maps.addon import scene_lights
+from shadow_maps.core import direct
 from shadow_maps.core import emitters as em
 from shadow_maps.core import visibility
 
@@ -171,8 +172,8 @@ def _ours(emissive=None, quality=1.0, sub=SUB):
     tracer = visibility.build(_scene_triangles(dg))
     P = _texel_points(sub).reshape(-1, 3)
     N = np.tile([0.0, 0.0, 1.0], (len(P), 1))
-    front, back = em.direct_irradiance(P, N, emitters, tracer, quality=quality)
-    free, _ = em.direct_irradiance(P, N, emitters, None, quality=quality)
+    front, back = direct.direct_irradiance(P, N, emitters, tracer, quality=quality)
+    free, _ = direct.direct_irradiance(P, N, emitters, None, quality=quality)
     rad = (ALBEDO * front / math.pi).reshape(W, W, sub * sub, 3)
     unocc = (ALBEDO * free / math.pi).reshape(W, W, sub * sub, 3)
     lit = np.all(rad == unocc, axis=(2, 3))

@@ -4,7 +4,10 @@ import math
 import numpy as np
 import pytest
 
-from shadow_maps.core import bake, cluster, emitters, executors, layout, scenes, views
+from shadow_maps.core import bake, cluster, direct, emitters, executors, layout, sampling, \
+    scenes, views
+
+import standins
 
 SERIAL = executors.SerialExecutor()
 
@@ -38,6 +41,15 @@ def make_input(tris, face=None, texel=0.05, margin=2, albedo=0.5, emission=0.0,
                           emitters=list(emitters))
 
 
+def sample_face(bi, f):
+    """Every map vertex of face ``f`` as the bake samples it (points, normals),
+    with ``texel``, its flat index ``j * res_u + i``."""
+    ft = sampling.FaceTriangles(bi.tri_face, bi.n_faces)
+    s = sampling.surface(bi, sampling.sample_rows(bi, ft, [f]))
+    s.texel = s.j * int(bi.views.resolution[f][0]) + s.i
+    return s
+
+
 def rotation(seed):
     q, r = np.linalg.qr(np.random.default_rng(seed).normal(size=(3, 3)))
     return q * np.sign(np.diag(r))
@@ -67,7 +79,7 @@ def point_on_triangle(P, V, tol):
 def test_points_on_face_triangles_and_project_to_integers():
     tris = height_field()
     bi = make_input(tris, face=np.zeros(len(tris), int), texel=0.04)
-    s = bake.sample_face(bi, 0)
+    s = sample_face(bi, 0)
     ru, rv = bi.views.resolution[0]
     assert s.inside.sum() > 0.8 * ru * rv * 0.5
     V = bi.triangles[s.tri]
@@ -85,7 +97,7 @@ def test_points_on_face_triangles_and_project_to_integers():
     grid = np.stack([I.ravel(), J.ravel()], 1).astype(float)
     found = np.zeros(len(grid), bool)
     for a, b, c in pts2:
-        bb, d = bake._bary2(grid, a, b, c)
+        bb, d = sampling._bary2(grid, a, b, c)
         found |= np.all(bb >= 1e-7, axis=1)
     lin = s.texel[s.inside]
     assert np.all(np.isin(np.flatnonzero(found), lin))
@@ -98,7 +110,7 @@ def test_planar_face_vertices_are_view_plane_grid_points():
     R = rotation(7)
     quad = scenes.quad_grid([0.1, 0.2, 0.3], [0.7, 0, 0], [0, 0.45, 0], 3, 2) @ R.T
     bi = make_input(quad, face=np.zeros(len(quad), int), texel=0.03)
-    s = bake.sample_face(bi, 0)
+    s = sample_face(bi, 0)
     grid = views.map_vertex_positions(bi.views, 0)
     ins = s.inside
     assert ins.sum() > 150
@@ -109,7 +121,7 @@ def test_outside_vertices_take_the_nearest_point_of_the_face():
     # a rotated triangle: many footprint vertices beside slanted edges
     tri = np.array([[[0, 0, 0], [1.0, 0.13, 0], [0.31, 0.77, 0]]]) @ rotation(3).T
     bi = make_input(tri, face=[0], texel=0.031)
-    s = bake.sample_face(bi, 0)
+    s = sample_face(bi, 0)
     ru, rv = bi.views.resolution[0]
     st_tri = views.project(tri[0], np.zeros(3, int), bi.views)
     out = ~s.inside
@@ -120,7 +132,7 @@ def test_outside_vertices_take_the_nearest_point_of_the_face():
     grid = np.stack([I.ravel(), J.ravel()], 1).astype(float)
     edges = np.concatenate([np.linspace(st_tri[k], st_tri[(k + 1) % 3], 4001)
                             for k in range(3)])
-    bb, _ = bake._bary2(grid, *st_tri)
+    bb, _ = sampling._bary2(grid, *st_tri)
     linf = np.where(np.all(bb >= 0, axis=1), 0.0, np.inf)
     for a in range(0, len(grid), 64):      # outside: attained on the boundary
         g = grid[a:a + 64]
@@ -130,12 +142,12 @@ def test_outside_vertices_take_the_nearest_point_of_the_face():
     assert set(s.texel.tolist()) >= set(want.tolist())
     assert set(s.texel.tolist()) <= set(np.flatnonzero(linf <= 1 + 2e-3).tolist())
     # outside samples: on the triangle, at its nearest point (2-D distance),
-    # moved bake.EDGE_INSET texels inside (off the edge)
+    # moved sampling.EDGE_INSET texels inside (off the edge)
     st = views.project(s.points[out], np.zeros(out.sum(), int), bi.views)
     d = np.linalg.norm(st - ij[out], axis=1)
     for k, g in enumerate(ij[out]):
         best = np.linalg.norm(edges - g, axis=1).min()
-        assert best - 1e-9 <= d[k] <= best + 1.01 * bake.EDGE_INSET
+        assert best - 1e-9 <= d[k] <= best + 1.01 * sampling.EDGE_INSET
         assert d[k] >= best - 2e-3            # edges sampled every ~1e-3
     assert point_on_triangle(s.points, bi.triangles[s.tri], 1e-13)
     # the extrapolated plane point would differ: the clamp moved them
@@ -149,7 +161,7 @@ def test_outside_vertices_never_enter_a_neighbouring_wall():
     wall = scenes.quad_grid([0.5, 0, 0], [0, 0, 0.5], [0, 0.5, 0])
     tris = np.concatenate([floor, wall])
     bi = make_input(tris, face=[0, 0, 1, 1], texel=0.033)
-    s = bake.sample_face(bi, 0)
+    s = sample_face(bi, 0)
     assert np.all(s.points[:, 0] <= 0.5 + 1e-15)
     assert np.all(s.points[:, :2] >= -1e-15)
     assert (~s.inside).any()
@@ -165,7 +177,7 @@ def test_plane_under_point_light_matches_closed_form():
                     emitters=[light])
     res = bake.bake(bi, SERIAL, irradiance=point_lights)
     assert res.side[0] == 0
-    s = bake.sample_face(bi, 0)
+    s = sample_face(bi, 0)
     d = light[0] - s.points
     r = np.linalg.norm(d, axis=1)
     cos = d @ (R @ [0, 0, 1]) / r
@@ -189,7 +201,7 @@ def test_emission_counted_once_and_textured_albedo():
     bi.tri_uv = np.array([[[0, 0], [1, 0], [1, 1]], [[0, 0], [1, 1], [0, 1]]], float)
     bi.textures = [tex]
     res = bake.bake(bi, SERIAL, irradiance=point_lights)
-    s = bake.sample_face(bi, 0)
+    s = sample_face(bi, 0)
     Ef, _ = point_lights(s.points, s.normals, bi.emitters)
     want = np.array([1.0, 2.0, 3.0]) + 0.8 * tex[0, 0] * Ef / math.pi
     ox, oy = bi.atlas.offset[0]
@@ -210,7 +222,7 @@ def test_box_with_outward_normals_lit_from_inside_bakes_its_inside():
     assert np.all(res.power[:, 0] == 0) and np.all(res.power[:, 1] > 0)
     assert res.two_sided == []
     for f in range(6):                      # baked texels carry the inside light
-        s = bake.sample_face(bi, f)
+        s = sample_face(bi, f)
         _, Eb = point_lights(s.points, s.normals, bi.emitters)
         ox, oy = bi.atlas.offset[f]
         got = res.pages[bi.atlas.page[f]][oy + s.j, ox + s.i, :3]
@@ -242,7 +254,7 @@ def test_boundary_leaks_do_not_flip_a_face_to_its_back():
     # blocks' corner edges reach the light (the boundary is left out)
     bi = cornell()
     bi.emitters = [{"position": [0.278, 0.5478, 0.2795], "intensity": [1, 1, 1]}]
-    res = bake.bake(bi, SERIAL, irradiance=bake.shadowed_point_irradiance)
+    res = bake.bake(bi, SERIAL, irradiance=standins.shadowed_point_irradiance)
     assert res.side.tolist() == [0] * bi.n_faces
     assert res.two_sided == []
 
@@ -277,7 +289,7 @@ def test_dilation_never_mixes_faces_and_fills_the_margin_ring():
         assert np.all(win[a, :3] == np.array([f + 1.0, 2 * f + 1, 1], np.float32))
         owner[oy - m:oy + rv + m, ox - m:ox + ru + m][a] = f
         # no empty texel within Chebyshev distance m of the face's samples
-        s = bake.sample_face(bi, f)
+        s = sample_face(bi, f)
         near = np.zeros(win.shape[:2], bool)
         for dy in range(-m, m + 1):
             for dx in range(-m, m + 1):
@@ -287,7 +299,7 @@ def test_dilation_never_mixes_faces_and_fills_the_margin_ring():
     assert np.all(img[owner < 0, 3] == 0)
     # faces sampled on their whole map (the walls) fill their grown rectangle
     full = [f for f in range(bi.n_faces)
-            if len(bake.sample_face(bi, f).texel) == np.prod(bi.views.resolution[f])]
+            if len(sample_face(bi, f).texel) == np.prod(bi.views.resolution[f])]
     assert len(full) >= 3
     for f in full:
         ru, rv = bi.views.resolution[f]
@@ -297,15 +309,24 @@ def test_dilation_never_mixes_faces_and_fills_the_margin_ring():
 
 # -- tasks and determinism ------------------------------------------------------
 def test_tasks_cover_every_map_vertex_once():
+    """Blocks of about the task size: small faces share one, a large face is cut
+    into row ranges; every row of every face in exactly one task."""
     bi = cornell()
     tasks = bake.make_tasks(bi, texels_per_task=300)
-    assert all(len({t.face for t in [task]}) == 1 for task in tasks)
     res = bi.views.resolution
-    for f in range(bi.n_faces):
-        rows = sorted((t.row0, t.row1) for t in tasks if t.face == f)
-        assert rows[0][0] == 0 and rows[-1][1] == res[f, 1]
-        assert all(a[1] == b[0] for a, b in zip(rows, rows[1:]))
+    rows = {f: [] for f in range(bi.n_faces)}
+    for t in tasks:
+        assert list(t.faces) == sorted(set(t.faces))                # ascending, distinct
+        for f, r0, r1 in zip(t.faces, t.row0, t.row1):
+            rows[f].append((r0, r1))
+        split = [f for f, r0, r1 in zip(t.faces, t.row0, t.row1) if (r0, r1) != (0, res[f, 1])]
+        assert not split or len(t.faces) == 1                       # a cut face is alone
+    for f, rr in rows.items():
+        rr.sort()
+        assert rr[0][0] == 0 and rr[-1][1] == res[f, 1]
+        assert all(a[1] == b[0] for a, b in zip(rr, rr[1:]))
     assert max(t.n_texels for t in tasks) < 300 + res[:, 0].max()
+    assert any(len(t.faces) > 1 for t in bake.make_tasks(bi, texels_per_task=4000))
 
 
 def test_determinism_across_task_sizes_and_order():
@@ -316,8 +337,8 @@ def test_determinism_across_task_sizes_and_order():
         assert other.n_tasks > ref.n_tasks
         for a, b in zip(ref.pages, other.pages):
             assert a.tobytes() == b.tobytes()
-        # power (a diagnostic) is summed per task: equal up to rounding
-        np.testing.assert_allclose(other.power, ref.power, rtol=1e-12)
+        # power (the side rule's) is summed in texel order: the same bits
+        assert other.power.tobytes() == ref.power.tobytes()
         assert other.side.tolist() == ref.side.tolist()
     # reversed completion order gives the same images and power sums
     ctx = bake.Context(bi, point_lights)
@@ -337,7 +358,7 @@ def test_steps_generator_progress_and_cancel():
     assert all(a[0] <= b[0] for a, b in zip(seen, seen[1:]))
     assert len(seen) == len(run.tasks) + 1
     res = run.result()
-    assert res.texels == sum(len(bake.sample_face(bi, f).texel)
+    assert res.texels == sum(len(sample_face(bi, f).texel)
                              for f in range(bi.n_faces))
     assert res.seconds > 0 and res.task_seconds > 0
     run2 = bake.Bake(bi, SERIAL, irradiance=point_lights, texels_per_task=500)
@@ -379,10 +400,10 @@ def test_supersampling_averages_the_central_half_of_each_texel():
                     emitters=[light])
     bi.supersample = 2
     res = bake.bake(bi, SERIAL, irradiance=point_lights)
-    s = bake.sample_face(bi, 0)
+    s = sample_face(bi, 0)
     v = bi.views
     want = np.zeros((len(s.texel), 3))
-    offsets = bake.subsample_offsets(2)
+    offsets = sampling.subsample_offsets(2)
     assert np.allclose(np.abs(offsets), 0.125) and len(offsets) == 4
     for dx, dy in offsets:   # the plane is flat: the offset point is on the face
         p = s.points + (dx * v.u_axis[0] + dy * v.v_axis[0]) * v.texel_size[0]
@@ -425,7 +446,7 @@ def test_texels_where_the_light_jumps_hold_their_texel_mean():
     point_bi.edge_samples = 1
     point = bake.bake(point_bi, SERIAL, texels_per_task=10 ** 9)
     f = int(bi.tri_face[0])                                  # the floor
-    s = bake.sample_face(bi, f)
+    s = sample_face(bi, f)
     ox, oy = bi.atlas.offset[f]
     page = int(bi.atlas.page[f])
     got = res.pages[page][oy + s.j, ox + s.i, 0].astype(np.float64)
@@ -443,7 +464,7 @@ def test_texels_where_the_light_jumps_hold_their_texel_mean():
         for dy in c:
             p = s.points[changed] + (dx * v.u_axis[f] + dy * v.v_axis[f]) * h
             under = np.all((p[:, :2] > [-0.13, -0.11]) & (p[:, :2] < [0.13, 0.17]), axis=1)
-            E, _ = emitters.direct_irradiance(p, np.tile(normal, (len(p), 1)), bi.emitters,
+            E, _ = direct.direct_irradiance(p, np.tile(normal, (len(p), 1)), bi.emitters,
                                               tracer)
             ref += np.where(under, 0.0, 0.8 * E[:, 0] / math.pi) / 64
     err_mean = np.abs(got[changed] - ref)

@@ -4,6 +4,7 @@ import math
 import numpy as np
 import pytest
 
+from shadow_maps.core import direct, occlusion
 from shadow_maps.core import emitters as em
 from shadow_maps.core import formfactor as ff
 from shadow_maps.core import lights as li
@@ -103,7 +104,7 @@ def test_point_inverse_square_and_sides():
     P, N = _plane_points()
     c = np.array([0.2, -0.1, 1.3])
     e = em.Emitter.point(c, [10.0, 5.0, 1.0])
-    front, back = em.direct_irradiance(P, N, [e])
+    front, back = direct.direct_irradiance(P, N, [e])
     d = c - P
     d2 = (d * d).sum(1)
     exp = (d[:, 2] / d2 ** 1.5)[:, None] * [10, 5, 1]
@@ -111,11 +112,11 @@ def test_point_inverse_square_and_sides():
     assert np.all(back == 0)
     # light below the plane: only the back side
     e2 = em.Emitter.point(c * [1, 1, -1], 10.0)
-    front, back = em.direct_irradiance(P, N, [e2])
+    front, back = direct.direct_irradiance(P, N, [e2])
     assert np.all(front == 0)
     np.testing.assert_allclose(back[:, 0], 10 * 1.3 / d2 ** 1.5, rtol=1e-12)
     # both at once add up
-    f3, b3 = em.direct_irradiance(P, N, [e, e2])
+    f3, b3 = direct.direct_irradiance(P, N, [e, e2])
     np.testing.assert_allclose(f3[:, 0], exp[:, 0], rtol=1e-12)
     np.testing.assert_allclose(b3[:, 0], 10 * 1.3 / d2 ** 1.5, rtol=1e-12)
 
@@ -124,7 +125,7 @@ def test_sphere_light_exact():
     P, N = _plane_points()
     c, r = np.array([0.1, 0.0, 0.4]), 0.3
     e = em.Emitter.point(c, 2.0, radius=r, soft_falloff=False)
-    front, _ = em.direct_irradiance(P, N, [e])
+    front, _ = direct.direct_irradiance(P, N, [e])
     np.testing.assert_allclose(front[:, 0], 2.0 * li.sphere_form_factor(P, N, c, r) / r ** 2,
                                rtol=1e-12)
     # fully above the horizon the sphere equals the point law
@@ -138,7 +139,7 @@ def test_soft_falloff_disk():
     P, N = _plane_points(200)
     c, r = np.array([0.0, 0.1, 0.8]), 0.25
     e = em.Emitter.point(c, 3.0, radius=r)                  # soft falloff (default)
-    front, _ = em.direct_irradiance(P, N, [e])
+    front, _ = direct.direct_irradiance(P, N, [e])
     d = c - P
     d2 = (d * d).sum(1)
     np.testing.assert_allclose(front[:, 0], 3.0 * (d[:, 2] / np.sqrt(d2)) / (d2 + r * r),
@@ -151,7 +152,7 @@ def test_soft_falloff_disk_straddling_horizon():
     P = np.array([[0.5, 0, 0], [1.0, 0.3, 0], [0.2, 0.1, 0], [2.0, 0, 0]])
     N = np.tile([0, 0, 1.0], (4, 1))
     e = em.Emitter.point(c, 1.0, radius=r)
-    front, _ = em.direct_irradiance(P, N, [e])
+    front, _ = direct.direct_irradiance(P, N, [e])
     for i in range(4):
         u = (P[i] - c) / np.linalg.norm(P[i] - c)
         ref = _disk_quadrature(P[i], N[i], c, u, r) / (PI * r * r)
@@ -174,7 +175,7 @@ def test_spot_mask_centre_edge_blend():
     assert em.spot_mask_dirs(e, d(cos))[0] == pytest.approx(x * x * (3 - 2 * x), abs=1e-9)
     # radius 0: point law times the centre mask, as core.lights
     P, N = _plane_points()
-    front, _ = em.direct_irradiance(P, N, [e])
+    front, _ = direct.direct_irradiance(P, N, [e])
     ref = li.spot_light_factor(P, N, c, [0, 0, -1], size, blend)
     np.testing.assert_allclose(front[:, 0], ref, rtol=1e-12, atol=1e-15)
     hard = em.Emitter.spot(c, [0, 0, -1], 1.0, size, 0.0)
@@ -187,7 +188,7 @@ def test_spot_with_radius_partial_mask():
     e = em.Emitter.spot(c, [0, 0, -1], 1.0, size, blend, radius=r)     # soft (disk)
     P = np.array([[0.0, 0, 0], [0.4, 0, 0], [0.45, 0.1, 0], [0.6, 0, 0], [1.5, 0, 0]])
     N = np.tile([0, 0, 1.0], (len(P), 1))
-    front, _ = em.direct_irradiance(P, N, [e])
+    front, _ = direct.direct_irradiance(P, N, [e])
     for i in range(len(P)):
         u = (P[i] - c) / np.linalg.norm(P[i] - c)
         ref = _disk_quadrature(P[i], N[i], c, u, r,
@@ -202,12 +203,12 @@ def test_sun():
     P, N = _plane_points(50)
     to_sun = np.array([0.3, 0.0, 1.0])
     s = em.Emitter.sun(to_sun, 4.0)
-    front, back = em.direct_irradiance(P, N, [s])
+    front, back = direct.direct_irradiance(P, N, [s])
     np.testing.assert_allclose(front[:, 0], 4.0 * to_sun[2] / np.linalg.norm(to_sun))
     assert np.all(back == 0)
     # a wide sun straddling the horizon
     low = em.Emitter.sun([1.0, 0, 0.1], 2.0, angle=math.radians(40))
-    front, back = em.direct_irradiance(P, N, [low])
+    front, back = direct.direct_irradiance(P, N, [low])
     g = li.sun_light_factor(N[:1], [1.0, 0, 0.1], math.radians(40))[0]
     np.testing.assert_allclose(front[:, 0], 2.0 * g)
     np.testing.assert_allclose(back[:, 0],
@@ -221,7 +222,7 @@ def test_area_lights_vs_form_factors():
     M = np.eye(4)
     M[:3, 3] = [0.1, 0.0, 0.9]
     sq = em.Emitter.area(M, 2.0, "SQUARE", 0.5)
-    front, back = em.direct_irradiance(P, N, [sq])
+    front, back = direct.direct_irradiance(P, N, [sq])
     poly = np.array([[-0.25, -0.25], [0.25, -0.25], [0.25, 0.25], [-0.25, 0.25]])
     poly = np.c_[poly + [0.1, 0.0], np.full(4, 0.9)][::-1]   # CCW seen from below
     F = ff.polygon_form_factors(P, N, poly[None])[:, 0]
@@ -231,13 +232,13 @@ def test_area_lights_vs_form_factors():
     D = np.eye(4)
     D[:3, 3] = [0, 0, 0.7]
     disk = em.Emitter.area(D, 1.5, "DISK", 0.8)
-    f, _ = em.direct_irradiance(np.zeros((1, 3)), [[0, 0, 1.0]], [disk])
+    f, _ = direct.direct_irradiance(np.zeros((1, 3)), [[0, 0, 1.0]], [disk])
     assert f[0, 0] == pytest.approx(PI * 1.5 * 0.16 / (0.49 + 0.16), rel=1e-9)
     # one-sided: facing up, it lights nothing below
     U = np.diag([1.0, -1.0, -1.0, 1.0])
     U[:3, 3] = [0, 0, 0.7]
     up = em.Emitter.area(U, 1.5, "SQUARE", 0.8)
-    f, b = em.direct_irradiance(P, N, [up])
+    f, b = direct.direct_irradiance(P, N, [up])
     assert np.all(f == 0) and np.all(b == 0)
 
 
@@ -246,7 +247,7 @@ def test_mesh_two_sided_and_colour():
     tris = _quad(0.0, 0.0, 0.8, 0.2, 0.3)          # normal +z: faces away from the plane
     rad = np.tile([3.0, 1.5, 0.3], (2, 1))
     [m] = em.mesh_emitters(tris, rad)
-    front, back = em.direct_irradiance(P, N, [m])
+    front, back = direct.direct_irradiance(P, N, [m])
     F = ff.polygon_form_factors(P, N, tris, two_sided=True).sum(1)
     assert F.min() > 0
     np.testing.assert_allclose(front, PI * F[:, None] * [3.0, 1.5, 0.3], rtol=1e-12)
@@ -269,8 +270,8 @@ def test_receiver_not_shadowed_by_own_surface():
     emitters[-1].matrix[:3, 3] = [0, 0, 1.0]
     emitters += em.mesh_emitters(_quad(0, 0, 1.0, 0.3), np.ones((2, 3)))
     for e in emitters:
-        f0, b0 = em.direct_irradiance(P, N, [e])
-        f1, b1 = em.direct_irradiance(P, N, [e], tr)
+        f0, b0 = direct.direct_irradiance(P, N, [e])
+        f1, b1 = direct.direct_irradiance(P, N, [e], tr)
         np.testing.assert_array_equal(f1, f0, err_msg=e.kind)
         np.testing.assert_array_equal(b1, b0, err_msg=e.kind)
 
@@ -288,9 +289,9 @@ def test_blocker_full_shadow():
               em.Emitter.sun([0, 0, 1.0], 1.0, angle=0.1),
               em.Emitter.area(M, 1.0, "RECTANGLE", 0.3, 0.2),
               *em.mesh_emitters(_quad(0, 0, 1.0, 0.2), np.ones((2, 3)))]:
-        f, _ = em.direct_irradiance(P, N, [e], tr)
+        f, _ = direct.direct_irradiance(P, N, [e], tr)
         assert np.all(f == 0), e.kind
-        g, _ = em.direct_irradiance(P, N, [e])
+        g, _ = direct.direct_irradiance(P, N, [e])
         assert np.all(g > 0), e.kind
 
 
@@ -310,10 +311,10 @@ def test_half_blocked_penumbra(kind):
          "SPHERE": em.Emitter.point([0, 0, 1.5], 1.0, radius=0.3, soft_falloff=False),
          "DISK": em.Emitter.point([0, 0, 1.5], 1.0, radius=0.3),
          "SUN": em.Emitter.sun([0, 0, 1.0], 1.0, angle=0.5)}[kind]
-    f, _ = em.direct_irradiance(P, N, [e], tr)
-    g, _ = em.direct_irradiance(P, N, [e])
+    f, _ = direct.direct_irradiance(P, N, [e], tr)
+    g, _ = direct.direct_irradiance(P, N, [e])
     assert f[0, 0] / g[0, 0] == pytest.approx(0.5, abs=0.03)
-    f4, _ = em.direct_irradiance(P, N, [e], tr, quality=4.0)
+    f4, _ = direct.direct_irradiance(P, N, [e], tr, quality=4.0)
     assert f4[0, 0] / g[0, 0] == pytest.approx(0.5, abs=0.015)
 
 
@@ -327,21 +328,21 @@ def test_deterministic_and_batch_independent():
            em.Emitter.spot([0, 0, 1.0], [0, 0, -1], 1.0, 1.2, 0.4, radius=0.1),
            em.Emitter.sun([0.1, 0.2, 1.0], 1.0, angle=0.2),
            *em.mesh_emitters(_quad(0, 0, 1.0, 0.3), np.ones((2, 3)))]
-    a = em.direct_irradiance(P, N, ems, tr)
-    b = em.direct_irradiance(P, N, ems, tr)
+    a = direct.direct_irradiance(P, N, ems, tr)
+    b = direct.direct_irradiance(P, N, ems, tr)
     np.testing.assert_array_equal(a[0], b[0])
     sub = slice(17, 140)
-    c = em.direct_irradiance(P[sub], N[sub], ems, tr)
+    c = direct.direct_irradiance(P[sub], N[sub], ems, tr)
     # formfactor.polygon_form_factors shifts coordinates to the batch's mean
     # receiver, so mesh emitters agree across batches to rounding only
     np.testing.assert_allclose(a[0][sub], c[0], rtol=1e-12)
     # everything else is bit-identical whatever the batch
-    a2 = em.direct_irradiance(P, N, ems[:4], tr)
-    c2 = em.direct_irradiance(P[sub], N[sub], ems[:4], tr)
+    a2 = direct.direct_irradiance(P, N, ems[:4], tr)
+    c2 = direct.direct_irradiance(P[sub], N[sub], ems[:4], tr)
     np.testing.assert_array_equal(a2[0][sub], c2[0])
     np.testing.assert_array_equal(a2[1][sub], c2[1])
     # some receivers really are in a penumbra
-    free = em.direct_irradiance(P, N, ems)[0]
+    free = direct.direct_irradiance(P, N, ems)[0]
     frac = a[0][:, 0] / free[:, 0]
     assert np.any((frac > 0.05) & (frac < 0.95))
 
@@ -366,12 +367,12 @@ def test_area_lights_and_patches_take_one_path():
     L = 2.0
     area = em.Emitter.area(M, L, "SQUARE", 0.6)
     poly = em.Emitter.from_polygon(area.area_polygon(), L)
-    a = em.direct_irradiance(P, N, [area], tr)[0]
-    b = em.direct_irradiance(P, N, [poly], tr)[0]
+    a = direct.direct_irradiance(P, N, [area], tr)[0]
+    b = direct.direct_irradiance(P, N, [poly], tr)[0]
     np.testing.assert_array_equal(a, b)
-    F = em.polygon_factors(P, N, [poly.polygon], tr, counts=em._counts(1.0), salt=1)
+    F = occlusion.polygon_factors(P, N, [poly.polygon], tr, counts=direct.ray_counts(1.0), salt=1)
     np.testing.assert_array_equal(a[:, 0], PI * L * F[:, 0])
-    free = PI * L * em.polygon_factors(P, N, [poly.polygon])[:, 0]
+    free = PI * L * occlusion.polygon_factors(P, N, [poly.polygon])[:, 0]
     # as a patch: 16 rays at most per receiver (the indirect pass's default 4 / 16)
     pool = indirect.FactorPool(tris, tr, None, min_samples=4, max_samples=16)
     shot = PI * L * pool.factors(P, N, [poly.polygon], [(0, np.arange(len(P)))])[0]
@@ -403,8 +404,8 @@ def test_emitter_mostly_below_horizon_not_lost():
            em.Emitter.sun([0.2, 0, 1.0], 1.0, angle=0.5),  # a sliver above the horizon
            *em.mesh_emitters(_quad(0.74, 0.0, 1.0, 0.25), np.ones((2, 3)))]
     for e in ems:
-        f0, _ = em.direct_irradiance(P, N, [e])
-        f1, _ = em.direct_irradiance(P, N, [e], tr)
+        f0, _ = direct.direct_irradiance(P, N, [e])
+        f1, _ = direct.direct_irradiance(P, N, [e], tr)
         assert np.all(f0[:, 0] > 0), e.kind
         np.testing.assert_array_equal(f1, f0, err_msg=e.kind)
 
@@ -433,10 +434,10 @@ def test_penumbra_halo_catches_the_edge_of_a_soft_shadow(kind):
     e = {"AREA": em.Emitter.area(M, 1.0, "SQUARE", 0.4),
          "MESH": em.mesh_emitters(_quad(0, 0, 1.0, 0.2), np.ones((2, 3)))[0],
          "DISK": em.Emitter.point([0, 0, 1.0], 1.0, radius=0.2)}[kind]
-    ref = em.direct_irradiance(P, N, [e], tr, quality=16.0)[0][:, 0]
-    free = em.direct_irradiance(P, N, [e])[0][:, 0]
-    plain = em.direct_irradiance(P, N, [e], tr)[0][:, 0]
-    halo = em.direct_irradiance(P, N, [e], tr, spacing=0.01)[0][:, 0]
+    ref = direct.direct_irradiance(P, N, [e], tr, quality=16.0)[0][:, 0]
+    free = direct.direct_irradiance(P, N, [e])[0][:, 0]
+    plain = direct.direct_irradiance(P, N, [e], tr)[0][:, 0]
+    halo = direct.direct_irradiance(P, N, [e], tr, spacing=0.01)[0][:, 0]
     lit = ref > 0
 
     def rel(x):

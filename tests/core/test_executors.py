@@ -8,6 +8,8 @@ import pytest
 
 from shadow_maps.core import bake, cluster, executors, layout, scenes
 
+import standins
+
 
 def cornell_input(texel=0.02):
     sc = scenes.cornell_box()
@@ -65,7 +67,7 @@ def test_portable_maps_core_functions_to_the_alias():
 
 def test_pool_serial_bit_identical_probe_and_no_leak():
     bi = cornell_input()
-    ref = bake.bake(bi, executors.SerialExecutor(), irradiance=bake.shadowed_point_irradiance,
+    ref = bake.bake(bi, executors.SerialExecutor(), irradiance=standins.shadowed_point_irradiance,
                     texels_per_task=700)
     with executors.ProcessExecutor(2) as ex:
         # the worker runs core by path: no extension package, no Blender
@@ -74,21 +76,21 @@ def test_pool_serial_bit_identical_probe_and_no_leak():
             assert p["package"] == executors.ALIAS
             assert not p["shadow_maps"] and not p["bpy"] and not p["bl_ext"]
             assert p["pid"] != os.getpid()
-        res = bake.bake(bi, ex, irradiance=bake.shadowed_point_irradiance,
+        res = bake.bake(bi, ex, irradiance=standins.shadowed_point_irradiance,
                         texels_per_task=700)
         # another task size through the pool: still the same images
-        res2 = bake.bake(bi, ex, irradiance=bake.shadowed_point_irradiance,
+        res2 = bake.bake(bi, ex, irradiance=standins.shadowed_point_irradiance,
                          texels_per_task=150)
         # same input, other irradiance on the warm pool: not served from the
         # workers' cache of the first
-        res3 = bake.bake(bi, ex, irradiance=bake.point_light_irradiance,
+        res3 = bake.bake(bi, ex, irradiance=standins.point_light_irradiance,
                          texels_per_task=700)
         ref3 = bake.bake(bi, executors.SerialExecutor(),
-                         irradiance=bake.point_light_irradiance, texels_per_task=700)
+                         irradiance=standins.point_light_irradiance, texels_per_task=700)
         assert res3.pages[0].tobytes() == ref3.pages[0].tobytes()
         assert res3.pages[0].tobytes() != res.pages[0].tobytes()
         # non-blocking steps for a modal timer
-        run = bake.Bake(bi, ex, irradiance=bake.shadowed_point_irradiance,
+        run = bake.Bake(bi, ex, irradiance=standins.shadowed_point_irradiance,
                         texels_per_task=700)
         n = sum(1 for _ in run.steps(timeout=0.0))
         assert n >= len(run.tasks) + 1
@@ -108,7 +110,7 @@ def test_pool_serial_bit_identical_probe_and_no_leak():
 
 def test_cancel_midway_leaves_no_worker_processes():
     bi = cornell_input(texel=0.01)
-    run = bake.Bake(bi, None, irradiance=bake.point_light_irradiance,
+    run = bake.Bake(bi, None, irradiance=standins.point_light_irradiance,
                     texels_per_task=200)           # owns a ProcessExecutor
     assert len(run.tasks) > 50
     gen = run.steps()
@@ -129,7 +131,7 @@ def test_cancel_midway_leaves_no_worker_processes():
 def test_cancel_with_a_shared_pool_keeps_the_pool():
     bi = cornell_input()
     with executors.ProcessExecutor(2) as ex:
-        run = bake.Bake(bi, ex, irradiance=bake.point_light_irradiance,
+        run = bake.Bake(bi, ex, irradiance=standins.point_light_irradiance,
                         texels_per_task=100)
         for k, _ in enumerate(run.steps()):
             if k == 2:
@@ -146,7 +148,7 @@ def test_worker_errors_reach_the_caller():
     bi.emitters = [{"position": [0.2, 0.2, 0.2]}]      # no intensity: KeyError
     with executors.ProcessExecutor(1) as ex:
         with pytest.raises(KeyError):
-            bake.bake(bi, ex, irradiance=bake.point_light_irradiance)
+            bake.bake(bi, ex, irradiance=standins.point_light_irradiance)
 
 
 def test_real_emitters_deterministic_across_pool_and_task_sizes():
@@ -191,9 +193,9 @@ def test_workers_do_not_rerun_the_parents_main_script(tmp_path):
 def test_input_is_loaded_once_per_worker():
     bi = cornell_input()
     with executors.ProcessExecutor(1) as ex:
-        res = bake.bake(bi, ex, irradiance=bake.point_light_irradiance,
+        res = bake.bake(bi, ex, irradiance=standins.point_light_irradiance,
                         texels_per_task=100)
-        res = bake.bake(bi, ex, irradiance=bake.point_light_irradiance,
+        res = bake.bake(bi, ex, irradiance=standins.point_light_irradiance,
                         texels_per_task=100)
         info = ex.submit(bake.worker_cache_info).result()
     assert res.n_tasks > 20

@@ -14,10 +14,10 @@ import pytest
 
 distributed = pytest.importorskip("distributed")
 
-from shadow_maps.core import bake, cluster, emitters, executors, farm, layout, scenes  # noqa: E402
-from shadow_maps.core import task_cache  # noqa: E402
+from shadow_maps.core import bake, cluster, direct, emitters, executors, farm, layout  # noqa: E402
+from shadow_maps.core import plain, sampling, scenes, task_cache  # noqa: E402
 
-IRR = emitters.direct_irradiance
+IRR = direct.direct_irradiance
 pytestmark = pytest.mark.timeout(180)
 
 
@@ -41,7 +41,8 @@ def cornell_scene():
 def selection_input(scene, faces, texel=0.02):
     """A bake of the scene's faces ``faces`` (in this order: face k of the bake
     is scene face ``faces[k]``), every triangle occluding, as a Blender
-    session with that selection builds it (views and atlas of the selection)."""
+    session with that selection builds it (views and atlas of the selection;
+    every scene face stands for an object, whose tasks are its own)."""
     tris, face, alb, emi, ems = scene
     local = np.full(face.max() + 1, -1)
     local[list(faces)] = np.arange(len(faces))
@@ -50,7 +51,8 @@ def selection_input(scene, faces, texel=0.02):
     pts, off, idx = scenes.soup_polygons(tris[sel])
     lay = layout.build_layout(pts, off, idx, tri_face[sel], texel, margin=2, up=(0, 1, 0),
                               n_faces=len(faces))
-    return bake.BakeInput(tris, tri_face, alb, emi, lay.views, lay.atlas, emitters=ems)
+    return bake.BakeInput(tris, tri_face, alb, emi, lay.views, lay.atlas, emitters=ems,
+                          face_group=np.asarray(list(faces)))
 
 
 @pytest.fixture(scope="module")
@@ -112,23 +114,23 @@ def test_task_values_do_not_depend_on_face_index_or_atlas(scene, full):
     ctx_full, ctx_sub = bake.Context(full, IRR), bake.Context(sub, IRR)
     for k, f in enumerate(faces):
         ru, rv = (int(x) for x in sub.views.resolution[k])
-        a = bake.run_task(bake.Task(0, k, 0, rv, ru * rv), ctx_sub)
-        b = bake.run_task(bake.Task(0, f, 0, rv, ru * rv), ctx_full)
-        for name in ("texels", "radiance", "inside", "power", "counts"):
+        a = bake.run_task(bake.Task(0, (k,), (0,), (rv,), ru * rv), ctx_sub)
+        b = bake.run_task(bake.Task(0, (f,), (0,), (rv,), ru * rv), ctx_full)
+        assert np.array_equal(sampling.key_parts(a.keys)[1:], sampling.key_parts(b.keys)[1:])
+        for name in ("tri", "bary", "inside", "interior", "radiance", "luma"):
             assert getattr(a, name).tobytes() == getattr(b, name).tobytes(), (f, name)
 
 
 def submit_keys(ex, bi):
     """The farm keys of a bake's tasks (computed as its submission does)."""
     run = bake.Bake(bi, ex, irradiance=IRR)
-    plain = farm.scene_plain(bi)
-    sh = bake._hash_plain(plain)
-    irr = bake._to_plain(IRR)
+    sh = plain.hash_plain(farm.scene_plain(bi))
+    irr = plain.to_plain(IRR)
     keys = []
     for t in run.tasks:
-        spec = farm.face_spec(bi, t.face, np.flatnonzero(bi.tri_face == t.face))
-        keys.append(farm.task_key(ex.env, sh, farm._spec_hash(spec), (t.row0, t.row1),
-                                  1.0, irr))
+        hashes = [farm.spec_hash(farm.face_spec(bi, f, np.flatnonzero(bi.tri_face == f)))
+                  for f in t.faces]
+        keys.append(farm.task_key(ex.env, sh, hashes, list(zip(t.row0, t.row1)), 1.0, irr))
     return keys
 
 
@@ -267,15 +269,16 @@ def test_mismatched_workers_are_a_clear_error(executor, full):
 def test_task_cache_reads_no_pickles_and_drops_bad_files(tmp_path):
     cache = task_cache.TaskCache(tmp_path)
     n = 5
-    arrays = {"texels": np.arange(n), "radiance": np.random.rand(n, 2, 3),
-              "inside": np.ones(n, bool), "power": np.ones((3, 2)),
-              "counts": np.array([1, 2, 2]), "seconds": 0.5}
+    arrays = {"keys": np.arange(n), "tri": np.arange(n), "bary": np.full((n, 3), 1 / 3),
+              "inside": np.ones(n, bool), "interior": np.zeros(n, bool),
+              "radiance": np.random.rand(n, 2, 3).astype(np.float32),
+              "luma": np.ones((n, 2)), "seconds": 0.5}
     key = "shadow_maps-" + "ab" * 20
     assert cache.get(key) is None
     cache.put(key, arrays)
     got = cache.get(key)
     assert got["radiance"].tobytes() == arrays["radiance"].tobytes() and key in cache
-    np.savez(cache.path(key), texels=np.array([object()], dtype=object))   # a pickle
+    np.savez(cache.path(key), keys=np.array([object()], dtype=object))     # a pickle
     assert cache.get(key) is None and cache.corrupt == 1 and key not in cache
     with pytest.raises(ValueError):
         cache.path("../../etc/passwd")

@@ -2,7 +2,9 @@
 import numpy as np
 import pytest
 
-from shadow_maps.core import bake, cluster, executors, layout, maps, scenes, views
+from shadow_maps.core import bake, cluster, executors, layout, maps, sampling, scenes, views
+
+import standins
 
 
 def tilted_map(seed=0, ru=7, rv=5, channels=3):
@@ -86,11 +88,11 @@ def test_from_atlas_reproduces_the_baked_map_vertices():
                         emitters=[{"position": [0.278, 0.5, 0.28],
                                    "intensity": [1.0, 1.0, 1.0]}])
     res = bake.bake(bi, executors.SerialExecutor(),
-                    irradiance=bake.point_light_irradiance)
+                    irradiance=standins.point_light_irradiance)
     for f in range(bi.n_faces):
         m = maps.ShadowMap.from_atlas(lay.views, lay.atlas, res.pages, f)
         assert m.resolution == tuple(lay.views.resolution[f])
-        s = bake.sample_face(bi, f)
+        s = sampling.sample_rows(bi, sampling.FaceTriangles(bi.tri_face, bi.n_faces), [f])
         # map vertex (i, j) is the atlas texel offset + (i, j)
         grid = views.map_vertex_positions(lay.views, f)
         got = m.get(grid[s.j, s.i])
