@@ -70,7 +70,7 @@ class SHADOW_MAPS_OT_bake(bpy.types.Operator):
         eta = session.eta(done)
         left = f", {eta:.0f} s left" if eta is not None else ""
         if phase == 'LAYOUT':
-            key = (phase, done)
+            key = (phase, 0 if done < total else 1)
             text = f"preparing the maps ({done}/{total} steps)"
         elif phase == 'DIRECT':
             percent = int(100 * done / max(total, 1))

@@ -240,6 +240,7 @@ def build_atrium(detail=1.0):
         obj = bpy.data.objects.new(light.name, data)
         scene.collection.objects.link(obj)
         obj.location, obj.rotation_euler = light.location, light.rotation
+        obj.visible_camera = False         # Cycles would show the area light's face
     add_camera(scene, *atrium.CAMERA, lens=18.0, sensor=36.0)
     return scene
 

@@ -101,8 +101,8 @@ def test_hemicube_form_factors_through_the_operator(cornell):
     assert bpy.ops.shadow_maps.bake() == {'FINISHED'}
     direct = means()
     cornell.shadow_maps.indirect = True
-    assert cornell.shadow_maps.form_factors == 'ANALYTIC'      # the default
-    assert bpy.ops.shadow_maps.bake() == {'FINISHED'}
+    assert cornell.shadow_maps.form_factors == 'AUTO'          # the default: a small scene
+    assert bpy.ops.shadow_maps.bake() == {'FINISHED'}          # takes analytic factors
     analytic = means()
     cornell.shadow_maps.form_factors = 'HEMICUBE'
     cornell.shadow_maps.hemicube_resolution = 16
