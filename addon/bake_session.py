@@ -133,7 +133,7 @@ class BakeSession:
             atlas=self.layout.atlas, emitters=self._emitters,
             tri_texture=data["tri_texture"] if textured.any() else None,
             tri_uv=data["tri_uv"] if textured.any() else None, textures=data["textures"],
-            supersample=settings.supersample, edge_samples=settings.edge_samples,
+            tri_normals=data["tri_normals"], supersample=settings.supersample, edge_samples=settings.edge_samples,
             face_group=inputs["face_object"])
         self._data = None
         executor = self._executor

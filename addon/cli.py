@@ -139,14 +139,6 @@ def cmd_views(args):
     print(f"shadow_maps: views and ShadowMap UVs -> {output}")
 
 
-def _memory_budget():
-    """Bytes the bake may plan to use: 80 % of this machine's physical memory."""
-    try:
-        return int(0.8 * os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
-    except (ValueError, OSError, AttributeError):
-        return 1 << 40
-
-
 def render_preview(path, resolution=256):
     """Render the scene camera with Eevee to a PNG (what a user sees after the bake)."""
     scene = bpy.context.scene
@@ -180,15 +172,19 @@ def cmd_bake(args):
         settings.indirect_threshold = args.unshot
     if args.form_factors is not None:
         settings.form_factors = args.form_factors.upper()
-    from . import panels, scene_io
+    from . import estimates, scene_io
     objects = scene_io.target_objects(bpy.context, 'ALL')
     if not objects:
         raise CommandError(f"{args.input}: nothing to bake (no visible mesh object)")
-    needed = panels.estimate_texels(objects, settings) * panels.BYTES_PER_TEXEL
-    budget = (args.memory_limit * 2**30) if args.memory_limit else _memory_budget()
+    _, seconds, needed, text = estimates.summary(objects, settings)
+    print(f"shadow_maps: {len(objects)} object(s), {text}", flush=True)
+    budget = (args.memory_limit * 2**30) if args.memory_limit else estimates.memory_budget()
     if needed > budget:
         raise CommandError(f"the bake needs about {needed / 2**30:.1f} GiB, over the memory "
                            f"budget of {budget / 2**30:.1f} GiB: raise --texel-size")
+    if seconds > estimates.LONG_BAKE and not args.yes:
+        raise CommandError(f"the bake would take about {estimates.human_seconds(seconds)}: "
+                           "raise --texel-size, or pass --yes to bake anyway")
     if args.save and not bpy.data.filepath:
         raise CommandError("--save needs a .blend input")
     if args.scheduler:
@@ -264,6 +260,8 @@ def build_parser():
     p.add_argument("--save", action="store_true",
                    help="save the .blend (maps as //shadow_maps/<scene>/*.exr beside it)")
     p.add_argument("--preview", help="render the scene camera with Eevee to this PNG")
+    p.add_argument("--yes", action="store_true",
+                   help="bake even when the estimate says it takes over an hour")
     p.add_argument("--memory-limit", type=float, help="GiB the bake may use (default 80%% "
                    "of this machine's memory)")
     p.add_argument("--scheduler", metavar="tcp://host:port",

@@ -1,39 +1,8 @@
 """The Shadow Maps panel (Properties editor > Render, beside Bake)."""
 
-import json
-
 import bpy
-import numpy as np
 
-from . import scene_io
-
-# Bytes per texel: the float RGBA image (16) plus the bake's working arrays
-# (surface point, normal, albedo, radiance: 4 × 3 × 8).
-BYTES_PER_TEXEL = 16 + 96
-
-
-def estimate_texels(objects, settings):
-    """Texels the selected objects will need: the stored layout, else area / texel²."""
-    total = 0
-    for obj in objects:
-        record = obj.data.get(scene_io.LAYOUT_KEY)
-        if record:
-            total += json.loads(record)["texels"]
-            continue
-        areas = np.empty(len(obj.data.polygons), dtype=np.float32)
-        obj.data.polygons.foreach_get("area", areas)
-        scale = abs(np.linalg.det(np.array(obj.matrix_world)[:3, :3])) ** (2.0 / 3.0)
-        texel = scene_io.object_texel_size(obj) or settings.texel_size
-        total += int(float(areas.sum()) * scale / (texel * texel))
-    return total
-
-
-def human_bytes(n):
-    for unit in ("B", "KiB", "MiB", "GiB"):
-        if n < 1024 or unit == "GiB":
-            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
-        n /= 1024.0
-
+from . import estimates, scene_io
 
 class RENDER_PT_shadow_maps(bpy.types.Panel):
     bl_label = "Shadow Maps"
@@ -67,10 +36,10 @@ class RENDER_PT_shadow_maps(bpy.types.Panel):
         col.operator("shadow_maps.views", icon='UV')
 
         objects = scene_io.target_objects(context, settings.objects)
-        texels = estimate_texels(objects, settings)
+        _, seconds, nbytes, text = estimates.summary(objects, settings)
         box = layout.box()
-        box.label(text=f"{len(objects)} object(s): ≈ {texels:,} texels, "
-                  f"≈ {human_bytes(texels * BYTES_PER_TEXEL)}", icon='INFO')
+        box.label(text=f"{len(objects)} object(s): {text}",
+                  icon='ERROR' if estimates.warning(seconds, nbytes) else 'INFO')
 
         col = layout.column(heading="Bake")
         col.prop(settings, "shadow_quality")

@@ -405,6 +405,26 @@ def _uv_layer(mesh, name):
     return uv.reshape(-1, 2).astype(np.float64)
 
 
+def _corner_normals(mesh, matrix):
+    """(L, 3) world-space unit shading normals of a mesh's corners (smooth shading,
+    sharp edges and custom normals as Blender renders them), or None when every
+    polygon is flat (the triangles' own normals are those)."""
+    n = len(mesh.polygons)
+    smooth = np.empty(n, bool)
+    mesh.polygons.foreach_get("use_smooth", smooth)
+    if not smooth.any() and not mesh.has_custom_normals:
+        return None
+    corner = getattr(mesh, "corner_normals", None)
+    if corner is None or len(corner) != len(mesh.loops):
+        return None
+    out = np.empty(len(mesh.loops) * 3, np.float32)
+    corner.foreach_get("vector", out)
+    out = out.reshape(-1, 3).astype(np.float64)
+    inv_t = np.linalg.inv(matrix[:3, :3]).T
+    out = out @ inv_t.T
+    return out / np.maximum(np.linalg.norm(out, axis=1, keepdims=True), 1e-300)
+
+
 def same_topology(original, evaluated):
     """True when an evaluated mesh has the original's polygons and loops (deform only)."""
     return (len(original.polygons) == len(evaluated.polygons)
@@ -428,6 +448,8 @@ def collect_scene(depsgraph, receivers, material_reader):
     -------
     dict with
         ``triangles`` (T,3,3) float64 world, ``tri_albedo`` (T,3), ``tri_emission`` (T,3),
+        ``tri_normals`` (T,3,3) world shading normals per corner (None when every
+        object is flat shaded),
         ``tri_texture`` (T,) int64 (-1 none), ``tri_uv`` (T,3,2), ``textures`` list of
         (h,w,3) float32, ``tri_receiver`` (T,) int64 index into ``receivers`` (-1 for
         other geometry), ``tri_polygon`` (T,) int64 polygon of its mesh,
@@ -462,6 +484,8 @@ def collect_scene(depsgraph, receivers, material_reader):
             if np.linalg.det(matrix[:3, :3]) < 0.0:
                 loops, verts = loops[:, ::-1], verts[:, ::-1]
             tris = points[verts]
+            normals = _corner_normals(mesh, matrix)
+            tri_normals = None if normals is None else normals[loops]
             surfaces = material_reader(original)
             slot = np.clip(slot, 0, len(surfaces) - 1)
             tri_slot = slot[poly]
@@ -497,7 +521,7 @@ def collect_scene(depsgraph, receivers, material_reader):
                                         faces=face_attribute(mesh), material=slot)
             parts.append(dict(triangles=tris, albedo=albedo, emission=emission, texture=tex,
                               uv=tri_uv, receiver=np.full(len(tris), k, np.int64),
-                              polygon=poly))
+                              polygon=poly, normals=tri_normals))
         finally:
             if ob.type != 'MESH':
                 ob.to_mesh_clear()
@@ -512,7 +536,15 @@ def collect_scene(depsgraph, receivers, material_reader):
     def cat(key, shape, dtype=np.float64):
         arrays = [p[key] for p in parts]
         return np.concatenate(arrays) if arrays else np.zeros(shape, dtype)
+    smooth = any(p["normals"] is not None for p in parts)
+    for p in parts:        # flat (or unreadable) ones: the triangles' own normals
+        if p["normals"] is None and smooth:
+            t = p["triangles"]
+            g = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+            g /= np.maximum(np.linalg.norm(g, axis=1, keepdims=True), 1e-300)
+            p["normals"] = np.repeat(g[:, None], 3, axis=1)
     return dict(triangles=cat("triangles", (0, 3, 3)), tri_albedo=cat("albedo", (0, 3)),
+                tri_normals=cat("normals", (0, 3, 3)) if smooth else None,
                 tri_emission=cat("emission", (0, 3)),
                 tri_texture=cat("texture", (0,), np.int64), tri_uv=cat("uv", (0, 3, 2)),
                 textures=textures, tri_receiver=cat("receiver", (0,), np.int64),

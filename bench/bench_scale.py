@@ -226,14 +226,15 @@ def main():
     ap.add_argument("--one", type=float, help=argparse.SUPPRESS)
     ap.add_argument("--cmp", type=float, help=argparse.SUPPRESS)
     args = ap.parse_args()
-    if args.one is not None:
-        print(json.dumps(bake_once(args.one, args.workers)), flush=True)
-        return
-    if args.cmp is not None:
-        spp = [int(x) for x in args.spp.split(",") if x]
-        print(json.dumps(compare(args.cmp, spp, args.reference_spp, args.size, args.workers,
-                                 args.bounces)), flush=True)
-        return
+    if args.one is not None or args.cmp is not None:
+        if args.one is not None:
+            out = bake_once(args.one, args.workers)
+        else:
+            spp = [int(x) for x in args.spp.split(",") if x]
+            out = compare(args.cmp, spp, args.reference_spp, args.size, args.workers,
+                          args.bounces)
+        print(json.dumps(out), flush=True)
+        os._exit(0)          # the bpy module can crash while it tears down
     print(f"atrium (sample_blends/atrium.py); cpu_count {os.cpu_count()}, "
           f"load {os.getloadavg()[0]:.2f}", flush=True)
     if args.texels:

@@ -507,6 +507,17 @@ def occluded_polygon_factors(points, normals, polygon, tracer, two_sided=False,
     return (out, frac, rays) if return_details else out
 
 
+def _coplanar(pieces):
+    """True when padded pieces (p, K, 3) share one plane (1e-6 of their size)."""
+    pts = np.asarray(pieces, np.float64).reshape(-1, 3)
+    c = pts.mean(axis=0)
+    n = np.cross(pieces[:, 1] - pieces[:, 0], pieces[:, 2] - pieces[:, 0]).sum(axis=0)
+    size = float(np.ptp(pts, axis=0).max())
+    if not np.linalg.norm(n) > 0 or size <= 0:
+        return True
+    return float(np.abs((pts - c) @ (n / np.linalg.norm(n))).max()) <= 1e-6 * size
+
+
 def _parallelogram(poly):
     """(P0, P1 - P0, P3 - P0) when ``poly`` (K,3) is a parallelogram (K == 4), else None."""
     P = np.asarray(poly, np.float64)
@@ -518,8 +529,80 @@ def _parallelogram(poly):
     return P[0], P[1] - P[0], P[3] - P[0]
 
 
+def _pieces_map(pieces):
+    """Area-uniform map of the unit square onto a set of planar convex pieces
+    (p, K, 3) (padding repeats vertices): ``mapper(uv (..., 2)) -> (points
+    (..., 3), normals (..., 3))``, or None when the pieces have no area."""
+    from .formfactor import distinct_vertices
+    tris, nrm = [], []
+    for q in pieces:
+        q = distinct_vertices(q)
+        if len(q) < 3:
+            continue
+        n = np.cross(q, np.roll(q, -1, axis=0)).sum(axis=0)
+        if not np.linalg.norm(n) > 0:
+            continue
+        n = n / np.linalg.norm(n)
+        for k in range(1, len(q) - 1):
+            tris.append((q[0], q[k], q[k + 1]))
+            nrm.append(n)
+    if not tris:
+        return None
+    T = np.asarray(tris)
+    N = np.asarray(nrm)
+    area = 0.5 * np.linalg.norm(np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0]), axis=1)
+    if not area.sum() > 0:
+        return None
+    cdf = np.concatenate([[0.0], np.cumsum(area) / area.sum()])
+    cdf[-1] = 1.0
+
+    def mapper(uv):
+        u, v = uv[..., 0], uv[..., 1]
+        t = np.clip(np.searchsorted(cdf, u, side="right") - 1, 0, len(T) - 1)
+        w = np.clip((u - cdf[t]) / np.maximum(cdf[t + 1] - cdf[t], 1e-300), 0.0, 1.0)
+        fold = w + v > 1.0
+        a, b = np.where(fold, 1.0 - w, w), np.where(fold, 1.0 - v, v)
+        X = T[t, 0] + a[..., None] * (T[t, 1] - T[t, 0]) + b[..., None] * (T[t, 2] - T[t, 0])
+        return X, N[t]
+    return mapper
+
+
+def occluded_surface_factors(points, normals, pieces, tracer, unoccluded, min_samples=16,
+                             max_samples=256, tol=0.01, salt=0):
+    """Factors ``unoccluded`` (N,) from receivers to a surface of several pieces
+    (p, K, 3) -- a patch of a curved chart -- times the visible fraction of
+    shadow rays aimed at points of the pieces themselves (area-uniform, each end
+    moved off its piece towards the receiver; pieces seen from behind count for
+    nothing).  A flat polygon moved in front of a bulging surface would be seen
+    from behind, through the surface, by receivers beside it."""
+    P = np.asarray(points, np.float64).reshape(-1, 3)
+    Nn = np.asarray(normals, np.float64).reshape(-1, 3)
+    F = np.asarray(unoccluded, np.float64).reshape(-1)
+    mapper = _pieces_map(pieces)
+    if mapper is None:
+        return np.zeros(len(P))
+    shifts = receiver_shifts(P, Nn, salt)
+    todo = np.flatnonzero(F > 0)
+    if not todo.size:
+        return F.copy()
+
+    def batch(idx, lo, hi):
+        k = todo[idx]
+        Y, en = mapper(sobol_2d(lo, hi, shifts[k]))              # (n, s, 3) each
+        return Y, en, _per_sample_kernel(P[k], Nn[k], Y, en, False), False
+
+    straddle = np.ones(todo.size, bool)       # pieces facing away weigh nothing
+    frac, _ = _adaptive(P[todo], Nn[todo], tracer,
+                        _positive_first(batch, int(max_samples), straddle),
+                        int(max_samples), min_samples, tol)
+    out = F.copy()
+    out[todo] = np.where(frac == 1.0, F[todo], F[todo] * frac)
+    return out
+
+
 def occluded_factor_matrix(points, normals, polygons, tracer, min_samples=16,
-                           max_samples=256, tol=0.01, unoccluded=None, salt=0):
+                           max_samples=256, tol=0.01, unoccluded=None, salt=0,
+                           surfaces=None):
     """Occluded factors from every receiver to every polygon, (N, M).
 
     Column ``j`` equals ``occluded_polygon_factors(points, normals, polygons[j],
@@ -543,6 +626,11 @@ def occluded_factor_matrix(points, normals, polygons, tracer, min_samples=16,
         (``indirect`` aims at polygons moved in front of a bulging face).
     salt : int
         As :func:`occluded_polygon_factors`.
+    surfaces : list of (p, K, 3) float, optional
+        With ``unoccluded``: the surfaces the factors are of.  Those of several
+        pieces that do not share one plane (a curved patch) aim their shadow
+        rays at their own pieces (:func:`occluded_surface_factors`), not at the
+        polygon.
     """
     from .formfactor import polygon_form_factors
     P = np.asarray(points, np.float64).reshape(-1, 3)
@@ -552,9 +640,16 @@ def occluded_factor_matrix(points, normals, polygons, tracer, min_samples=16,
     if not len(P) or not polys:
         return out
     given = unoccluded is not None
-    para = [_parallelogram(q) for q in polys]
+    curved = []
+    if given and surfaces is not None:
+        curved = [j for j, c in enumerate(surfaces) if len(c) > 1 and not _coplanar(c)]
+        for j in curved:
+            out[:, j] = occluded_surface_factors(
+                P, Nn, surfaces[j], tracer, np.asarray(unoccluded)[:, j],
+                min_samples=min_samples, max_samples=max_samples, tol=tol, salt=salt)
+    para = [None if j in curved else _parallelogram(q) for j, q in enumerate(polys)]
     quad = [j for j, g in enumerate(para) if g is not None]
-    other = [j for j, g in enumerate(para) if g is None]
+    other = [j for j, g in enumerate(para) if g is None and j not in curved]
     for j in other:
         out[:, j] = occluded_polygon_factors(
             P, Nn, polys[j], tracer, two_sided=given, min_samples=min_samples,
@@ -780,4 +875,4 @@ def polygon_factors(points, normals, polygons, tracer=None, surfaces=None,
         return F
     n0, nmax, tol = counts
     return occluded_factor_matrix(P, Nn, polys, tracer, min_samples=n0, max_samples=nmax,
-                                  tol=tol, unoccluded=F, salt=salt)
+                                  tol=tol, unoccluded=F, salt=salt, surfaces=surfaces)

@@ -18,6 +18,10 @@ import numpy as np
 
 from . import views as views_mod
 
+#: A patch whose texels cover less of its polygon than this fraction is cut to
+#: its face's triangles.
+FULL_TOL = 0.01
+
 __all__ = ["area2", "convex_hull", "clip_convex", "clip_polygons", "newell",
            "patch_geometry", "face_hulls", "planar_faces"]
 
@@ -170,12 +174,12 @@ def _planar(bi, ft, faces, origin, normal, texel):
     return dev <= 1e-4 * texel
 
 
-def _on_surface(bi, ft, pf, flat2, poly, planar):
-    """Per patch, its 2-D polygon (texel units) cut by each triangle of a
-    non-planar face and mapped onto that triangle: (p, K, 3) pieces; planar
-    faces: the view-plane polygon itself (1, K, 3)."""
+def _on_surface(bi, ft, pf, flat2, poly, cut):
+    """Per patch, its 2-D polygon (texel units) cut by each triangle of its face
+    and mapped onto that triangle, where ``cut`` (M,) says so: (p, K, 3) pieces;
+    elsewhere the view-plane polygon itself (1, K, 3)."""
     out = [poly[k][None].copy() for k in range(len(pf))]
-    curved = np.flatnonzero(~planar[pf]) if len(pf) else np.zeros(0, np.int64)
+    curved = np.flatnonzero(cut) if len(pf) else np.zeros(0, np.int64)
     if not len(curved):
         return out
     tri, owner = ft.gather(pf[curved])                  # every patch x its face's triangles
@@ -317,15 +321,27 @@ def patch_geometry(bi, ft, tx, texel_ok, element_texel, element_of_texel, elemen
     n_rect = np.cross(rect[:, 1] - rect[:, 0], rect[:, 2] - rect[:, 0])
     flip = np.einsum("ij,ij->i", n_rect, newell(poly)) < 0
     poly[flip] = poly[flip][:, ::-1]
-    scale = np.where(area > 0, np.asarray(areas2) / np.maximum((s1 - s0) * (t1 - t0), 1e-300),
-                     0.0)
-    area = area * scale
-    # the patch on the surface: its rectangle (cut to the cells with area) cut by
-    # each of the face's triangles -- the triangles are the face, no hull needed
+    # the surface a patch stands for: its texels' area (their cells' share of the
+    # face), which a curved chart's view-plane rectangle understates and a face
+    # with holes (a wall with windows) overstates; its power over that area is
+    # its radiance
+    true_area = np.bincount(p_tx, tx.area[ok], minlength=M)
+    poly_area = area * np.where(area > 0, np.asarray(areas2) /
+                                np.maximum((s1 - s0) * (t1 - t0), 1e-300), 0.0)
+    area = np.where(true_area > 0, true_area, poly_area)
+    # where the polygon (the rectangle cut to the face's hull and the cells) is
+    # not all surface -- a wall's patch over a window -- the patch is its
+    # rectangle cut by each of the face's triangles: the triangles are the face,
+    # holes and all; elsewhere on a planar face the polygon itself, exact
+    full = planar[pf] & (true_area >= (1.0 - FULL_TOL) * poly_area)
     cut = [corners[k] if cells[k] is None or len(cells[k]) < 3 else
            clip_convex(corners[k], cells[k]) for k in range(M)]
     cut = [c if len(c) >= 3 else corners[k] for k, c in enumerate(cut)]
-    contours = _on_surface(bi, ft, pf, cut, poly, planar)
+    contours = _on_surface(bi, ft, pf, cut, poly, ~full)
+    # a patch of texels without area (all beyond its face's edge) holds no
+    # surface: it shoots nothing and must not hide the patches behind it
+    for m in np.flatnonzero(~(true_area > 0)).tolist():
+        contours[m] = np.repeat(poly[m][:1], poly.shape[1], axis=0)[None]
     # A face that is not quite planar (a skewed quad, a curved chart) bulges off
     # its view plane: move each patch to the front of its own surface, or shadow
     # rays towards it would stop on that surface.

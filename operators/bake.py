@@ -9,7 +9,7 @@ import time
 
 import bpy
 
-from ..addon import bake_session, scene_io
+from ..addon import bake_session, estimates, scene_io
 
 #: Seconds between viewport updates of the indirect light.
 PREVIEW_SECONDS = 1.0
@@ -30,6 +30,10 @@ class SHADOW_MAPS_OT_bake(bpy.types.Operator):
     bl_idname = "shadow_maps.bake"
     bl_label = "Bake Shadow Maps"
     bl_options = {'REGISTER', 'UNDO'}
+
+    confirmed: bpy.props.BoolProperty(
+        name="Confirmed", description="The user agreed to a long or large bake",
+        default=False, options={'SKIP_SAVE', 'HIDDEN'})
 
     @classmethod
     def poll(cls, context):
@@ -92,7 +96,10 @@ class SHADOW_MAPS_OT_bake(bpy.types.Operator):
         return text
 
     def execute(self, context):
-        """Synchronous bake (background mode, scripts): prints progress lines."""
+        """Synchronous bake (background mode, scripts): prints progress lines; in the
+        UI after the confirmation of a long bake: the modal bake."""
+        if self.confirmed and not bpy.app.background and context.window is not None:
+            return self._modal(context)
         try:
             self._start(context)
         except bake_session.BakeError as error:
@@ -112,6 +119,19 @@ class SHADOW_MAPS_OT_bake(bpy.types.Operator):
     def invoke(self, context, event):
         if bpy.app.background:
             return self.execute(context)
+        if not self.confirmed:
+            objects = scene_io.target_objects(context, context.scene.shadow_maps.objects)
+            _, seconds, nbytes, text = estimates.summary(objects, context.scene.shadow_maps,
+                                                         _workers(context))
+            why = estimates.warning(seconds, nbytes)
+            if why:
+                self.confirmed = True           # the confirmation runs execute()
+                return context.window_manager.invoke_confirm(
+                    self, event, title="Bake Shadow Maps?", message=f"This bake {why} ({text}).",
+                    confirm_text="Bake", icon='WARNING')
+        return self._modal(context)
+
+    def _modal(self, context):
         try:
             self._start(context, timeout=0.0)
         except bake_session.BakeError as error:

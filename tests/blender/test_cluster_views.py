@@ -137,13 +137,17 @@ def test_views_of_two_objects_keep_rectangles_apart_in_a_shared_atlas():
 
 
 def test_panel_estimate_matches_the_layout_texel_count():
-    from shadow_maps.addon import panels
+    from shadow_maps.addon import estimates
     obj = add_cube(0)
     settings = bpy.context.scene.shadow_maps
     settings.texel_size = 0.05
-    before = panels.estimate_texels([obj], settings)     # from the surface area
+    before = estimates.estimate_texels([obj], settings)  # from the surface area
     bpy.ops.shadow_maps.views()
-    after = panels.estimate_texels([obj], settings)      # from the stored layout
+    after = estimates.estimate_texels([obj], settings)   # from the stored layout
     assert after == json.loads(obj.data[scene_io.LAYOUT_KEY])["texels"] == 6 * 41 * 41
-    assert 0.8 * after < before <= after                 # area / texel² undercounts the borders
+    # area / texel² x the grid's overhead (1.15): a 2 m cube at 5 cm has 41 map
+    # vertices per 40 texels of side (1.05 per side)
+    assert 0.9 * after < before < 1.15 * after
+    settings.texel_size = 0.1                            # the record no longer applies
+    assert estimates.estimate_texels([obj], settings) == pytest.approx(before / 4, rel=1e-3)
     assert hasattr(bpy.types, "RENDER_PT_shadow_maps")

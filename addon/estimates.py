@@ -1,0 +1,104 @@
+"""What a bake will cost before it starts: texels, seconds, memory.
+
+The panel shows it, the Bake operator asks before a bake that would run for
+hours or exceed the memory, the command line refuses one without ``--yes``.
+Figures are rough by design (a bake's cost depends on the lights and the scene):
+the constants are the atrium's (``bench/bench_scale.py``, 2 cores), see
+docs/bake.md.
+"""
+import json
+import os
+
+import numpy as np
+
+from . import scene_io
+
+#: Map vertices per texel of surface area: the grid's border row and column and
+#: the map vertices just beside a face (measured 1.10-1.20 on the atrium at 3-10 cm).
+GRID_OVERHEAD = 1.15
+#: Core-seconds per texel: the direct pass (three lights, soft shadows) and the
+#: inter-reflection (measured on the atrium, 2 cores).
+DIRECT_SECONDS = 80e-6
+INDIRECT_SECONDS = 180e-6
+#: Peak memory of a bake: a fixed part (Blender, the scene, the worker processes'
+#: code) and bytes per texel (the maps, the samples, the indirect pass's texels).
+BASE_BYTES = 600 << 20
+BYTES_PER_TEXEL = 700
+#: A bake longer than this (seconds) is asked for (UI) or needs --yes (CLI).
+LONG_BAKE = 3600.0
+
+
+def estimate_texels(objects, settings):
+    """Texels the objects will need: the stored layout when it was made with the
+    current texel size, else the surface area over the texel size squared."""
+    total = 0
+    for obj in objects:
+        texel = scene_io.object_texel_size(obj) or settings.texel_size
+        record = obj.data.get(scene_io.LAYOUT_KEY)
+        if record:
+            rec = json.loads(record)
+            if abs(rec.get("texel_size", -1.0) - settings.texel_size) <= 1e-9 * texel:
+                total += int(rec["texels"])
+                continue
+        areas = np.empty(len(obj.data.polygons), dtype=np.float32)
+        obj.data.polygons.foreach_get("area", areas)
+        scale = abs(np.linalg.det(np.array(obj.matrix_world)[:3, :3])) ** (2.0 / 3.0)
+        total += int(GRID_OVERHEAD * float(areas.sum()) * scale / (texel * texel))
+    return total
+
+
+def estimate_seconds(texels, settings, workers=0):
+    """Wall seconds of a bake of ``texels`` with ``workers`` processes (0: all cores)."""
+    cores = workers or os.cpu_count() or 1
+    per = DIRECT_SECONDS * settings.supersample ** 2 * max(1.0, settings.shadow_quality)
+    if settings.indirect:
+        per += INDIRECT_SECONDS
+    return texels * per / cores
+
+
+def estimate_bytes(texels):
+    """Peak resident bytes of a bake of ``texels``."""
+    return BASE_BYTES + texels * BYTES_PER_TEXEL
+
+
+def memory_budget():
+    """Bytes a bake may plan to use: 80 % of this machine's physical memory."""
+    try:
+        return int(0.8 * os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    except (ValueError, OSError, AttributeError):
+        return 1 << 40
+
+
+def human_bytes(n):
+    for unit in ("B", "KiB", "MiB", "GiB"):
+        if n < 1024 or unit == "GiB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1024.0
+
+
+def human_seconds(s):
+    if s < 90:
+        return f"{s:.0f} s"
+    if s < 5400:
+        return f"{s / 60:.0f} min"
+    return f"{s / 3600:.1f} h"
+
+
+def summary(objects, settings, workers=0):
+    """(texels, seconds, bytes, one line of text)."""
+    texels = estimate_texels(objects, settings)
+    seconds = estimate_seconds(texels, settings, workers)
+    nbytes = estimate_bytes(texels)
+    return texels, seconds, nbytes, (f"≈ {texels:,} texels, ≈ {human_seconds(seconds)}, "
+                                     f"≈ {human_bytes(nbytes)}")
+
+
+def warning(seconds, nbytes, budget=None):
+    """Why a bake deserves a question first (None: it does not)."""
+    budget = memory_budget() if budget is None else budget
+    if nbytes > budget:
+        return (f"needs about {human_bytes(nbytes)}, over the memory budget of "
+                f"{human_bytes(budget)}: raise the texel size")
+    if seconds > LONG_BAKE:
+        return f"would take about {human_seconds(seconds)}"
+    return None
