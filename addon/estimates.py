@@ -17,13 +17,14 @@ from . import scene_io
 #: the map vertices just beside a face (measured 1.10-1.20 on the atrium at 3-10 cm).
 GRID_OVERHEAD = 1.15
 #: Core-seconds per texel: the direct pass (three lights, soft shadows) and the
-#: inter-reflection (measured on the atrium, 2 cores).
-DIRECT_SECONDS = 80e-6
-INDIRECT_SECONDS = 180e-6
+#: inter-reflection (the atrium on 2 cores at 1.3M and 3.9M texels: direct
+#: 113 / 94 us, indirect 239 / 202 us).
+DIRECT_SECONDS = 100e-6
+INDIRECT_SECONDS = 220e-6
 #: Peak memory of a bake: a fixed part (Blender, the scene, the worker processes'
 #: code) and bytes per texel (the maps, the samples, the indirect pass's texels).
 BASE_BYTES = 600 << 20
-BYTES_PER_TEXEL = 700
+BYTES_PER_TEXEL = 1600     # atrium: 1.9 KB at 1.3M texels, 1.5 KB at 3.9M
 #: A bake longer than this (seconds) is asked for (UI) or needs --yes (CLI).
 LONG_BAKE = 3600.0
 
