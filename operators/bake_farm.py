@@ -21,7 +21,9 @@ class SHADOW_MAPS_OT_bake_farm(bpy.types.Operator):
     scheduler: StringProperty(
         name="Scheduler", default="", options={'SKIP_SAVE'},
         description="Scheduler address (tcp://host:port); empty: the add-on preferences")
-
+    confirmed: bpy.props.BoolProperty(
+        name="Confirmed", description="The user agreed to a long or large bake",
+        default=False, options={'SKIP_SAVE', 'HIDDEN'})
 
     def _start(self, context, timeout=None):
         objects = scene_io.target_objects(context, context.scene.shadow_maps.objects)
