@@ -565,8 +565,9 @@ class Indirect:
         return u % len(self.texels), u // len(self.texels)
 
     def _partly_buried(self, out):
-        """Texels partly inside closed geometry get the visible fraction of the
-        indirect light of their visible surface (`texels.partly_buried`)."""
+        """Texels partly inside closed geometry get the indirect light of their
+        visible surface (`texels.partly_buried`): the hidden part of the cell does
+        not count (a render shows no dark line along the foot of a wall)."""
         idx, visible, donor = texels_mod.partly_buried(self.input, self.result.side,
                                                        self.texels, self.tracer,
                                                        faces=self.faces)
@@ -577,7 +578,7 @@ class Indirect:
         E = np.einsum("kd,kdc->kc", have.astype(np.float64), out[np.maximum(donor, 0)])
         E = np.where(n[:, None] > 0, E / np.maximum(n, 1)[:, None], out[idx])
         out = out.copy()
-        out[idx] = visible[:, None] * E
+        out[idx] = np.where(visible[:, None] > 0, E, 0.0)
         return out
 
     def _near_pairs(self, cand, use, ref):

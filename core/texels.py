@@ -218,7 +218,64 @@ def texels_steps(bake_input, result, tracer=None, faces=None):
             yield 0.5 + 0.5 * (a + len(b)) / len(live)
         tx.buried[live[lost]] = True
         tx.area = np.where(tx.buried, 0.0, tx.area)
+        tx.area = visible_area(bi, tx, tracer, ft, lit, scale, area)
     return tx
+
+
+#: Points per axis over a cell that measure its visible part (:func:`visible_area`).
+VISIBLE_SUB = 4
+
+
+def visible_area(bi, tx, tracer, ft, lit, scale, area):
+    """(N,) texel areas where a junction cuts through cells: only the part of a
+    cell outside closed geometry is surface (a floor cell half under a wall).
+
+    Cells of live texels that are buried or beside a buried one are sampled at
+    :data:`VISIBLE_SUB` x :data:`VISIBLE_SUB` points on their face; a live
+    texel keeps the visible fraction of its cell's ``area``, and the visible part
+    of a buried texel's cell goes to its live 8-neighbours in equal shares (the
+    strip between a wall and the first texel centre outside it is surface too:
+    without it the light falling there was lost at every bounce).
+    """
+    out = np.asarray(tx.area, np.float64).copy()
+    if not tx.buried.any():
+        return out
+    keys = tx.keys
+    nbr = sampling.find_keys(keys, sampling.neighbour_keys(keys, _AROUND8))    # (N, 8)
+    nb_buried = np.where(nbr >= 0, tx.buried[np.maximum(nbr, 0)], False)
+    nb_live = np.where(nbr >= 0, ~tx.buried[np.maximum(nbr, 0)] & (area[np.maximum(nbr, 0)] > 0),
+                       False)
+    had = area > 0
+    cand = np.flatnonzero(had & ((~tx.buried & nb_buried.any(axis=1))
+                                 | (tx.buried & nb_live.any(axis=1))))
+    if not len(cand):
+        return out
+    c = (np.arange(VISIBLE_SUB) + 0.5) / VISIBLE_SUB - 0.5
+    off = np.stack(np.meshgrid(c, c, indexing="xy"), axis=-1).reshape(-1, 2)
+    K = len(off)
+    vis = np.ones(len(cand))
+    for a in range(0, len(cand), max(1, _RECEIVERS // K)):
+        cs = cand[a:a + max(1, _RECEIVERS // K)]
+        q = np.stack([tx.i[cs], tx.j[cs]], 1).astype(np.float64)[:, None] + off[None]
+        owner = np.repeat(np.arange(len(cs)), K)
+        tri, bary = sampling.locate(bi, ft, np.repeat(tx.face[cs], K), q.reshape(-1, 2))
+        ok = tri >= 0
+        P = np.einsum("nk,nkd->nd", bary[ok], bi.triangles[tri[ok]])
+        hidden = buried(P, np.repeat(tx.normals[cs], K, axis=0)[ok], tracer, lit, scale)
+        cnt = np.bincount(owner[ok], minlength=len(cs)).astype(np.float64)
+        seen = np.bincount(owner[ok], (~hidden).astype(np.float64), minlength=len(cs))
+        vis[a:a + len(cs)] = np.where(cnt > 0, seen / np.maximum(cnt, 1.0),
+                                      np.where(tx.buried[cs], 0.0, 1.0))
+    mine = ~tx.buried[cand]
+    out[cand[mine]] = area[cand[mine]] * vis[mine]
+    give = cand[~mine]
+    share = area[give] * vis[~mine]
+    takers = nb_live[give]                                  # (g, 8)
+    n = takers.sum(axis=1)
+    has = (n > 0) & (share > 0)
+    r, k = np.nonzero(takers[has])
+    np.add.at(out, nbr[give[has]][r, k], (share[has] / n[has])[r])
+    return out
 
 
 def _part(gen, lo, hi):
