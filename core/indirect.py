@@ -473,8 +473,10 @@ class Indirect:
                                     0.02, 0.2)
         et, em = yield from _within(self._edge_pairs(idx, w, tot, C, use, Lm, ref), 0.2, 0.25)
         n = np.int64(len(tx))
-        pairs = np.unique(np.concatenate([pm * n + pt, em * n + et]))
-        pm, pt = pairs // n, pairs % n
+        pairs = np.unique(np.concatenate([pm.astype(np.int64) * n + pt,
+                                          em.astype(np.int64) * n + et]))
+        pm, pt = (pairs // n).astype(np.int32), (pairs % n).astype(np.int32)
+        del pairs
         self.refined = int(len(np.unique(et)))
         self.near_pairs = int(len(pt))
         col = np.full(sv.n_patches, -1, np.int64)
@@ -555,14 +557,15 @@ class Indirect:
             top = np.argpartition(-score, kk - 1, axis=1)[:, :kk]
             sc = np.take_along_axis(score, top, axis=1)
             r, c = np.nonzero(sc > ref[t][:, None])
-            pt.append(t[r])
-            pm.append(use[cm[r, top[r, c]]])
+            pt.append(t[r].astype(np.int32))
+            pm.append(use[cm[r, top[r, c]]].astype(np.int32))
             yield min(1.0, (a + step) / len(cand))
         if not pt:
             return empty
         pt, pm = np.concatenate(pt), np.concatenate(pm)
-        u = np.unique(pm * np.int64(len(self.texels)) + pt)     # a patch may come twice
-        return u % len(self.texels), u // len(self.texels)
+        n = np.int64(len(self.texels))
+        u = np.unique(pm.astype(np.int64) * n + pt)              # a patch may come twice
+        return (u % n).astype(np.int32), (u // n).astype(np.int32)
 
     def _partly_buried(self, out):
         """Texels partly inside closed geometry get the indirect light of their
@@ -671,8 +674,8 @@ class Indirect:
                 hs = np.r_[0, np.flatnonzero(g[1:] != g[:-1]) + 1]
                 rank = np.arange(len(sel)) - np.repeat(hs, np.diff(np.r_[hs, len(sel)]))
                 keep[sel[rank < NEAR_PATCHES]] = True
-            pts.append(pt[keep])
-            pms.append(pm[keep])
+            pts.append(pt[keep].astype(np.int32))       # pairs run to tens of millions
+            pms.append(pm[keep].astype(np.int32))
             yield 0.2 + 0.8 * c1 / len(cand)
         if not pts:
             return empty
