@@ -420,8 +420,7 @@ def _corner_normals(mesh, matrix):
     out = np.empty(len(mesh.loops) * 3, np.float32)
     corner.foreach_get("vector", out)
     out = out.reshape(-1, 3).astype(np.float64)
-    inv_t = np.linalg.inv(matrix[:3, :3]).T
-    out = out @ inv_t.T
+    out = out @ np.linalg.inv(matrix[:3, :3])          # rows: n' = M^-T n
     return out / np.maximum(np.linalg.norm(out, axis=1, keepdims=True), 1e-300)
 
 

@@ -640,10 +640,10 @@ def occluded_factor_matrix(points, normals, polygons, tracer, min_samples=16,
     if not len(P) or not polys:
         return out
     given = unoccluded is not None
-    curved = []
+    curved = set()
     if given and surfaces is not None:
-        curved = [j for j, c in enumerate(surfaces) if len(c) > 1 and not _coplanar(c)]
-        for j in curved:
+        curved = {j for j, c in enumerate(surfaces) if len(c) > 1 and not _coplanar(c)}
+        for j in sorted(curved):
             out[:, j] = occluded_surface_factors(
                 P, Nn, surfaces[j], tracer, np.asarray(unoccluded)[:, j],
                 min_samples=min_samples, max_samples=max_samples, tol=tol, salt=salt)

@@ -252,20 +252,8 @@ def visible_area(bi, tx, tracer, ft, lit, scale, area):
         return out
     c = (np.arange(VISIBLE_SUB) + 0.5) / VISIBLE_SUB - 0.5
     off = np.stack(np.meshgrid(c, c, indexing="xy"), axis=-1).reshape(-1, 2)
-    K = len(off)
-    vis = np.ones(len(cand))
-    for a in range(0, len(cand), max(1, _RECEIVERS // K)):
-        cs = cand[a:a + max(1, _RECEIVERS // K)]
-        q = np.stack([tx.i[cs], tx.j[cs]], 1).astype(np.float64)[:, None] + off[None]
-        owner = np.repeat(np.arange(len(cs)), K)
-        tri, bary = sampling.locate(bi, ft, np.repeat(tx.face[cs], K), q.reshape(-1, 2))
-        ok = tri >= 0
-        P = np.einsum("nk,nkd->nd", bary[ok], bi.triangles[tri[ok]])
-        hidden = buried(P, np.repeat(tx.normals[cs], K, axis=0)[ok], tracer, lit, scale)
-        cnt = np.bincount(owner[ok], minlength=len(cs)).astype(np.float64)
-        seen = np.bincount(owner[ok], (~hidden).astype(np.float64), minlength=len(cs))
-        vis[a:a + len(cs)] = np.where(cnt > 0, seen / np.maximum(cnt, 1.0),
-                                      np.where(tx.buried[cs], 0.0, 1.0))
+    vis = _visible_fraction(bi, ft, tx, cand, off, tracer, lit, scale,
+                            np.where(tx.buried[cand], 0.0, 1.0))
     mine = ~tx.buried[cand]
     out[cand[mine]] = area[cand[mine]] * vis[mine]
     give = cand[~mine]
@@ -276,6 +264,27 @@ def visible_area(bi, tx, tracer, ft, lit, scale, area):
     r, k = np.nonzero(takers[has])
     np.add.at(out, nbr[give[has]][r, k], (share[has] / n[has])[r])
     return out
+
+
+def _visible_fraction(bi, ft, tx, cand, off, tracer, lit, scale, default):
+    """(k,) fraction of the points ``off`` (m, 2) (texel units) of the cells of
+    texels ``cand`` that lie on their face and are not :func:`buried`;
+    ``default`` (k,) where no point lies on the face."""
+    K = len(off)
+    step = max(1, _RECEIVERS // K)
+    vis = np.asarray(default, np.float64).copy()
+    for a in range(0, len(cand), step):
+        cs = cand[a:a + step]
+        q = np.stack([tx.i[cs], tx.j[cs]], 1).astype(np.float64)[:, None] + off[None]
+        owner = np.repeat(np.arange(len(cs)), K)
+        tri, bary = sampling.locate(bi, ft, np.repeat(tx.face[cs], K), q.reshape(-1, 2))
+        ok = tri >= 0
+        P = np.einsum("nk,nkd->nd", bary[ok], bi.triangles[tri[ok]])
+        hidden = buried(P, np.repeat(tx.normals[cs], K, axis=0)[ok], tracer, lit, scale)
+        cnt = np.bincount(owner[ok], minlength=len(cs)).astype(np.float64)
+        seen = np.bincount(owner[ok], (~hidden).astype(np.float64), minlength=len(cs))
+        vis[a:a + len(cs)] = np.where(cnt > 0, seen / np.maximum(cnt, 1.0), vis[a:a + len(cs)])
+    return vis
 
 
 def _part(gen, lo, hi):
@@ -316,18 +325,8 @@ def partly_buried(bake_input, side, tx, tracer, faces=None):
     if not len(cand):
         return empty
     ft = faces if faces is not None else sampling.FaceTriangles(bi.tri_face, bi.n_faces)
-    off = sampling.subsample_offsets(bi.edge_samples)
-    K = len(off)
-    q = (np.stack([tx.i[cand], tx.j[cand]], 1).astype(np.float64)[:, None] + off[None])
-    owner = np.repeat(np.arange(len(cand)), K)
-    tri, bary = sampling.locate(bi, ft, np.repeat(tx.face[cand], K), q.reshape(-1, 2))
-    ok = tri >= 0
-    P = np.einsum("nk,nkd->nd", bary[ok], bi.triangles[tri[ok]])
-    Nrm = np.repeat(tx.normals[cand], K, axis=0)[ok]
-    out = buried(P, Nrm, tracer, lit_normals(bi, side), _scale(bi))
-    cnt = np.bincount(owner[ok], minlength=len(cand)).astype(np.float64)
-    vis = np.bincount(owner[ok], (~out).astype(np.float64), minlength=len(cand))
-    visible = np.where(cnt > 0, vis / np.maximum(cnt, 1.0), 1.0)
+    visible = _visible_fraction(bi, ft, tx, cand, sampling.subsample_offsets(bi.edge_samples),
+                                tracer, lit_normals(bi, side), _scale(bi), np.ones(len(cand)))
     donor = np.full((len(cand), 8), -1, np.int64)
     own = ~tx.buried[cand]
     donor[own, 0] = cand[own]
