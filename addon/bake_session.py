@@ -198,11 +198,10 @@ class BakeSession:
         self.phase = 'DONE'
 
     def _indirect_executor(self):
-        """A local process pool for the indirect pass: the bake's own, or one started
-        for it when the direct pass ran here (a small bake) or on the farm (farm
-        workers cannot read the indirect pass's local files)."""
+        """The indirect pass's executor: the farm or the local pool the direct pass
+        used, or a pool started for it when the direct pass ran here (a small bake)."""
         ex = getattr(self.run, "_executor", None) if self.run is not None else None
-        if isinstance(ex, executors.ProcessExecutor):
+        if isinstance(ex, executors.ProcessExecutor) or ex is self.farm is not None:
             return ex
         if self.bake_input.n_texels() < INDIRECT_POOL_TEXELS:
             return None

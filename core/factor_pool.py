@@ -12,6 +12,7 @@ Nothing here imports Blender.
 """
 from __future__ import annotations
 
+import io
 import shutil
 from dataclasses import dataclass
 
@@ -98,12 +99,17 @@ _TRACERS = {}          # worker side: triangles hash -> tracer (two at most)
 
 
 def _tracer_for(ref):
-    path, key = ref
+    """The tracer of ``ref`` = (source, key, backend): ``source`` a ``.npz`` path or
+    its bytes (a farm's shared data), ``key`` its content hash."""
+    source, key, backend = ref
+    key = (key, backend)
     tracer = _TRACERS.get(key)
     if tracer is None:
         from . import visibility
-        with np.load(path, allow_pickle=False) as z:
-            tracer = visibility.build(z["triangles"])
+        if isinstance(source, (bytes, bytearray, memoryview)):
+            source = io.BytesIO(source)
+        with np.load(source, allow_pickle=False) as z:
+            tracer = visibility.build(z["triangles"], backend=backend or "auto")
         while len(_TRACERS) >= 2:
             _TRACERS.pop(next(iter(_TRACERS)))
         _TRACERS[key] = tracer
@@ -197,10 +203,17 @@ class FactorPool:
             import tempfile
             tri = np.ascontiguousarray(triangles, np.float64)
             key = hashlib.sha1(tri.tobytes()).hexdigest()
-            self._tmp = tempfile.mkdtemp(prefix="shadow_maps_indirect_")
-            path = os.path.join(self._tmp, f"{key}.npz")
-            np.savez(path, triangles=tri)
-            self.ref = (path, key)
+            backend = getattr(tracer, "backend", None)
+            share = getattr(executor, "share", None)
+            if share is not None:                   # a farm: the workers' own copy
+                buf = io.BytesIO()
+                np.savez(buf, triangles=tri)
+                self.ref = (share(f"triangles-{key}", buf.getvalue()), key, backend)
+            else:                                   # local worker processes: a file
+                self._tmp = tempfile.mkdtemp(prefix="shadow_maps_indirect_")
+                path = os.path.join(self._tmp, f"{key}.npz")
+                np.savez(path, triangles=tri)
+                self.ref = (path, key, backend)
 
     @staticmethod
     def _group(polygons, contours, jobs):

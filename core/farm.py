@@ -40,9 +40,20 @@ and registers it as a Dask ``UploadFile`` worker plugin (named by the core's
 content hash, so workers started later, or restarted by their nanny after a
 crash, get it too).  A worker only needs Python 3.11 with
 ``dask[distributed]``, numpy and (for the Embree backend) embreex of the
-pinned versions.  :func:`environment` is compared between client and every
-worker at connect time and again inside every task; a mismatch raises
+pinned versions; the scheduler only Python and ``dask[distributed]``.
+:func:`.farm_worker.environment` is compared between client and every worker
+at connect time and again inside every task; a mismatch raises
 :class:`FarmError` naming the difference.
+
+The scheduler unpickles every task it is given, so no task names this
+package: a function runs as ``operator.call(f, *args)`` where ``f`` is the
+result of a task ``pickle.loads(<bytes>)`` (key ``shadow_maps_fn-...``)
+that only a worker evaluates (:meth:`DaskExecutor.remote`); arguments are
+builtins and numpy arrays; workers send back only builtin exceptions
+(:func:`.farm_worker.guarded`).  Both passes run there: the direct pass's
+blocks (:meth:`DaskExecutor.bake_submitter`) and the indirect pass's factor
+batches, hemicube rows and texel stage (:class:`.factor_pool.FactorPool`
+through :meth:`DaskExecutor.submit` and :meth:`DaskExecutor.share`).
 
 Security: Dask pickles task specs and results between client, scheduler
 and workers, so a farm must be trusted; bind it to loopback or a private
@@ -52,30 +63,27 @@ unpickles data from outside the farm: scenes and cached results are
 """
 from __future__ import annotations
 
-import collections
 import concurrent.futures as cf
 import dataclasses
+import functools
 import hashlib
-import importlib.resources
 import io
 import json
+import operator
 import os
-import platform
-import sys
+import pickle
 import tempfile
 import threading
-import time
-import zipfile
 
 import numpy as np
 
-from . import __version__ as CORE_VERSION
 from . import bake as bake_mod
 from . import executors as executors_mod
 from . import plain as plain_mod
 from . import sampling
 from . import task_cache as task_cache_mod
-from . import views as views_mod
+from .farm_worker import (FarmError, check_environment, core_digest, core_zip, environment,
+                          face_task, guarded, worker_info, worker_stats)
 
 __all__ = ["DaskExecutor", "FarmError", "DASK_VERSION", "DEFAULT_TIMEOUT",
            "core_digest", "core_zip", "environment", "check_environment",
@@ -93,101 +101,6 @@ SCENE_FIELDS = ("triangles", "tri_albedo", "tri_emission", "tri_texture", "tri_u
                 "textures", "tri_normals", "emitters", "supersample", "edge_samples")
 
 
-class FarmError(RuntimeError):
-    """The farm cannot be used or failed; the message says what to do."""
-
-
-# --------------------------------------------------------- environment ---
-_DIGEST = []
-_ENV = []
-
-
-def _sources():
-    """``[(name, bytes)]`` of this package's ``*.py`` files, sorted by name."""
-    root = importlib.resources.files(__package__)
-    return sorted((p.name, p.read_bytes()) for p in root.iterdir()
-                  if p.name.endswith(".py") and p.is_file())
-
-
-def core_digest():
-    """SHA-1 (hex) of this core package's sources, as loaded in this process."""
-    if not _DIGEST:
-        h = hashlib.sha1()
-        for name, data in _sources():
-            h.update(name.encode() + b"\0" + hashlib.sha1(data).digest())
-        _DIGEST.append(h.hexdigest())
-    return _DIGEST[0]
-
-
-def core_zip():
-    """This core's ``*.py`` as package :data:`.executors.ALIAS`, zip bytes
-    (deterministic: fixed timestamps, sorted names)."""
-    buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
-        for name, data in _sources():
-            info = zipfile.ZipInfo(f"{executors_mod.ALIAS}/{name}", (1980, 1, 1, 0, 0, 0))
-            info.compress_type = zipfile.ZIP_DEFLATED
-            z.writestr(info, data)
-    return buf.getvalue()
-
-
-def _version(dist):
-    try:
-        from importlib.metadata import version
-        return version(dist)
-    except Exception:                      # noqa: BLE001 - not installed
-        return None
-
-
-def environment():
-    """What decides a task's numbers here: a dict of str / list.
-
-    ``core`` (content hash), ``core_version``, ``python`` (major.minor),
-    ``numpy``, ``distributed``, ``backends`` (usable visibility backends),
-    ``embreex`` (version or None), plus ``host`` and ``pid``.
-    """
-    if not _ENV:
-        from . import visibility
-        _ENV.append({"core": core_digest(), "core_version": CORE_VERSION,
-                     "python": "%d.%d" % sys.version_info[:2], "numpy": np.__version__,
-                     "distributed": _version("distributed"),
-                     "backends": visibility.available_backends(),
-                     "embreex": _version("embreex"), "host": platform.node()})
-    return dict(_ENV[0], pid=os.getpid())
-
-
-def check_environment(want, have):
-    """Differences that make a worker's numbers differ from the client's.
-
-    Parameters
-    ----------
-    want : dict
-        The client's task environment (:meth:`DaskExecutor.env`: ``core``,
-        ``python``, ``numpy``, ``distributed``, ``backend``, ``embreex``).
-    have : dict
-        A worker's :func:`environment`.
-
-    Returns
-    -------
-    list of str, empty when compatible.
-    """
-    problems = []
-    for k in ("core", "python", "numpy", "distributed"):
-        if want.get(k) != have.get(k):
-            w, h = want.get(k), have.get(k)
-            if k == "core":
-                w, h = (w or "?")[:12], (h or "?")[:12]
-            problems.append(f"{k} {h} (this session: {w})")
-    backend = want.get("backend")
-    if backend not in (have.get("backends") or []):
-        problems.append(f"no {backend!r} visibility backend (install embreex=="
-                        f"{want.get('embreex')})" if backend == "embree"
-                        else f"no {backend!r} visibility backend")
-    elif backend == "embree" and want.get("embreex") != have.get("embreex"):
-        problems.append(f"embreex {have.get('embreex')} (this session: {want.get('embreex')})")
-    return problems
-
-
 # ---------------------------------------------------------- task parts ---
 def scene_plain(bake_input):
     """The scene part of a bake input (:data:`SCENE_FIELDS`), plain form."""
@@ -198,10 +111,6 @@ def _encode(plain):
     buf = io.BytesIO()
     plain_mod.save_plain(buf, plain)
     return buf.getvalue()
-
-
-def _decode(blob):
-    return plain_mod.load_plain(io.BytesIO(blob))
 
 
 def face_spec(bake_input, f, tris):
@@ -256,124 +165,6 @@ def task_key(env, scene_hash, face_hashes, rows, quality, irradiance):
     return f"{KEY_PREFIX}-{h.hexdigest()}"
 
 
-# ---------------------------------------------------------- worker side ---
-_W_LOCK = threading.Lock()
-_SCENES = collections.OrderedDict()     # scene hash -> [plain dict, tracer]
-_FACES = collections.OrderedDict()      # (scene, face, irradiance, quality) -> context
-_WSTATS = {"tasks": 0, "scene_loads": 0, "tracer_builds": 0}
-
-
-class _FaceContext(bake_mod.Context):
-    """A one-face bake context whose tracer covers the whole scene."""
-
-    def __init__(self, bake_input, irradiance, quality, scene_tracer):
-        super().__init__(bake_input, irradiance, quality)
-        self._scene_tracer = scene_tracer
-
-    @property
-    def tracer(self):
-        return self._scene_tracer()
-
-
-def _scene(blob, scene_hash, backend):
-    with _W_LOCK:
-        entry = _SCENES.get(scene_hash)
-        if entry is not None:
-            _SCENES.move_to_end(scene_hash)
-            return entry
-    plain = _decode(blob)
-    if plain_mod.hash_plain(plain) != scene_hash:
-        raise FarmError("the scene sent to the farm does not match its hash")
-    scene = plain_mod.from_plain(plain)
-    entry = {"scene": scene, "tracer": None, "lock": threading.Lock(), "backend": backend}
-    with _W_LOCK:
-        _WSTATS["scene_loads"] += 1
-        entry = _SCENES.setdefault(scene_hash, entry)
-        while len(_SCENES) > 2:
-            _SCENES.popitem(last=False)
-    return entry
-
-
-def _scene_tracer(entry):
-    def get():
-        with entry["lock"]:
-            if entry["tracer"] is None:
-                from . import visibility
-                entry["tracer"] = visibility.build(entry["scene"]["triangles"],
-                                                   backend=entry["backend"])
-                with _W_LOCK:
-                    _WSTATS["tracer_builds"] += 1
-            return entry["tracer"]
-    return get
-
-
-def _faces_input(scene, specs):
-    """A bake input of the task's faces only (faces 0..k-1, their triangles in
-    task order) over the scene's values; the tracer covers the whole scene."""
-    tris = [np.asarray(sp["tris"], np.int64) for sp in specs]
-    allt = np.concatenate(tris) if tris else np.zeros(0, np.int64)
-    tri_face = np.repeat(np.arange(len(specs)), [len(t) for t in tris])
-
-    def sub(name):
-        a = scene[name]
-        return None if a is None else np.asarray(a)[allt]
-
-    view = {name: np.concatenate([np.asarray(sp["view"][name]) for sp in specs])
-            for name in specs[0]["view"]}
-    return bake_mod.BakeInput(
-        triangles=sub("triangles"), tri_face=tri_face,
-        tri_albedo=sub("tri_albedo"), tri_emission=sub("tri_emission"),
-        views=views_mod.Views(**view), atlas=None, emitters=scene["emitters"],
-        tri_texture=sub("tri_texture"), tri_uv=sub("tri_uv"),
-        textures=scene["textures"], tri_normals=sub("tri_normals"),
-        supersample=scene["supersample"], edge_samples=scene.get("edge_samples", 1)), allt
-
-
-def _face_task(blob, scene_hash, specs, face_hashes, rows, quality, irradiance, env):
-    """Worker entry: one task's values (see module doc), its faces numbered
-    0..k-1 in task order and its triangles as the sub-input's.
-
-    Returns the :class:`.bake.TaskResult` fields after ``index`` (texel keys and
-    triangles local to the task: the client maps them back)."""
-    with _W_LOCK:
-        _WSTATS["tasks"] += 1
-    problems = check_environment(env, environment())
-    if problems:
-        raise FarmError(f"worker {platform.node()} differs from the client: "
-                        + "; ".join(problems))
-    entry = _scene(blob, scene_hash, env["backend"])
-    ckey = (scene_hash, tuple(face_hashes), json.dumps(irradiance, sort_keys=True),
-            float(quality))
-    with _W_LOCK:
-        ctx = _FACES.get(ckey)
-        if ctx is not None:
-            _FACES.move_to_end(ckey)
-    if ctx is None:
-        bi, _ = _faces_input(entry["scene"], specs)
-        ctx = _FaceContext(bi, plain_mod.from_plain(irradiance), quality, _scene_tracer(entry))
-        with _W_LOCK:
-            _FACES[ckey] = ctx
-            while len(_FACES) > 16:
-                _FACES.popitem(last=False)
-    k = len(specs)
-    r0 = tuple(int(a) for a, _ in rows)
-    r1 = tuple(int(b) for _, b in rows)
-    r = bake_mod.run_task(bake_mod.Task(0, tuple(range(k)), r0, r1, 0), ctx)
-    return bake_mod.result_fields(r)[1:]
-
-
-def worker_stats():
-    """This process's farm counters: ``tasks`` (task executions started),
-    ``scene_loads``, ``tracer_builds``, ``pid``."""
-    with _W_LOCK:
-        return dict(_WSTATS, pid=os.getpid())
-
-
-def worker_info():
-    """:func:`environment` plus :func:`worker_stats` (run on workers)."""
-    return dict(environment(), stats=worker_stats())
-
-
 # ---------------------------------------------------------- client side ---
 class _FarmFuture(cf.Future):
     """A concurrent future fed by a Dask future."""
@@ -393,17 +184,31 @@ def _settle(fut, value=None, exc=None):
         pass
 
 
+def _one_line(text):
+    return " ".join(str(text).split())
+
+
 def _farm_error(exc, key):
-    name = type(exc).__name__
-    short = key[len(KEY_PREFIX) + 1:][:12] if key else "?"
+    """The FarmError a client reports for ``exc`` from task ``key``: one line, with
+    what to do."""
+    name, text = type(exc).__name__, _one_line(exc)
+    short = key.rsplit("-", 1)[-1][:12] if key else "?"
+    if name == "RuntimeError" and text.startswith("FarmError: "):    # from guarded()
+        return FarmError(text[len("FarmError: "):])
     if name == "FarmError":
-        return FarmError(str(exc))
+        return FarmError(text)
+    if "deserializ" in text and "task graph" in text:
+        return FarmError(f"the farm scheduler could not read task {short} ({text}); it needs "
+                         f"only Python 3.11 and dask[distributed]=={DASK_VERSION}: check its "
+                         "log and restart it")
     if name == "KilledWorker":
-        return FarmError(f"task {short} ended the farm worker running it several times: {exc}")
+        return FarmError(f"task {short} ended the farm worker running it several times "
+                         f"({text}); check the workers' logs (memory?)")
     if name in ("CancelledError", "FutureCancelledError"):
-        return FarmError(f"the farm dropped task {short} (lost connection to the scheduler?)"
-                         f"{': ' + str(exc) if str(exc) else ''}")
-    return FarmError(f"a farm worker failed on task {short}: {name}: {exc}")
+        return FarmError(f"the farm dropped task {short}{' (' + text + ')' if text else ''}: "
+                         "the connection to the scheduler was lost; check that it runs")
+    return FarmError(f"a farm worker failed on task {short}: {name}: {text}; check that "
+                     "worker's log")
 
 
 def _normal_address(address):
@@ -472,13 +277,15 @@ class DaskExecutor(executors_mod.Executor):
         self.stats = {"submitted": 0, "cached": 0, "done": 0}
         self._lock = threading.Lock()
         self._futures = set()
+        self._held = {}                     # key -> Dask future kept until shutdown
         kwargs = {"security": security} if security is not None else {}
         try:
             self.client = distributed.Client(self.address, timeout=self.timeout,
                                              set_as_default=False, name="shadow_maps", **kwargs)
         except (OSError, TimeoutError) as exc:
             raise FarmError(f"cannot reach the farm scheduler at {self.address} within "
-                            f"{self.timeout:g} s ({exc})") from None
+                            f"{self.timeout:g} s ({_one_line(exc)}): check that it runs and "
+                            "that this machine may reach it") from None
         try:
             here = environment()
             self.env = {k: here[k] for k in ("core", "python", "numpy", "distributed",
@@ -515,7 +322,7 @@ class DaskExecutor(executors_mod.Executor):
             infos = self.client.run(executors_mod.portable(worker_info))
         except Exception as exc:           # noqa: BLE001 - a worker could not import
             raise FarmError(f"farm workers cannot run this core: {type(exc).__name__}: "
-                            f"{exc}") from None
+                            f"{_one_line(exc)}; check the workers' logs") from None
         bad = []
         for addr, info in sorted(infos.items()):
             problems = check_environment(self.env, info)
@@ -542,8 +349,9 @@ class DaskExecutor(executors_mod.Executor):
                 return
             try:
                 if df.cancelled():
-                    raise FarmError(f"the farm dropped task {key[-40:] or '?'} "
-                                    "(lost connection to the scheduler?)")
+                    raise FarmError(f"the farm dropped task {key.rsplit('-', 1)[-1][:12]}: "
+                                    "the connection to the scheduler was lost; check that "
+                                    "it runs")
                 value = on_result(df.result())
             except BaseException as exc:   # noqa: BLE001 - delivered via future
                 _settle(fut, exc=exc if isinstance(exc, FarmError) else _farm_error(exc, key))
@@ -553,10 +361,37 @@ class DaskExecutor(executors_mod.Executor):
         dask_future.add_done_callback(done)
         return fut
 
+    def _hold(self, key, make):
+        with self._lock:
+            fut = self._held.get(key)
+        if fut is None:
+            fut = make()
+            with self._lock:
+                fut = self._held.setdefault(key, fut)
+        return fut
+
+    def remote(self, fn):
+        """A Dask future whose value, on a worker, is ``fn`` (a function of this core):
+        a task ``pickle.loads(<fn by reference>)``, so that graphs calling it name
+        only builtins (the scheduler unpickles graphs, and has no such package).
+        Wrapped in :func:`.farm_worker.guarded`; one task per function and core."""
+        fn = executors_mod.portable(fn)
+        name = f"{fn.__module__}.{fn.__qualname__}"
+        key = f"{KEY_PREFIX}_fn-{core_digest()[:16]}-{name}"
+        blob = pickle.dumps(functools.partial(executors_mod.portable(guarded), fn))
+        return self._hold(key, lambda: self.client.submit(pickle.loads, blob, key=key,
+                                                          pure=False))
+
+    def share(self, name, blob):
+        """Bytes every task may take as an argument (the Dask future to pass):
+        one task per ``name`` (a content hash), held until :meth:`shutdown`."""
+        key = f"{KEY_PREFIX}_data-{name}"
+        return self._hold(key, lambda: self.client.submit(bytes, blob, key=key, pure=False))
+
     def submit(self, fn, *args):
-        """Run ``fn(*args)`` on a worker (``fn`` of this core, or importable
-        there).  Returns a concurrent.futures.Future."""
-        df = self.client.submit(executors_mod.portable(fn), *args, pure=False)
+        """Run ``fn(*args)`` on a worker (``fn`` a module-level function of this
+        core).  Returns a concurrent.futures.Future."""
+        df = self.client.submit(operator.call, self.remote(fn), *args, pure=False)
         return self._link(df, lambda r: r, df.key if isinstance(df.key, str) else "")
 
     def cancel_all(self):
@@ -586,7 +421,7 @@ class DaskExecutor(executors_mod.Executor):
         specs = {}
         held = []
         state = {"scene": None}
-        fn = executors_mod.portable(_face_task)
+        fn = self.remote(face_task)
         cache = self.cache
         names = [f.name for f in dataclasses.fields(bake_mod.TaskResult)][1:]
 
@@ -623,7 +458,7 @@ class DaskExecutor(executors_mod.Executor):
                 state["scene"] = self.client.submit(bytes, _encode(plain), pure=False,
                                                     key=f"{SCENE_PREFIX}-{scene_hash}")
                 held.append(state["scene"])
-            df = self.client.submit(fn, state["scene"], scene_hash, [sp for sp, _ in pairs],
+            df = self.client.submit(operator.call, fn, state["scene"], scene_hash, [sp for sp, _ in pairs],
                                     face_hashes, rows, quality, irr, self.env,
                                     key=key, pure=False)
             held.append(df)
@@ -678,6 +513,13 @@ class DaskExecutor(executors_mod.Executor):
             return
         if cancel:
             self.cancel_all()
+        with self._lock:
+            held, self._held = list(self._held.values()), {}
+        for df in held:
+            try:
+                df.release()
+            except Exception:              # noqa: BLE001 - connection already gone
+                pass
         self.client = None
         try:
             client.close(timeout=self.timeout)

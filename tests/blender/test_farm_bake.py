@@ -1,6 +1,9 @@
-"""Bake on Farm in real Blender: the operator, the session and the CLI on a Dask
-LocalCluster (two worker processes on loopback)."""
+"""Bake on Farm in real Blender: the operator, the session and the CLI on a farm
+started as the README says (a ``dask scheduler`` and a ``dask worker --nworkers 2``
+process with nothing of the project on their path: tests/dask_farm.py)."""
+import os
 import socket
+import subprocess
 import sys
 import time
 import pathlib
@@ -11,6 +14,7 @@ import pytest
 
 distributed = pytest.importorskip("distributed")
 
+import dask_farm  # noqa: E402
 from shadow_maps.addon import bake_session, cli, results, scene_io  # noqa: E402
 from shadow_maps.core import executors  # noqa: E402
 
@@ -22,10 +26,10 @@ pytestmark = pytest.mark.timeout(240)
 
 
 @pytest.fixture(scope="module")
-def cluster_():
-    with distributed.LocalCluster(n_workers=2, processes=True, threads_per_worker=1,
-                                  host="127.0.0.1", dashboard_address=None) as cl:
-        yield cl
+def cluster_(tmp_path_factory):
+    f = dask_farm.Farm(tmp_path_factory.mktemp("farm"), workers=2)
+    yield f
+    f.close()
 
 
 @pytest.fixture
@@ -66,19 +70,21 @@ def test_farm_bake_equals_local_bake(cornell, cluster_, online):
             pass
         ref = local.run.result()
         local.cancel()
-    session = bake_session.BakeSession(bpy.context, objects, farm=cluster_.scheduler_address)
+    session = bake_session.BakeSession(bpy.context, objects, farm=cluster_.address)
     for _ in session.steps():
         pass
     res = session.run.result()
+    ran_on_farm = session.indirect.pool.ref is not None     # the indirect pass too
     session.cancel()
     assert all(a.tobytes() == b.tobytes() for a, b in zip(ref.pages, res.pages))
     assert np.array_equal(ref.side, res.side)
+    assert ran_on_farm
 
     # the operator: same images as the local operator's bake
     assert bpy.ops.shadow_maps.bake() == {'FINISHED'}
     local_images = baked_images()
     assert bpy.ops.shadow_maps.clear() == {'FINISHED'}
-    assert bpy.ops.shadow_maps.bake_farm(scheduler=cluster_.scheduler_address) == {'FINISHED'}
+    assert bpy.ops.shadow_maps.bake_farm(scheduler=cluster_.address) == {'FINISHED'}
     assert baked_images() == local_images
 
 
@@ -112,3 +118,21 @@ def test_online_access_off_refuses_before_connecting(cornell):
     with pytest.raises(RuntimeError, match="online access is disabled"):
         bpy.ops.shadow_maps.bake_farm(scheduler="tcp://127.0.0.1:8786")
     assert snapshot() == before
+
+
+def test_cli_bakes_on_the_farm_as_typed(cornell, cluster_, tmp_path):
+    """``python scripts/shadow_maps_cli.py bake ... --scheduler ... --online-mode``,
+    in a process of its own: the maps equal a local CLI bake's, bit for bit."""
+    path = tmp_path / "cornell.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    env = dict(os.environ, SHADOW_MAPS_CACHE=str(tmp_path / "cache"))
+    maps = {}
+    for how, extra in (("local", []), ("farm", ["--scheduler", cluster_.address,
+                                               "--online-mode"])):
+        out = tmp_path / how
+        r = subprocess.run([sys.executable, str(ROOT / "scripts" / "shadow_maps_cli.py"),
+                            "bake", str(path), "--texel-size", "0.08", "--out", str(out),
+                            *extra], env=env, capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, r.stderr[-2000:]
+        maps[how] = {f.name: f.read_bytes() for f in sorted(out.glob("*.exr"))}
+    assert maps["local"] and maps["farm"] == maps["local"]

@@ -1,9 +1,13 @@
-"""Farm baking (core/farm.py, core/task_cache.py) on a real Dask LocalCluster.
+"""Farm baking (core/farm.py, core/task_cache.py) on a farm started as the README
+says: a ``dask scheduler`` and a ``dask worker --nworkers 2`` process, with
+nothing of the project on their path (tests/dask_farm.py).
 
-Two worker processes on loopback; task executions are counted on the
-workers (``farm.worker_stats`` read back with ``client.run``), not assumed.
+Task executions are counted on the workers (``farm.worker_stats`` read back
+with ``client.run``), not assumed.
 """
+import importlib.util
 import os
+import sys
 import signal
 import socket
 import threading
@@ -14,6 +18,7 @@ import pytest
 
 distributed = pytest.importorskip("distributed")
 
+import dask_farm  # noqa: E402
 from shadow_maps.core import bake, cluster, direct, emitters, executors, farm, layout  # noqa: E402
 from shadow_maps.core import plain, sampling, scenes, task_cache  # noqa: E402
 
@@ -71,16 +76,15 @@ def local_maps(full):
 
 
 @pytest.fixture(scope="module")
-def cluster_():
-    with distributed.LocalCluster(n_workers=2, processes=True, threads_per_worker=1,
-                                  host="127.0.0.1", dashboard_address=None,
-                                  protocol="tcp") as cl:
-        yield cl
+def cluster_(tmp_path_factory):
+    f = dask_farm.Farm(tmp_path_factory.mktemp("farm"), workers=2)
+    yield f
+    f.close()
 
 
 @pytest.fixture
 def executor(cluster_, tmp_path):
-    ex = farm.DaskExecutor(cluster_.scheduler_address, cache=None)
+    ex = farm.DaskExecutor(cluster_.address, cache=None)
     ex.client.wait_for_workers(2, timeout=30)
     yield ex
     ex.shutdown()
@@ -137,7 +141,7 @@ def submit_keys(ex, bi):
 def test_overlapping_selections_run_each_shared_task_once(cluster_, scene, full, local_maps):
     a_faces, b_faces = [0, 1, 2, 3, 4, 5, 6], [9, 8, 7, 6, 5, 4, 3]   # 4 faces shared
     inputs = [selection_input(scene, a_faces), selection_input(scene, b_faces)]
-    exs = [farm.DaskExecutor(cluster_.scheduler_address, cache=None) for _ in inputs]
+    exs = [farm.DaskExecutor(cluster_.address, cache=None) for _ in inputs]
     try:
         exs[0].client.wait_for_workers(2, timeout=30)
         keys = [submit_keys(ex, bi) for ex, bi in zip(exs, inputs)]
@@ -173,7 +177,7 @@ def test_overlapping_selections_run_each_shared_task_once(cluster_, scene, full,
 def test_repeat_bake_and_baked_selection_come_from_the_cache(cluster_, scene, full,
                                                              local_maps, tmp_path):
     cache = task_cache.TaskCache(tmp_path / "cache")
-    ex = farm.DaskExecutor(cluster_.scheduler_address, cache=cache)
+    ex = farm.DaskExecutor(cluster_.address, cache=cache)
     try:
         n0 = executions(ex)
         first = bake.bake(full, ex, irradiance=IRR)
@@ -181,7 +185,7 @@ def test_repeat_bake_and_baked_selection_come_from_the_cache(cluster_, scene, fu
     finally:
         ex.shutdown()
     # a new session, same cache: nothing runs on the farm
-    ex = farm.DaskExecutor(cluster_.scheduler_address, cache=tmp_path / "cache")
+    ex = farm.DaskExecutor(cluster_.address, cache=tmp_path / "cache")
     try:
         n1 = executions(ex)
         again = bake.bake(full, ex, irradiance=IRR)
@@ -240,18 +244,17 @@ def test_cancel_cancels_the_futures(executor, cluster_, full):
     next(gen)                                  # submitted, some done
     gen.close()
     assert run.cancelled
-    sched = cluster_.scheduler
+
+    def ours_processing():
+        return [k for keys in executor.client.processing().values() for k in keys
+                if str(k).startswith(farm.KEY_PREFIX + "-")]
     deadline = time.time() + 10
-    def wanted():
-        return [k for k, ts in list(sched.tasks.items())
-                if str(k).startswith(farm.KEY_PREFIX + "-") and ts.state != "memory"
-                and ts.who_wants]
-    while wanted() and time.time() < deadline:
+    while ours_processing() and time.time() < deadline:
         time.sleep(0.05)
-    assert not wanted()
-    time.sleep(0.5)
+    assert not ours_processing()
     ran = executions(executor) - n0
-    assert ran < len(run.tasks)
+    time.sleep(1.0)
+    assert executions(executor) - n0 == ran < len(run.tasks)     # nothing more runs
 
 
 def test_mismatched_workers_are_a_clear_error(executor, full):
@@ -259,8 +262,9 @@ def test_mismatched_workers_are_a_clear_error(executor, full):
     with pytest.raises(farm.FarmError, match="numpy 1.*this session: 0.0.1"):
         executor.check_workers()
     # a task reaching a mismatched worker fails with the same reason, not other maps
-    with pytest.raises(farm.FarmError, match="differs from the client: numpy"):
+    with pytest.raises(farm.FarmError, match="differs from the client: numpy") as err:
         bake.bake(full, executor, irradiance=IRR)
+    assert "\n" not in str(err.value) and str(err.value).startswith("worker ")
     assert farm.check_environment(dict(executor.env, numpy=np.__version__, backend="embree",
                                        embreex="9"), dict(farm.environment(),
                                                           backends=["numpy"]))
@@ -290,3 +294,46 @@ def test_default_cache_dir_is_outside_the_repo(monkeypatch, tmp_path):
     monkeypatch.delenv(task_cache.ENV_VAR)
     root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     assert not str(task_cache.default_dir()).startswith(root)
+
+
+def test_the_farm_runs_with_nothing_of_the_project(executor, cluster_, full, local_maps):
+    """The scheduler never imports project code (it unpickles every task graph it
+    gets); workers get the core from the client only; every socket is on loopback."""
+    res = bake.bake(full, executor, irradiance=IRR)
+    assert same_maps(res, local_maps)
+    c = executor.client
+    for name in ("shadow_maps", executors.ALIAS):
+        assert c.run_on_scheduler(importlib.util.find_spec, name) is None
+    assert set(c.run(importlib.util.find_spec, "shadow_maps").values()) == {None}
+    assert "ModuleNotFoundError" not in cluster_.log("scheduler")
+    listening = dask_farm.listening_addresses(cluster_.pids())
+    assert len(listening) >= 3                     # scheduler + two workers (+ HTTP)
+    assert {ip for ip, _ in listening} == {"127.0.0.1"}
+
+
+def solved_pages(ind):
+    for _ in ind.steps():
+        pass
+    out = [p.tobytes() for p in ind.pages()]
+    ind.close()
+    return out
+
+
+def test_indirect_pass_on_the_farm_equals_the_local_pool(executor):
+    """The inter-reflection's factor batches, hemicube rows and texel stage run on
+    the farm's workers, with the local pool's numbers bit for bit."""
+    from distributed import get_task_stream
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    from test_indirect import room_with_box
+    from shadow_maps.core import indirect, visibility
+    bi, res = room_with_box(texel=0.05)
+    tr = visibility.build(bi.triangles)
+    for ff in ("analytic", "hemicube"):
+        with executors.ProcessExecutor(2) as pool:
+            local = solved_pages(indirect.Indirect(bi, res, tr, executor=pool, form_factors=ff))
+        with get_task_stream(client=executor.client) as ts:
+            remote = solved_pages(indirect.Indirect(bi, res, tr, executor=executor,
+                                                    form_factors=ff))
+        assert remote == local, ff
+        ran = [t for t in ts.data if str(t["key"]).startswith("call-")]
+        assert len(ran) >= 4, ff                  # the batches ran on the workers
