@@ -71,6 +71,11 @@ EDGE_PATCHES = 24
 #: thousands of small faces: the analytic solve cost 130 s against the hemicube's
 #: 18 s on the atrium at 33 cm, 6,671 elements x 3,293 patches).
 ANALYTIC_PAIRS = 10_000_000
+#: An element's node that sees more than this fraction of its test rays meet the
+#: unlit side of surfaces is hidden: the element receives at another of its texels.
+HIDDEN = 0.5
+#: Test rays per node (and per candidate texel) of that check.
+BURIAL_PROBE = 16
 _BITS = 21
 
 
@@ -223,6 +228,7 @@ class Indirect:
         self._corner_cache = None
         self._item_map = None
         self._prepared = False
+        self._lit = None
         if not lazy:
             for _ in self.setup_steps():
                 pass
@@ -327,10 +333,14 @@ class Indirect:
                 of[lost[owner[best][head]]] = cand[best][head]
         keep = of >= 0
         # an element whose node has no area (buried under an object, off the face)
-        # receives at its texel of largest area instead, nearest the node on ties:
-        # a buried point would receive nothing for the area it stands for
+        # or looks out from inside geometry (most rays meet the unlit side of
+        # surfaces: a floor under a wall of abutting boxes) receives at its texel
+        # that looks out best instead, of largest area, nearest the node on ties:
+        # a hidden point would receive nothing for the visible area it stands for,
+        # and everything looking at that area would see it black
         nodes = nodes.copy()
-        dead = np.flatnonzero(tx.area[nodes] <= 0)
+        hidden = self._hidden_fraction(nodes)
+        dead = np.flatnonzero((tx.area[nodes] <= 0) | (hidden > HIDDEN))
         if len(dead):
             is_dead = np.zeros(len(nodes), bool)
             is_dead[dead] = True
@@ -338,7 +348,8 @@ class Indirect:
             if len(mine):
                 e = of[mine]
                 d2 = (tx.i[mine] - tx.i[nodes[e]]) ** 2 + (tx.j[mine] - tx.j[nodes[e]]) ** 2
-                order = np.lexsort((d2, -tx.area[mine], e))       # per element: best first
+                h = np.round(self._hidden_fraction(mine) * BURIAL_PROBE)
+                order = np.lexsort((d2, -tx.area[mine], h, e))    # per element: best first
                 first = np.r_[True, e[order][1:] != e[order][:-1]]
                 nodes[e[order][first]] = mine[order][first]
         self.element_texel = nodes                  # (Ne,) texel index of each element
@@ -346,6 +357,17 @@ class Indirect:
         self.element_ab = np.stack([(keys >> 21) & ((1 << 21) - 1), keys & ((1 << 21) - 1)], 1)
         self.element_key = keys                     # (Ne,) (face, a, b), ascending
         self._texel_ok = keep
+
+    def _hidden_fraction(self, idx):
+        """(k,) :func:`.texels.hidden_fraction` at texels ``idx`` (0 without a tracer)."""
+        tx = self.texels
+        if self.tracer is None or not len(idx):
+            return np.zeros(len(idx))
+        if self._lit is None:
+            self._lit = texels_mod.lit_normals(self.input, self.result.side)
+        return texels_mod.hidden_fraction(tx.points[idx], tx.normals[idx], self.tracer,
+                                          self._lit, texels_mod._scale(self.input),
+                                          rays=BURIAL_PROBE)
 
     def _sum(self, x):
         of, ok = self.element_of_texel, self._texel_ok

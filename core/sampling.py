@@ -35,7 +35,7 @@ from . import views as views_mod
 
 __all__ = ["Samples", "FaceTriangles", "texel_keys", "key_parts", "find_keys",
            "neighbour_keys", "sample_rows", "surface", "locate", "albedo",
-           "subsample_offsets", "EDGE_INSET"]
+           "subsample_offsets", "geometry", "EDGE_INSET"]
 
 #: Samples on a triangle's edge are moved this far into it (in texels).
 EDGE_INSET = 1e-3
@@ -309,7 +309,7 @@ def _inset(bi, s):
     return out
 
 
-def _geometry(bi, tri, bary):
+def geometry(bi, tri, bary):
     """Points and unit normals (oriented to the view normal) of samples."""
     V = bi.triangles[tri]
     P = np.einsum("nk,nkd->nd", bary, V)
@@ -331,7 +331,7 @@ def surface(bi, s, inset=True):
     """``s`` with points and normals (edge samples moved `EDGE_INSET` inside)."""
     if inset:
         s = dataclasses.replace(s, bary=_inset(bi, s))
-    P, N = _geometry(bi, s.tri, s.bary)
+    P, N = geometry(bi, s.tri, s.bary)
     return dataclasses.replace(s, points=P, normals=N)
 
 

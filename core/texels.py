@@ -19,7 +19,8 @@ from . import sampling
 from . import uv_raster
 from . import views as views_mod
 
-__all__ = ["Texels", "texels", "texels_steps", "lit_normals", "buried", "partly_buried",
+__all__ = ["Texels", "texels", "texels_steps", "lit_normals", "buried", "hidden_fraction",
+           "partly_buried",
            "cell_coverage"]
 
 _SUB = 4                # coverage samples per cell and axis (at least)
@@ -89,6 +90,47 @@ def cell_coverage(bi, ft, face, i, j):
     return _run(_coverage_steps(bi, ft, face, i, j))
 
 
+#: Points per axis over a cell whose mean places a border texel (:func:`cell_centroids`).
+CENTROID_SUB = 4
+
+
+def cell_centroids(bi, ft, face, i, j, points, normals):
+    """Points and normals (n,3) at the centroid of the part of each map vertex's
+    cell that lies on its face (:data:`CENTROID_SUB` squared points), for cells the
+    face's border cuts: a texel there stands for that part, and its own map vertex
+    lies on the border -- on a junction line, where rays towards the adjoining face
+    run in its plane.  Where the centroid falls off the face, the on-face point
+    nearest it; ``points``, ``normals`` where no point is on the face."""
+    n = len(face)
+    c = (np.arange(CENTROID_SUB) + 0.5) / CENTROID_SUB - 0.5
+    off = np.stack(np.meshgrid(c, c, indexing="xy"), axis=-1).reshape(-1, 2)
+    K = len(off)
+    P, N = np.array(points, np.float64), np.array(normals, np.float64)
+    step = max(1, _RECEIVERS // K)
+    for a in range(0, n, step):
+        b = min(n, a + step)
+        q = np.stack([i[a:b], j[a:b]], 1).astype(np.float64)[:, None] + off[None]
+        owner = np.repeat(np.arange(b - a), K)
+        tri, _ = sampling.locate(bi, ft, np.repeat(face[a:b], K), q.reshape(-1, 2))
+        ok = tri >= 0
+        cnt = np.bincount(owner[ok], minlength=b - a)
+        mean = np.stack([np.bincount(owner[ok], q.reshape(-1, 2)[ok, d], minlength=b - a)
+                         for d in (0, 1)], 1) / np.maximum(cnt, 1)[:, None]
+        d2 = ((q - mean[:, None]) ** 2).sum(-1).reshape(-1)
+        d2 = np.where(ok, d2, np.inf).reshape(b - a, K)
+        near = q[np.arange(b - a), d2.argmin(axis=1)]
+        t2, b2 = sampling.locate(bi, ft, face[a:b], mean)
+        miss = t2 < 0
+        if miss.any():
+            t3, b3 = sampling.locate(bi, ft, face[a:b][miss], near[miss])
+            t2[miss], b2[miss] = t3, b3
+        good = (cnt > 0) & (t2 >= 0)
+        if good.any():
+            Pg, Ng = sampling.geometry(bi, t2[good], b2[good])
+            P[a:b][good], N[a:b][good] = Pg, Ng
+    return P, N
+
+
 def _run(gen):
     """The return value of a generator of progress fractions."""
     try:
@@ -146,14 +188,24 @@ def buried(points, normals, tracer, lit, scale):
     light; they get no area, so patches do not shoot from under the objects on
     them.
     """
+    return hidden_fraction(points, normals, tracer, lit, scale) >= 1.0
+
+
+def hidden_fraction(points, normals, tracer, lit, scale, rays=BURIAL_RAYS):
+    """(n,) fraction of ``rays`` test rays (cosine-spread) from each point that
+    hit a baked surface from its unlit side (1: :func:`buried`; 0 without a
+    tracer).  A point where most do is inside geometry that coincident faces
+    keep :func:`buried` from recognising (a floor under a wall of abutting boxes)."""
     n = len(points)
     if tracer is None or n == 0:
-        return np.zeros(n, bool)
-    if n > _RECEIVERS:
-        return np.concatenate([buried(points[a:a + _RECEIVERS], normals[a:a + _RECEIVERS],
-                                      tracer, lit, scale) for a in range(0, n, _RECEIVERS)])
+        return np.zeros(n)
+    step = max(1, _RECEIVERS * BURIAL_RAYS // max(1, rays))
+    if n > step:
+        return np.concatenate([hidden_fraction(points[a:a + step], normals[a:a + step],
+                                               tracer, lit, scale, rays)
+                               for a in range(0, n, step)])
     from .occlusion import sobol_2d
-    uv = sobol_2d(1, 1 + BURIAL_RAYS)                       # (k, 2), same for all
+    uv = sobol_2d(1, 1 + rays)                              # (k, 2), same for all
     r, phi = np.sqrt(0.05 + 0.9 * uv[:, 0]), 2 * np.pi * uv[:, 1]
     local = np.stack([r * np.cos(phi), r * np.sin(phi), np.sqrt(1 - r * r)], 1)
     N = normals
@@ -168,7 +220,7 @@ def buried(points, normals, tracer, lit, scale):
     hit = tri >= 0
     back = np.zeros(len(tri), bool)
     back[hit] = np.einsum("ij,ij->i", lit[tri[hit]], D[hit]) > 0
-    return back.reshape(n, -1).all(axis=1)
+    return back.reshape(n, -1).mean(axis=1)
 
 
 def _scale(bi):
@@ -204,7 +256,13 @@ def texels_steps(bake_input, result, tracer=None, faces=None):
                             minlength=F)
     total = np.bincount(s.face, cov, minlength=F)
     area = cov * np.where(total > 0, face_area / np.where(total > 0, total, 1.0), 0.0)[s.face]
-    tx = Texels(face=s.face, i=s.i, j=s.j, points=s.points, normals=s.normals * sign[:, None],
+    points, normals = s.points, s.normals
+    part = np.flatnonzero((cov > 0) & (cov < 1.0 - 1e-9))
+    if len(part):                       # cells the face's border cuts: their part on it
+        points, normals = points.copy(), normals.copy()
+        points[part], normals[part] = cell_centroids(bi, ft, s.face[part], s.i[part], s.j[part],
+                                                     points[part], normals[part])
+    tx = Texels(face=s.face, i=s.i, j=s.j, points=points, normals=normals * sign[:, None],
                 albedo=alb, area=area,
                 radiance0=np.maximum(direct - bi.tri_emission[s.tri], 0.0),
                 buried=np.zeros(len(s), bool), tri=s.tri, bary=s.bary)

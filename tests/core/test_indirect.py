@@ -67,6 +67,82 @@ def test_furnace_converges_to_emission_over_one_minus_albedo(shape):
     np.testing.assert_allclose(total[inside & pole], E / (1 - rho), rtol=1e-2)
 
 
+def test_hidden_fraction_and_border_cell_centroids():
+    """``texels.hidden_fraction``: 1 inside a closed box, 0 on an open floor,
+    between for a point that sees half of the unlit side of a plane; and the
+    texels of cells cut by a face's border sit at the middle of their part on
+    the face (a quarter texel inside an edge), not on the edge itself."""
+    from shadow_maps.core import texels as texels_mod
+    block = scenes.box((0.3, 0.3, 0.0), (0.7, 0.7, 0.4))
+    floor = scenes.quad_grid(np.array([0.0, 0, 0]), np.array([1.0, 0, 0]),
+                             np.array([0, 1.0, 0]), 1, 1)
+    tris = np.concatenate([floor, block])
+    tr = visibility.build(tris)
+    lit = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+    lit /= np.linalg.norm(lit, axis=1, keepdims=True)             # every face lit outside
+    P = np.array([[0.5, 0.5, 0.2], [0.1, 0.1, 0.0], [0.5, 0.5, 0.0]])
+    N = np.array([[0.0, 0, 1], [0, 0, 1], [0, 0, 1]])
+    hf = texels_mod.hidden_fraction(P, N, tr, lit, 1.0, rays=64)
+    assert hf[0] == 1.0 and hf[1] == 0.0 and hf[2] == 1.0
+    assert np.array_equal(texels_mod.buried(P, N, tr, lit, 1.0), hf >= 1.0)
+    # a 1 m square at 0.1 m texels: map vertices 0..10 on each axis, the outer ring
+    # on its edges (cells half on the face), its corners a quarter on it
+    sq = scenes.quad_grid(np.array([0.0, 0, 0]), np.array([1.0, 0, 0]),
+                          np.array([0, 1.0, 0]), 1, 1)
+    bi, res = prepare(sq, 0.1, 0.5, irradiance=lambda p, n, *a, **k: (
+        np.full((len(p), 3), np.pi), np.zeros((len(p), 3))))
+    tx = texels_mod.texels(bi, res)
+    x, y = tx.points[:, 0], tx.points[:, 1]
+    edge = lambda v: np.minimum(v, 1.0 - v)                      # noqa: E731
+    d = np.minimum(edge(x), edge(y))
+    assert d.min() == pytest.approx(0.025, abs=1e-9)             # a quarter texel inside
+    from shadow_maps.core import sampling
+    raw = sampling.surface(bi, res.baked.samples(), inset=False).points
+    moved = np.any(tx.points != raw, axis=1)
+    assert moved.sum() == 40                       # the outer ring of 11 x 11 vertices
+    assert np.all(d[~moved] > 0.05)                # whole cells keep their map vertex
+
+
+def test_furnace_with_a_wall_of_stacked_boxes():
+    """A furnace (every baked texel starts at radiance c, albedo rho, a closed
+    room) holding a thin wall of two stacked boxes standing on the floor, as
+    modellers build walls: coincident faces between the boxes and under them.
+    The sides are chosen by a point light in the room (a furnace lit on both
+    sides of every face would leave the side rule a tie); then the radiance
+    on the visible surface is c / (1 - rho), area-weighted, within 1 %, and
+    the floor's texels under the wall are buried (measured -0.3 %)."""
+    from shadow_maps.core import emitters as em_mod, texels as texels_mod
+    rho, c = 0.5, 0.5
+    room = scenes.closed_box(n=2).triangles
+    wall = [scenes.box((0.38, 0.1, 0.0), (0.42, 0.9, 0.3)),
+            scenes.box((0.38, 0.1, 0.3), (0.42, 0.9, 0.6))]
+    tris = np.concatenate([room] + wall)
+    pts, off, idx = scenes.soup_polygons(tris)
+    face = cluster.cluster_polygons(pts, off, idx, 5.0, 1e-9).face
+    lay = layout.build_layout(pts, off, idx, face, 0.05, margin=2)
+    M = np.eye(4)
+    M[:3, 3] = (0.2, 0.5, 0.8)
+    lamp = em_mod.from_blender_light("POINT", M, energy=10.0, radius=0.01)
+    bi = bake.BakeInput(tris, face, np.full((len(tris), 3), rho), np.zeros((len(tris), 3)),
+                        lay.views, lay.atlas, emitters=[lamp])
+    with executors.SerialExecutor() as ex:
+        res = bake.bake(bi, ex)
+    res.baked.radiance[:] = c
+    tr = visibility.build(tris)
+    ind, Ei = solve(bi, res, tr, threshold=1e-4, max_elements=256)
+    tx = ind.texels
+    total = tx.radiance0[:, 0] + tx.albedo[:, 0] * Ei[:, 0] / np.pi
+    hf = texels_mod.hidden_fraction(tx.points, tx.normals, tr,
+                                    texels_mod.lit_normals(bi, res.side), 1.0, rays=16)
+    seen = (tx.area > 0) & (hf < 0.5)
+    mean = (total[seen] * tx.area[seen]).sum() / tx.area[seen].sum()
+    print(f"furnace with a wall of stacked boxes: {mean / (c / (1 - rho)) - 1:+.4f}")
+    assert mean == pytest.approx(c / (1 - rho), rel=0.01)
+    under = ((np.abs(tx.points[:, 0] - 0.4) < 0.015) & (tx.points[:, 2] < 1e-6)
+             & (np.abs(tx.points[:, 1] - 0.5) < 0.35) & (tx.normals[:, 2] > 0.5))
+    assert under.sum() >= 10 and np.all(tx.area[under] == 0)
+
+
 @pytest.mark.parametrize("bounces", [1, 2, 4])
 def test_furnace_after_n_bounces(bounces):
     """After n indirect bounces (n + 1 reflections in all): E (1 - rho^(n+2)) / (1 - rho)."""
@@ -199,7 +275,9 @@ def test_skewed_wall_shoots_from_its_own_triangles():
     patch of wall (not only of its texels' points: between them the twisted
     surface bulges past the polygon, and rays stopped on it).  Mean within
     1 %, the floor row at the junction within 5 %, no texel of it below 90 %
-    (measured: -0.4 %, -3.0 %, 94.3 %; the same with or without shadow rays.
+    (measured: -0.1 %, -0.03 %, 99.9 % with the junction row's points at the
+    middle of their cells' floor half; -0.4 %, -3.0 %, 94.3 % with them on the
+    junction line; the same with or without shadow rays.
     Shooting from the view-plane polygon moved in front of the wall gave
     -5.4 % and a black junction row: it lay behind the polygon)."""
     floor = np.array([[[0, 0, 0], [1, 0, 0], [1, 1, 0]], [[0, 0, 0], [1, 1, 0], [0, 1, 0]]], float)
@@ -223,7 +301,9 @@ def test_skewed_wall_shoots_from_its_own_triangles():
     ref = np.pi * polygon_form_factors(tx.points[on], tx.normals[on], np.array(pieces)).sum(1)
     got = Ei[on, 0]
     w = tx.area[on]
-    edge = tx.points[on, 0] > 1.0 - 1e-3                        # the junction row
+    # the junction row: its cells are half on the floor; their points are at the
+    # middle of that half, a quarter texel from the wall (texels.cell_centroids)
+    edge = tx.points[on, 0] > 1.0 - 0.4 * 0.05
     print(f"skewed wall -> floor: mean {(got * w).sum() / (ref * w).sum():.4f}, junction row "
           f"{(got[edge] * w[edge]).sum() / (ref[edge] * w[edge]).sum():.4f}, "
           f"min {np.min(got[edge] / ref[edge]):.3f}")
