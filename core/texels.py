@@ -46,10 +46,13 @@ class Texels:
     radiance0 : (N,3) float64
         Reflected radiance of the direct bake (baked value minus emission).
     buried : (N,) bool
-        Inside closed geometry (:func:`buried`; all False without a tracer).
+        Inside closed geometry (:func:`buried`, or :data:`COVERED` on a face that
+        looks out; all False without a tracer).
     tri : (N,) int64
     bary : (N,3) float64
         The sample the direct bake took.
+    open_face : (F,) bool
+        Faces that mostly look out (:func:`_open_faces`; None without a tracer).
     """
     face: np.ndarray
     i: np.ndarray
@@ -62,6 +65,7 @@ class Texels:
     buried: np.ndarray = None
     tri: np.ndarray = None
     bary: np.ndarray = None
+    open_face: np.ndarray = None
 
     def __len__(self):
         return len(self.face)
@@ -269,11 +273,13 @@ def texels_steps(bake_input, result, tracer=None, faces=None):
     if tracer is not None:
         live = np.flatnonzero(tx.area > 0)
         lit, scale = lit_normals(bi, side), _scale(bi)
-        lost = np.zeros(len(live), bool)
+        hf = np.zeros(len(live))
         for a in range(0, len(live), _RECEIVERS):
             b = live[a:a + _RECEIVERS]
-            lost[a:a + len(b)] = buried(tx.points[b], tx.normals[b], tracer, lit, scale)
+            hf[a:a + len(b)] = hidden_fraction(tx.points[b], tx.normals[b], tracer, lit, scale)
             yield 0.5 + 0.5 * (a + len(b)) / len(live)
+        tx.open_face = _open_faces(tx.face[live], hf, bi.n_faces)
+        lost = (hf >= 1.0) | ((hf >= COVERED) & tx.open_face[tx.face[live]])
         tx.buried[live[lost]] = True
         tx.area = np.where(tx.buried, 0.0, tx.area)
         tx.area = visible_area(bi, tx, tracer, ft, lit, scale, area)
@@ -282,6 +288,29 @@ def texels_steps(bake_input, result, tracer=None, faces=None):
 
 #: Points per axis over a cell that measure its visible part (:func:`visible_area`).
 VISIBLE_SUB = 4
+#: On a face that mostly looks out (:func:`_open_faces`), a texel whose burial rays
+#: meet the unlit side of surfaces this often is buried too: coincident faces of
+#: abutting boxes (a wall of piers and lintels standing on a floor) show some rays a
+#: lit side where a single closed box would show none.
+COVERED = 0.75
+#: A face looks out when its texels' median :func:`hidden_fraction` is at most this.
+OPEN_FACE = 0.25
+
+
+def _open_faces(face, hf, n_faces):
+    """(F,) bool: faces whose texels' median hidden fraction ``hf`` is at most
+    :data:`OPEN_FACE` (a face seen only from behind -- a one-sided shell baked on
+    its other side -- is never buried by :data:`COVERED`)."""
+    out = np.zeros(int(n_faces), bool)
+    if not len(face):
+        return out
+    o = np.lexsort((hf, face))
+    f, h = face[o], hf[o]
+    starts = np.flatnonzero(np.r_[True, f[1:] != f[:-1]])
+    ends = np.r_[starts[1:], len(f)]
+    med = 0.5 * (h[starts + (ends - starts - 1) // 2] + h[starts + (ends - starts) // 2])
+    out[f[starts]] = med <= OPEN_FACE
+    return out
 
 
 def visible_area(bi, tx, tracer, ft, lit, scale, area):
@@ -338,7 +367,10 @@ def _visible_fraction(bi, ft, tx, cand, off, tracer, lit, scale, default):
         tri, bary = sampling.locate(bi, ft, np.repeat(tx.face[cs], K), q.reshape(-1, 2))
         ok = tri >= 0
         P = np.einsum("nk,nkd->nd", bary[ok], bi.triangles[tri[ok]])
-        hidden = buried(P, np.repeat(tx.normals[cs], K, axis=0)[ok], tracer, lit, scale)
+        hf = hidden_fraction(P, np.repeat(tx.normals[cs], K, axis=0)[ok], tracer, lit, scale)
+        fo = np.repeat(tx.face[cs], K)[ok]
+        opened = tx.open_face[fo] if tx.open_face is not None else np.zeros(len(fo), bool)
+        hidden = (hf >= 1.0) | ((hf >= COVERED) & opened)
         cnt = np.bincount(owner[ok], minlength=len(cs)).astype(np.float64)
         seen = np.bincount(owner[ok], (~hidden).astype(np.float64), minlength=len(cs))
         vis[a:a + len(cs)] = np.where(cnt > 0, seen / np.maximum(cnt, 1.0), vis[a:a + len(cs)])

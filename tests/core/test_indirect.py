@@ -103,6 +103,36 @@ def test_hidden_fraction_and_border_cell_centroids():
     assert np.all(d[~moved] > 0.05)                # whole cells keep their map vertex
 
 
+def test_floor_under_a_wall_of_abutting_boxes_is_buried():
+    """A wall of piers and a lintel (four abutting boxes) on a floor slab: the
+    strict burial test (every ray meets an unlit side) misses most of the floor
+    under it, because rays there meet the boxes' coincident faces from either
+    side; on a face that mostly looks out, ``texels.COVERED`` of the rays do.
+    Measured under the wall (away from its outline): 18 % buried by the strict
+    test, 76 % by the rule (the rest see the coincident faces' lit side on more
+    than a quarter of their 8 rays); none of the open floor."""
+    from shadow_maps.core import texels as texels_mod
+    slab = scenes.box((0, 0, -0.1), (1, 1, 0.0))
+    wall = [scenes.box((0.3, 0.1, 0), (0.5, 0.3, 0.4)), scenes.box((0.3, 0.3, 0), (0.5, 0.5, 0.4)),
+            scenes.box((0.3, 0.5, 0), (0.5, 0.9, 0.4)), scenes.box((0.3, 0.1, 0.4), (0.5, 0.9, 0.6))]
+    tris = np.concatenate([slab] + wall)
+    bi, res = prepare(tris, 0.02, 0.5, irradiance=lambda p, n, *a, **k: (
+        np.full((len(p), 3), np.pi), np.zeros((len(p), 3))))
+    tr = visibility.build(tris)
+    tx = texels_mod.texels(bi, res, tr)
+    x, y = tx.points[:, 0], tx.points[:, 1]
+    top = (np.abs(tx.points[:, 2]) < 1e-9) & (tx.normals[:, 2] > 0.5)
+    under = top & (np.abs(x - 0.4) < 0.07) & (np.abs(y - 0.5) < 0.37)
+    open_floor = top & ((x < 0.25) | (x > 0.55))
+    assert under.sum() > 100 and open_floor.sum() > 1000
+    lit = texels_mod.lit_normals(bi, res.side)
+    strict = texels_mod.buried(tx.points[under], tx.normals[under], tr, lit, texels_mod._scale(bi))
+    print(f"under the wall: strict {strict.mean():.2f}, buried {tx.buried[under].mean():.2f}")
+    assert strict.mean() < 0.4                 # the strict test alone misses most
+    assert tx.buried[under].mean() > 0.7 and np.all(tx.area[under & tx.buried] == 0)
+    assert not tx.buried[open_floor].any()
+
+
 def test_furnace_with_a_wall_of_stacked_boxes():
     """A furnace (every baked texel starts at radiance c, albedo rho, a closed
     room) holding a thin wall of two stacked boxes standing on the floor, as
