@@ -4,6 +4,7 @@ import sys
 
 import bpy
 import numpy as np
+import pytest
 
 from shadow_maps.addon import bake_session, results, scene_io
 from shadow_maps.core import executors
@@ -159,3 +160,56 @@ def test_stopped_indirect_pass_keeps_the_light_so_far(cornell):
         part.finish()
     assert direct < partial < converged
     assert results.baked_image(floor) is not None
+
+
+def test_atrium_furnace_loses_little_light_per_bounce():
+    """The atrium's geometry closed by an enclosing box, every baked texel starting at
+    radiance c, albedo rho everywhere (a point light in the court only chooses the lit
+    sides): the indirect light must converge to c / (1 - rho) on the visible surface.
+
+    Walls of abutting boxes (piers, sills, arches, lintels), columns on plinths and
+    galleries let light go missing where texels inside geometry are not recognised.
+    Tolerance 2.5 % area-weighted; measured at 0.5 m texels -1.8 %, and -3.6 % with
+    hidden element nodes and covered texels left as they were (indirect.HIDDEN,
+    texels.COVERED off)."""
+    sys.path.insert(0, str(ROOT / "sample_blends"))
+    import build_samples
+    from shadow_maps.core import bake as core_bake, indirect as core_indirect, radiosity
+    rho, c = 0.5, 0.5
+    scene = build_samples.build_atrium()
+    for mat in bpy.data.materials:
+        if mat.node_tree and "Principled BSDF" in mat.node_tree.nodes:
+            mat.node_tree.nodes["Principled BSDF"].inputs["Base Color"].default_value = \
+                (rho, rho, rho, 1.0)
+    for ob in scene.objects:
+        if ob.type == 'LIGHT':
+            if ob.data.type == 'POINT':
+                ob.location = (0.0, 0.0, 5.0)
+            else:
+                ob.data.energy = 0.0
+    X, Y, Z0, Z1 = 22.0, 16.0, -3.0, 27.0
+    verts = [(-X, -Y, Z0), (X, -Y, Z0), (X, Y, Z0), (-X, Y, Z0),
+             (-X, -Y, Z1), (X, -Y, Z1), (X, Y, Z1), (-X, Y, Z1)]
+    faces = [(0, 1, 2, 3), (4, 7, 6, 5), (0, 4, 5, 1), (1, 5, 6, 2), (2, 6, 7, 3), (3, 7, 4, 0)]
+    mesh = bpy.data.meshes.new("Enclosure")
+    mesh.from_pydata(verts, [], faces)                   # facing in
+    mesh.materials.append(bpy.data.materials[0])
+    scene.collection.objects.link(bpy.data.objects.new("Enclosure", mesh))
+    s = scene.shadow_maps
+    s.objects, s.texel_size, s.indirect = 'ALL', 0.5, False
+    session = bake_session.BakeSession(bpy.context, scene_io.target_objects(bpy.context, 'ALL'))
+    for _ in session.steps():
+        pass
+    res = session.run.result()
+    res.baked.radiance[:] = c
+    bi = session.bake_input
+    ind = core_indirect.Indirect(bi, res, core_bake.Context(bi).tracer, threshold=1e-3)
+    for _ in ind.steps():
+        pass
+    E = ind.texel_irradiance() @ radiosity.LUMA / np.pi
+    session.cancel()
+    tx = ind.texels
+    seen = tx.area > 0
+    got = (E[seen] * tx.area[seen]).sum() / tx.area[seen].sum()
+    print(f"atrium furnace: {got / (c / (1 - rho)) - 1:+.4f} ({int(seen.sum())} texels)")
+    assert got == pytest.approx(c / (1 - rho), rel=0.025)
