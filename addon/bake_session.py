@@ -201,7 +201,7 @@ class BakeSession:
         """The indirect pass's executor: the farm or the local pool the direct pass
         used, or a pool started for it when the direct pass ran here (a small bake)."""
         ex = getattr(self.run, "_executor", None) if self.run is not None else None
-        if isinstance(ex, executors.ProcessExecutor) or ex is self.farm is not None:
+        if isinstance(ex, executors.ProcessExecutor) or (ex is not None and ex is self.farm):
             return ex
         if self.bake_input.n_texels() < INDIRECT_POOL_TEXELS:
             return None

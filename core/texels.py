@@ -98,6 +98,12 @@ def cell_coverage(bi, ft, face, i, j):
 CENTROID_SUB = 4
 
 
+def _cell_offsets(k):
+    """(k*k, 2) offsets (texels) of a k x k grid of points centred in a cell."""
+    c = (np.arange(k) + 0.5) / k - 0.5
+    return np.stack(np.meshgrid(c, c, indexing="xy"), axis=-1).reshape(-1, 2)
+
+
 def cell_centroids(bi, ft, face, i, j, points, normals):
     """Points and normals (n,3) at the centroid of the part of each map vertex's
     cell that lies on its face (:data:`CENTROID_SUB` squared points), for cells the
@@ -106,8 +112,7 @@ def cell_centroids(bi, ft, face, i, j, points, normals):
     run in its plane.  Where the centroid falls off the face, the on-face point
     nearest it; ``points``, ``normals`` where no point is on the face."""
     n = len(face)
-    c = (np.arange(CENTROID_SUB) + 0.5) / CENTROID_SUB - 0.5
-    off = np.stack(np.meshgrid(c, c, indexing="xy"), axis=-1).reshape(-1, 2)
+    off = _cell_offsets(CENTROID_SUB)
     K = len(off)
     P, N = np.array(points, np.float64), np.array(normals, np.float64)
     step = max(1, _RECEIVERS // K)
@@ -279,7 +284,7 @@ def texels_steps(bake_input, result, tracer=None, faces=None):
             hf[a:a + len(b)] = hidden_fraction(tx.points[b], tx.normals[b], tracer, lit, scale)
             yield 0.5 + 0.5 * (a + len(b)) / len(live)
         tx.open_face = _open_faces(tx.face[live], hf, bi.n_faces)
-        lost = (hf >= 1.0) | ((hf >= COVERED) & tx.open_face[tx.face[live]])
+        lost = _covered(hf, tx.face[live], tx.open_face)
         tx.buried[live[lost]] = True
         tx.area = np.where(tx.buried, 0.0, tx.area)
         tx.area = visible_area(bi, tx, tracer, ft, lit, scale, area)
@@ -313,6 +318,16 @@ def _open_faces(face, hf, n_faces):
     return out
 
 
+def _covered(hf, face, open_face):
+    """(n,) bool: points of faces ``face`` with hidden fractions ``hf`` that count as
+    buried: all rays hidden, or :data:`COVERED` of them on an open face
+    (``open_face`` (F,) bool, None: none)."""
+    out = hf >= 1.0
+    if open_face is not None:
+        out |= (hf >= COVERED) & open_face[face]
+    return out
+
+
 def visible_area(bi, tx, tracer, ft, lit, scale, area):
     """(N,) texel areas where a junction cuts through cells: only the part of a
     cell outside closed geometry is surface (a floor cell half under a wall).
@@ -337,8 +352,7 @@ def visible_area(bi, tx, tracer, ft, lit, scale, area):
                                  | (tx.buried & nb_live.any(axis=1))))
     if not len(cand):
         return out
-    c = (np.arange(VISIBLE_SUB) + 0.5) / VISIBLE_SUB - 0.5
-    off = np.stack(np.meshgrid(c, c, indexing="xy"), axis=-1).reshape(-1, 2)
+    off = _cell_offsets(VISIBLE_SUB)
     vis = _visible_fraction(bi, ft, tx, cand, off, tracer, lit, scale,
                             np.where(tx.buried[cand], 0.0, 1.0))
     mine = ~tx.buried[cand]
@@ -368,9 +382,7 @@ def _visible_fraction(bi, ft, tx, cand, off, tracer, lit, scale, default):
         ok = tri >= 0
         P = np.einsum("nk,nkd->nd", bary[ok], bi.triangles[tri[ok]])
         hf = hidden_fraction(P, np.repeat(tx.normals[cs], K, axis=0)[ok], tracer, lit, scale)
-        fo = np.repeat(tx.face[cs], K)[ok]
-        opened = tx.open_face[fo] if tx.open_face is not None else np.zeros(len(fo), bool)
-        hidden = (hf >= 1.0) | ((hf >= COVERED) & opened)
+        hidden = _covered(hf, np.repeat(tx.face[cs], K)[ok], tx.open_face)
         cnt = np.bincount(owner[ok], minlength=len(cs)).astype(np.float64)
         seen = np.bincount(owner[ok], (~hidden).astype(np.float64), minlength=len(cs))
         vis[a:a + len(cs)] = np.where(cnt > 0, seen / np.maximum(cnt, 1.0), vis[a:a + len(cs)])
