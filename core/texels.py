@@ -343,13 +343,10 @@ def visible_area(bi, tx, tracer, ft, lit, scale, area):
     if not tx.buried.any():
         return out
     keys = tx.keys
-    nbr = sampling.find_keys(keys, sampling.neighbour_keys(keys, _AROUND8))    # (N, 8)
-    nb_buried = np.where(nbr >= 0, tx.buried[np.maximum(nbr, 0)], False)
-    nb_live = np.where(nbr >= 0, ~tx.buried[np.maximum(nbr, 0)] & (area[np.maximum(nbr, 0)] > 0),
-                       False)
+    live = ~tx.buried & (area > 0)
+    any_buried, any_live, _ = _around(keys, tx.buried, live)
     had = area > 0
-    cand = np.flatnonzero(had & ((~tx.buried & nb_buried.any(axis=1))
-                                 | (tx.buried & nb_live.any(axis=1))))
+    cand = np.flatnonzero(had & ((~tx.buried & any_buried) | (tx.buried & any_live)))
     if not len(cand):
         return out
     off = _cell_offsets(VISIBLE_SUB)
@@ -359,12 +356,47 @@ def visible_area(bi, tx, tracer, ft, lit, scale, area):
     out[cand[mine]] = area[cand[mine]] * vis[mine]
     give = cand[~mine]
     share = area[give] * vis[~mine]
-    takers = nb_live[give]                                  # (g, 8)
+    nbr = _neighbours(keys, give)                           # (g, 8)
+    takers = (nbr >= 0) & live[np.maximum(nbr, 0)]
     n = takers.sum(axis=1)
     has = (n > 0) & (share > 0)
     r, k = np.nonzero(takers[has])
-    np.add.at(out, nbr[give[has]][r, k], (share[has] / n[has])[r])
+    np.add.at(out, nbr[has][r, k], (share[has] / n[has])[r])
     return out
+
+
+#: Texels whose 8 neighbours are looked up at once (``(n, 8)`` int64 arrays: a
+#: few of them over millions of texels were the bake's peak memory).
+_NEIGHBOUR_CHUNK = 1 << 18
+_AROUND8 = np.array([(di, dj) for dj in (-1, 0, 1) for di in (-1, 0, 1) if di or dj],
+                    np.int64)
+
+
+def _neighbours(keys, rows):
+    """(k, 8) index of the 8 grid neighbours of texels ``rows`` in ``keys``
+    (sorted texel keys; -1: none)."""
+    rows = np.asarray(rows, np.int64)
+    out = np.empty((len(rows), 8), np.int64)
+    for a in range(0, len(rows), _NEIGHBOUR_CHUNK):
+        r = rows[a:a + _NEIGHBOUR_CHUNK]
+        out[a:a + len(r)] = sampling.find_keys(keys, sampling.neighbour_keys(keys[r], _AROUND8))
+    return out
+
+
+def _around(keys, buried, live):
+    """Per texel (N,) bool: some 8-neighbour is ``buried``, some is ``live``,
+    every one is buried or missing (in chunks of texels)."""
+    n = len(keys)
+    any_buried, any_live, closed = (np.zeros(n, bool) for _ in range(3))
+    for a in range(0, n, _NEIGHBOUR_CHUNK):
+        nbr = _neighbours(keys, np.arange(a, min(n, a + _NEIGHBOUR_CHUNK)))
+        have = nbr >= 0
+        nb_buried = have & buried[np.maximum(nbr, 0)]
+        sl = slice(a, a + len(nbr))
+        any_buried[sl] = nb_buried.any(axis=1)
+        any_live[sl] = (have & live[np.maximum(nbr, 0)]).any(axis=1)
+        closed[sl] = (nb_buried | ~have).all(axis=1)
+    return any_buried, any_live, closed
 
 
 def _visible_fraction(bi, ft, tx, cand, off, tracer, lit, scale, default):
@@ -397,10 +429,6 @@ def _part(gen, lo, hi):
         return stop.value
 
 
-_AROUND8 = np.array([(di, dj) for dj in (-1, 0, 1) for di in (-1, 0, 1) if di or dj],
-                    np.int64)
-
-
 def partly_buried(bake_input, side, tx, tracer, faces=None):
     """Map vertices whose texel is partly inside closed geometry (next to the
     foot of a box standing on the face): ``(idx (k,), visible (k,), donor
@@ -419,11 +447,9 @@ def partly_buried(bake_input, side, tx, tracer, faces=None):
     if tracer is None or bi.edge_samples <= 1 or not tx.buried.any():
         return empty
     keys = tx.keys
-    nbr = sampling.find_keys(keys, sampling.neighbour_keys(keys, _AROUND8))    # (N, 8)
-    nb_buried = np.where(nbr >= 0, tx.buried[np.maximum(nbr, 0)], False)
+    any_buried, _, closed = _around(keys, tx.buried, np.zeros(len(keys), bool))
     live = (tx.area > 0) | tx.buried
-    cand = np.flatnonzero(live & (tx.buried | nb_buried.any(axis=1))
-                          & ~(tx.buried & (nb_buried | (nbr < 0)).all(axis=1)))
+    cand = np.flatnonzero(live & (tx.buried | any_buried) & ~(tx.buried & closed))
     if not len(cand):
         return empty
     ft = faces if faces is not None else sampling.FaceTriangles(bi.tri_face, bi.n_faces)
@@ -432,7 +458,7 @@ def partly_buried(bake_input, side, tx, tracer, faces=None):
     donor = np.full((len(cand), 8), -1, np.int64)
     own = ~tx.buried[cand]
     donor[own, 0] = cand[own]
-    nbc = nbr[cand[~own]]
+    nbc = _neighbours(keys, cand[~own])
     good = (nbc >= 0) & ~tx.buried[np.maximum(nbc, 0)] & (tx.area[np.maximum(nbc, 0)] > 0)
     donor[~own] = np.where(good, nbc, -1)
     return cand, visible, donor
