@@ -36,6 +36,41 @@ def read_surfaces(obj):
     return [materials.surface_of(m) for m in materials.object_materials(obj)]
 
 
+#: (property, lowest, highest, what) of the scene settings a bake checks: a script or
+#: a damaged file can store values the UI never allows (NaN, out of range).
+_RANGES = (
+    ("texel_size", 1e-4, math.inf, "Texel Size (metres)"),
+    ("shadow_quality", 0.1, 64.0, "Shadow Quality"),
+    ("indirect_threshold", 1e-5, 0.5, "Unshot Light"),
+    ("cluster_angle", 0.0, 89.0, "Cluster Angle (degrees)"),
+    ("cluster_epsilon", 0.0, math.inf, "Weld Distance"),
+    ("chart_angle", 0.0, 85.0, "Chart Angle (degrees)"),
+)
+
+
+def check_settings(settings, objects):
+    """BakeError naming the setting (or object) whose value no bake can use."""
+    for prop, low, high, what in _RANGES:
+        value = getattr(settings, prop)
+        if not (math.isfinite(value) and low <= value <= high):
+            bound = f"at least {low:g}" if high == math.inf else f"from {low:g} to {high:g}"
+            raise BakeError(f"{what} is {value!r}: it must be a finite number {bound}")
+    for obj in objects:
+        override = scene_io.object_texel_size(obj)
+        if override is not None and not (math.isfinite(override) and override >= 1e-4):
+            raise BakeError(f"'{obj.name}': its Texel Size Override is {override!r}: it must "
+                            "be a finite number of at least 0.0001 m, or 0 for the scene's")
+        if obj.type == 'MESH':
+            co = np.empty(3 * len(obj.data.vertices), np.float32)
+            obj.data.vertices.foreach_get("co", co)
+            if not np.isfinite(co).all():
+                raise BakeError(f"'{obj.name}': {int((~np.isfinite(co)).sum())} vertex "
+                                "coordinates are not finite numbers (NaN or infinite): "
+                                "fix the mesh")
+        if not np.isfinite(np.array(obj.matrix_world)).all():
+            raise BakeError(f"'{obj.name}': its transform is not finite (NaN or infinite)")
+
+
 def image_name(settings, obj, scene):
     return f"ShadowMap {scene.name}" if settings.atlas_scope == 'SCENE' else f"ShadowMap {obj.name}"
 
@@ -55,7 +90,7 @@ class BakeSession:
         is a BakeError, never a local bake.
     """
 
-    def __init__(self, context, objects, executor=None, workers=0, farm=None):
+    def __init__(self, context, objects, executor=None, workers=0, farm=None, pack=False):
         self.scene = context.scene
         self.settings = self.scene.shadow_maps
         self.workers = workers
@@ -63,12 +98,29 @@ class BakeSession:
         self.warnings = []
         if not self.objects:
             raise BakeError("nothing to bake: no mesh object selected")
+        check_settings(self.settings, self.objects)
+        # where the maps go: files beside a saved .blend, else packed (``pack``: always)
+        self.blend_filepath = '' if pack else bpy.data.filepath
+        try:
+            results.check_store(self.blend_filepath, self.scene.name,
+                                {image_name(self.settings, obj, self.scene)
+                                 for obj in self.objects})
+        except results.MapFileError as error:
+            raise BakeError(str(error)) from None
         t0 = time.perf_counter()
         depsgraph = context.evaluated_depsgraph_get()
         try:
             data = scene_io.collect_scene(depsgraph, self.objects, read_surfaces)
         except ValueError as error:
             raise BakeError(str(error)) from None
+        for obj, mesh in zip(self.objects, data["receiver_mesh"]):
+            if mesh is not None and not np.isfinite(mesh["points"]).all():
+                raise BakeError(f"'{obj.name}': its evaluated mesh has vertex coordinates "
+                                "that are not finite numbers (NaN or infinite): fix the "
+                                "mesh, its modifiers or its transform")
+        if not np.isfinite(data["triangles"]).all():
+            raise BakeError("the scene has geometry with coordinates that are not finite "
+                            "numbers (NaN or infinite): fix or hide it")
         self.warnings += data["warnings"]
         emitters = scene_lights.scene_emitters(depsgraph)
         emissive = np.any(data["tri_emission"] > 0.0, axis=1)
@@ -295,27 +347,43 @@ class BakeSession:
         return result
 
     def _write(self, pages_data, final):
+        """Images first (and, when final, their files: all or none), then the scene.
+        A failure before the scene is touched removes the new images (BakeError for a
+        file that may not be written)."""
         layout, inputs, settings = self.layout, self.inputs, self.settings
+        records = [scene_io.layout_record(layout, inputs, k, settings)
+                   for k in range(len(self.objects))]
+        names = [image_name(settings, obj, self.scene) for obj in self.objects]
         images = {}
+        try:
+            for name, record in zip(names, records):
+                if name in images:
+                    continue
+                pages = [p for p, _, _ in record["pages"]]
+                if settings.atlas_scope == 'SCENE':
+                    pages = list(range(layout.atlas.n_pages))
+                sizes = [tuple(map(int, layout.atlas.page_sizes[p])) for p in pages]
+                images[name] = results.new_atlas_image(
+                    name + (" (new)" if final else " (preview)"), sizes,
+                    [pages_data[p] for p in pages])
+            if final:
+                results.store_images(images, self.blend_filepath, self.scene.name)
+        except BaseException as error:
+            for image in images.values():
+                if _alive(image):
+                    bpy.data.images.remove(image)
+            if isinstance(error, results.MapFileError):
+                raise BakeError(str(error)) from None
+            if isinstance(error, OSError):
+                raise BakeError(f"the maps could not be written: {error}") from None
+            raise
         for k, obj in enumerate(self.objects):
             start, stop = inputs["loop_ranges"][k]
             mesh = obj.data
             scene_io.write_face_attribute(mesh, self.faces[k])
             scene_io.write_uv_map(mesh, layout.loop_uv[start:stop])
-            record = scene_io.layout_record(layout, inputs, k, settings)
-            mesh[scene_io.LAYOUT_KEY] = json.dumps(record)
-            name = image_name(settings, obj, self.scene)
-            if name not in images:
-                pages = [p for p, _, _ in record["pages"]]
-                if settings.atlas_scope == 'SCENE':
-                    pages = list(range(layout.atlas.n_pages))
-                sizes = [tuple(map(int, layout.atlas.page_sizes[p])) for p in pages]
-                image = results.new_atlas_image(name + (" (new)" if final else " (preview)"),
-                                                sizes, [pages_data[p] for p in pages])
-                if final:
-                    results.store_image(image, bpy.data.filepath, self.scene.name, name)
-                images[name] = image
-            results.hook_up(obj, images[name])   # drops a previous preview's material
+            mesh[scene_io.LAYOUT_KEY] = json.dumps(records[k])
+            results.hook_up(obj, images[names[k]])   # drops a previous preview's material
             mesh.update()
         if final:
             for name, image in images.items():   # the old image of the same name is gone now

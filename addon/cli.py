@@ -2,10 +2,14 @@
 
 The same commands run from a plain Python with the bpy wheel through
 ``scripts/shadow_maps_cli.py``. Every command returns exit code 0 on success
-and 1 with a one-line reason on failure.
+and 1 with a one-line reason on failure (``shadow_maps: error: ...`` naming the
+file, object or option, never a traceback): options are checked where they are
+parsed (finite, in range), and one guard in :func:`main` turns whatever else goes
+wrong into that line. Files are written only where the command line asks.
 """
 
 import argparse
+import math
 import os
 import sys
 
@@ -20,6 +24,36 @@ class CommandError(Exception):
     """A failure the user can act on; printed as one line."""
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse whose errors are one line (``shadow_maps: error: ...``), not usage + exit."""
+
+    def error(self, message):
+        raise CommandError(f"{message} (see {self.prog} --help)")
+
+
+def _number(kind, low=None, high=None, low_open=False):
+    """An argparse ``type``: a finite ``kind`` (int or float) in [low, high] (low
+    excluded with ``low_open``); the message names the range, argparse the option."""
+    def parse(text):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"{'a whole number' if kind is int else 'a number'} is needed, got {text!r}")
+        if kind is float and not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"a finite number is needed, got {text!r}")
+        if (low is not None and (value <= low if low_open else value < low)) or (
+                high is not None and value > high):
+            if high is None:
+                bound = f"above {low:g}" if low_open else f"at least {low:g}"
+            else:
+                bound = f"from {low:g} to {high:g}"
+            raise argparse.ArgumentTypeError(f"must be {bound}, got {text!r}")
+        return value
+    parse.__name__ = kind.__name__      # argparse's "invalid <name> value" wording
+    return parse
+
+
 def _ext(path):
     return os.path.splitext(path)[1].lower()
 
@@ -30,7 +64,11 @@ def _open_input(path):
         raise CommandError(f"{path}: no such file")
     ext = _ext(path)
     if ext in BLEND_EXTENSIONS:
-        bpy.ops.wm.open_mainfile(filepath=os.path.abspath(path), load_ui=False)
+        try:
+            bpy.ops.wm.open_mainfile(filepath=os.path.abspath(path), load_ui=False)
+        except RuntimeError as error:   # empty, not a .blend, truncated
+            raise CommandError(f"{path}: cannot be opened as a .blend file "
+                               f"({_first_line(error)})") from None
     elif ext in HTF_EXTENSIONS:
         bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
         _run_operator(bpy.ops.import_scene.htf, filepath=os.path.abspath(path))
@@ -38,13 +76,22 @@ def _open_input(path):
         raise CommandError(f"{path}: expected a .blend, .htf or .hpf file")
 
 
+def _first_line(error):
+    """The one line that says what went wrong: a report's first line, or the last
+    line of a Python traceback that an operator let through."""
+    lines = [l.strip() for l in str(error).replace("Error: ", "").strip().splitlines()
+             if l.strip()]
+    if any("Traceback" in l for l in lines):
+        lines = lines[-1:]
+    return lines[0] if lines else type(error).__name__
+
+
 def _run_operator(op, **kwargs):
     """Run an operator, turning its error reports into a CommandError."""
     try:
         result = op(**kwargs)
     except RuntimeError as error:  # bpy raises RuntimeError carrying the ERROR report
-        message = str(error).replace("Error: ", "").strip().splitlines()
-        raise CommandError(message[0] if message else "operator failed") from None
+        raise CommandError(_first_line(error)) from None
     if 'FINISHED' not in result:
         raise CommandError(f"{op.idname_py()} was cancelled")
     return result
@@ -130,6 +177,9 @@ def cmd_views(args):
         fac.write(output, result)
         print(f"shadow_maps: {result.n_faces} views -> {output}")
         return
+    if args.epsilon < 1e-4:
+        raise CommandError(f"argument -e: a .blend's texel size must be at least 0.0001, "
+                           f"got {args.epsilon!r}")
     _open_input(args.input)
     settings = bpy.context.scene.shadow_maps
     settings.texel_size, settings.max_resolution = args.epsilon, args.max_resolution
@@ -154,9 +204,31 @@ def render_preview(path, resolution=256):
     bpy.ops.render.render(write_still=True)
 
 
+def _check_out_folder(path):
+    """--out must be a folder or nothing yet (checked before any work)."""
+    if os.path.lexists(path) and not os.path.isdir(path):
+        raise CommandError(f"--out {path}: exists and is not a folder: name a folder "
+                           "(it is created when missing)")
+
+
+def _check_preview(path):
+    if os.path.isdir(path):
+        raise CommandError(f"--preview {path}: is a folder: name a .png file")
+
+
 def cmd_bake(args):
-    """Bake the scene's mesh objects headless; maps next to the .blend or packed."""
+    """Bake the scene's mesh objects headless.
+
+    Files are written only where asked: ``--save`` writes the maps beside the .blend
+    (``//shadow_maps/<scene>/``) and saves it, ``--out`` copies them into a folder,
+    ``--preview`` renders a PNG. Without ``--save`` the maps stay packed in memory
+    and nothing is written beside the input.
+    """
     _require(args.input, BLEND_EXTENSIONS)
+    if args.out:
+        _check_out_folder(args.out)
+    if args.preview:
+        _check_preview(args.preview)
     _open_input(args.input)
     settings = bpy.context.scene.shadow_maps
     settings.objects = 'ALL'
@@ -187,6 +259,15 @@ def cmd_bake(args):
                            "raise --texel-size, or pass --yes to bake anyway")
     if args.save and not bpy.data.filepath:
         raise CommandError("--save needs a .blend input")
+    from . import bake_session, results
+    names = {bake_session.image_name(settings, obj, bpy.context.scene) for obj in objects}
+    out_folder = None
+    if args.out:
+        out_folder = results.MapFolder(args.out, blend=os.path.basename(bpy.data.filepath))
+        try:     # refuse before the bake, not after it
+            out_folder.check_stems(out_folder.plan(names).values())
+        except results.MapFileError as error:
+            raise CommandError(f"--out: {error}") from None
     if args.scheduler:
         from ..core import task_cache
         if args.online_mode and not bpy.app.online_access_override:
@@ -196,15 +277,16 @@ def cmd_bake(args):
                                f"the farm at {args.scheduler}")
         if args.cache_dir:
             os.environ[task_cache.ENV_VAR] = os.path.abspath(args.cache_dir)
-        _run_operator(bpy.ops.shadow_maps.bake_farm, scheduler=args.scheduler)
+        _run_operator(bpy.ops.shadow_maps.bake_farm, scheduler=args.scheduler,
+                      pack=not args.save)
     else:
-        _run_operator(bpy.ops.shadow_maps.bake)
-    if args.out:
-        from . import results
-        os.makedirs(args.out, exist_ok=True)
+        _run_operator(bpy.ops.shadow_maps.bake, pack=not args.save)
+    if out_folder is not None:
         images = {results.baked_image(obj) for obj in objects} - {None}
-        for image in sorted(images, key=lambda i: i.name):
-            results.export_image_files(image, args.out)
+        try:
+            out_folder.write_images({image.name: image for image in images})
+        except results.MapFileError as error:
+            raise CommandError(f"--out: {error}") from None
         print(f"shadow_maps: maps -> {args.out}")
     if args.save:
         bpy.context.preferences.filepaths.save_version = 0   # no .blend1 backup
@@ -216,7 +298,7 @@ def cmd_bake(args):
 
 
 def build_parser():
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="blender -b -c shadow_maps",
         description="Shadow Maps: bake diffuse radiosity into textures (Jacob 1993).")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -228,9 +310,9 @@ def build_parser():
     p = sub.add_parser("cluster", help="htfclust: group polygons into faces")
     p.add_argument("input", help=".htf/.hpf (rewritten with the faces) or .blend")
     p.add_argument("output", nargs="?", help="default: overwrite the input")
-    p.add_argument("-w", dest="angle", type=float, default=1.0,
+    p.add_argument("-w", dest="angle", type=_number(float, 0.0, 89.0), default=1.0,
                    help="largest normal difference inside a face, degrees (default 1)")
-    p.add_argument("-e", dest="epsilon", type=float, default=1e-5,
+    p.add_argument("-e", dest="epsilon", type=_number(float, 0.0), default=1e-5,
                    help="weld distance for shared vertices (default 1e-5)")
     p.add_argument("--keep-materials", action="store_true",
                    help="never put polygons of different materials in one face")
@@ -239,30 +321,40 @@ def build_parser():
     p = sub.add_parser("views", help="htffac: one projection view per face")
     p.add_argument("input", help=".htf/.hpf (writes <input>.fac) or .blend (ShadowMap UVs)")
     p.add_argument("output", nargs="?", help=".fac path (HTF input) or .blend path")
-    p.add_argument("-e", dest="epsilon", type=float, default=0.05,
+    p.add_argument("-e", dest="epsilon", type=_number(float, 0.0, low_open=True),
+                   default=0.05,
                    help="texel size: distance between map vertices (default 0.05)")
-    p.add_argument("--max-resolution", type=int, default=2048,
+    p.add_argument("--max-resolution", type=_number(int, 2, 16384), default=2048,
                    help="largest map side in texels (default 2048)")
     p.set_defaults(func=cmd_views)
 
     p = sub.add_parser("bake", help="bake direct light into shadow maps")
     p.add_argument("input", help=".blend file")
-    p.add_argument("--texel-size", type=float, help="metres between map vertices")
-    p.add_argument("--quality", type=float, help="shadow quality (default: the scene's)")
+    p.add_argument("--texel-size", type=_number(float, 1e-4),
+                   help="metres between map vertices (at least 0.0001)")
+    p.add_argument("--quality", type=_number(float, 0.1, 64.0),
+                   help="shadow quality, 0.1 to 64 (default: the scene's)")
     p.add_argument("--direct-only", action="store_true",
                    help="no inter-reflection (default: the scene's Indirect Light setting)")
-    p.add_argument("--bounces", type=int, help="indirect bounces at most (0 = direct only)")
-    p.add_argument("--unshot", type=float, help="stop bouncing when the light not yet "
-                   "distributed is below this fraction of the first bounce (default 0.01)")
+    p.add_argument("--bounces", type=_number(int, 0, 1000),
+                   help="indirect bounces at most, 0 to 1000 (0 = direct only)")
+    p.add_argument("--unshot", type=_number(float, 1e-5, 0.5), help="stop bouncing when "
+                   "the light not yet distributed is below this fraction of the first "
+                   "bounce, 0.00001 to 0.5 (default 0.01)")
     p.add_argument("--form-factors", choices=("auto", "analytic", "hemicube"),
                    help="how bounced light finds its receivers (default: the scene's)")
-    p.add_argument("--out", help="also write the maps as OpenEXR files into this folder")
+    p.add_argument("--out", metavar="FOLDER",
+                   help="write the maps as OpenEXR files into this folder (created when "
+                   "missing; files it holds that Shadow Maps did not write are never "
+                   "replaced)")
     p.add_argument("--save", action="store_true",
-                   help="save the .blend (maps as //shadow_maps/<scene>/*.exr beside it)")
+                   help="save the .blend, maps as //shadow_maps/<scene>/*.exr beside it; "
+                   "without --save nothing is written beside the input")
     p.add_argument("--preview", help="render the scene camera with Eevee to this PNG")
     p.add_argument("--yes", action="store_true",
                    help="bake even when the estimate says it takes over an hour")
-    p.add_argument("--memory-limit", type=float, help="GiB the bake may use (default 80%% "
+    p.add_argument("--memory-limit", type=_number(float, 0.0, low_open=True),
+                   help="GiB the bake may use (default 80%% "
                    "of this machine's memory)")
     p.add_argument("--scheduler", metavar="tcp://host:port",
                    help="bake on this Dask farm scheduler instead of locally (docs/farm.md)")
@@ -277,16 +369,28 @@ def build_parser():
 def main(argv):
     """Run one command. Returns the process exit code."""
     parser = build_parser()
+    args = None
     try:
         args = parser.parse_args(argv)
-    except SystemExit as exit_:
-        return int(exit_.code or 0) and 1
-    try:
         args.func(args)
+    except SystemExit as exit_:        # --help
+        return int(exit_.code or 0) and 1
     except CommandError as error:
-        print(f"shadow_maps: error: {error}", file=sys.stderr)
-        return 1
+        return _error(str(error))
+    except KeyboardInterrupt:
+        return _error("interrupted")
+    except Exception as error:         # anything else: one line, never a traceback
+        where = getattr(args, "input", None)
+        text = f"{type(error).__name__}: {_first_line(error)}"
+        return _error(f"{where}: {text}" if where else text)
     return 0
+
+
+def _error(message):
+    """Print the one-line reason; returns exit code 1."""
+    line = " ".join(str(message).split()) or "failed"
+    print(f"shadow_maps: error: {line}", file=sys.stderr, flush=True)
+    return 1
 
 
 _handle = []  # the registration handle Blender gives back (needed to unregister)

@@ -7,6 +7,7 @@ the constants are the atrium's (``bench/bench_scale.py``, 2 cores), see
 docs/bake.md.
 """
 import json
+import math
 import os
 
 import numpy as np
@@ -35,17 +36,34 @@ def estimate_texels(objects, settings):
     total = 0
     for obj in objects:
         texel = scene_io.object_texel_size(obj) or settings.texel_size
-        record = obj.data.get(scene_io.LAYOUT_KEY)
-        if record:
-            rec = json.loads(record)
-            if abs(rec.get("texel_size", -1.0) - settings.texel_size) <= 1e-9 * texel:
-                total += int(rec["texels"])
-                continue
+        if not (math.isfinite(texel) and texel > 0):
+            continue        # the bake refuses it, naming the setting
+        stored = _stored_texels(obj.data.get(scene_io.LAYOUT_KEY), settings.texel_size, texel)
+        if stored is not None:
+            total += stored
+            continue
         areas = np.empty(len(obj.data.polygons), dtype=np.float32)
         obj.data.polygons.foreach_get("area", areas)
         scale = abs(np.linalg.det(np.array(obj.matrix_world)[:3, :3])) ** (2.0 / 3.0)
-        total += int(GRID_OVERHEAD * float(areas.sum()) * scale / (texel * texel))
+        texels = GRID_OVERHEAD * float(areas.sum()) * scale / (texel * texel)
+        if math.isfinite(texels):    # NaN coordinates: the bake refuses, naming the object
+            total += int(texels)
     return total
+
+
+def _stored_texels(record, texel_size, texel):
+    """Texels of a layout record made with ``texel_size``, or None (no record, another
+    texel size, or a record that is not one: it is then ignored, never trusted)."""
+    if not record or not isinstance(record, str):
+        return None
+    try:
+        rec = json.loads(record)
+        stored, texels = float(rec["texel_size"]), int(rec["texels"])
+    except (ValueError, TypeError, KeyError, OverflowError):
+        return None
+    if texels < 0 or not abs(stored - texel_size) <= 1e-9 * texel:
+        return None
+    return texels
 
 
 def estimate_seconds(texels, settings, workers=0):

@@ -15,7 +15,14 @@ temporary folder as ``<name>.<tile>.exr``, loaded as one image, packed and delet
 
 - saved .blend: the packed EXR data written byte for byte next to it,
   ``//shadow_maps/<scene>/<name>.exr`` (or ``<name>.<UDIM>.exr`` for tiles), relative
-  paths, then unpacked (an existing file of that name is overwritten).
+  paths, then unpacked. File names are unique per image: a name that is not a safe
+  file name as it stands (``a/b``) gets 8 hex digits of its hash (``a_b 1f3e...``), and
+  a name already used in the folder by another image or .blend file gets one too.
+  ``MapFolder`` never writes through a symbolic link, and never replaces a file it
+  did not write: the folder's hidden record ``.shadow_maps.json`` lists each file
+  written (image, .blend, SHA-256); a file of a map's name that is not listed, or
+  changed since, is refused with a message naming it. Files go to a temporary file
+  in the folder, then ``os.replace``; all of a bake's files before any image changes.
 - never-saved .blend (``bpy.data.filepath == ''``): left packed, and saved inside the
   .blend whenever the user saves it (baking never requires saving first).
 
@@ -55,6 +62,9 @@ already written to ``//shadow_maps/`` are kept on disk (other saved versions of 
 .blend may point at them); only the datablocks go.
 """
 
+import contextlib
+import hashlib
+import json
 import os
 import shutil
 import tempfile
@@ -167,43 +177,287 @@ def _is_packed(image):
     return image.packed_file is not None or len(image.packed_files) > 0
 
 
-def store_image(image, blend_filepath, scene_name, name):
-    """Keep ``image`` with the .blend: EXR files next to a saved one, else packed.
+# ---------------------------------------------------------------- files on disk
+
+#: The record of the files Shadow Maps wrote into a folder (hidden, JSON): file name
+#: -> {"blend": .blend file name ('' never saved), "image": image name, "sha256"}.
+MANIFEST = ".shadow_maps.json"
+MANIFEST_FORMAT = "shadow_maps files"
+
+
+class MapFileError(Exception):
+    """A map file that must not be written (a link, a user's file); one line, with
+    what to do."""
+
+
+def map_stem(name):
+    """The file stem of image ``name``: the name itself when it is a safe file name,
+    else its safe form plus 8 hex digits of the name's SHA-1, so that names which
+    differ only in unsafe characters (``a/b`` and ``a_b``) never share a file."""
+    safe = safe_filename(name)
+    if safe == name and len(safe.encode()) <= 120:
+        return safe
+    digest = hashlib.sha1(name.encode("utf-8")).hexdigest()[:8]
+    return f"{safe[:80].rstrip(' .')} {digest}"
+
+
+def _sha256(path):
+    h = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for chunk in iter(lambda: handle.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _no_link(path):
+    if os.path.islink(path):
+        raise MapFileError(f"{path} is a symbolic link: Shadow Maps never writes through "
+                           f"links; remove the link (or choose another folder) and bake again")
+
+
+class MapFolder:
+    """One folder Shadow Maps writes maps into (``//shadow_maps/<scene>`` or ``--out``).
+
+    Never writes through a symbolic link (the folder's own components below ``root``,
+    each file); never replaces a file it did not write: the folder's :data:`MANIFEST`
+    records every file written with its SHA-256, and a file of a map's name that is
+    not recorded, or has changed since, is refused. Files are written to a temporary
+    file in the folder first and moved into place with ``os.replace`` (which replaces
+    a link itself, never its target).
+    """
+
+    def __init__(self, folder, blend="", root=None):
+        self.folder = os.path.abspath(folder)
+        self.blend = blend
+        self.root = os.path.abspath(root) if root else None
+
+    # -- checks (nothing written)
+    def _check_folder(self):
+        path = self.folder
+        if self.root is not None:
+            rel = os.path.relpath(path, self.root)
+            parts = [] if rel == "." else rel.split(os.sep)
+            for k in range(1, len(parts) + 1):
+                _no_link(os.path.join(self.root, *parts[:k]))
+        if os.path.lexists(path) and not os.path.isdir(path):
+            raise MapFileError(f"{path} is not a folder: choose another path for the maps")
+
+    def _manifest_path(self):
+        return os.path.join(self.folder, MANIFEST)
+
+    def manifest(self):
+        """{file name: entry} of what Shadow Maps wrote here ({} when nothing)."""
+        path = self._manifest_path()
+        if not os.path.lexists(path):
+            return {}
+        _no_link(path)
+        try:
+            with open(path, encoding="utf-8") as handle:
+                data = json.load(handle)
+            files = data["files"] if data.get("format") == MANIFEST_FORMAT else None
+            if not isinstance(files, dict):
+                raise ValueError("not a Shadow Maps record")
+        except (OSError, ValueError, KeyError, AttributeError, TypeError) as error:
+            raise MapFileError(f"{path}: unreadable record of the maps ({error}); delete it "
+                               "(files it listed are then treated as your own)") from None
+        return {k: v for k, v in files.items() if isinstance(v, dict)}
+
+    def _owner(self, entry):
+        return entry.get("blend", ""), entry.get("image", "")
+
+    def plan(self, names):
+        """File stems of images ``names`` here: {name: stem}, unique per image
+        (case-insensitively) against each other and against files written here for
+        other images or other .blend files."""
+        self._check_folder()
+        record = self.manifest()
+        others = {}            # stem (casefold) -> owner, from the record
+        for filename, entry in record.items():
+            stem = entry.get("stem") or self._stem_of(filename)
+            others.setdefault(stem.casefold(), self._owner(entry))
+        taken, out = {}, {}
+        for name in sorted(set(names)):
+            owner = (self.blend, name)
+            stem = map_stem(name)
+            candidates = [stem] if stem == name else []
+            base = safe_filename(name)
+            digest = hashlib.sha1(name.encode("utf-8")).hexdigest()[:8]
+            base = base[:80].rstrip(" .") or "_"
+            candidates += [f"{base} {digest}"] + [f"{base} {digest}-{k}" for k in range(2, 100)]
+            for candidate in candidates:
+                key = candidate.casefold()
+                if key in taken or others.get(key, owner) != owner:
+                    continue
+                taken[key] = name
+                out[name] = candidate
+                break
+            else:
+                raise MapFileError(f"{self.folder}: no free file name for '{name}'")
+        return out
+
+    def check(self, filenames):
+        """Refuse (MapFileError) when any of ``filenames`` may not be written here."""
+        self._check_folder()
+        record = self.manifest()
+        for filename in filenames:
+            path = os.path.join(self.folder, filename)
+            if not os.path.lexists(path):
+                continue
+            _no_link(path)
+            if not os.path.isfile(path):
+                raise MapFileError(f"{path} is in the way of a map (not a file): move it "
+                                   "away and bake again")
+            entry = record.get(filename)
+            if entry is None:
+                raise MapFileError(f"{path} was not written by Shadow Maps: move or rename "
+                                   "it, then bake again (it is never overwritten)")
+            if entry.get("sha256") != _sha256(path):
+                raise MapFileError(f"{path} has changed since Shadow Maps wrote it: move or "
+                                   "rename it (or delete it), then bake again")
+
+    def check_stems(self, stems):
+        """:meth:`check` for every file a map of these stems may use (``<stem>.exr``,
+        ``<stem>.<tile>.exr``), before the bake knows its page count."""
+        wanted = {f"{stem}.exr" for stem in stems}
+        if os.path.isdir(self.folder):
+            for filename in os.listdir(self.folder):
+                if any(filename.startswith(stem + ".") and filename.endswith(".exr")
+                       and filename[len(stem) + 1:-4].isdigit() for stem in stems):
+                    wanted.add(filename)
+        self.check(sorted(wanted))
+
+    # -- writing
+    def write(self, files):
+        """Write ``files`` [(file name, bytes, image name)] (all or none: temporary
+        files first, then each moved into place), then the record. Returns the paths."""
+        self.check([filename for filename, _, _ in files])
+        os.makedirs(self.folder, exist_ok=True)
+        self._check_folder()
+        staged = []
+        try:
+            for filename, data, image in files:
+                fd, temp = tempfile.mkstemp(prefix=".shadow_maps_", suffix=".tmp",
+                                            dir=self.folder)
+                staged.append((temp, filename, image, hashlib.sha256(data).hexdigest()))
+                with os.fdopen(fd, "wb") as handle:
+                    handle.write(data)
+        except BaseException:
+            for temp, *_ in staged:
+                with contextlib.suppress(OSError):
+                    os.unlink(temp)
+            raise
+        record = self.manifest()
+        paths = []
+        for temp, filename, image, digest in staged:
+            path = os.path.join(self.folder, filename)
+            os.replace(temp, path)
+            record[filename] = {"blend": self.blend, "image": image,
+                                "stem": self._stem_of(filename), "sha256": digest}
+            paths.append(path)
+        self._write_manifest(record)
+        return paths
+
+    @staticmethod
+    def _stem_of(filename):
+        stem = filename[:-4] if filename.endswith(".exr") else filename
+        head, dot, tail = stem.rpartition(".")
+        return head if dot and tail.isdigit() else stem
+
+    def _write_manifest(self, record):
+        fd, temp = tempfile.mkstemp(prefix=".shadow_maps_", suffix=".tmp", dir=self.folder)
+        try:
+            with os.fdopen(fd, "w", encoding="utf-8") as handle:
+                json.dump({"format": MANIFEST_FORMAT, "version": 1,
+                           "files": dict(sorted(record.items()))}, handle, indent=1)
+            os.replace(temp, self._manifest_path())
+        except BaseException:
+            with contextlib.suppress(OSError):
+                os.unlink(temp)
+            raise
+
+    def image_files(self, image, stem):
+        """[(file name, EXR bytes)] of a baked image (packed data, or its files)."""
+        tiled = image.source == 'TILED'
+        out = []
+        if _is_packed(image):
+            for packed in image.packed_files:
+                filename = f"{stem}.{packed.tile_number}.exr" if tiled else f"{stem}.exr"
+                out.append((filename, bytes(packed.packed_file.data)))
+        else:
+            source = bpy.path.abspath(image.filepath_raw)
+            for tile in ([t.number for t in image.tiles] if tiled else [None]):
+                src = source.replace("<UDIM>", str(tile)) if tile is not None else source
+                with open(src, "rb") as handle:
+                    out.append((f"{stem}.{tile}.exr" if tiled else f"{stem}.exr",
+                                handle.read()))
+        return out
+
+    def write_images(self, images):
+        """Write {name: image} here (names as planned); returns {name: (stem, paths)}."""
+        stems = self.plan(images)
+        files = [(filename, data, name) for name, image in images.items()
+                 for filename, data in self.image_files(image, stems[name])]
+        paths = self.write(files)
+        by_name = {name: (stems[name], []) for name in images}
+        for (_, _, name), path in zip(files, paths):
+            by_name[name][1].append(path)
+        return by_name
+
+
+def maps_folder(blend_filepath, scene_name):
+    """The :class:`MapFolder` of a saved .blend's scene (``//shadow_maps/<scene>``)."""
+    return MapFolder(image_folder(blend_filepath, scene_name),
+                     blend=os.path.basename(blend_filepath),
+                     root=os.path.dirname(os.path.abspath(blend_filepath)))
+
+
+def check_store(blend_filepath, scene_name, names):
+    """Refuse (MapFileError) before a bake when its maps could not be stored."""
+    if not blend_filepath:
+        return
+    folder = maps_folder(blend_filepath, scene_name)
+    folder.check_stems(folder.plan(names).values())
+
+
+def store_images(images, blend_filepath, scene_name):
+    """Keep {name: image} with the .blend: EXR files next to a saved one, else packed.
 
     The packed EXR data (from ``new_atlas_image``) is written out byte for byte, so
-    the files are exactly the float32 linear pages.
+    the files are exactly the float32 linear pages; all files are written (or none,
+    MapFileError / OSError) before any image changes.
 
-    Parameters
-    ----------
-    image : bpy.types.Image (from ``new_atlas_image``)
-    blend_filepath : str, ``bpy.data.filepath`` ('' = never saved → pack)
-    scene_name, name : str, folder and file stem
-
-    Returns
-    -------
-    str : the image's (relative) file path, or '' when packed.
+    Returns {name: the image's (relative) file path, or '' when packed}.
     """
-    if not _is_packed(image):
-        image.pack()
-    tiled = image.source == 'TILED'
-    folder_name, stem = safe_filename(scene_name), safe_filename(name)
-    filename = f"{stem}.<UDIM>.exr" if tiled else f"{stem}.exr"
+    for image in images.values():
+        if not _is_packed(image):
+            image.pack()
     if not blend_filepath:
-        # stays packed; the path is where "Unpack > Use Original" will write it
-        image.filepath_raw = f"//shadow_maps/{folder_name}/{filename}"
-        return ''
-    folder = image_folder(blend_filepath, scene_name)
-    os.makedirs(folder, exist_ok=True)
-    for packed in image.packed_files:
-        tile_file = f"{stem}.{packed.tile_number}.exr" if tiled else filename
-        with open(os.path.join(folder, tile_file), "wb") as handle:
-            handle.write(packed.packed_file.data)
-    path = os.path.join(folder, filename)
-    relative = bpy.path.relpath(path) if bpy.data.filepath else path
-    image.filepath_raw = relative
-    image.unpack(method='REMOVE')
-    image.reload()
-    return relative
+        out = {}
+        for name, image in images.items():
+            # stays packed; the path is where "Unpack > Use Original" will write it
+            stem = map_stem(name)
+            filename = f"{stem}.<UDIM>.exr" if image.source == 'TILED' else f"{stem}.exr"
+            image.filepath_raw = f"//shadow_maps/{safe_filename(scene_name)}/{filename}"
+            out[name] = ''
+        return out
+    folder = maps_folder(blend_filepath, scene_name)
+    written = folder.write_images(images)
+    out = {}
+    for name, image in images.items():
+        stem = written[name][0]
+        filename = f"{stem}.<UDIM>.exr" if image.source == 'TILED' else f"{stem}.exr"
+        path = os.path.join(folder.folder, filename)
+        relative = bpy.path.relpath(path) if bpy.data.filepath else path
+        image.filepath_raw = relative
+        image.unpack(method='REMOVE')
+        image.reload()
+        out[name] = relative
+    return out
+
+
+def store_image(image, blend_filepath, scene_name, name):
+    """:func:`store_images` of one image. Returns its (relative) path, or '' when packed."""
+    return store_images({name: image}, blend_filepath, scene_name)[name]
 
 
 # ---------------------------------------------------------------- hook material
@@ -452,28 +706,11 @@ def baked_image(obj):
     return record.get("image") if record is not None else None
 
 
-def export_image_files(image, folder):
+def export_image_files(image, folder, blend=""):
     """Copy a baked image's EXR file(s) into ``folder``; returns the paths written.
 
     Packed images are written from their packed data, saved ones copied from disk,
-    byte for byte in both cases (UDIM tiles as ``<name>.<tile>.exr``).
+    byte for byte in both cases (UDIM tiles as ``<name>.<tile>.exr``); the folder's
+    rules are :class:`MapFolder`'s (no links, no file Shadow Maps did not write).
     """
-    os.makedirs(folder, exist_ok=True)
-    stem = safe_filename(image.name)
-    tiled = image.source == 'TILED'
-    written = []
-    if _is_packed(image):
-        for packed in image.packed_files:
-            path = os.path.join(folder, f"{stem}.{packed.tile_number}.exr" if tiled else f"{stem}.exr")
-            with open(path, "wb") as handle:
-                handle.write(packed.packed_file.data)
-            written.append(path)
-        return written
-    source = bpy.path.abspath(image.filepath_raw)
-    tiles = [t.number for t in image.tiles] if tiled else [None]
-    for tile in tiles:
-        src = source.replace("<UDIM>", str(tile)) if tile is not None else source
-        path = os.path.join(folder, f"{stem}.{tile}.exr" if tiled else f"{stem}.exr")
-        shutil.copyfile(src, path)
-        written.append(path)
-    return written
+    return MapFolder(folder, blend=blend).write_images({image.name: image})[image.name][1]

@@ -19,6 +19,19 @@ LINE_SECONDS = 5.0
 KEEPS = ('PREPARE', 'INDIRECT', 'GATHER')
 
 
+def one_line(error):
+    """An exception as one line for a report: a BakeError's message, else
+    "Bake failed: <type>: <first line>"."""
+    text = (str(error).strip().splitlines() or [""])[0]
+    if isinstance(error, bake_session.BakeError):
+        return text
+    from ..addon import farm
+    if isinstance(error, farm.FarmError):      # lost connection, worker error
+        return f"Farm bake failed: {text}"
+    return f"Bake failed: {type(error).__name__}: {text}" if text else \
+        f"Bake failed: {type(error).__name__}"
+
+
 def _workers(context):
     addon = context.preferences.addons.get(__package__.rpartition(".")[0])
     return addon.preferences.workers if addon is not None else 0
@@ -34,6 +47,10 @@ class SHADOW_MAPS_OT_bake(bpy.types.Operator):
     confirmed: bpy.props.BoolProperty(
         name="Confirmed", description="The user agreed to a long or large bake",
         default=False, options={'SKIP_SAVE', 'HIDDEN'})
+    pack: bpy.props.BoolProperty(
+        name="Pack Maps", description="Keep the maps packed in the .blend and write no "
+        "files, even beside a saved .blend (the command line without --save)",
+        default=False, options={'SKIP_SAVE', 'HIDDEN'})
 
     @classmethod
     def poll(cls, context):
@@ -48,7 +65,8 @@ class SHADOW_MAPS_OT_bake(bpy.types.Operator):
 
     def _start(self, context, timeout=None):
         objects = scene_io.target_objects(context, context.scene.shadow_maps.objects)
-        self.session = bake_session.BakeSession(context, objects, workers=_workers(context))
+        self.session = bake_session.BakeSession(context, objects, workers=_workers(context),
+                                                pack=self.pack)
         self.iterator = self.session.steps(timeout=timeout)
 
     def _finish(self, context, stopped=False):
@@ -100,21 +118,32 @@ class SHADOW_MAPS_OT_bake(bpy.types.Operator):
         UI after the confirmation of a long bake: the modal bake."""
         if self.confirmed and not bpy.app.background and context.window is not None:
             return self._modal(context)
+        self.session = None
         try:
             self._start(context)
-        except bake_session.BakeError as error:
-            self.report({'ERROR'}, str(error))
-            return {'CANCELLED'}
-        self._last, self._printed = None, time.perf_counter()
-        try:
+            self._last, self._printed = None, time.perf_counter()
             for done, total in self.iterator:
                 line = self._line(done, total)
                 if line:
                     print(f"shadow_maps: {line}", flush=True)
+            return self._finish(context)
+        except Exception as error:   # any failure: the scene as before, one line
+            return self._fail(error)
         except BaseException:
-            self.session.rollback()
+            if self.session is not None:
+                self.session.rollback()
             raise
-        return self._finish(context)
+
+    def _fail(self, error):
+        """Roll the bake back and report ``error`` in one line; returns CANCELLED."""
+        session = getattr(self, "session", None)
+        if session is not None:
+            try:
+                session.rollback()
+            except Exception as inner:    # keep the first error's message
+                print(f"shadow_maps: rollback failed: {inner}", flush=True)
+        self.report({'ERROR'}, one_line(error))
+        return {'CANCELLED'}
 
     def invoke(self, context, event):
         if bpy.app.background:
@@ -132,11 +161,11 @@ class SHADOW_MAPS_OT_bake(bpy.types.Operator):
         return self._modal(context)
 
     def _modal(self, context):
+        self.session = None
         try:
             self._start(context, timeout=0.0)
-        except bake_session.BakeError as error:
-            self.report({'ERROR'}, str(error))
-            return {'CANCELLED'}
+        except Exception as error:
+            return self._fail(error)
         progress = context.window_manager.shadow_maps_progress
         progress.running, progress.done, progress.total, progress.eta = True, 0, self.session.total, -1
         progress.phase, progress.unshot = 'DIRECT', 1.0
@@ -161,7 +190,10 @@ class SHADOW_MAPS_OT_bake(bpy.types.Operator):
         if event.type == 'ESC':
             self._end_ui(context)
             if session.phase in KEEPS and context.scene.shadow_maps.cancel_keeps:
-                return self._finish(context, stopped=True)
+                try:
+                    return self._finish(context, stopped=True)
+                except Exception as error:
+                    return self._fail(error)
             session.rollback()
             self.report({'WARNING'}, "Bake cancelled; the scene is unchanged")
             return {'CANCELLED'}
@@ -175,12 +207,13 @@ class SHADOW_MAPS_OT_bake(bpy.types.Operator):
                 self._shown = time.perf_counter()
         except StopIteration:
             self._end_ui(context)
-            return self._finish(context)
+            try:
+                return self._finish(context)
+            except Exception as error:
+                return self._fail(error)
         except Exception as error:
-            session.rollback()
             self._end_ui(context)
-            self.report({'ERROR'}, f"Bake failed: {error}")
-            return {'CANCELLED'}
+            return self._fail(error)
         progress = context.window_manager.shadow_maps_progress
         eta = session.eta(done)
         progress.done, progress.total, progress.eta = done, total, -1 if eta is None else eta

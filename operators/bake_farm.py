@@ -24,11 +24,15 @@ class SHADOW_MAPS_OT_bake_farm(bpy.types.Operator):
     confirmed: bpy.props.BoolProperty(
         name="Confirmed", description="The user agreed to a long or large bake",
         default=False, options={'SKIP_SAVE', 'HIDDEN'})
+    pack: bpy.props.BoolProperty(
+        name="Pack Maps", description="Keep the maps packed in the .blend and write no "
+        "files, even beside a saved .blend (the command line without --save)",
+        default=False, options={'SKIP_SAVE', 'HIDDEN'})
 
     def _start(self, context, timeout=None):
         objects = scene_io.target_objects(context, context.scene.shadow_maps.objects)
         self.session = bake_session.BakeSession(
-            context, objects, farm=farm.settings(context, self.scheduler))
+            context, objects, farm=farm.settings(context, self.scheduler), pack=self.pack)
         self.status = farm.StatusLine(self.session.farm)
         self.iterator = self.session.steps(timeout=timeout)
 

@@ -104,7 +104,8 @@ def test_pages_become_udim_tiles_saved_next_to_the_blend(tmp_path):
     assert path == "//shadow_maps/Scene/Tiled.<UDIM>.exr" == image.filepath
     assert len(image.packed_files) == 0
     folder = tmp_path / "shadow_maps" / "Scene"
-    assert sorted(os.listdir(folder)) == ["Tiled.1001.exr", "Tiled.1002.exr", "Tiled.1003.exr"]
+    assert sorted(os.listdir(folder)) == [results.MANIFEST, "Tiled.1001.exr", "Tiled.1002.exr",
+                                          "Tiled.1003.exr"]      # the record of what it wrote
     for k, px in enumerate(pixels):
         tile = bpy.data.images.load(str(folder / f"Tiled.{1001 + k}.exr"))
         np.testing.assert_allclose(read_pixels(tile), px, rtol=HALF)
