@@ -276,13 +276,14 @@ class MapFolder:
             stem = entry.get("stem") or self._stem_of(filename)
             others.setdefault(stem.casefold(), self._owner(entry))
         taken, out = {}, {}
-        for name in sorted(set(names)):
+        # names that are safe file names first, so that they keep their own name when
+        # they can (in sorted order: of "Cube" and "cube", "Cube"); then the others
+        ordered = sorted(set(names), key=lambda n: (map_stem(n) != n, n))
+        for name in ordered:
             owner = (self.blend, name)
-            stem = map_stem(name)
-            candidates = [stem] if stem == name else []
-            base = safe_filename(name)
+            candidates = [name] if map_stem(name) == name else []
+            base = safe_filename(name)[:80].rstrip(" .") or "_"
             digest = hashlib.sha1(name.encode("utf-8")).hexdigest()[:8]
-            base = base[:80].rstrip(" .") or "_"
             candidates += [f"{base} {digest}"] + [f"{base} {digest}-{k}" for k in range(2, 100)]
             for candidate in candidates:
                 key = candidate.casefold()
