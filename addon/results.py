@@ -21,7 +21,9 @@ temporary folder as ``<name>.<tile>.exr``, loaded as one image, packed and delet
   ``MapFolder`` never writes through a symbolic link, and never replaces a file it
   did not write: the folder's hidden record ``.shadow_maps.json`` lists each file
   written (image, .blend, SHA-256); a file of a map's name that is not listed, or
-  changed since, is refused with a message naming it. Files go to a temporary file
+  changed since, is refused with a message naming it (a file not listed that the
+  open .blend's own baked images load is taken as the add-on's: maps written before
+  the record existed). Files go to a temporary file
   in the folder, then ``os.replace``; all of a bake's files before any image changes.
 - never-saved .blend (``bpy.data.filepath == ''``): left packed, and saved inside the
   .blend whenever the user saves it (baking never requires saving first).
@@ -226,10 +228,13 @@ class MapFolder:
     a link itself, never its target).
     """
 
-    def __init__(self, folder, blend="", root=None):
+    def __init__(self, folder, blend="", root=None, adopt=()):
         self.folder = os.path.abspath(folder)
         self.blend = blend
         self.root = os.path.abspath(root) if root else None
+        #: absolute paths of files this .blend's own bakes show (a folder written before
+        #: the record existed, or whose record was deleted): not a user's file
+        self.adopt = {os.path.normcase(os.path.abspath(p)) for p in adopt}
 
     # -- checks (nothing written)
     def _check_folder(self):
@@ -309,6 +314,8 @@ class MapFolder:
                 raise MapFileError(f"{path} is in the way of a map (not a file): move it "
                                    "away and bake again")
             entry = record.get(filename)
+            if entry is None and os.path.normcase(path) in self.adopt:
+                continue
             if entry is None:
                 raise MapFileError(f"{path} was not written by Shadow Maps: move or rename "
                                    "it, then bake again (it is never overwritten)")
@@ -405,11 +412,28 @@ class MapFolder:
         return by_name
 
 
+def own_map_files():
+    """Absolute paths of the files the open .blend's baked images are loaded from
+    (UDIM tiles each): maps this .blend's earlier bakes wrote."""
+    paths = set()
+    for obj in bpy.data.objects:
+        image = baked_image(obj)
+        if image is None or _is_packed(image) or not image.filepath_raw:
+            continue
+        source = bpy.path.abspath(image.filepath_raw)
+        if image.source == 'TILED':
+            paths.update(source.replace("<UDIM>", str(t.number)) for t in image.tiles)
+        else:
+            paths.add(source)
+    return paths
+
+
 def maps_folder(blend_filepath, scene_name):
     """The :class:`MapFolder` of a saved .blend's scene (``//shadow_maps/<scene>``)."""
     return MapFolder(image_folder(blend_filepath, scene_name),
                      blend=os.path.basename(blend_filepath),
-                     root=os.path.dirname(os.path.abspath(blend_filepath)))
+                     root=os.path.dirname(os.path.abspath(blend_filepath)),
+                     adopt=own_map_files())
 
 
 def check_store(blend_filepath, scene_name, names):

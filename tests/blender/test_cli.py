@@ -397,3 +397,17 @@ def test_a_refusal_found_only_when_the_maps_are_stored_leaves_nothing_behind(tmp
     with pytest.raises(bake_session.BakeError, match="not written by Shadow Maps"):
         session.finish()
     assert scene_state() == before and tree(tmp_path) == files
+
+
+def test_maps_of_the_blends_own_bake_without_a_record_are_its_own(tmp_path, cube_blend):
+    """Maps written before the record existed (or with the record deleted): the files the
+    .blend's baked images load are the add-on's; an unreadable record is refused."""
+    ok(bake(cube_blend, "--save"))
+    record = cube_blend.parent / "shadow_maps" / "Scene" / results.MANIFEST
+    record.unlink()
+    ok(bake(cube_blend, "--save"))
+    assert record.is_file()
+    record.write_text("{broken")
+    before = tree(tmp_path)
+    one_error(bake(cube_blend, "--save"), str(record), "unreadable record")
+    assert tree(tmp_path) == before
