@@ -97,10 +97,20 @@ def _run_operator(op, **kwargs):
     return result
 
 
+def _save_blend(path=None):
+    """Save the session as ``path`` (None: where it was opened from), without the
+    ``.blend1`` backup Blender would write beside it (a file nobody asked for)."""
+    bpy.context.preferences.filepaths.save_version = 0
+    if path is None:
+        bpy.ops.wm.save_mainfile(compress=False)
+    else:
+        bpy.ops.wm.save_as_mainfile(filepath=os.path.abspath(path), compress=False)
+
+
 def _write_output(path):
     ext = _ext(path)
     if ext in BLEND_EXTENSIONS:
-        bpy.ops.wm.save_as_mainfile(filepath=os.path.abspath(path), compress=False)
+        _save_blend(path)
     elif ext in HTF_EXTENSIONS:
         _run_operator(bpy.ops.export_scene.htf, filepath=os.path.abspath(path),
                       triangulate=ext == ".htf")
@@ -158,7 +168,7 @@ def cmd_cluster(args):
     settings.cluster_angle, settings.cluster_epsilon = args.angle, args.epsilon
     settings.keep_materials = args.keep_materials
     _all_meshes_operator(bpy.ops.shadow_maps.cluster)
-    bpy.ops.wm.save_as_mainfile(filepath=os.path.abspath(output), compress=False)
+    _save_blend(output)
     print(f"shadow_maps: clustered -> {output}")
 
 
@@ -185,7 +195,7 @@ def cmd_views(args):
     settings.texel_size, settings.max_resolution = args.epsilon, args.max_resolution
     _all_meshes_operator(bpy.ops.shadow_maps.views)
     output = args.output or args.input
-    bpy.ops.wm.save_as_mainfile(filepath=os.path.abspath(output), compress=False)
+    _save_blend(output)
     print(f"shadow_maps: views and ShadowMap UVs -> {output}")
 
 
@@ -289,8 +299,7 @@ def cmd_bake(args):
             raise CommandError(f"--out: {error}") from None
         print(f"shadow_maps: maps -> {args.out}")
     if args.save:
-        bpy.context.preferences.filepaths.save_version = 0   # no .blend1 backup
-        bpy.ops.wm.save_mainfile(compress=False)
+        _save_blend()
         print(f"shadow_maps: saved {bpy.data.filepath}")
     if args.preview:
         render_preview(args.preview)

@@ -3,7 +3,7 @@
 import bpy
 from bpy.props import BoolProperty, FloatProperty
 
-from ..addon import scene_io
+from ..addon import bake_session, scene_io
 from ..core import cluster
 
 
@@ -41,6 +41,11 @@ class SHADOW_MAPS_OT_cluster(bpy.types.Operator):
         epsilon = settings.cluster_epsilon if self.epsilon < 0 else self.epsilon
         objects = scene_io.target_objects(context, settings.objects)
         show = self.show or settings.show_clusters
+        try:      # values no clustering can use (NaN settings, NaN coordinates): refused
+            bake_session.check_settings(settings, objects)
+        except bake_session.BakeError as error:
+            self.report({'ERROR'}, str(error))
+            return {'CANCELLED'}
         faces, degenerate = cluster_objects(objects, settings, angle, epsilon, show)
         for obj, count in degenerate.items():
             self.report({'WARNING'}, f"'{obj}': {count} degenerate (zero-area) polygons "

@@ -4,7 +4,7 @@ import json
 
 import bpy
 
-from ..addon import scene_io
+from ..addon import bake_session, scene_io
 from .cluster import cluster_objects
 
 
@@ -26,6 +26,11 @@ class SHADOW_MAPS_OT_views(bpy.types.Operator):
     def execute(self, context):
         settings = context.scene.shadow_maps
         objects = scene_io.target_objects(context, settings.objects)
+        try:      # values no layout can use (NaN settings, NaN coordinates): refused
+            bake_session.check_settings(settings, objects)
+        except bake_session.BakeError as error:
+            self.report({'ERROR'}, str(error))
+            return {'CANCELLED'}
         missing = [o for o in objects if scene_io.face_attribute(o.data) is None]
         if missing:  # views need faces: cluster those without, with the scene settings
             cluster_objects(missing, settings)

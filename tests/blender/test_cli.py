@@ -147,6 +147,24 @@ def test_views_and_cluster_refuse_bad_numbers_naming_the_option(tmp_path, cube_h
     assert tree(tmp_path) == before
 
 
+@pytest.mark.parametrize("command", [("cluster",), ("views", "-e", TEXEL)])
+def test_cluster_and_views_of_a_nan_mesh_are_refused_naming_the_object(tmp_path, command):
+    blend = build_cube(tmp_path / "nan" / "cube.blend", names=("Broken",), nan_vertex=True)
+    out = tmp_path / "nan" / "out.blend"
+    before = tree(tmp_path)
+    one_error(run_cli(command[0], blend, out, *command[1:]), "'Broken'", "not finite")
+    assert tree(tmp_path) == before
+
+
+def test_blend_outputs_leave_no_backup_file(tmp_path, cube_blend):
+    """Writing over a .blend the user named writes that file only (no ``.blend1``)."""
+    out = tmp_path / "out.blend"
+    ok(run_cli("views", cube_blend, out, "-e", TEXEL))
+    ok(run_cli("cluster", cube_blend, out))
+    ok(run_cli("convert", cube_blend, out))
+    assert sorted(os.listdir(tmp_path)) == ["out.blend", "scene"]
+
+
 @pytest.mark.parametrize("record", ["{not json", json.dumps({"texel_size": 0.5}),
                                     json.dumps([1, 2]), json.dumps({"texel_size": "x",
                                                                     "texels": "many"})])
