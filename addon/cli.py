@@ -292,9 +292,10 @@ def cmd_bake(args):
     else:
         _run_operator(bpy.ops.shadow_maps.bake, pack=not args.save)
     if out_folder is not None:
-        images = {results.baked_image(obj) for obj in objects} - {None}
-        try:
-            out_folder.write_images({image.name: image for image in images})
+        images = {bake_session.image_name(settings, obj, bpy.context.scene):
+                  results.baked_image(obj) for obj in objects}
+        try:      # the names planned before the bake (an image's own name may be cut short)
+            out_folder.write_images({n: i for n, i in images.items() if i is not None})
         except results.MapFileError as error:
             raise CommandError(f"--out: {error}") from None
         print(f"shadow_maps: maps -> {args.out}")
