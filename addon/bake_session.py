@@ -19,6 +19,7 @@ from ..core import bake as core_bake
 from ..core import cluster as core_cluster
 from ..core import executors
 from ..core import indirect as core_indirect
+from ..core import map_files
 
 
 #: Below this many sample points a bake runs in Blender's process (no worker start-up;
@@ -105,7 +106,7 @@ class BakeSession:
             results.check_store(self.blend_filepath, self.scene.name,
                                 {image_name(self.settings, obj, self.scene)
                                  for obj in self.objects})
-        except results.MapFileError as error:
+        except map_files.MapFileError as error:
             raise BakeError(str(error)) from None
         t0 = time.perf_counter()
         depsgraph = context.evaluated_depsgraph_get()
@@ -372,7 +373,7 @@ class BakeSession:
             for image in images.values():
                 if _alive(image):
                     bpy.data.images.remove(image)
-            if isinstance(error, results.MapFileError):
+            if isinstance(error, map_files.MapFileError):
                 raise BakeError(str(error)) from None
             if isinstance(error, OSError):
                 raise BakeError(f"the maps could not be written: {error}") from None

@@ -270,13 +270,14 @@ def cmd_bake(args):
     if args.save and not bpy.data.filepath:
         raise CommandError("--save needs a .blend input")
     from . import bake_session, results
+    from ..core import map_files
     names = {bake_session.image_name(settings, obj, bpy.context.scene) for obj in objects}
     out_folder = None
     if args.out:
-        out_folder = results.MapFolder(args.out, blend=os.path.basename(bpy.data.filepath))
+        out_folder = map_files.MapFolder(args.out, blend=os.path.basename(bpy.data.filepath))
         try:     # refuse before the bake, not after it
-            out_folder.check_stems(out_folder.plan(names).values())
-        except results.MapFileError as error:
+            out_folder.check_names(names)
+        except map_files.MapFileError as error:
             raise CommandError(f"--out: {error}") from None
     if args.scheduler:
         from ..core import task_cache
@@ -295,8 +296,9 @@ def cmd_bake(args):
         images = {bake_session.image_name(settings, obj, bpy.context.scene):
                   results.baked_image(obj) for obj in objects}
         try:      # the names planned before the bake (an image's own name may be cut short)
-            out_folder.write_images({n: i for n, i in images.items() if i is not None})
-        except results.MapFileError as error:
+            results.write_images(out_folder,
+                                 {n: i for n, i in images.items() if i is not None})
+        except map_files.MapFileError as error:
             raise CommandError(f"--out: {error}") from None
         print(f"shadow_maps: maps -> {args.out}")
     if args.save:

@@ -15,16 +15,10 @@ temporary folder as ``<name>.<tile>.exr``, loaded as one image, packed and delet
 
 - saved .blend: the packed EXR data written byte for byte next to it,
   ``//shadow_maps/<scene>/<name>.exr`` (or ``<name>.<UDIM>.exr`` for tiles), relative
-  paths, then unpacked. File names are unique per image: a name that is not a safe
-  file name as it stands (``a/b``) gets 8 hex digits of its hash (``a_b 1f3e...``), and
-  a name already used in the folder by another image or .blend file gets one too.
-  ``MapFolder`` never writes through a symbolic link, and never replaces a file it
-  did not write: the folder's hidden record ``.shadow_maps.json`` lists each file
-  written (image, .blend, SHA-256); a file of a map's name that is not listed, or
-  changed since, is refused with a message naming it (a file not listed that the
-  open .blend's own baked images load is taken as the add-on's: maps written before
-  the record existed). Files go to a temporary file
-  in the folder, then ``os.replace``; all of a bake's files before any image changes.
+  paths, then unpacked; all of a bake's files before any image changes. The folder's
+  rules (unique file names, the ``.shadow_maps.json`` record, no links, no user's
+  file replaced) are ``core/map_files.py``'s ``MapFolder``; the files the open
+  .blend's own baked images load count as the add-on's (maps of earlier versions).
 - never-saved .blend (``bpy.data.filepath == ''``): left packed, and saved inside the
   .blend whenever the user saves it (baking never requires saving first).
 
@@ -64,9 +58,6 @@ already written to ``//shadow_maps/`` are kept on disk (other saved versions of 
 .blend may point at them); only the datablocks go.
 """
 
-import contextlib
-import hashlib
-import json
 import os
 import shutil
 import tempfile
@@ -75,6 +66,7 @@ import bpy
 import numpy as np
 
 from . import scene_io
+from ..core import map_files
 
 HOOK_KEY = "shadow_maps_hook"
 HOOK_IMAGE_KEY = "shadow_maps_image"      # on a hook material: its image
@@ -138,7 +130,7 @@ def new_atlas_image(name, pages, pixels):
     checked = [_check_page(k, size, px) for k, (size, px) in enumerate(zip(pages, pixels))]
     tiled = len(checked) > 1
     folder = tempfile.mkdtemp(prefix="shadow_maps_")
-    stem = safe_filename(name)
+    stem = map_files.safe_filename(name)
     try:
         for k, (width, height, array) in enumerate(checked):
             filename = f"{stem}.{FIRST_TILE + k}.exr" if tiled else f"{stem}.exr"
@@ -162,254 +154,47 @@ def new_atlas_image(name, pages, pixels):
         shutil.rmtree(folder, ignore_errors=True)
 
 
-def image_folder(blend_filepath, scene_name):
-    """Absolute folder of a scene's stored maps: ``<blend dir>/shadow_maps/<scene>``."""
-    return os.path.join(os.path.dirname(os.path.abspath(blend_filepath)), "shadow_maps",
-                        safe_filename(scene_name))
-
-
-def safe_filename(name):
-    """``name`` usable as a file or folder name on every system (spaces are kept)."""
-    cleaned = "".join("_" if c in '<>:"/\\|?*' or ord(c) < 32 else c for c in name)
-    cleaned = cleaned.strip(" .")
-    return cleaned or "_"
-
-
 def _is_packed(image):
     return image.packed_file is not None or len(image.packed_files) > 0
 
 
 # ---------------------------------------------------------------- files on disk
 
-#: The record of the files Shadow Maps wrote into a folder (hidden, JSON): file name
-#: -> {"blend": .blend file name ('' never saved), "image": image name, "sha256"}.
-MANIFEST = ".shadow_maps.json"
-MANIFEST_FORMAT = "shadow_maps files"
+def _tile_filename(stem, tile):
+    """``<stem>.exr``, or ``<stem>.<tile>.exr`` for a UDIM tile number."""
+    return f"{stem}.exr" if tile is None else f"{stem}.{tile}.exr"
 
 
-class MapFileError(Exception):
-    """A map file that must not be written (a link, a user's file); one line, with
-    what to do."""
+def _loaded_files(image):
+    """[(tile number or None, absolute path)] of the files an unpacked image loads."""
+    source = bpy.path.abspath(image.filepath_raw)
+    if image.source != 'TILED':
+        return [(None, source)]
+    return [(t.number, source.replace("<UDIM>", str(t.number))) for t in image.tiles]
 
 
-def map_stem(name):
-    """The file stem of image ``name``: the name itself when it is a safe file name,
-    else its safe form plus 8 hex digits of the name's SHA-1, so that names which
-    differ only in unsafe characters (``a/b`` and ``a_b``) never share a file."""
-    safe = safe_filename(name)
-    if safe == name and len(safe.encode()) <= 120:
-        return safe
-    digest = hashlib.sha1(name.encode("utf-8")).hexdigest()[:8]
-    return f"{safe[:80].rstrip(' .')} {digest}"
-
-
-def _sha256(path):
-    h = hashlib.sha256()
-    with open(path, "rb") as handle:
-        for chunk in iter(lambda: handle.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
-def _no_link(path):
-    if os.path.islink(path):
-        raise MapFileError(f"{path} is a symbolic link: Shadow Maps never writes through "
-                           f"links; remove the link (or choose another folder) and bake again")
-
-
-class MapFolder:
-    """One folder Shadow Maps writes maps into (``//shadow_maps/<scene>`` or ``--out``).
-
-    Never writes through a symbolic link (the folder's own components below ``root``,
-    each file); never replaces a file it did not write: the folder's :data:`MANIFEST`
-    records every file written with its SHA-256, and a file of a map's name that is
-    not recorded, or has changed since, is refused. Files are written to a temporary
-    file in the folder first and moved into place with ``os.replace`` (which replaces
-    a link itself, never its target).
-    """
-
-    def __init__(self, folder, blend="", root=None, adopt=()):
-        self.folder = os.path.abspath(folder)
-        self.blend = blend
-        self.root = os.path.abspath(root) if root else None
-        #: absolute paths of files this .blend's own bakes show (a folder written before
-        #: the record existed, or whose record was deleted): not a user's file
-        self.adopt = {os.path.normcase(os.path.abspath(p)) for p in adopt}
-
-    # -- checks (nothing written)
-    def _check_folder(self):
-        path = self.folder
-        if self.root is not None:
-            rel = os.path.relpath(path, self.root)
-            parts = [] if rel == "." else rel.split(os.sep)
-            for k in range(1, len(parts) + 1):
-                _no_link(os.path.join(self.root, *parts[:k]))
-        if os.path.lexists(path) and not os.path.isdir(path):
-            raise MapFileError(f"{path} is not a folder: choose another path for the maps")
-
-    def _manifest_path(self):
-        return os.path.join(self.folder, MANIFEST)
-
-    def manifest(self):
-        """{file name: entry} of what Shadow Maps wrote here ({} when nothing)."""
-        path = self._manifest_path()
-        if not os.path.lexists(path):
-            return {}
-        _no_link(path)
-        try:
-            with open(path, encoding="utf-8") as handle:
-                data = json.load(handle)
-            files = data["files"] if data.get("format") == MANIFEST_FORMAT else None
-            if not isinstance(files, dict):
-                raise ValueError("not a Shadow Maps record")
-        except (OSError, ValueError, KeyError, AttributeError, TypeError) as error:
-            raise MapFileError(f"{path}: unreadable record of the maps ({error}); delete it "
-                               "(files it listed are then treated as your own)") from None
-        return {k: v for k, v in files.items() if isinstance(v, dict)}
-
-    def _owner(self, entry):
-        return entry.get("blend", ""), entry.get("image", "")
-
-    def plan(self, names):
-        """File stems of images ``names`` here: {name: stem}, unique per image
-        (case-insensitively) against each other and against files written here for
-        other images or other .blend files."""
-        self._check_folder()
-        record = self.manifest()
-        others = {}            # stem (casefold) -> owner, from the record
-        for filename, entry in record.items():
-            stem = entry.get("stem") or self._stem_of(filename)
-            others.setdefault(stem.casefold(), self._owner(entry))
-        taken, out = {}, {}
-        # names that are safe file names first, so that they keep their own name when
-        # they can (in sorted order: of "Cube" and "cube", "Cube"); then the others
-        ordered = sorted(set(names), key=lambda n: (map_stem(n) != n, n))
-        for name in ordered:
-            owner = (self.blend, name)
-            candidates = [name] if map_stem(name) == name else []
-            base = safe_filename(name)[:80].rstrip(" .") or "_"
-            digest = hashlib.sha1(name.encode("utf-8")).hexdigest()[:8]
-            candidates += [f"{base} {digest}"] + [f"{base} {digest}-{k}" for k in range(2, 100)]
-            for candidate in candidates:
-                key = candidate.casefold()
-                if key in taken or others.get(key, owner) != owner:
-                    continue
-                taken[key] = name
-                out[name] = candidate
-                break
-            else:
-                raise MapFileError(f"{self.folder}: no free file name for '{name}'")
-        return out
-
-    def check(self, filenames):
-        """Refuse (MapFileError) when any of ``filenames`` may not be written here."""
-        self._check_folder()
-        record = self.manifest()
-        for filename in filenames:
-            path = os.path.join(self.folder, filename)
-            if not os.path.lexists(path):
-                continue
-            _no_link(path)
-            if not os.path.isfile(path):
-                raise MapFileError(f"{path} is in the way of a map (not a file): move it "
-                                   "away and bake again")
-            entry = record.get(filename)
-            if entry is None and os.path.normcase(path) in self.adopt:
-                continue
-            if entry is None:
-                raise MapFileError(f"{path} was not written by Shadow Maps: move or rename "
-                                   "it, then bake again (it is never overwritten)")
-            if entry.get("sha256") != _sha256(path):
-                raise MapFileError(f"{path} has changed since Shadow Maps wrote it: move or "
-                                   "rename it (or delete it), then bake again")
-
-    def check_stems(self, stems):
-        """:meth:`check` for every file a map of these stems may use (``<stem>.exr``,
-        ``<stem>.<tile>.exr``), before the bake knows its page count."""
-        wanted = {f"{stem}.exr" for stem in stems}
-        if os.path.isdir(self.folder):
-            for filename in os.listdir(self.folder):
-                if any(filename.startswith(stem + ".") and filename.endswith(".exr")
-                       and filename[len(stem) + 1:-4].isdigit() for stem in stems):
-                    wanted.add(filename)
-        self.check(sorted(wanted))
-
-    # -- writing
-    def write(self, files):
-        """Write ``files`` [(file name, bytes, image name)] (all or none: temporary
-        files first, then each moved into place), then the record. Returns the paths."""
-        self.check([filename for filename, _, _ in files])
-        os.makedirs(self.folder, exist_ok=True)
-        self._check_folder()
-        staged = []
-        try:
-            for filename, data, image in files:
-                fd, temp = tempfile.mkstemp(prefix=".shadow_maps_", suffix=".tmp",
-                                            dir=self.folder)
-                staged.append((temp, filename, image, hashlib.sha256(data).hexdigest()))
-                with os.fdopen(fd, "wb") as handle:
-                    handle.write(data)
-        except BaseException:
-            for temp, *_ in staged:
-                with contextlib.suppress(OSError):
-                    os.unlink(temp)
-            raise
-        record = self.manifest()
-        paths = []
-        for temp, filename, image, digest in staged:
-            path = os.path.join(self.folder, filename)
-            os.replace(temp, path)
-            record[filename] = {"blend": self.blend, "image": image,
-                                "stem": self._stem_of(filename), "sha256": digest}
-            paths.append(path)
-        self._write_manifest(record)
-        return paths
-
-    @staticmethod
-    def _stem_of(filename):
-        stem = filename[:-4] if filename.endswith(".exr") else filename
-        head, dot, tail = stem.rpartition(".")
-        return head if dot and tail.isdigit() else stem
-
-    def _write_manifest(self, record):
-        fd, temp = tempfile.mkstemp(prefix=".shadow_maps_", suffix=".tmp", dir=self.folder)
-        try:
-            with os.fdopen(fd, "w", encoding="utf-8") as handle:
-                json.dump({"format": MANIFEST_FORMAT, "version": 1,
-                           "files": dict(sorted(record.items()))}, handle, indent=1)
-            os.replace(temp, self._manifest_path())
-        except BaseException:
-            with contextlib.suppress(OSError):
-                os.unlink(temp)
-            raise
-
-    def image_files(self, image, stem):
-        """[(file name, EXR bytes)] of a baked image (packed data, or its files)."""
+def image_files(image, stem):
+    """[(file name, EXR bytes)] of a baked image (packed data, or its files)."""
+    if _is_packed(image):
         tiled = image.source == 'TILED'
-        out = []
-        if _is_packed(image):
-            for packed in image.packed_files:
-                filename = f"{stem}.{packed.tile_number}.exr" if tiled else f"{stem}.exr"
-                out.append((filename, bytes(packed.packed_file.data)))
-        else:
-            source = bpy.path.abspath(image.filepath_raw)
-            for tile in ([t.number for t in image.tiles] if tiled else [None]):
-                src = source.replace("<UDIM>", str(tile)) if tile is not None else source
-                with open(src, "rb") as handle:
-                    out.append((f"{stem}.{tile}.exr" if tiled else f"{stem}.exr",
-                                handle.read()))
-        return out
+        return [(_tile_filename(stem, packed.tile_number if tiled else None),
+                 bytes(packed.packed_file.data)) for packed in image.packed_files]
+    out = []
+    for tile, path in _loaded_files(image):
+        with open(path, "rb") as handle:
+            out.append((_tile_filename(stem, tile), handle.read()))
+    return out
 
-    def write_images(self, images):
-        """Write {name: image} here (names as planned); returns {name: (stem, paths)}."""
-        stems = self.plan(images)
-        files = [(filename, data, name) for name, image in images.items()
-                 for filename, data in self.image_files(image, stems[name])]
-        paths = self.write(files)
-        by_name = {name: (stems[name], []) for name in images}
-        for (_, _, name), path in zip(files, paths):
-            by_name[name][1].append(path)
-        return by_name
+
+def _file_pattern(image, stem):
+    """An image's file path pattern: ``<stem>.<UDIM>.exr`` (tiles) or ``<stem>.exr``."""
+    return f"{stem}.<UDIM>.exr" if image.source == 'TILED' else f"{stem}.exr"
+
+
+def write_images(folder, images):
+    """Write {name: image} into a :class:`~..core.map_files.MapFolder` (names as
+    planned); returns {name: (stem, paths)}."""
+    return folder.write_maps(images, lambda name, stem: image_files(images[name], stem))
 
 
 def own_map_files():
@@ -420,28 +205,24 @@ def own_map_files():
         image = baked_image(obj)
         if image is None or _is_packed(image) or not image.filepath_raw:
             continue
-        source = bpy.path.abspath(image.filepath_raw)
-        if image.source == 'TILED':
-            paths.update(source.replace("<UDIM>", str(t.number)) for t in image.tiles)
-        else:
-            paths.add(source)
+        paths.update(path for _, path in _loaded_files(image))
     return paths
 
 
 def maps_folder(blend_filepath, scene_name):
-    """The :class:`MapFolder` of a saved .blend's scene (``//shadow_maps/<scene>``)."""
-    return MapFolder(image_folder(blend_filepath, scene_name),
-                     blend=os.path.basename(blend_filepath),
-                     root=os.path.dirname(os.path.abspath(blend_filepath)),
-                     adopt=own_map_files())
+    """The :class:`~..core.map_files.MapFolder` of a saved .blend's scene
+    (``//shadow_maps/<scene>``), adopting the files this .blend's bakes load."""
+    return map_files.MapFolder(map_files.scene_folder(blend_filepath, scene_name),
+                               blend=os.path.basename(blend_filepath),
+                               root=os.path.dirname(os.path.abspath(blend_filepath)),
+                               adopt=own_map_files())
 
 
 def check_store(blend_filepath, scene_name, names):
     """Refuse (MapFileError) before a bake when its maps could not be stored."""
     if not blend_filepath:
         return
-    folder = maps_folder(blend_filepath, scene_name)
-    folder.check_stems(folder.plan(names).values())
+    maps_folder(blend_filepath, scene_name).check_names(names)
 
 
 def store_images(images, blend_filepath, scene_name):
@@ -460,18 +241,16 @@ def store_images(images, blend_filepath, scene_name):
         out = {}
         for name, image in images.items():
             # stays packed; the path is where "Unpack > Use Original" will write it
-            stem = map_stem(name)
-            filename = f"{stem}.<UDIM>.exr" if image.source == 'TILED' else f"{stem}.exr"
-            image.filepath_raw = f"//shadow_maps/{safe_filename(scene_name)}/{filename}"
+            filename = _file_pattern(image, map_files.map_stem(name))
+            image.filepath_raw = (f"//shadow_maps/{map_files.safe_filename(scene_name)}/"
+                                  f"{filename}")
             out[name] = ''
         return out
     folder = maps_folder(blend_filepath, scene_name)
-    written = folder.write_images(images)
+    written = write_images(folder, images)
     out = {}
     for name, image in images.items():
-        stem = written[name][0]
-        filename = f"{stem}.<UDIM>.exr" if image.source == 'TILED' else f"{stem}.exr"
-        path = os.path.join(folder.folder, filename)
+        path = os.path.join(folder.folder, _file_pattern(image, written[name][0]))
         relative = bpy.path.relpath(path) if bpy.data.filepath else path
         image.filepath_raw = relative
         image.unpack(method='REMOVE')
@@ -736,6 +515,8 @@ def export_image_files(image, folder, blend=""):
 
     Packed images are written from their packed data, saved ones copied from disk,
     byte for byte in both cases (UDIM tiles as ``<name>.<tile>.exr``); the folder's
-    rules are :class:`MapFolder`'s (no links, no file Shadow Maps did not write).
+    rules are :class:`~..core.map_files.MapFolder`'s (no links, no file Shadow Maps
+    did not write).
     """
-    return MapFolder(folder, blend=blend).write_images({image.name: image})[image.name][1]
+    written = write_images(map_files.MapFolder(folder, blend=blend), {image.name: image})
+    return written[image.name][1]

@@ -20,6 +20,7 @@ import bpy
 import pytest
 
 from shadow_maps.addon import cli, results
+from shadow_maps.core import map_files
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 TEXEL = "0.5"
@@ -178,7 +179,7 @@ def test_a_malformed_layout_record_is_ignored_not_a_traceback(tmp_path, record):
     bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
     result = ok(bake(blend, "--out", tmp_path / "maps"))
     assert "1 object(s)" in result.stdout
-    assert sorted(os.listdir(tmp_path / "maps")) == [results.MANIFEST, "ShadowMap Cube.exr"]
+    assert sorted(os.listdir(tmp_path / "maps")) == [map_files.MANIFEST, "ShadowMap Cube.exr"]
 
 
 def test_out_naming_an_existing_file_is_refused_before_the_bake(tmp_path, cube_blend):
@@ -284,13 +285,13 @@ def test_bake_without_save_writes_nothing_beside_the_input(tmp_path, cube_blend)
     assert tree(cube_blend.parent) == before
     ok(bake(cube_blend, "--out", tmp_path / "maps"))
     assert tree(cube_blend.parent) == before
-    assert sorted(os.listdir(tmp_path / "maps")) == [results.MANIFEST, "ShadowMap Cube.exr"]
+    assert sorted(os.listdir(tmp_path / "maps")) == [map_files.MANIFEST, "ShadowMap Cube.exr"]
 
 
 def test_bake_with_save_writes_the_maps_beside_the_blend(cube_blend):
     ok(bake(cube_blend, "--save"))
     folder = cube_blend.parent / "shadow_maps" / "Scene"
-    assert sorted(os.listdir(folder)) == [results.MANIFEST, "ShadowMap Cube.exr"]
+    assert sorted(os.listdir(folder)) == [map_files.MANIFEST, "ShadowMap Cube.exr"]
     again = tree(cube_blend.parent)
     ok(bake(cube_blend, "--save"))           # its own files are replaced, nothing else
     assert sorted(tree(cube_blend.parent)) == sorted(again)
@@ -311,20 +312,20 @@ def test_objects_whose_names_make_the_same_file_name_get_their_own_files(tmp_pat
              for o in bpy.data.objects if o.type == 'MESH'}
     assert len(set(paths.values())) == 4 and all(os.path.isfile(p) for p in paths.values())
     assert os.path.basename(paths["a_b"]) == "ShadowMap a_b.exr"
-    assert os.path.basename(paths["a/b"]) == results.map_stem("ShadowMap a/b") + ".exr"
+    assert os.path.basename(paths["a/b"]) == map_files.map_stem("ShadowMap a/b") + ".exr"
     assert os.path.basename(paths["Cube"]) == "ShadowMap Cube.exr"      # "cube": hashed
     # deterministic: the same names give the same files
-    assert results.map_stem("ShadowMap a/b") == results.map_stem("ShadowMap a/b") != \
+    assert map_files.map_stem("ShadowMap a/b") == map_files.map_stem("ShadowMap a/b") != \
         "ShadowMap a_b"
 
 
 def test_map_folder_plan_is_unique_case_insensitively_and_against_the_record(tmp_path):
-    folder = results.MapFolder(tmp_path / "m", blend="one.blend")
+    folder = map_files.MapFolder(tmp_path / "m", blend="one.blend")
     stems = folder.plan(["ShadowMap Cube", "ShadowMap cube", "ShadowMap a/b", "ShadowMap a_b"])
     assert len({s.casefold() for s in stems.values()}) == 4
     assert stems["ShadowMap Cube"] == "ShadowMap Cube" and stems["ShadowMap a_b"] == "ShadowMap a_b"
     folder.write([("ShadowMap Cube.exr", b"one", "ShadowMap Cube")])
-    other = results.MapFolder(tmp_path / "m", blend="two.blend")      # another .blend here
+    other = map_files.MapFolder(tmp_path / "m", blend="two.blend")      # another .blend here
     assert other.plan(["ShadowMap Cube"])["ShadowMap Cube"] != "ShadowMap Cube"
     assert folder.plan(["ShadowMap Cube"])["ShadowMap Cube"] == "ShadowMap Cube"
 
@@ -421,7 +422,7 @@ def test_maps_of_the_blends_own_bake_without_a_record_are_its_own(tmp_path, cube
     """Maps written before the record existed (or with the record deleted): the files the
     .blend's baked images load are the add-on's; an unreadable record is refused."""
     ok(bake(cube_blend, "--save"))
-    record = cube_blend.parent / "shadow_maps" / "Scene" / results.MANIFEST
+    record = cube_blend.parent / "shadow_maps" / "Scene" / map_files.MANIFEST
     record.unlink()
     ok(bake(cube_blend, "--save"))
     assert record.is_file()

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from shadow_maps.addon import materials, results, scene_io
+from shadow_maps.core import map_files
 from shadow_maps.operators import clear as clear_ops
 from shadow_maps.operators import live as live_ops
 
@@ -104,7 +105,7 @@ def test_pages_become_udim_tiles_saved_next_to_the_blend(tmp_path):
     assert path == "//shadow_maps/Scene/Tiled.<UDIM>.exr" == image.filepath
     assert len(image.packed_files) == 0
     folder = tmp_path / "shadow_maps" / "Scene"
-    assert sorted(os.listdir(folder)) == [results.MANIFEST, "Tiled.1001.exr", "Tiled.1002.exr",
+    assert sorted(os.listdir(folder)) == [map_files.MANIFEST, "Tiled.1001.exr", "Tiled.1002.exr",
                                           "Tiled.1003.exr"]      # the record of what it wrote
     for k, px in enumerate(pixels):
         tile = bpy.data.images.load(str(folder / f"Tiled.{1001 + k}.exr"))
