@@ -37,6 +37,16 @@ def _workers(context):
     return addon.preferences.workers if addon is not None else 0
 
 
+#: The bake operators' hidden options (shared with the farm bake).
+CONFIRMED = bpy.props.BoolProperty(
+    name="Confirmed", description="The user agreed to a long or large bake",
+    default=False, options={'SKIP_SAVE', 'HIDDEN'})
+PACK = bpy.props.BoolProperty(
+    name="Pack Maps", description="Keep the maps packed in the .blend and write no "
+    "files, even beside a saved .blend (the command line without --save)",
+    default=False, options={'SKIP_SAVE', 'HIDDEN'})
+
+
 class SHADOW_MAPS_OT_bake(bpy.types.Operator):
     """Bake light and shadows of the scene into shadow map images on the objects"""
 
@@ -44,13 +54,8 @@ class SHADOW_MAPS_OT_bake(bpy.types.Operator):
     bl_label = "Bake Shadow Maps"
     bl_options = {'REGISTER', 'UNDO'}
 
-    confirmed: bpy.props.BoolProperty(
-        name="Confirmed", description="The user agreed to a long or large bake",
-        default=False, options={'SKIP_SAVE', 'HIDDEN'})
-    pack: bpy.props.BoolProperty(
-        name="Pack Maps", description="Keep the maps packed in the .blend and write no "
-        "files, even beside a saved .blend (the command line without --save)",
-        default=False, options={'SKIP_SAVE', 'HIDDEN'})
+    confirmed: CONFIRMED
+    pack: PACK
 
     @classmethod
     def poll(cls, context):

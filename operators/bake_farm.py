@@ -21,13 +21,8 @@ class SHADOW_MAPS_OT_bake_farm(bpy.types.Operator):
     scheduler: StringProperty(
         name="Scheduler", default="", options={'SKIP_SAVE'},
         description="Scheduler address (tcp://host:port); empty: the add-on preferences")
-    confirmed: bpy.props.BoolProperty(
-        name="Confirmed", description="The user agreed to a long or large bake",
-        default=False, options={'SKIP_SAVE', 'HIDDEN'})
-    pack: bpy.props.BoolProperty(
-        name="Pack Maps", description="Keep the maps packed in the .blend and write no "
-        "files, even beside a saved .blend (the command line without --save)",
-        default=False, options={'SKIP_SAVE', 'HIDDEN'})
+    confirmed: bake.CONFIRMED
+    pack: bake.PACK
 
     def _start(self, context, timeout=None):
         objects = scene_io.target_objects(context, context.scene.shadow_maps.objects)

@@ -41,10 +41,7 @@ class SHADOW_MAPS_OT_cluster(bpy.types.Operator):
         epsilon = settings.cluster_epsilon if self.epsilon < 0 else self.epsilon
         objects = scene_io.target_objects(context, settings.objects)
         show = self.show or settings.show_clusters
-        try:      # values no clustering can use (NaN settings, NaN coordinates): refused
-            bake_session.check_settings(settings, objects)
-        except bake_session.BakeError as error:
-            self.report({'ERROR'}, str(error))
+        if not settings_usable(self, settings, objects):
             return {'CANCELLED'}
         faces, degenerate = cluster_objects(objects, settings, angle, epsilon, show)
         for obj, count in degenerate.items():
@@ -54,6 +51,17 @@ class SHADOW_MAPS_OT_cluster(bpy.types.Operator):
             show_attribute_colors(context)
         self.report({'INFO'}, f"{faces} faces on {len(objects)} object(s)")
         return {'FINISHED'}
+
+
+def settings_usable(operator, settings, objects):
+    """False, with the reason reported as an error, when the settings or the objects
+    hold values no clustering or layout can use (NaN settings, NaN coordinates)."""
+    try:
+        bake_session.check_settings(settings, objects)
+    except bake_session.BakeError as error:
+        operator.report({'ERROR'}, str(error))
+        return False
+    return True
 
 
 def cluster_objects(objects, settings, angle=None, epsilon=None, show=False):

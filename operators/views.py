@@ -4,8 +4,8 @@ import json
 
 import bpy
 
-from ..addon import bake_session, scene_io
-from .cluster import cluster_objects
+from ..addon import scene_io
+from .cluster import cluster_objects, settings_usable
 
 
 class SHADOW_MAPS_OT_views(bpy.types.Operator):
@@ -26,10 +26,7 @@ class SHADOW_MAPS_OT_views(bpy.types.Operator):
     def execute(self, context):
         settings = context.scene.shadow_maps
         objects = scene_io.target_objects(context, settings.objects)
-        try:      # values no layout can use (NaN settings, NaN coordinates): refused
-            bake_session.check_settings(settings, objects)
-        except bake_session.BakeError as error:
-            self.report({'ERROR'}, str(error))
+        if not settings_usable(self, settings, objects):
             return {'CANCELLED'}
         missing = [o for o in objects if scene_io.face_attribute(o.data) is None]
         if missing:  # views need faces: cluster those without, with the scene settings
