@@ -16,9 +16,12 @@ LF line ends, the face-count line, floats in Python's shortest round-trip
 notation (``repr``), so ``loads(dumps(soup))`` reproduces every float64 bit.
 
 Both directions run on whole numpy arrays. Reading tries a vectorised parser
-first; when it meets anything it does not accept, a line-by-line reference
-parser reads the file again and raises :class:`HTFError` naming the line, so
-error messages stay precise and no other exception escapes, whatever the bytes.
+first; when it meets anything it does not accept, a second reader walks the
+file as the line-by-line reference parser does, jumping over the runs of lines
+it has checked in bulk and running the reference's own checks only on the
+lines that fail them. It raises :class:`HTFError` naming the line (the same
+error as the reference), no other exception escapes, whatever the bytes, and
+an error at the end of a large file costs about as much as reading it.
 """
 
 from __future__ import annotations
@@ -811,7 +814,7 @@ def _parse(raw, filename, tri):
     except Exception:   # pragma: no cover - the fast path only declines
         soup = None
     if soup is None:
-        soup = _parse_slow(raw, filename, tri)
+        soup = _parse_local(raw, filename, tri)
     return soup
 
 
@@ -966,67 +969,128 @@ class _Lines:
                         f"unexpected end of file: expected {expected}")
 
 
-def _parse_slow(raw, filename, tri):
-    """Reference line-by-line reader: returns the soup or raises HTFError."""
-    src = _Lines(raw, filename)
+_FACE_HEADER = "face header '<polygons in face> <material index>'"
+_SECTIONS = (("coordinates 'x y z'", "coordinates"),
+             ("radiosity values 'r g b'", "radiosity"))
 
-    def want_int(line, tok, what, where=""):
-        v = _int_token(tok)
+
+def _want_int(filename, line, tok, what, where=""):
+    """Non-negative int of a token, or HTFError naming `line`."""
+    v = _int_token(tok)
+    if v is None:
+        if _INT_RE.fullmatch(tok):
+            raise HTFError(filename, line, f"{what} {_show(tok)}{where} is too large")
+        raise HTFError(filename, line, f"invalid {what} {_show(tok)}{where}: "
+                                       f"expected an integer")
+    if v < 0:
+        raise HTFError(filename, line, f"negative {what} {v}{where}")
+    return v
+
+
+def _want_float(filename, line, tok, what):
+    """float of a token, or HTFError naming `line`."""
+    if not _FLOAT_RE.fullmatch(tok):
+        raise HTFError(filename, line, f"invalid number {_show(tok)} in {what}: "
+                                       f"expected a finite decimal number")
+    v = float(tok)
+    if not np.isfinite(v):
+        raise HTFError(filename, line, f"number {_show(tok)} in {what} is out of "
+                                       f"range for float64")
+    return v
+
+
+def _check_header(filename, line, toks):
+    """(P, M) of the header line's tokens."""
+    if len(toks) != 2:
+        raise HTFError(filename, line, f"expected header '<npoints> <npolygons>', "
+                                       f"got {len(toks)} values")
+    return (_want_int(filename, line, toks[0], "point count"),
+            _want_int(filename, line, toks[1], "polygon count"))
+
+
+def _check_point(filename, line, toks, section, k):
+    """The 3 floats of point k's line in `section` (0: coordinates, 1: radiosity)."""
+    label, what = _SECTIONS[section]
+    if len(toks) != 3:
+        raise HTFError(filename, line, f"expected 3 {label} for point {k}, "
+                                       f"got {len(toks)}")
+    return [_want_float(filename, line, t, f"{what} of point {k}") for t in toks]
+
+
+def _check_face_header(filename, line, toks, face, read, m):
+    """(polygon count, material) of face `face`'s header; `read` polygons so far."""
+    if len(toks) != 2:
+        raise HTFError(filename, line, f"expected {_FACE_HEADER}, got {len(toks)} values")
+    count = _want_int(filename, line, toks[0], "polygon count", f" for face {face}")
+    mat = _want_int(filename, line, toks[1], "material index", f" for face {face}")
+    if count == 0:
+        raise HTFError(filename, line, f"face {face} has 0 polygons; a face needs at least 1")
+    if count > m - read:
+        raise HTFError(filename, line, f"face {face} declares {count} polygons but only "
+                                       f"{m - read} of the declared {m} remain")
+    return count, mat
+
+
+def _check_polygon(filename, line, toks, read, p, tri):
+    """Vertex indices (list of int) of polygon `read`."""
+    if tri and len(toks) != 3:
+        raise HTFError(filename, line, f"expected 3 vertex indices, got {len(toks)}")
+    if len(toks) < 3:
+        raise HTFError(filename, line, f"expected at least 3 vertex indices, "
+                                       f"got {len(toks)}")
+    poly = []
+    seen = set()
+    for t in toks:
+        v = int(t) if t.isdigit() and len(t) < 19 else _int_token(t)
         if v is None:
-            if _INT_RE.fullmatch(tok):
-                raise src.error(line, f"{what} {_show(tok)}{where} is too large")
-            raise src.error(line, f"invalid {what} {_show(tok)}{where}: "
-                                  f"expected an integer")
-        if v < 0:
-            raise src.error(line, f"negative {what} {v}{where}")
-        return v
+            if _INT_RE.fullmatch(t):
+                raise HTFError(filename, line, f"vertex index {_show(t)} of polygon {read} "
+                                               f"out of range [0, {p})")
+            raise HTFError(filename, line, f"invalid vertex index {_show(t)} in polygon "
+                                           f"{read}: expected an integer")
+        if not 0 <= v < p:
+            raise HTFError(filename, line, f"vertex index {v} of polygon {read} out of "
+                                           f"range [0, {p})")
+        if v in seen:
+            raise HTFError(filename, line, f"degenerate polygon {read}: vertex index "
+                                           f"{v} repeated")
+        seen.add(v)
+        poly.append(v)
+    return poly
 
-    def want_float(line, tok, what):
-        if not _FLOAT_RE.fullmatch(tok):
-            raise src.error(line, f"invalid number {_show(tok)} in {what}: "
-                                  f"expected a finite decimal number")
-        v = float(tok)
-        if not np.isfinite(v):
-            raise src.error(line, f"number {_show(tok)} in {what} is out of "
-                                  f"range for float64")
-        return v
 
+def _parse_slow(raw, filename, tri):
+    """Reference line-by-line reader: returns the soup or raises HTFError.
+
+    The definition of what the format accepts and which error comes first;
+    :func:`_parse_local` gives the same result faster (checked by the tests).
+    """
+    src = _Lines(raw, filename)
     header = src.next()
     if header is None:
         raise src.error(1, "empty file: expected header '<npoints> <npolygons>'")
-    line, toks = header
-    if len(toks) != 2:
-        raise src.error(line, f"expected header '<npoints> <npolygons>', "
-                              f"got {len(toks)} values")
-    p = want_int(line, toks[0], "point count")
-    m = want_int(line, toks[1], "polygon count")
+    p, m = _check_header(filename, *header)
 
     blocks = []
-    for label, what in (("coordinates 'x y z'", "coordinates"),
-                        ("radiosity values 'r g b'", "radiosity")):
+    for section, (label, _) in enumerate(_SECTIONS):
         vals = []
         for k in range(p):
             got = src.next()
             if got is None:
                 raise src.eof(f"{label} of point {k} ({k} of {p} read)")
-            line, toks = got
-            if len(toks) != 3:
-                raise src.error(line, f"expected 3 {label} for point {k}, "
-                                      f"got {len(toks)}")
-            vals.extend(want_float(line, t, f"{what} of point {k}") for t in toks)
+            vals.extend(_check_point(filename, *got, section, k))
         blocks.append(np.array(vals, dtype=np.float64).reshape(-1, 3))
     points, radiosity = blocks
 
-    face_header = "face header '<polygons in face> <material index>'"
     got = src.next()
     n_faces_decl = None
     count_line = None
     if got is not None and len(got[1]) == 1:
         count_line, toks = got
-        n_faces_decl = want_int(count_line, toks[0], "face count")
+        n_faces_decl = _want_int(filename, count_line, toks[0], "face count")
         got = src.next()
     elif got is not None and len(got[1]) != 2 and m > 0:
-        raise src.error(got[0], f"expected face count '<nfaces>' or {face_header}, "
+        raise src.error(got[0], f"expected face count '<nfaces>' or {_FACE_HEADER}, "
                                 f"got {len(got[1])} values")
 
     sizes, indices, poly_face, material = [], [], [], []
@@ -1034,46 +1098,14 @@ def _parse_slow(raw, filename, tri):
     face = 0
     while read < m:
         if got is None:
-            raise src.eof(f"{face_header} ({read} of {m} polygons read)")
-        line, toks = got
-        if len(toks) != 2:
-            raise src.error(line, f"expected {face_header}, got {len(toks)} values")
-        count = want_int(line, toks[0], "polygon count", f" for face {face}")
-        mat = want_int(line, toks[1], "material index", f" for face {face}")
-        if count == 0:
-            raise src.error(line, f"face {face} has 0 polygons; a face needs at least 1")
-        if count > m - read:
-            raise src.error(line, f"face {face} declares {count} polygons but only "
-                                  f"{m - read} of the declared {m} remain")
+            raise src.eof(f"{_FACE_HEADER} ({read} of {m} polygons read)")
+        count, mat = _check_face_header(filename, *got, face, read, m)
         material.append(mat)
         for _ in range(count):
             got = src.next()
             if got is None:
                 raise src.eof(f"vertex indices of polygon {read} ({read} of {m} read)")
-            line, toks = got
-            if tri and len(toks) != 3:
-                raise src.error(line, f"expected 3 vertex indices, got {len(toks)}")
-            if len(toks) < 3:
-                raise src.error(line, f"expected at least 3 vertex indices, "
-                                      f"got {len(toks)}")
-            poly = []
-            seen = set()
-            for t in toks:
-                v = int(t) if t.isdigit() and len(t) < 19 else _int_token(t)
-                if v is None:
-                    if _INT_RE.fullmatch(t):
-                        raise src.error(line, f"vertex index {_show(t)} of polygon {read} "
-                                              f"out of range [0, {p})")
-                    raise src.error(line, f"invalid vertex index {_show(t)} in polygon "
-                                          f"{read}: expected an integer")
-                if not 0 <= v < p:
-                    raise src.error(line, f"vertex index {v} of polygon {read} out of "
-                                          f"range [0, {p})")
-                if v in seen:
-                    raise src.error(line, f"degenerate polygon {read}: vertex index "
-                                          f"{v} repeated")
-                seen.add(v)
-                poly.append(v)
+            poly = _check_polygon(filename, *got, read, p, tri)
             sizes.append(len(poly))
             indices.extend(poly)
             poly_face.append(face)
@@ -1090,6 +1122,252 @@ def _parse_slow(raw, filename, tri):
     np.cumsum(np.array(sizes, dtype=np.int64), out=offsets[1:])
     return _make_soup(points, radiosity, offsets, np.array(indices, dtype=np.int64),
                       np.array(poly_face, dtype=np.int64), np.array(material, dtype=np.int64))
+
+
+# ------------------------------------------------- local fallback (fast errors)
+
+_IS_WS = np.zeros(256, dtype=bool)
+_IS_WS[list(_WS)] = True
+_DIGITS = b"0123456789"
+_PRINTABLE = bytes(range(33, 256))
+_TOKEN_CHUNK = 1 << 15    # tokens per vectorised block of the local reader
+
+
+def _token_values(data, starts, ends, t0, t1, as_float):
+    """Values of tokens t0 .. t1-1 and whether each is a valid number.
+
+    Blocks of _TOKEN_CHUNK tokens are read by ``np.fromstring``; a block it
+    does not fully accept is read token by token (``_float_token`` /
+    ``_int_token``), so an odd token costs one block, not the file.
+
+    Returns
+    -------
+    values : (t1 - t0,) float64 or int64
+        Garbage where `ok` is False.
+    ok : (t1 - t0,) bool
+        Finite decimal number (floats) / integer that fits int64 (ints).
+    """
+    n = max(t1 - t0, 0)
+    dtype = np.float64 if as_float else np.int64
+    values = np.zeros(n, dtype=dtype)
+    ok = np.zeros(n, dtype=bool)
+    allowed = _WS + (_NUMBER_CHARS if as_float else _DIGITS)
+    parse_token = _float_token if as_float else _int_token
+    for c0 in range(t0, t1, _TOKEN_CHUNK):
+        c1 = min(t1, c0 + _TOKEN_CHUNK)
+        region = data[starts[c0]:ends[c1 - 1]]
+        got = None
+        if not region.translate(None, allowed):
+            got = _fromstring(region, dtype, c1 - c0)
+            if got is not None and (not np.isfinite(got).all() if as_float
+                                    else got.max() >= _INT64_MAX):
+                got = None
+        if got is not None:
+            values[c0 - t0:c1 - t0] = got
+            ok[c0 - t0:c1 - t0] = True
+            continue
+        for t in range(c0, c1):
+            v = parse_token(data[starts[t]:ends[t]])
+            if v is not None:
+                values[t - t0] = v
+                ok[t - t0] = True
+    return values, ok
+
+
+def _next_bad(clean):
+    """For each position, the first position >= it whose `clean` is False (n if none)."""
+    n = clean.size
+    pos = np.where(clean, n, np.arange(n))
+    return np.minimum.accumulate(pos[::-1])[::-1]
+
+
+def _repeat_mask(offsets, indices, n_points):
+    """Per polygon: does it repeat a vertex index? indices in [0, n_points)."""
+    sizes = np.diff(offsets)
+    m = sizes.size
+    if m == 0:
+        return np.zeros(0, dtype=bool)
+    if np.all(sizes == 3):
+        t = indices.reshape(-1, 3)
+        return (t[:, 0] == t[:, 1]) | (t[:, 1] == t[:, 2]) | (t[:, 0] == t[:, 2])
+    scale = max(int(n_points), 1)
+    poly = np.repeat(np.arange(m, dtype=np.int64), sizes)
+    key = np.sort(poly * scale + indices)
+    bad = np.zeros(m, dtype=bool)
+    bad[key[1:][key[1:] == key[:-1]] // scale] = True
+    return bad
+
+
+def _parse_local(raw, filename, tri):
+    """The reference reader's result and errors, vectorised where the input is clean.
+
+    Tokens are read in blocks (:func:`_token_values`); the reference's walk
+    over the file (header, 2P point lines, face headers, polygons) then jumps
+    over every run of lines known to be valid and runs the reference's own
+    line checks only on the lines that are not, so an error on the last line
+    of a large file, or one token the vectorised path declines, costs about
+    one block. Returns the soup or raises HTFError exactly as
+    :func:`_parse_slow` does.
+    """
+    n_lines = raw.count(b"\n") + (0 if raw.endswith(b"\n") or not raw else 1)
+    poison = None
+    if not raw.isascii():
+        try:
+            raw.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            line = raw.count(b"\n", 0, exc.start) + 1
+            poison = HTFError(filename, line, f"invalid UTF-8 byte 0x{raw[exc.start]:02x} "
+                                              f"(the file must be ASCII text; UTF-8 is "
+                                              f"allowed in comments)")
+            raw = raw[:raw.rfind(b"\n", 0, exc.start) + 1]    # the lines before it
+    data = _COMMENT_RE.sub(b"", raw) if b"#" in raw else raw
+    buf = np.frombuffer(data, dtype=np.uint8)
+    # token bytes: not blanks (bytes.split); other control bytes are token bytes too
+    tokch = ~_IS_WS[buf] if data.translate(None, _WS + _PRINTABLE) else buf > 32
+    edge = np.flatnonzero(tokch[1:] != tokch[:-1]) + 1
+    if tokch.size and tokch[0]:
+        edge = np.concatenate(([0], edge))
+    if tokch.size and tokch[-1]:
+        edge = np.concatenate((edge, [tokch.size]))
+    starts, ends = edge[0::2], edge[1::2]
+    del tokch, edge
+    line_start = np.concatenate(([0], np.flatnonzero(buf == 10) + 1, [len(data) + 1]))
+    line_tok = np.searchsorted(starts, line_start)   # first token of each line (+ end)
+    sig_line = np.flatnonzero(np.diff(line_tok))     # non-blank lines, 0-based
+    first = line_tok[sig_line]                       # their first token
+    sig_count = line_tok[sig_line + 1] - first
+    sig_line += 1                                    # 1-based line numbers
+    nsig = sig_line.size
+    del line_start, line_tok
+
+    def get(g):
+        """(line number, tokens) of non-blank line g, or None at the end."""
+        if g < nsig:
+            t = int(first[g])
+            return int(sig_line[g]), [data[s:e] for s, e in
+                                      zip(starts[t:t + sig_count[g]].tolist(),
+                                          ends[t:t + sig_count[g]].tolist())]
+        if poison is not None:
+            raise poison
+        return None
+
+    def eof(expected):
+        return HTFError(filename, n_lines + 1, f"unexpected end of file: expected {expected}")
+
+    header = get(0)
+    if header is None:
+        raise HTFError(filename, 1, "empty file: expected header '<npoints> <npolygons>'")
+    p, m = _check_header(filename, *header)
+
+    # Point lines: non-blank lines 1 .. 2P.
+    n_pt = min(2 * p, nsig - 1)
+    t0 = int(first[1]) if n_pt else 0
+    t1 = int(first[1 + n_pt]) if 1 + n_pt < nsig else starts.size
+    fvals, fok = _token_values(data, starts, ends, t0, t1 if n_pt else t0, True)
+    cnt = sig_count[1:1 + n_pt]
+    bad_cum = np.concatenate(([0], np.cumsum(~fok)))
+    loc = first[1:1 + n_pt] - t0
+    pt_clean = (cnt == 3) & (bad_cum[loc + cnt] == bad_cum[loc])
+    pt_next = _next_bad(pt_clean)
+    for section, (label, _) in enumerate(_SECTIONS):
+        k = 0
+        while k < p:
+            q = section * p + k                      # point line q is non-blank line q + 1
+            if q >= n_pt:
+                get(q + 1)                           # the poison, if any
+                raise eof(f"{label} of point {k} ({k} of {p} read)")
+            if pt_clean[q]:
+                k += min(p - k, int(pt_next[q]) - q)
+                continue
+            vals = _check_point(filename, *get(q + 1), section, k)
+            fvals[loc[q]:loc[q] + 3] = vals          # (not reached: unclean lines raise)
+            k += 1
+    values = fvals.reshape(-1, 3) if p else np.zeros((0, 3))
+    points, radiosity = values[:p], values[p:]
+
+    # The face-count line, then face headers and polygons.
+    g = 1 + 2 * p
+    got = get(g)
+    n_faces_decl = count_line = None
+    if got is not None and len(got[1]) == 1:
+        count_line = got[0]
+        n_faces_decl = _want_int(filename, count_line, got[1][0], "face count")
+        g += 1
+    elif got is not None and len(got[1]) != 2 and m > 0:
+        raise HTFError(filename, got[0], f"expected face count '<nfaces>' or "
+                                         f"{_FACE_HEADER}, got {len(got[1])} values")
+    s = g                                            # the face section: lines s .. nsig-1
+    n = max(nsig - s, 0)
+    fc = sig_count[s:]
+    ft = first[s:]
+    t0 = int(ft[0]) if n else starts.size
+    ivals, iok = _token_values(data, starts, ends, t0, starts.size, False)
+    ft = ft - t0
+    is_hdr = fc == 2
+    good = iok & (ivals >= 0) & (ivals < p)
+    bad_cum = np.concatenate(([0], np.cumsum(~good)))
+    size_ok = (fc == 3) if tri else (fc >= 3)
+    p_clean = ~is_hdr & size_ok & (bad_cum[ft + fc] == bad_cum[ft])
+    cand = np.flatnonzero(p_clean)
+    if cand.size:
+        offs = np.concatenate(([0], np.cumsum(fc[cand])))
+        tok = np.repeat(ft[cand] - offs[:-1], fc[cand]) + np.arange(int(offs[-1]))
+        p_clean[cand[_repeat_mask(offs, ivals[tok], p)]] = False
+    p_next = _next_bad(p_clean)
+    hdr = np.flatnonzero(is_hdr)
+    h_tok = ft[hdr]
+    count = ivals[h_tok] if hdr.size else np.zeros(0, dtype=np.int64)
+    mat = ivals[h_tok + 1] if hdr.size else np.zeros(0, dtype=np.int64)
+    gap = np.diff(np.concatenate((hdr, [n]))) - 1
+    h_ok = iok[h_tok] & iok[h_tok + 1] & (count >= 1) & (mat >= 0) & (count == gap)
+    c_eff = np.where(h_ok, count, 0)
+    read_before = np.concatenate(([0], np.cumsum(c_eff)))
+    h_ok &= read_before[1:] <= m
+    unclean_cum = np.concatenate(([0], np.cumsum(~p_clean & ~is_hdr)))
+    h_ok &= unclean_cum[hdr + 1 + gap] == unclean_cum[hdr + 1]   # its polygons clean
+    if hdr.size == 0 or hdr[0] != 0:
+        j = 0
+    else:
+        j = int(np.argmin(h_ok)) if not h_ok.all() else hdr.size
+    face, read = j, int(read_before[j])
+    if j:
+        g = s + (int(hdr[j]) if j < hdr.size else n)
+    while read < m:                                  # the reference's loop
+        got = get(g)
+        if got is None:
+            raise eof(f"{_FACE_HEADER} ({read} of {m} polygons read)")
+        c, _ = _check_face_header(filename, *got, face, read, m)
+        g += 1
+        while c:
+            q = g - s
+            if q < n and p_clean[q]:
+                run = min(c, int(p_next[q]) - q)
+                g, read, c = g + run, read + run, c - run
+                continue
+            got = get(g)
+            if got is None:
+                raise eof(f"vertex indices of polygon {read} ({read} of {m} read)")
+            poly = _check_polygon(filename, *got, read, p, tri)
+            ivals[ft[q]:ft[q] + len(poly)] = poly     # (not reached: unclean lines raise)
+            g, read, c = g + 1, read + 1, c - 1
+        face += 1
+    got = get(g)
+    if got is not None:
+        raise HTFError(filename, got[0], f"extra data after the last polygon "
+                                         f"({m} polygons declared)")
+    if n_faces_decl is not None and n_faces_decl != face:
+        raise HTFError(filename, count_line, f"face-count line declares {n_faces_decl} "
+                                             f"faces but the file has {face}")
+    # Valid: every 2-token line is a face header, every other line a polygon.
+    polys = np.flatnonzero(~is_hdr)
+    sizes = fc[polys].astype(np.int64)
+    offsets = np.zeros(m + 1, dtype=np.int64)
+    np.cumsum(sizes, out=offsets[1:])
+    tok = np.repeat(ft[polys] - offsets[:-1], sizes) + np.arange(int(offsets[-1]))
+    counts = np.diff(np.concatenate((hdr, [n]))) - 1
+    poly_face = np.repeat(np.arange(hdr.size, dtype=np.int64), counts)
+    return _make_soup(points.copy(), radiosity.copy(), offsets, ivals[tok].copy(),
+                      poly_face, mat.copy())
 
 
 # ------------------------------------------------------------------ writing
