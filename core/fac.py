@@ -4,7 +4,9 @@ Line-oriented ASCII, one record a line, whitespace-separated::
 
     <face> rx ry rz vx vy vz ux uy uz focus resolution
 
-``face`` and ``resolution`` are integers, the rest decimal numbers:
+``face`` and ``resolution`` are integers (fitting int64), the rest finite
+decimal numbers (the HTF reader's number syntax), separated by blanks
+(space, tab, CR, VT, FF); lines end at ``\\n`` (or ``\\r\\n``):
 reference point ``r``, view point ``v``, view-up vector ``u``, focus. As
 written here: floats in Python's shortest round-trip form (``-1.0``,
 ``0.0``, ``-0.0``, ``2.5e-05``), single spaces, ``\\n`` line ends, faces in
@@ -15,6 +17,7 @@ example has neither). See ``docs/formats.md``.
 from __future__ import annotations
 
 import os
+import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -123,20 +126,32 @@ def write(path, views, face_ids=None):
         fh.write(text)
 
 
+_INT_RE = re.compile(r"[+-]?[0-9]+")
+_FLOAT_RE = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
+_BLANKS = " \t\r\x0b\x0c"                # token separators (as in HTF files)
+_SPLIT_RE = re.compile(f"[{_BLANKS}]+")
+_INT64_MAX = (1 << 63) - 1
+
+
+def _show(tok):
+    return repr(tok if len(tok) <= 24 else tok[:21] + "...")
+
+
 def _int(tok, what, where):
-    try:
-        return int(tok)
-    except ValueError:
-        raise FacError(f"{where}: {what} must be an integer, got {tok!r}") from None
+    if not _INT_RE.fullmatch(tok):
+        raise FacError(f"{where}: {what} must be an integer, got {_show(tok)}")
+    v = int(tok)
+    if abs(v) > _INT64_MAX:
+        raise FacError(f"{where}: {what} {_show(tok)} is too large (at most 2**63 - 1)")
+    return v
 
 
 def _float(tok, what, where):
-    try:
-        x = float(tok)
-    except ValueError:
-        raise FacError(f"{where}: {what} must be a number, got {tok!r}") from None
-    if not np.isfinite(x):
-        raise FacError(f"{where}: {what} must be finite, got {tok!r}")
+    x = float(tok) if _FLOAT_RE.fullmatch(tok) else None
+    if x is None or not np.isfinite(x):
+        finite = tok.strip("+-").lower() in ("nan", "inf", "infinity") or x is not None
+        raise FacError(f"{where}: {what} must be {'finite' if finite else 'a number'}, "
+                       f"got {_show(tok)}")
     return x
 
 
@@ -159,18 +174,19 @@ def loads(text, filename="<string>"):
     Raises
     ------
     FacError
-        Wrong number of fields, a non-numeric or non-finite value, a
-        negative face index or resolution < 1, or a repeated face index;
-        the message is ``"<file>:<line>: ..."``.
+        Wrong number of fields, a value that is not a decimal number (or not
+        finite, or an integer beyond int64), a negative face index or
+        resolution < 1, or a repeated face index; the message is
+        ``"<file>:<line>: ..."``, lines counted at ``\\n`` as an editor does.
     """
     idx, vals, res = [], [], []
     seen = {}
-    for lineno, line in enumerate(text.splitlines(), 1):
-        s = line.strip()
+    for lineno, line in enumerate(text.split("\n"), 1):
+        s = line.strip(_BLANKS)
         if not s or s.startswith("#"):
             continue
         where = f"{filename}:{lineno}"
-        tok = s.split()
+        tok = _SPLIT_RE.split(s)
         if len(tok) != 12:
             raise FacError(f"{where}: expected 12 fields (face, reference x y z, "
                            f"view point x y z, up x y z, focus, resolution), "

@@ -1,9 +1,13 @@
-"""The .fac format: reading the report's example, round trips, errors."""
+"""The .fac format: reading the report's example, round trips, errors, fuzzing."""
+import collections
 import io
 import pathlib
+import sys
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from shadow_maps.core import cluster, fac, htf, views
 
@@ -114,3 +118,147 @@ def test_writer_rejects_non_finite():
     v.view_point[0, 0] = np.inf
     with pytest.raises(ValueError):
         fac.dumps(v)
+
+
+GOOD = "0 0 0 0 0 0 2 0 1 0 0.95 10"
+
+
+@pytest.mark.parametrize("line,msg", [
+    (f"{2 ** 63} 0 0 0 0 0 2 0 1 0 0.95 10", "face index '9223372036854775808' is too large"),
+    (f"1 0 0 0 0 0 2 0 1 0 0.95 {2 ** 63}", "resolution '9223372036854775808' is too large"),
+    (f"1 0 0 0 0 0 2 0 1 0 0.95 {-2 ** 70}", "resolution '-1180591620717411303424' is "),
+    ("1 0 0 0 0 0 2 0 1 0 0.95 1_0", "resolution must be an integer"),
+    ("1 0 0 0 0 0 2 0 1 0 1_0 10", "focus must be a number"),
+    ("1 0 0 0 0 0 2 0 1 0 infinity 10", "focus must be finite"),
+    ("1 0 0 0 0 0 2 0 1e999 0 0.95 10", "uy must be finite"),
+    ("\u0661 0 0 0 0 0 2 0 1 0 0.95 10", "face index must be an integer"),
+])
+def test_out_of_range_and_odd_numbers_are_fac_errors(line, msg):
+    """Item 5 of issue 17: 2**63 let OverflowError escape; int()/float() extras."""
+    with pytest.raises(fac.FacError) as e:
+        fac.loads(GOOD + "\n" + line + "\n", "big.fac")
+    assert str(e.value).startswith("big.fac:2: ") and msg in str(e.value), str(e.value)
+    assert len(str(e.value).splitlines()) == 1
+
+
+@pytest.mark.parametrize("sep", ["\x0b", "\x0c", "\x1c", "\x1d", "\x1e", "\x85", "\r",
+                                 "\u2028"])
+def test_lines_are_counted_at_newlines_only(sep):
+    """Item 5: str.splitlines counted VT, FF, FS, GS, RS, NEL, a lone CR as line ends."""
+    text = "# a" + sep + "b\n" + GOOD + sep * (sep in " \r\x0b\x0c") + "\n\nx\n"
+    with pytest.raises(fac.FacError) as e:
+        fac.loads(text, "sep.fac")
+    assert str(e.value).startswith("sep.fac:4: "), str(e.value)
+
+
+def test_crlf_and_blank_separators():
+    rec = fac.loads(GOOD + "\r\n" + GOOD.replace("0", "3", 1).replace(" ", "\t\x0b ")
+                    + "\r\n")
+    assert rec.index.tolist() == [0, 3] and rec.resolution.tolist() == [10, 10]
+    with pytest.raises(fac.FacError, match=r"<string>:2: expected 12 fields"):
+        fac.loads(GOOD + "\n1 0 0 0 0 0 2 0 1 0\r0.95 10\n" .replace("\r", "\x1c"))
+
+
+# ------------------------------------------------------------------ fuzzing
+
+FAC_TOKENS = ["0", "1", "-1", "+2", "1.0", "-0.0", "2.5e-05", "1e", "nan", "inf", "1e999",
+              str(2 ** 63), str(-2 ** 63), "99999999999999999999", "0x10", "1_0", ".", "#",
+              "abc", "\u00e9", "\x00", "\x1c", "\x85", "1.5.2", "", "00", "0.95", "122"]
+FAC_SEPS = [" ", "  ", "\t", "\n", "\r\n", "\n\n", "\x0b", "\x0c", "\r", "\x1c", "\x85",
+            "\n# c\n"]
+
+
+def valid_fac(rng):
+    """A small valid .fac text (random records)."""
+    k = int(rng.integers(0, 5))
+    rec = fac.FacRecord(index=rng.permutation(20)[:k],
+                        reference=rng.normal(size=(k, 3)) * 10.0 ** rng.integers(-5, 5),
+                        view_point=rng.normal(size=(k, 3)), up=rng.normal(size=(k, 3)),
+                        focus=rng.random(k), resolution=rng.integers(1, 5000, k))
+    return fac.dumps(rec)
+
+
+def mutate_fac(rng, text):
+    """Up to 3 line / token / byte edits of a .fac text."""
+    lines = text.split("\n")
+    for _ in range(int(rng.integers(1, 4))):
+        op = int(rng.integers(0, 7))
+        i = int(rng.integers(0, len(lines)))
+        if op == 0 and len(lines) > 1:
+            del lines[i]
+        elif op == 1:
+            lines.insert(i, lines[i])
+        elif op in (2, 3):
+            toks = lines[i].split(" ")
+            toks[int(rng.integers(0, len(toks)))] = str(rng.choice(FAC_TOKENS))
+            lines[i] = " ".join(toks)
+        elif op == 4:
+            flat = "\n".join(lines)
+            lines = flat[:int(rng.integers(0, len(flat) + 1))].split("\n")
+        elif op == 5:
+            flat = "\n".join(lines)
+            k = int(rng.integers(0, len(flat) + 1))
+            junk = "".join(chr(int(c)) for c in rng.integers(0, 256, int(rng.integers(1, 4))))
+            lines = (flat[:k] + junk + flat[k:]).split("\n")
+        else:
+            lines[i] += str(rng.choice(FAC_SEPS))
+    return "\n".join(lines)
+
+
+def check_fac_case(data, name="fuzz.fac"):
+    """Read `data` (bytes) as a file would be; 'accepted' or 'rejected', else raise.
+
+    Accepted records must write and read back exactly; a FacError must be one
+    line, start with the name and a line number of `data` (counted at b'\\n')
+    holding something that is not blank or a comment (or the non-ASCII byte).
+    """
+    try:
+        rec = fac.loads(fac._decode(data, name), name)
+    except fac.FacError as err:
+        msg = str(err)
+        assert msg.startswith(name + ":") and "\n" not in msg, msg
+        line = int(msg[len(name) + 1:].split(":", 1)[0])
+        lines = data.split(b"\n")
+        assert 1 <= line <= len(lines), msg
+        text = lines[line - 1]
+        if "not ASCII" in msg:
+            assert not text.isascii(), msg
+        else:
+            assert text.strip(b" \t\r\x0b\x0c") and not text.strip(
+                b" \t\r\x0b\x0c").startswith(b"#"), msg
+        return "rejected"
+    back = fac.loads(fac.dumps(rec))
+    for k in ("index", "reference", "view_point", "up", "focus", "resolution"):
+        assert getattr(back, k).tobytes() == getattr(rec, k).tobytes(), k
+    return "accepted"
+
+
+@st.composite
+def fac_inputs(draw):
+    kind = draw(st.sampled_from(["bytes", "tokens", "mutant", "mutant", "valid"]))
+    if kind == "bytes":
+        return draw(st.binary(max_size=120))
+    rng = np.random.default_rng(draw(st.integers(0, 2 ** 32 - 1)))
+    if kind == "tokens":
+        n = int(rng.integers(0, 40))
+        return "".join(str(t) + str(s) for t, s in zip(rng.choice(FAC_TOKENS, n),
+                                                      rng.choice(FAC_SEPS, n))).encode()
+    text = valid_fac(rng)
+    return (text if kind == "valid" else mutate_fac(rng, text)).encode("utf-8")
+
+
+def test_fuzz_only_facerror_escapes(capsys):
+    counts = collections.Counter()
+
+    @settings(max_examples=4000, deadline=None, derandomize=True, database=None,
+              suppress_health_check=list(HealthCheck))
+    @given(fac_inputs())
+    def run(data):
+        counts["inputs"] += 1
+        counts[check_fac_case(data)] += 1
+
+    run()
+    with capsys.disabled():
+        print(f"\nfac fuzz: {dict(counts)}", file=sys.stderr)
+    assert counts["inputs"] >= 4000
+    assert counts["rejected"] > 500 and counts["accepted"] > 500
