@@ -4,6 +4,8 @@ Every transfer is a bulk ``foreach_get`` / ``foreach_set``; nothing here loops
 over vertices or polygons in Python. Core code never sees a Blender object.
 """
 
+import contextlib
+
 import bpy
 import numpy as np
 
@@ -195,7 +197,154 @@ def objects_to_soup(objects, depsgraph, triangulate=False):
 
 # ---------------------------------------------------------------- arrays -> Blender
 
-def soup_to_object(soup, name, collection):
+# Limits of what a Blender mesh holds (checked before anything is created).
+MAX_MATERIALS = 32767            # material slots of one mesh (Blender's MAXMAT, a short)
+MAX_MATERIAL_INDEX = 2 ** 31 - 1  # an int custom property is a C int
+MAX_COUNT = 2 ** 31 - 1          # vertices, corners, polygons: int32 indices
+FLOAT32_MAX = float(np.finfo(np.float32).max)
+
+
+def soup_problems(soup):
+    """What of a soup a Blender mesh cannot hold: the first problem of each kind.
+
+    Returns
+    -------
+    list of (kind, index, message)
+        ``kind`` is ``"header"`` (a count; index 0), ``"point"``, ``"radiosity"``
+        (point index), ``"face"`` (face index: its material) or ``"polygon"``
+        (polygon index: a duplicate, which Blender's mesh would drop). Empty
+        when Blender can hold it all.
+    """
+    out = []
+    counts = (("points", soup.n_points), ("polygon corners", soup.poly_indices.size),
+              ("polygons", soup.n_polygons))
+    for what, n in counts:
+        if n > MAX_COUNT:
+            out.append(("header", 0, f"{n} {what}: a Blender mesh holds at most {MAX_COUNT}"))
+            return out
+    for kind, values in (("point", soup.points), ("radiosity", soup.radiosity)):
+        with np.errstate(over="ignore"):
+            bad = ~np.isfinite(values.astype(np.float32)).all(axis=1)
+        if bad.any():
+            k = int(np.argmax(bad))
+            what = "coordinates" if kind == "point" else "radiosity"
+            out.append((kind, k, f"{what} of point {k} ({', '.join(map(repr, values[k].tolist()))}) "
+                                 f"do not fit Blender's 32-bit floats (|value| <= {FLOAT32_MAX:.7g})"))
+    material = soup.face_material
+    bad_face = np.flatnonzero(material > MAX_MATERIAL_INDEX)
+    first = bad_face[0] if bad_face.size else None
+    numbers, first_use = np.unique(material, return_index=True)
+    if numbers.size > MAX_MATERIALS:
+        f = np.sort(first_use)[MAX_MATERIALS]           # the face that brings one too many
+        if first is None or f < first:
+            out.append(("face", int(f), f"face {int(f)} brings material index "
+                                        f"{int(material[f])}, the {MAX_MATERIALS + 1}th distinct "
+                                        f"one: a Blender mesh holds at most {MAX_MATERIALS} "
+                                        f"materials"))
+            first = None
+    if first is not None:
+        out.append(("face", int(first), f"material index {int(material[first])} of face "
+                                        f"{int(first)} is larger than Blender can store "
+                                        f"({MAX_MATERIAL_INDEX})"))
+    dup = duplicate_polygons(soup.poly_offsets, soup.poly_indices)
+    if dup is not None:
+        later, earlier = dup
+        out.append(("polygon", later, f"polygon {later} has the same vertices as polygon "
+                                       f"{earlier}: a Blender mesh cannot hold both"))
+    return out
+
+
+def duplicate_polygons(offsets, indices):
+    """First polygon with the vertex set of an earlier one (Blender drops it), or None.
+
+    Parameters
+    ----------
+    offsets : (M+1,) int64
+    indices : (L,) int64, no vertex repeated within a polygon
+
+    Returns
+    -------
+    (later, earlier) polygon indices, or None
+    """
+    sizes = np.diff(offsets)
+    m = sizes.size
+    if m < 2:
+        return None
+    best = None
+    for size in np.unique(sizes).tolist():
+        polys = np.flatnonzero(sizes == size)
+        if polys.size < 2:
+            continue
+        rows = indices[offsets[polys][:, None] + np.arange(size)]
+        rows.sort(axis=1)
+        order = np.lexsort((polys, *rows.T[::-1]))     # by vertex set, then polygon
+        rows, polys = rows[order], polys[order]
+        same = np.all(rows[1:] == rows[:-1], axis=1)
+        second = same & np.concatenate(([True], ~same[:-1]))   # 2nd polygon of a run
+        if not second.any():
+            continue
+        k = int(np.argmin(np.where(second, polys[1:], m)))
+        if best is None or polys[1:][k] < best[0]:
+            best = (int(polys[1:][k]), int(polys[:-1][k]))
+    return best
+
+
+def check_importable(soup, filename, data=None):
+    """Raise HTFError naming the file and line of the first thing Blender cannot hold.
+
+    Parameters
+    ----------
+    soup : htf.PolygonSoup
+    filename : str
+        Used in the message; read again (only when there is a problem) to find
+        the line, unless `data` is given.
+    data : bytes, optional
+        The file's content.
+    """
+    problems = soup_problems(soup)
+    if not problems:
+        return
+    lines = None
+    try:
+        if data is None:
+            with open(filename, "rb") as fh:
+                data = fh.read()
+        lines = htf.source_lines(data)
+    except (OSError, ValueError, IndexError):
+        pass
+    if lines is None:
+        kind, index, message = problems[0]
+        raise htf.HTFError(filename, None, message)
+    kind, index, message = min(problems, key=lambda q: lines[q[0]] if q[0] == "header"
+                               else lines[q[0]][q[1]])
+    line = lines[kind] if kind == "header" else int(lines[kind][index])
+    raise htf.HTFError(filename, line, message)
+
+
+ID_COLLECTIONS = ("objects", "meshes", "materials", "images", "textures", "node_groups",
+                  "collections", "worlds", "lights", "cameras")
+
+
+@contextlib.contextmanager
+def removing_new_data(kinds=ID_COLLECTIONS):
+    """Remove every datablock of `kinds` created inside the block if it raises.
+
+    Whatever the exception (it is re-raised): objects, meshes, materials,
+    images ... that did not exist on entry are deleted, so a failed import
+    leaves ``bpy.data`` as it found it.
+    """
+    before = {k: {d.session_uid for d in getattr(bpy.data, k)} for k in kinds}
+    try:
+        yield
+    except BaseException:
+        new = [d for k in kinds for d in getattr(bpy.data, k)
+               if d.session_uid not in before[k]]
+        if new:
+            bpy.data.batch_remove(new)
+        raise
+
+
+def soup_to_object(soup, name, collection, filename=None, check=True):
     """Create one mesh object from a polygon soup; nothing is left behind on failure.
 
     The face grouping becomes the integer face attribute ``shadow_map_face``, each
@@ -203,14 +352,31 @@ def soup_to_object(soup, name, collection):
     the index kept as the custom property ``htf_material_index``), the vertex
     radiosities the colour attribute ``radiosity``.
 
+    Parameters
+    ----------
+    soup : htf.PolygonSoup
+    name : str
+    collection : bpy.types.Collection
+    filename : str, optional
+        The soup's file, named in errors (default: `name`).
+    check : bool
+        Run :func:`check_importable` first (False: the caller has).
+
     Returns
     -------
     bpy.types.Object
+
+    Raises
+    ------
+    htf.HTFError
+        Something Blender cannot hold (:func:`check_importable`), or a mesh that
+        Blender's validation changes.
     """
-    created = []
-    try:
+    filename = filename or name
+    if check:
+        check_importable(soup, filename)
+    with removing_new_data():
         mesh = bpy.data.meshes.new(name)
-        created.append(mesh)
         points = np.asarray(soup.points, dtype=np.float64)
         offsets = np.asarray(soup.poly_offsets, dtype=np.int64)
         indices = np.asarray(soup.poly_indices, dtype=np.int64)
@@ -229,7 +395,6 @@ def soup_to_object(soup, name, collection):
         for number in numbers.tolist():
             mat = bpy.data.materials.new(f"HTF material {number}")
             mat[MATERIAL_INDEX_KEY] = number
-            created.append(mat)
             mesh.materials.append(mat)
         mesh.polygons.foreach_set("material_index", slot_of_face[poly_face].astype(np.int32))
 
@@ -241,20 +406,12 @@ def soup_to_object(soup, name, collection):
         colors.data.foreach_set("color", rgba.ravel())
         mesh.update(calc_edges=True)
         if mesh.validate(verbose=False):
-            raise ValueError(f"'{name}': the polygons do not form a valid Blender mesh")
+            raise htf.HTFError(filename, None, "the polygons do not form a valid Blender "
+                                               "mesh (Blender's validation changed it)")
 
         obj = bpy.data.objects.new(name, mesh)
-        created.append(obj)
         collection.objects.link(obj)
         return obj
-    except Exception:
-        for block in reversed(created):
-            collection_of = {bpy.types.Object: bpy.data.objects, bpy.types.Mesh: bpy.data.meshes,
-                             bpy.types.Material: bpy.data.materials}
-            for kind, data in collection_of.items():
-                if isinstance(block, kind):
-                    data.remove(block)
-        raise
 
 
 # ---------------------------------------------------------------- shadow-map layout

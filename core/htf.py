@@ -34,7 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["HTFError", "PolygonSoup", "loads", "load", "dumps", "dump"]
+__all__ = ["HTFError", "PolygonSoup", "loads", "load", "dumps", "dump", "source_lines"]
 
 _INT64_MAX = (1 << 63) - 1
 
@@ -1198,6 +1198,69 @@ def _repeat_mask(offsets, indices, n_points):
     return bad
 
 
+def _line_table(raw):
+    """Tokens and non-blank lines of a file's bytes (comments removed).
+
+    Returns
+    -------
+    data : bytes
+        `raw` without comments (line ends kept).
+    starts, ends : (T,) int64
+        Byte range of each token in `data`.
+    first : (N,) int64
+        First token of each non-blank line.
+    sig_line : (N,) int64
+        1-based line numbers (counted at LF) of the non-blank lines.
+    sig_count : (N,) int64
+        Tokens per non-blank line.
+    """
+    data = _COMMENT_RE.sub(b"", raw) if b"#" in raw else raw
+    buf = np.frombuffer(data, dtype=np.uint8)
+    # token bytes: not blanks (bytes.split); other control bytes are token bytes too
+    tokch = ~_IS_WS[buf] if data.translate(None, _WS + _PRINTABLE) else buf > 32
+    edge = np.flatnonzero(tokch[1:] != tokch[:-1]) + 1
+    if tokch.size and tokch[0]:
+        edge = np.concatenate(([0], edge))
+    if tokch.size and tokch[-1]:
+        edge = np.concatenate((edge, [tokch.size]))
+    starts, ends = edge[0::2], edge[1::2]
+    del tokch, edge
+    line_start = np.concatenate(([0], np.flatnonzero(buf == 10) + 1, [len(data) + 1]))
+    line_tok = np.searchsorted(starts, line_start)   # first token of each line (+ end)
+    sig_line = np.flatnonzero(np.diff(line_tok))     # non-blank lines, 0-based
+    first = line_tok[sig_line]
+    sig_count = line_tok[sig_line + 1] - first
+    return data, starts, ends, first, sig_line + 1, sig_count
+
+
+def source_lines(data):
+    """Line numbers of the records of a valid HTF/HPF file.
+
+    Parameters
+    ----------
+    data : bytes or str
+        A file's content that :func:`loads` accepts.
+
+    Returns
+    -------
+    dict
+        ``header`` int; ``point``, ``radiosity`` (P,) int64: lines of each
+        point's coordinates and radiosity; ``face`` (F,) int64: face header
+        lines; ``polygon`` (M,) int64: polygon lines. 1-based, counted at LF.
+    """
+    raw = data.encode("utf-8", "surrogatepass") if isinstance(data, str) else bytes(data)
+    if raw.startswith(b"\xef\xbb\xbf"):
+        raw = raw[3:]
+    text, starts, ends, _, line, count = _line_table(raw)
+    p = int(text[starts[0]:ends[0]]) if line.size else 0
+    rest, rest_count = line[1 + 2 * p:], count[1 + 2 * p:]
+    if rest_count.size and rest_count[0] == 1:            # the face-count line
+        rest, rest_count = rest[1:], rest_count[1:]
+    return dict(header=int(line[0]) if line.size else 1, point=line[1:1 + p],
+                radiosity=line[1 + p:1 + 2 * p], face=rest[rest_count == 2],
+                polygon=rest[rest_count != 2])
+
+
 def _parse_local(raw, filename, tri):
     """The reference reader's result and errors, vectorised where the input is clean.
 
@@ -1220,25 +1283,8 @@ def _parse_local(raw, filename, tri):
                                               f"(the file must be ASCII text; UTF-8 is "
                                               f"allowed in comments)")
             raw = raw[:raw.rfind(b"\n", 0, exc.start) + 1]    # the lines before it
-    data = _COMMENT_RE.sub(b"", raw) if b"#" in raw else raw
-    buf = np.frombuffer(data, dtype=np.uint8)
-    # token bytes: not blanks (bytes.split); other control bytes are token bytes too
-    tokch = ~_IS_WS[buf] if data.translate(None, _WS + _PRINTABLE) else buf > 32
-    edge = np.flatnonzero(tokch[1:] != tokch[:-1]) + 1
-    if tokch.size and tokch[0]:
-        edge = np.concatenate(([0], edge))
-    if tokch.size and tokch[-1]:
-        edge = np.concatenate((edge, [tokch.size]))
-    starts, ends = edge[0::2], edge[1::2]
-    del tokch, edge
-    line_start = np.concatenate(([0], np.flatnonzero(buf == 10) + 1, [len(data) + 1]))
-    line_tok = np.searchsorted(starts, line_start)   # first token of each line (+ end)
-    sig_line = np.flatnonzero(np.diff(line_tok))     # non-blank lines, 0-based
-    first = line_tok[sig_line]                       # their first token
-    sig_count = line_tok[sig_line + 1] - first
-    sig_line += 1                                    # 1-based line numbers
+    data, starts, ends, first, sig_line, sig_count = _line_table(raw)
     nsig = sig_line.size
-    del line_start, line_tok
 
     def get(g):
         """(line number, tokens) of non-blank line g, or None at the end."""

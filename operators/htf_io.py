@@ -10,6 +10,17 @@ from ..addon import scene_io
 from ..core import htf
 
 
+def one_line(path, error):
+    """A one-line report of an import error: HTFError as is, others with the path."""
+    if isinstance(error, htf.HTFError):
+        text = str(error)
+    elif isinstance(error, OSError) and error.strerror:
+        text = f"{error.filename or path}: {error.strerror}"
+    else:
+        text = f"{path}: {type(error).__name__}: {error}"
+    return text.splitlines()[0] if text.strip() else f"{path}: import failed"
+
+
 class SHADOW_MAPS_OT_import_htf(bpy.types.Operator, ImportHelper):
     """Import an HTF/HPF scene as one mesh object (faces, materials, radiosities)"""
 
@@ -30,28 +41,28 @@ class SHADOW_MAPS_OT_import_htf(bpy.types.Operator, ImportHelper):
 
     def execute(self, context):
         paths = self.paths()
-        # Parse everything first: a bad file adds nothing to the scene.
+        # Read and check everything first: a bad file adds nothing to the scene.
+        soups = []
+        path = paths[0]
         try:
-            soups = [(path, htf.load(path)) for path in paths]
-        except htf.HTFError as error:
-            self.report({'ERROR'}, str(error))
-            return {'CANCELLED'}
-        except OSError as error:
-            self.report({'ERROR'}, f"{error.filename or paths[0]}: {error.strerror}")
+            for path in paths:
+                soup = htf.load(path)
+                scene_io.check_importable(soup, path)
+                soups.append((path, soup))
+        except Exception as error:
+            self.report({'ERROR'}, one_line(path, error))
             return {'CANCELLED'}
 
         collection = context.collection or context.scene.collection
         created = []
         try:
-            for path, soup in soups:
-                name = os.path.splitext(os.path.basename(path))[0]
-                created.append(scene_io.soup_to_object(soup, name, collection))
-        except ValueError as error:
-            for obj in created:
-                mesh = obj.data
-                bpy.data.objects.remove(obj)
-                bpy.data.meshes.remove(mesh)
-            self.report({'ERROR'}, str(error))
+            with scene_io.removing_new_data():      # one clean-up, whatever fails
+                for path, soup in soups:
+                    name = os.path.splitext(os.path.basename(path))[0]
+                    created.append(scene_io.soup_to_object(soup, name, collection,
+                                                           filename=path, check=False))
+        except Exception as error:
+            self.report({'ERROR'}, one_line(path, error))
             return {'CANCELLED'}
 
         if context.view_layer is not None:

@@ -137,3 +137,127 @@ def test_export_triangulated_writes_htf_and_reimports(tmp_path, cube_htf):
 
 def test_export_without_mesh_objects_is_refused():
     assert not bpy.ops.export_scene.htf.poll()
+
+
+# ------------------------------------------------------------ hostile input (issue 17)
+
+KINDS = ("objects", "meshes", "materials", "images")
+
+
+def data_counts():
+    return {k: len(getattr(bpy.data, k)) for k in KINDS}
+
+
+def triangles_file(n_tris, materials, points=None, radiosity=None):
+    """HTF text: n_tris triangles (0, 1, k + 2), one face each with materials[k]."""
+    pts = points if points is not None else [(k % 7, k // 7, k % 3) for k in range(n_tris + 2)]
+    rad = radiosity if radiosity is not None else [(0, 0, 0)] * len(pts)
+    out = [f"{len(pts)} {n_tris}"] + [" ".join(map(str, p)) for p in pts]
+    out += [" ".join(map(str, r)) for r in rad] + [str(n_tris)]
+    for k in range(n_tris):
+        out += [f"1 {materials[k]}", f"0 1 {k + 2}"]
+    return "\n".join(out) + "\n"
+
+
+def import_fails(paths, where):
+    """Run the import of `paths`; assert one-line error containing `where`, nothing left."""
+    before = data_counts()
+    kwargs = (dict(directory=str(paths[0].parent), files=[{"name": p.name} for p in paths])
+              if len(paths) > 1 else dict(filepath=str(paths[0])))
+    with pytest.raises(RuntimeError) as info:
+        bpy.ops.import_scene.htf(**kwargs)
+    message = str(info.value).strip()
+    assert where in message, message
+    assert len(message.splitlines()) == 1 and "Traceback" not in message, message
+    assert data_counts() == before
+    return message
+
+
+def test_too_many_materials_are_refused_before_anything_is_created(tmp_path):
+    """Item 1: 32,768 distinct material indices aborted Blender (newmatar)."""
+    n = scene_io.MAX_MATERIALS + 1
+    path = tmp_path / "many.htf"
+    path.write_text(triangles_file(n, list(range(n))))
+    face_line = 1 + 2 * (n + 2) + 1 + 2 * (n - 1) + 1          # the 32,768th face header
+    msg = import_fails([path], f"many.htf:{face_line}: ")
+    assert f"at most {scene_io.MAX_MATERIALS} materials" in msg
+    # the limit itself is accepted by the check (importing it takes seconds)
+    ok = htf.loads(triangles_file(n - 1, list(range(n - 1))), "ok.htf")
+    assert scene_io.soup_problems(ok) == []
+
+
+def test_polygons_on_the_same_vertices_are_refused_at_once(tmp_path):
+    """Item 1: 32,767 polygons on one vertex triple with distinct materials never finished."""
+    n = scene_io.MAX_MATERIALS
+    text = [f"3 {n}", "0 0 0", "1 0 0", "0 1 0"] + ["0 0 0"] * 3 + [str(n)]
+    for k in range(n):
+        text += [f"1 {k}", "0 1 2" if k % 2 else "2 0 1"]
+    path = tmp_path / "same.htf"
+    path.write_text("\n".join(text) + "\n")
+    msg = import_fails([path], "same.htf:12: ")
+    assert "polygon 1 has the same vertices as polygon 0" in msg
+
+
+@pytest.mark.parametrize("number", [2 ** 31, 2 ** 63 - 1])
+def test_material_index_beyond_int32_is_refused_alone_and_with_a_good_file(
+        tmp_path, cube_htf, number):
+    """Item 2: OverflowError traceback, the material (and a good file's data) left."""
+    path = tmp_path / "big.htf"
+    path.write_text(triangles_file(2, [5, number]))
+    msg = import_fails([path], "big.htf:13: ")
+    assert f"material index {number} of face 1 is larger than Blender can store" in msg
+    good = tmp_path / "a_good.htf"
+    good.write_bytes(cube_htf.read_bytes())
+    import_fails([good, path], "big.htf:13: ")
+
+
+def test_invalid_mesh_file_with_a_good_one_leaves_nothing_and_names_the_line(
+        tmp_path, cube_htf):
+    """Item 3: 'duplicate_tri' left the good file's material; the message named no line."""
+    good = tmp_path / "a_good.htf"
+    good.write_bytes(cube_htf.read_bytes())
+    dup = tmp_path / "duplicate_tri.htf"
+    dup.write_text("3 2\n0 0 0\n1 0 0\n0 1 0\n0 0 0\n0 0 0\n0 0 0\n2 0\n0 1 2\n1 2 0\n")
+    msg = import_fails([good, dup], "duplicate_tri.htf:10: ")
+    assert "polygon 1 has the same vertices as polygon 0" in msg
+
+
+@pytest.mark.parametrize("where, line", [("point", 3), ("radiosity", 6)])
+@pytest.mark.parametrize("value", ["1e300", "-3.5e38", "1e39"])
+def test_values_beyond_float32_are_refused(tmp_path, where, line, value):
+    """Item 4: a coordinate of 1e300 imported as (0, 0, 0), a radiosity as inf."""
+    pts = [(0, 0, 0), (1, 0, 0), (0, 1, 0)]
+    rad = [(0, 0, 0)] * 3
+    (pts if where == "point" else rad)[1] = (1, value, 0)
+    path = tmp_path / "huge.htf"
+    path.write_text(triangles_file(1, [0], points=pts, radiosity=rad))
+    msg = import_fails([path], f"huge.htf:{line}: ")
+    assert "do not fit Blender's 32-bit floats" in msg
+
+
+def test_float32_limit_itself_imports(tmp_path):
+    top = float(np.finfo(np.float32).max)
+    path = tmp_path / "edge.htf"
+    path.write_text(triangles_file(1, [0], points=[(0, 0, 0), (top, 0, 0), (0, -top, 0)],
+                                   radiosity=[(top, 0, 0)] * 3))
+    obj = import_file(path)
+    points, _, _, _ = scene_io.mesh_arrays(obj.data)
+    assert points[1, 0] == np.float32(top) and points[2, 1] == -np.float32(top)
+    assert np.isfinite(scene_io.point_colors(obj.data)).all()
+
+
+def test_one_clean_up_removes_everything_whatever_the_exception():
+    """Item 2: clean-up ran only on ValueError; now any exception, any datablock kind."""
+    before = data_counts()
+    with pytest.raises(KeyError):
+        with scene_io.removing_new_data():
+            mesh = bpy.data.meshes.new("m")
+            obj = bpy.data.objects.new("o", mesh)
+            bpy.context.scene.collection.objects.link(obj)
+            mesh.materials.append(bpy.data.materials.new("mat"))
+            bpy.data.images.new("img", 4, 4)
+            raise KeyError("boom")
+    assert data_counts() == before
+    with scene_io.removing_new_data():                  # no exception: kept
+        bpy.data.materials.new("kept")
+    assert len(bpy.data.materials) == before["materials"] + 1
