@@ -464,3 +464,78 @@ def test_fuzz_only_htferror_escapes(record_property, capsys):
     assert counts["other exceptions"] == 0 and counts["fast path raised"] == 0
     assert counts["inputs"] >= 10_000
     assert counts["rejected"] > 1000 and counts["parsed"] > 1000
+
+
+def _outcome(parse, data, tri):
+    try:
+        return parse(data, "fuzz.htf", tri)
+    except htf.HTFError as err:
+        return (err.line, err.message)
+
+
+def test_fuzz_local_fallback_matches_the_reference(monkeypatch):
+    """The fallback reader gives the reference's soup or its exact error (line, message).
+
+    Blocks of 3 tokens make every file cross block edges.
+    """
+    monkeypatch.setattr(htf, "_TOKEN_CHUNK", 3)
+    counts = collections.Counter()
+
+    @settings(max_examples=3000, deadline=None, derandomize=True, database=None,
+              suppress_health_check=list(HealthCheck))
+    @given(fuzz_inputs())
+    def run(case):
+        data, tri = case
+        data = data[3:] if data.startswith(b"\xef\xbb\xbf") else data
+        ref, got = _outcome(htf._parse_slow, data, tri), _outcome(htf._parse_local, data, tri)
+        if isinstance(ref, tuple) or isinstance(got, tuple):
+            assert got == ref
+            counts["rejected"] += 1
+        else:
+            assert got.equals(ref)
+            counts["accepted"] += 1
+
+    run()
+    assert counts["rejected"] > 500 and counts["accepted"] > 300
+
+
+def test_error_at_the_end_of_a_large_file_and_odd_tokens():
+    """Issue 17 item 6: one odd token no longer sends the whole file line by line."""
+    rng = np.random.default_rng(8)
+    soup = random_soup(rng, 3000, 60000, n_faces=40, values="normal")
+    text = htf.dumps(soup).encode()
+    body, last = text[:-1].rsplit(b"\n", 1)
+    n = text.count(b"\n")
+    a, b, c = last.split()
+    with pytest.raises(htf.HTFError) as info:
+        htf.loads(body + b"\n%s %s 3000\n" % (a, b), "big.htf")
+    assert (info.value.line, info.value.message) == (
+        n, "vertex index 3000 of polygon 59999 out of range [0, 3000)")
+    plus = body + b"\n%s +%s %s\n" % (a, b, c)          # valid, off the vectorised path
+    assert htf._parse_fast(plus, True) is None
+    assert htf.loads(plus, "big.htf").equals(soup)
+    lines = text.split(b"\n")
+    lines[2] = b" ".join(t if t.startswith(b"-") else b"+" + t for t in lines[2].split())
+    assert htf.loads(b"\n".join(lines), "big.htf").equals(soup)
+
+
+@pytest.mark.parametrize("sep", ["\x0b", "\x0c", "\x1c", "\x1d", "\x1e", "\x85", "\r",
+                                 "\u2028"])
+def test_lines_are_counted_at_newlines_only(sep, cube_text):
+    """As in .fac files: only LF ends a line (VT, FF, CR are blanks, the rest token bytes)."""
+    text = "# a" + sep + "b\n" + cube_text.replace("0 5 1\n", "0 5 9\n", 1)
+    with pytest.raises(htf.HTFError) as info:
+        htf.loads(text, "cube.htf")
+    assert info.value.line == 21, str(info.value)
+
+
+def test_source_lines(cube_text):
+    text = "# comment\n" + cube_text.replace("\n6\n", "\n\n6\n", 1)
+    lines = htf.source_lines(text)
+    assert lines["header"] == 2
+    assert lines["point"].tolist() == list(range(3, 11))
+    assert lines["radiosity"].tolist() == list(range(11, 19))
+    assert lines["face"].tolist() == [21, 24, 27, 30, 33, 36]
+    assert lines["polygon"].tolist() == [22, 23, 25, 26, 28, 29, 31, 32, 34, 35, 37, 38]
+    no_count = htf.source_lines(cube_text.replace("\n6\n", "\n", 1))
+    assert no_count["face"].tolist()[:2] == [18, 21]

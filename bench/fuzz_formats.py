@@ -1,0 +1,131 @@
+"""Long fuzz run over the HTF, HPF and .fac readers (issue 17).
+
+Usage::
+
+    nice -n 19 .venv/bin/python bench/fuzz_formats.py [--inputs 1000000] [--seed 0]
+
+Inputs are the test suite's generators (``tests/core/test_htf.py``,
+``tests/core/test_fac.py``): valid files, mutated valid files (line, token and
+byte edits), token soups and random bytes. Each HTF/HPF input is read as
+``.htf`` and as ``.hpf``; the reader's result (soup, or HTFError line and
+message) must equal the line-by-line reference parser's, an accepted soup must
+round-trip, an error must be one line naming the file and a line of the input.
+For .fac see ``check_fac_case``. Counts are printed at the end: inputs,
+accepted, rejected with a correct error, anything else (with examples).
+"""
+import argparse
+import collections
+import pathlib
+import sys
+import time
+import traceback
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "bench"))
+sys.path.insert(0, str(ROOT / "tests" / "core"))
+import _path  # noqa: E402,F401  (registers the package ``shadow_maps``)
+
+import numpy as np  # noqa: E402
+
+import test_fac as tf  # noqa: E402
+import test_htf as th  # noqa: E402
+from shadow_maps.core import htf  # noqa: E402
+
+
+def htf_input(rng):
+    kind = rng.integers(0, 6)
+    if kind == 0:
+        return bytes(rng.integers(0, 256, int(rng.integers(0, 120)), dtype=np.uint8))
+    if kind == 1:
+        n = int(rng.integers(0, 40))
+        text = "".join(str(t) + str(s) for t, s in zip(rng.choice(th._TOKENS, n),
+                                                      rng.choice(th._SEPS, n)))
+        if rng.random() < 0.5:
+            text = str(rng.choice(["3 1\n", "4 2\n", "0 0\n", "1 0\n"])) + text
+        return text.encode("utf-8", "surrogatepass")
+    data, _ = th._valid_file(rng)
+    return data if kind == 5 else th._mutate(rng, data)
+
+
+def fac_input(rng):
+    kind = rng.integers(0, 5)
+    if kind == 0:
+        return bytes(rng.integers(0, 256, int(rng.integers(0, 120)), dtype=np.uint8))
+    if kind == 1:
+        n = int(rng.integers(0, 40))
+        return "".join(str(t) + str(s) for t, s in zip(rng.choice(tf.FAC_TOKENS, n),
+                                                      rng.choice(tf.FAC_SEPS, n))).encode()
+    text = tf.valid_fac(rng)
+    return (text if kind == 4 else tf.mutate_fac(rng, text)).encode("utf-8")
+
+
+def check_htf_case(data, name):
+    """'accepted' or 'rejected' for one input read as `name`, else AssertionError."""
+    tri = name.endswith(".htf")
+    raw = data[3:] if data.startswith(b"\xef\xbb\xbf") else data
+    try:
+        ref = htf._parse_slow(raw, name, tri)
+    except htf.HTFError as err:
+        ref = err
+    try:
+        soup = htf.loads(data, name)
+    except htf.HTFError as err:
+        assert isinstance(ref, htf.HTFError), f"reference accepted, reader: {err}"
+        assert (err.line, err.message) == (ref.line, ref.message), f"{err} != {ref}"
+        msg = str(err)
+        assert msg.startswith(name + ":") and "\n" not in msg, msg
+        assert err.line is not None and 1 <= err.line <= data.count(b"\n") + 2, msg
+        return "rejected"
+    assert not isinstance(ref, htf.HTFError), f"reader accepted, reference: {ref}"
+    assert soup.equals(ref), "reader and reference differ"
+    assert htf.loads(htf.dumps(soup), name).equals(soup), "no round trip"
+    return "accepted"
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--inputs", type=int, default=1_000_000, help="inputs per format")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--chunk", type=int, default=0,
+                    help="tokens per vectorised block of the HTF fallback (0: default; "
+                         "small values exercise block edges)")
+    args = ap.parse_args(argv)
+    if args.chunk:
+        htf._TOKEN_CHUNK = args.chunk
+    rng = np.random.default_rng(args.seed)
+    counts = {f: collections.Counter() for f in ("htf", "hpf", "fac")}
+    examples = []
+    t0 = time.perf_counter()
+    for i in range(args.inputs):
+        data = htf_input(rng)
+        for fmt in ("htf", "hpf"):
+            c = counts[fmt]
+            c["inputs"] += 1
+            try:
+                c[check_htf_case(data, f"fuzz.{fmt}")] += 1
+            except Exception:
+                c["anything else"] += 1
+                if len(examples) < 10:
+                    examples.append((fmt, data, traceback.format_exc(limit=2)))
+        data = fac_input(rng)
+        c = counts["fac"]
+        c["inputs"] += 1
+        try:
+            c[tf.check_fac_case(data)] += 1
+        except Exception:
+            c["anything else"] += 1
+            if len(examples) < 10:
+                examples.append(("fac", data, traceback.format_exc(limit=2)))
+        if (i + 1) % 100_000 == 0:
+            print(f"{i + 1} inputs per format, {time.perf_counter() - t0:.0f} s", flush=True)
+    for fmt, c in counts.items():
+        print(f"{fmt}: {c['inputs']} inputs, {c['accepted']} accepted, {c['rejected']} "
+              f"rejected with a correct error, {c['anything else']} anything else")
+    for fmt, data, tb in examples:
+        print(f"--- {fmt} {data!r}\n{tb}")
+    print(f"{time.perf_counter() - t0:.0f} s")
+    return 1 if any(c["anything else"] for c in counts.values()) else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
