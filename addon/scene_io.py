@@ -228,8 +228,9 @@ def soup_problems(soup):
         if bad.any():
             k = int(np.argmax(bad))
             what = "coordinates" if kind == "point" else "radiosity"
-            out.append((kind, k, f"{what} of point {k} ({', '.join(map(repr, values[k].tolist()))}) "
-                                 f"do not fit Blender's 32-bit floats (|value| <= {FLOAT32_MAX:.7g})"))
+            shown = ", ".join(map(repr, values[k].tolist()))
+            out.append((kind, k, f"{what} of point {k} ({shown}) do not fit Blender's "
+                                 f"32-bit floats (|value| <= {FLOAT32_MAX:.7g})"))
     material = soup.face_material
     bad_face = np.flatnonzero(material > MAX_MATERIAL_INDEX)
     first = bad_face[0] if bad_face.size else None
