@@ -261,3 +261,10 @@ def test_one_clean_up_removes_everything_whatever_the_exception():
     with scene_io.removing_new_data():                  # no exception: kept
         bpy.data.materials.new("kept")
     assert len(bpy.data.materials) == before["materials"] + 1
+
+
+def test_largest_material_index_imports(tmp_path):
+    path = tmp_path / "top.htf"
+    path.write_text(triangles_file(2, [0, scene_io.MAX_MATERIAL_INDEX]))
+    obj = import_file(path)
+    assert [m["htf_material_index"] for m in obj.data.materials] == [0, 2 ** 31 - 1]
