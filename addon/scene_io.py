@@ -305,20 +305,16 @@ def check_importable(soup, filename, data=None):
     problems = soup_problems(soup)
     if not problems:
         return
-    lines = None
     try:
         if data is None:
             with open(filename, "rb") as fh:
                 data = fh.read()
         lines = htf.source_lines(data)
-    except (OSError, ValueError, IndexError):
-        pass
-    if lines is None:
-        kind, index, message = problems[0]
-        raise htf.HTFError(filename, None, message)
-    kind, index, message = min(problems, key=lambda q: lines[q[0]] if q[0] == "header"
-                               else lines[q[0]][q[1]])
-    line = lines[kind] if kind == "header" else int(lines[kind][index])
+        found = [(int(lines[kind] if kind == "header" else lines[kind][index]), message)
+                 for kind, index, message in problems]
+    except (OSError, ValueError, IndexError):    # the file changed or is gone: no line
+        raise htf.HTFError(filename, None, problems[0][2]) from None
+    line, message = min(found)
     raise htf.HTFError(filename, line, message)
 
 
