@@ -108,6 +108,7 @@ class BakeSession:
                                  for obj in self.objects})
         except map_files.MapFileError as error:
             raise BakeError(str(error)) from None
+        executors.release_freed_memory()          # the bake's arrays: back when freed
         t0 = time.perf_counter()
         depsgraph = context.evaluated_depsgraph_get()
         try:

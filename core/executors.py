@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import contextlib
+import ctypes
 import importlib
 import importlib.util
 import multiprocessing
@@ -57,7 +58,8 @@ ALIAS = "_shadow_maps_core"
 CORE_DIR = str(pathlib.Path(__file__).resolve().parent)
 
 #: Worker initializer source (run with ``exec``): single-threaded BLAS, then
-#: ``core`` registered by path as package :data:`ALIAS`.
+#: ``core`` registered by path as package :data:`ALIAS`, freed memory returned at once
+#: (:func:`release_freed_memory`).
 BOOTSTRAP_SOURCE = f'''
 import importlib.util, os, sys
 for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
@@ -69,6 +71,7 @@ if {ALIAS!r} not in sys.modules:
     _mod = importlib.util.module_from_spec(_spec)
     sys.modules[{ALIAS!r}] = _mod
     _spec.loader.exec_module(_mod)
+importlib.import_module({ALIAS!r} + ".executors").release_freed_memory()
 '''
 
 _ALIAS_LOCK = threading.Lock()
@@ -106,6 +109,25 @@ def portable(fn):
     for part in fn.__qualname__.split("."):
         obj = getattr(obj, part)
     return obj
+
+
+#: glibc ``mallopt`` parameter: the size from which ``malloc`` maps memory of its own.
+_M_MMAP_THRESHOLD = -3
+
+
+def release_freed_memory(threshold=1 << 20):
+    """Have freed arrays of ``threshold`` bytes or more go back to the system at
+    once (glibc's ``malloc``: a fixed mmap threshold; elsewhere nothing).
+
+    glibc raises its threshold with every large block freed, up to 32 MiB; after
+    that a freed array of millions of texels stays in the process's heap, where
+    only a block of the same size can reuse it: a bake of 3.9 million texels
+    held 5 GB resident for about 3 GB of live arrays.  Returns True where set."""
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        return bool(libc.mallopt(_M_MMAP_THRESHOLD, int(threshold)))
+    except (OSError, AttributeError):
+        return False
 
 
 def default_workers():

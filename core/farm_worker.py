@@ -256,6 +256,7 @@ def guarded(fn, *args):
     """``fn(*args)``; an exception of a class outside the builtins (this package's,
     numpy's) comes back as a RuntimeError ``"<class name>: <message>"``, which any
     scheduler and client can unpickle."""
+    executors_mod.release_freed_memory()
     try:
         return fn(*args)
     except Exception as exc:                       # noqa: BLE001 - re-raised as builtin

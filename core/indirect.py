@@ -135,6 +135,31 @@ def _bracket(offsets, pos, f, x):
     return a0, a1, w
 
 
+def _pair_union(pairs, n):
+    """The distinct (texel, patch) pairs of ``pairs`` (a list of (texels, patches)
+    arrays), as int32 ``(patches, texels)`` sorted by patch, then texel; ``n``
+    the number of texels.  Built in place: the pairs run to tens of millions."""
+    total = sum(len(t) for t, _ in pairs)
+    key = np.empty(total, np.int64)
+    a = 0
+    for t, m in pairs:
+        k = key[a:a + len(t)]
+        k[:] = m
+        k *= n
+        k += t
+        a += len(t)
+    key.sort()
+    keep = np.ones(total, bool)
+    np.not_equal(key[1:], key[:-1], out=keep[1:])
+    key = key[keep]
+    del keep
+    pm = np.empty(len(key), np.int32)
+    pt = np.empty(len(key), np.int32)
+    np.floor_divide(key, n, out=pm, casting="unsafe")
+    np.remainder(key, n, out=pt, casting="unsafe")
+    return pm, pt
+
+
 class Indirect:
     """Inter-reflection solve for a finished direct bake.
 
@@ -494,12 +519,9 @@ class Indirect:
         pt, pm = yield from _within(self._near_pairs(np.flatnonzero(others), use, ref),
                                     0.02, 0.2)
         et, em = yield from _within(self._edge_pairs(idx, w, tot, C, use, Lm, ref), 0.2, 0.25)
-        n = np.int64(len(tx))
-        pairs = np.unique(np.concatenate([pm.astype(np.int64) * n + pt,
-                                          em.astype(np.int64) * n + et]))
-        pm, pt = (pairs // n).astype(np.int32), (pairs % n).astype(np.int32)
-        del pairs
         self.refined = int(len(np.unique(et)))
+        pm, pt = _pair_union([(pt, pm), (et, em)], len(tx))
+        del et, em
         self.near_pairs = int(len(pt))
         col = np.full(sv.n_patches, -1, np.int64)
         col[use] = np.arange(len(use))

@@ -200,3 +200,43 @@ def test_input_is_loaded_once_per_worker():
         info = ex.submit(bake.worker_cache_info).result()
     assert res.n_tasks > 20
     assert info["loads"] == 1 and info["cached"] == 1
+
+
+_FRAGMENT = r'''
+import sys, numpy as np
+sys.path.insert(0, sys.argv[1])
+from checkout import alias_checkout
+alias_checkout()
+from shadow_maps.core import executors
+def rss_mb():
+    with open("/proc/self/status") as fh:
+        return next(int(l.split()[1]) for l in fh if l.startswith("VmRSS")) / 1024
+on = sys.argv[2] == "1" and executors.release_freed_memory()
+start = rss_mb()
+held = []
+for _ in range(6):              # temporaries of falling size, one array kept each round
+    tmp = [np.ones(4_000_000 // (k + 1)) for k in range(20)]
+    held.append(np.ones(3_000_000))
+    del tmp
+print(on, rss_mb() - start - sum(a.nbytes for a in held) / 2**20)
+'''
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/status"), reason="needs /proc (Linux)")
+@pytest.mark.parametrize("on", [False, True])
+def test_freed_arrays_go_back_to_the_system(tmp_path, on):
+    """Measured: temporaries of a few to 32 MB freed between arrays that stay kept
+    stay resident under glibc's growing mmap threshold (about 110 MB here over 137
+    MB kept); with ``release_freed_memory`` they are returned (within 20 MB)."""
+    import subprocess
+    import sys
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    out = subprocess.run([sys.executable, "-c", _FRAGMENT, os.path.join(root, "scripts"),
+                          "1" if on else "0"], capture_output=True, text=True, check=True)
+    was_set, extra = out.stdout.split()
+    if on and was_set != "True":
+        pytest.skip("this C library has no mallopt")
+    if on:
+        assert float(extra) < 20.0
+    else:
+        assert float(extra) > 50.0
