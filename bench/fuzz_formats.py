@@ -28,8 +28,9 @@ import _path  # noqa: E402,F401  (registers the package ``shadow_maps``)
 import numpy as np  # noqa: E402
 
 import test_fac as tf  # noqa: E402
+import htf_reference  # noqa: E402
 import test_htf as th  # noqa: E402
-from shadow_maps.core import htf  # noqa: E402
+from shadow_maps.core import htf, htf_check  # noqa: E402
 
 
 def htf_input(rng):
@@ -64,7 +65,7 @@ def check_htf_case(data, name):
     tri = name.endswith(".htf")
     raw = data[3:] if data.startswith(b"\xef\xbb\xbf") else data
     try:
-        ref = htf._parse_slow(raw, name, tri)
+        ref = htf_reference.parse_reference(raw, name, tri)
     except htf.HTFError as err:
         ref = err
     try:
@@ -91,7 +92,7 @@ def main(argv=None):
                          "small values exercise block edges)")
     args = ap.parse_args(argv)
     if args.chunk:
-        htf._TOKEN_CHUNK = args.chunk
+        htf_check.TOKEN_CHUNK = args.chunk
     rng = np.random.default_rng(args.seed)
     counts = {f: collections.Counter() for f in ("htf", "hpf", "fac")}
     examples = []

@@ -9,7 +9,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from shadow_maps.core import htf
+import htf_reference
+from shadow_maps.core import float_format, htf, htf_check, htf_read
 
 CUBE = pathlib.Path(__file__).resolve().parents[2].parent / "shared" / "data" / "cube.htf"
 
@@ -113,8 +114,8 @@ def test_variants_parse_identically(cube, cube_text):
             assert soup.equals(cube), name
             raw = data if isinstance(data, bytes) else data.encode("utf-8")
             raw = raw[3:] if raw.startswith(b"\xef\xbb\xbf") else raw
-            assert htf._parse_slow(raw, "cube.htf", True).equals(cube), name
-            assert htf._parse_fast(raw, True) is not None, name   # no fallback needed
+            assert htf_reference.parse_reference(raw, "cube.htf", True).equals(cube), name
+            assert htf_read._parse_fast(raw, True) is not None, name   # no fallback needed
             seen += 1
     assert seen == 20
 
@@ -129,7 +130,7 @@ def test_round_trip_triangles_exact(seed):
     assert text.splitlines()[0] == "200 300"
     back = htf.loads(text, "r.htf")
     assert back.equals(soup)          # every float64 bit, -0.0 included
-    assert htf._parse_slow(text.encode(), "r.htf", True).equals(soup)
+    assert htf_reference.parse_reference(text.encode(), "r.htf", True).equals(soup)
 
 
 @pytest.mark.parametrize("seed", range(4))
@@ -157,14 +158,14 @@ def test_float_text_is_pythons_repr():
                              10.0 ** np.arange(-300, 300),
                              np.nextafter(10.0 ** np.arange(-300, 300), 0),
                              2.0 ** np.arange(-1070, 1020), np.array(special)])
-    text = htf._format_floats(values, np.full(values.size, 32, np.uint8)).decode()
+    text = float_format.format_floats(values, np.full(values.size, 32, np.uint8)).decode()
     words = text.split(" ")[:-1]
     mismatches = sum(a != repr(b) for a, b in zip(words, values.tolist()))
     assert len(words) == values.size and mismatches == 0
     # whole chunks of +0.0 take a shortcut; -0.0 must not
     zeros = np.zeros(200_000)
     zeros[150_000] = -0.0
-    words = htf._format_floats(zeros, np.full(zeros.size, 10, np.uint8)).decode().split()
+    words = float_format.format_floats(zeros, np.full(zeros.size, 10, np.uint8)).decode().split()
     assert words == ["0.0"] * 150_000 + ["-0.0"] + ["0.0"] * 49_999
 
 
@@ -175,7 +176,7 @@ def test_int_text():
         v[:2] = (0, top)
         sep = rng.choice(np.array([32, 10], np.uint8), v.size)
         expected = "".join("%d%s" % (a, chr(c)) for a, c in zip(v.tolist(), sep.tolist()))
-        assert htf._format_ints(v, sep).decode() == expected
+        assert float_format.format_ints(v, sep).decode() == expected
 
 
 def test_writer_format_choice_and_grouping(tmp_path, cube):
@@ -342,7 +343,7 @@ def test_large_valid_file_takes_the_vectorised_path():
     rng = np.random.default_rng(3)
     soup = random_soup(rng, 3000, 20000, n_faces=50)
     raw = htf.dumps(soup).encode().replace(b"\n", b" # c\r\n")
-    fast = htf._parse_fast(raw, True)
+    fast = htf_read._parse_fast(raw, True)
     assert fast is not None and fast.equals(soup)
 
 
@@ -432,7 +433,7 @@ def test_fuzz_only_htferror_escapes(record_property, capsys):
         name = "fuzz.htf" if tri else "fuzz.hpf"
         counts["inputs"] += 1
         try:
-            fast = htf._parse_fast(data[3:] if data.startswith(b"\xef\xbb\xbf") else data, tri)
+            fast = htf_read._parse_fast(data[3:] if data.startswith(b"\xef\xbb\xbf") else data, tri)
         except Exception:
             counts["fast path raised"] += 1
             raise
@@ -478,7 +479,7 @@ def test_fuzz_local_fallback_matches_the_reference(monkeypatch):
 
     Blocks of 3 tokens make every file cross block edges.
     """
-    monkeypatch.setattr(htf, "_TOKEN_CHUNK", 3)
+    monkeypatch.setattr(htf_check, "TOKEN_CHUNK", 3)
     counts = collections.Counter()
 
     @settings(max_examples=3000, deadline=None, derandomize=True, database=None,
@@ -487,7 +488,7 @@ def test_fuzz_local_fallback_matches_the_reference(monkeypatch):
     def run(case):
         data, tri = case
         data = data[3:] if data.startswith(b"\xef\xbb\xbf") else data
-        ref, got = _outcome(htf._parse_slow, data, tri), _outcome(htf._parse_local, data, tri)
+        ref, got = _outcome(htf_reference.parse_reference, data, tri), _outcome(htf_check.parse_checked, data, tri)
         if isinstance(ref, tuple) or isinstance(got, tuple):
             assert got == ref
             counts["rejected"] += 1
@@ -512,7 +513,7 @@ def test_error_at_the_end_of_a_large_file_and_odd_tokens():
     assert (info.value.line, info.value.message) == (
         n, "vertex index 3000 of polygon 59999 out of range [0, 3000)")
     plus = body + b"\n%s +%s %s\n" % (a, b, c)          # valid, off the vectorised path
-    assert htf._parse_fast(plus, True) is None
+    assert htf_read._parse_fast(plus, True) is None
     assert htf.loads(plus, "big.htf").equals(soup)
     lines = text.split(b"\n")
     lines[2] = b" ".join(t if t.startswith(b"-") else b"+" + t for t in lines[2].split())
