@@ -6,7 +6,7 @@ import bpy
 from bpy.props import BoolProperty, CollectionProperty, EnumProperty, StringProperty
 from bpy_extras.io_utils import ExportHelper, ImportHelper
 
-from ..addon import scene_io
+from ..addon import htf_io
 from ..core import htf
 
 
@@ -47,7 +47,7 @@ class SHADOW_MAPS_OT_import_htf(bpy.types.Operator, ImportHelper):
         try:
             for path in paths:
                 soup = htf.load(path)
-                scene_io.check_importable(soup, path)
+                htf_io.check_importable(soup, path)
                 soups.append((path, soup))
         except Exception as error:
             self.report({'ERROR'}, one_line(path, error))
@@ -56,10 +56,10 @@ class SHADOW_MAPS_OT_import_htf(bpy.types.Operator, ImportHelper):
         collection = context.collection or context.scene.collection
         created = []
         try:
-            with scene_io.removing_new_data():      # one clean-up, whatever fails
+            with htf_io.removing_new_data():      # one clean-up, whatever fails
                 for path, soup in soups:
                     name = os.path.splitext(os.path.basename(path))[0]
-                    created.append(scene_io.soup_to_object(soup, name, collection,
+                    created.append(htf_io.soup_to_object(soup, name, collection,
                                                            filename=path, check=False))
         except Exception as error:
             self.report({'ERROR'}, one_line(path, error))
@@ -104,7 +104,7 @@ class SHADOW_MAPS_OT_export_htf(bpy.types.Operator, ExportHelper):
             self.report({'ERROR'}, "No mesh object to export"
                         + (" (nothing selected)" if self.use_selection else ""))
             return {'CANCELLED'}
-        soup = scene_io.objects_to_soup(objects, context.evaluated_depsgraph_get(),
+        soup = htf_io.objects_to_soup(objects, context.evaluated_depsgraph_get(),
                                         triangulate=self.triangulate)
         fmt = "htf" if soup.is_triangles else "hpf"
         path = self.filepath

@@ -4,7 +4,7 @@ import pytest
 
 import bpy
 
-from shadow_maps.addon import scene_io
+from shadow_maps.addon import htf_io, scene_io
 from shadow_maps.core import htf
 
 
@@ -175,20 +175,20 @@ def import_fails(paths, where):
 
 def test_too_many_materials_are_refused_before_anything_is_created(tmp_path):
     """Item 1: 32,768 distinct material indices aborted Blender (newmatar)."""
-    n = scene_io.MAX_MATERIALS + 1
+    n = htf_io.MAX_MATERIALS + 1
     path = tmp_path / "many.htf"
     path.write_text(triangles_file(n, list(range(n))))
     face_line = 1 + 2 * (n + 2) + 1 + 2 * (n - 1) + 1          # the 32,768th face header
     msg = import_fails([path], f"many.htf:{face_line}: ")
-    assert f"at most {scene_io.MAX_MATERIALS} materials" in msg
+    assert f"at most {htf_io.MAX_MATERIALS} materials" in msg
     # the limit itself is accepted by the check (importing it takes seconds)
     ok = htf.loads(triangles_file(n - 1, list(range(n - 1))), "ok.htf")
-    assert scene_io.soup_problems(ok) == []
+    assert htf_io.soup_problems(ok) == []
 
 
 def test_polygons_on_the_same_vertices_are_refused_at_once(tmp_path):
     """Item 1: 32,767 polygons on one vertex triple with distinct materials never finished."""
-    n = scene_io.MAX_MATERIALS
+    n = htf_io.MAX_MATERIALS
     text = [f"3 {n}", "0 0 0", "1 0 0", "0 1 0"] + ["0 0 0"] * 3 + [str(n)]
     for k in range(n):
         text += [f"1 {k}", "0 1 2" if k % 2 else "2 0 1"]
@@ -250,7 +250,7 @@ def test_one_clean_up_removes_everything_whatever_the_exception():
     """Item 2: clean-up ran only on ValueError; now any exception, any datablock kind."""
     before = data_counts()
     with pytest.raises(KeyError):
-        with scene_io.removing_new_data():
+        with htf_io.removing_new_data():
             mesh = bpy.data.meshes.new("m")
             obj = bpy.data.objects.new("o", mesh)
             bpy.context.scene.collection.objects.link(obj)
@@ -258,13 +258,13 @@ def test_one_clean_up_removes_everything_whatever_the_exception():
             bpy.data.images.new("img", 4, 4)
             raise KeyError("boom")
     assert data_counts() == before
-    with scene_io.removing_new_data():                  # no exception: kept
+    with htf_io.removing_new_data():                  # no exception: kept
         bpy.data.materials.new("kept")
     assert len(bpy.data.materials) == before["materials"] + 1
 
 
 def test_largest_material_index_imports(tmp_path):
     path = tmp_path / "top.htf"
-    path.write_text(triangles_file(2, [0, scene_io.MAX_MATERIAL_INDEX]))
+    path.write_text(triangles_file(2, [0, htf_io.MAX_MATERIAL_INDEX]))
     obj = import_file(path)
     assert [m["htf_material_index"] for m in obj.data.materials] == [0, 2 ** 31 - 1]
