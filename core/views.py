@@ -38,8 +38,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .cluster import _area_vectors, _as_points, _check_csr, _corner_topology, \
-    _cross, _unit, fan_triangles
+from .mesh_csr import (area_vectors, as_points, check_csr, corner_topology, cross, fan_triangles,
+                       unit)
 
 __all__ = ["Views", "compute_views", "project", "plane_coordinates",
            "map_vertex_positions", "FOCUS"]
@@ -130,7 +130,7 @@ def _signed_volume_sign(pts, off, idx):
     hi = pts.max(axis=0)
     c = 0.5 * (lo + hi)
     V = pts[tris] - c
-    vol = np.einsum("ij,ij->i", V[:, 0], _cross(V[:, 1], V[:, 2])).sum() / 6.0
+    vol = np.einsum("ij,ij->i", V[:, 0], cross(V[:, 1], V[:, 2])).sum() / 6.0
     scale = float(np.max(hi - lo)) ** 3
     if not np.isfinite(vol) or abs(vol) <= 1e-9 * scale:
         return 1.0
@@ -179,8 +179,8 @@ def compute_views(points, poly_offsets, poly_indices, face, texel_size,
     -------
     Views
     """
-    pts = _as_points(points)
-    off, idx = _check_csr(poly_offsets, poly_indices, pts.shape[0])
+    pts = as_points(points)
+    off, idx = check_csr(poly_offsets, poly_indices, pts.shape[0])
     M = off.size - 1
     face = np.asarray(face).astype(np.int64).ravel()
     if face.size != M:
@@ -216,7 +216,7 @@ def compute_views(points, poly_offsets, poly_indices, face, texel_size,
 
     # ---- normals ---------------------------------------------------------
     with np.errstate(invalid="ignore", over="ignore"):
-        av, scale = _area_vectors(pts, off, idx)
+        av, scale = area_vectors(pts, off, idx)
     parea = np.sqrt(np.einsum("ij,ij->i", av, av))
     with np.errstate(invalid="ignore"):
         nondeg = (parea * parea > 1e-12 * scale * scale) & np.isfinite(parea)
@@ -224,7 +224,7 @@ def compute_views(points, poly_offsets, poly_indices, face, texel_size,
     parea = np.where(nondeg, parea, 0.0)
     S = np.stack([np.bincount(face, weights=av[:, k], minlength=F)
                   for k in range(3)], axis=1)
-    normal, L = _unit(S)
+    normal, L = unit(S)
     sign = 1.0
     if winding == "cw":
         sign = -1.0
@@ -247,10 +247,10 @@ def compute_views(points, poly_offsets, poly_indices, face, texel_size,
         v[par] = vp
         vn[par] = np.sqrt(np.einsum("ij,ij->i", vp, vp))
     v = v / vn[:, None]
-    u = _cross(v, normal)
+    u = cross(v, normal)
 
     # ---- extent on the view plane -----------------------------------------
-    poly, _, _ = _corner_topology(off)
+    poly, _, _ = corner_topology(off)
     cface = face[poly]                          # face per corner
     cuse = nondeg[poly]
     # faces made only of degenerate polygons use all their corners
@@ -268,7 +268,7 @@ def compute_views(points, poly_offsets, poly_indices, face, texel_size,
         unit_n = av[tpoly] / np.where(parea[tpoly] > 0, parea[tpoly], 1.0)[:, None]
         with np.errstate(invalid="ignore"):
             ta = 0.5 * np.einsum("ij,ij->i",
-                                 _cross(V[:, 1] - V[:, 0], V[:, 2] - V[:, 0]), unit_n)
+                                 cross(V[:, 1] - V[:, 0], V[:, 2] - V[:, 0]), unit_n)
         ta = np.where(nondeg[tpoly], ta, 0.0)
         tc = V.sum(axis=1) / 3.0
     if tris.shape[0]:
@@ -378,7 +378,7 @@ def plane_coordinates(points, face, views):
     (N,2) float64
         ``((p - centre) . u, (p - centre) . v)``.
     """
-    p = _as_points(points)
+    p = as_points(points)
     f = np.asarray(face, np.int64).ravel()
     q = p - views.centre[f]
     return np.stack([np.einsum("ij,ij->i", q, views.u_axis[f]),

@@ -4,7 +4,7 @@ import pathlib
 import numpy as np
 import pytest
 
-from shadow_maps.core import cluster, htf, scenes
+from shadow_maps.core import cluster, htf, mesh_csr, scenes, weld
 
 DATA = pathlib.Path(__file__).resolve().parents[3] / "shared" / "data"
 
@@ -141,31 +141,31 @@ def test_weld_matches_brute_force(eps):
     for _ in range(10):
         P = int(rng.integers(2, 250))
         pts = np.round(rng.random((P, 3)) * 2, int(rng.choice([1, 2, 6])))
-        ids = cluster.weld_vertices(pts, eps)
+        ids = weld.weld_vertices(pts, eps)
         d = np.linalg.norm(pts[:, None] - pts[None], axis=2)
         a, b = np.nonzero(d <= eps)
-        ref = cluster.connected_components(P, a, b)
+        ref = weld.connected_components(P, a, b)
         np.testing.assert_array_equal(ids, ref)
 
 
 def test_weld_is_transitive_chain():
     pts = np.array([[0.0, 0, 0], [0.9, 0, 0], [1.8, 0, 0], [2.7, 0, 0], [9, 0, 0]])
-    ids = cluster.weld_vertices(pts, 1.0)
+    ids = weld.weld_vertices(pts, 1.0)
     np.testing.assert_array_equal(ids, [0, 0, 0, 0, 4])   # ends 2.7 apart
 
 
 def test_weld_canonical_id_is_lowest_index_and_nonfinite_alone():
     pts = np.array([[1.0, 2, 3], [np.nan, 0, 0], [1.0, 2, 3], [-0.0, 0, 0], [0.0, 0, 0]])
-    ids = cluster.weld_vertices(pts, 0.0)
+    ids = weld.weld_vertices(pts, 0.0)
     np.testing.assert_array_equal(ids, [0, 1, 0, 3, 3])
-    assert cluster.weld_vertices(np.zeros((0, 3)), 1.0).shape == (0,)
+    assert weld.weld_vertices(np.zeros((0, 3)), 1.0).shape == (0,)
     with pytest.raises(ValueError):
-        cluster.weld_vertices(pts, -1.0)
+        weld.weld_vertices(pts, -1.0)
 
 
 def test_weld_many_duplicates_fast():
     pts = np.repeat(np.random.default_rng(0).random((2000, 3)), 50, axis=0)
-    ids = cluster.weld_vertices(pts, 1e-9)
+    ids = weld.weld_vertices(pts, 1e-9)
     assert np.unique(ids).size == 2000
 
 
@@ -240,10 +240,10 @@ def test_faces_are_connected_and_deterministic():
     np.testing.assert_array_equal(r1.face, r2.face)
     first = np.array([np.flatnonzero(r1.face == f)[0] for f in range(r1.n_faces)])
     assert np.all(np.diff(first) > 0)               # numbered by lowest polygon
-    pairs = cluster.adjacent_polygon_pairs(r1.point_id, np.arange(0, tris.size + 1, 3),
+    pairs = mesh_csr.adjacent_polygon_pairs(r1.point_id, np.arange(0, tris.size + 1, 3),
                                            tris.ravel())
     same = r1.face[pairs[:, 0]] == r1.face[pairs[:, 1]]
-    lab = cluster.connected_components(len(tris), pairs[same, 0], pairs[same, 1])
+    lab = weld.connected_components(len(tris), pairs[same, 0], pairs[same, 1])
     assert np.unique(lab).size == r1.n_faces        # every face is connected
 
 
@@ -273,7 +273,7 @@ def test_squares_touching_at_a_corner_are_two_faces():
     idx = np.arange(8)
     r = cluster.cluster_polygons(pts, off, idx, 10.0, 1e-6)
     assert r.n_faces == 2
-    assert cluster.adjacent_polygon_pairs(r.point_id, off, idx).shape == (0, 2)
+    assert mesh_csr.adjacent_polygon_pairs(r.point_id, off, idx).shape == (0, 2)
 
 
 @pytest.mark.parametrize("gap,expected", [(1e-7, 1), (1e-4, 2)])
