@@ -7,8 +7,9 @@ collection (:func:`collect_scene`). Every transfer is a bulk ``foreach_get`` /
 code never sees a Blender object. HTF/HPF files: :mod:`.htf_io`.
 """
 
-import bpy
 import numpy as np
+
+from .images import image_pixels
 
 FACE_ATTRIBUTE = "shadow_map_face"
 RADIOSITY_ATTRIBUTE = "radiosity"
@@ -356,9 +357,8 @@ def collect_scene(depsgraph, receivers, material_reader):
                                     f"slot {k}; its mean colour is used")
                     continue
                 if image.name not in texture_index:
-                    from . import materials as materials_mod
                     texture_index[image.name] = len(textures)
-                    textures.append(materials_mod.image_pixels(image))
+                    textures.append(image_pixels(image))
                 sel = tri_slot == k
                 tex[sel] = texture_index[image.name]
                 albedo[sel] = s.get("albedo_factor", 1.0)

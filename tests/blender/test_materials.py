@@ -3,7 +3,7 @@ import bpy
 import numpy as np
 import pytest
 
-from shadow_maps.addon import materials, results
+from shadow_maps.addon import images, materials, results
 
 
 def node_material(name="M"):
@@ -123,7 +123,7 @@ def test_srgb_png_reads_back_linear(tmp_path):
     byte_rgb = (188, 128, 20)
     image = srgb_png(tmp_path, byte_rgb)
     assert image.colorspace_settings.name == 'sRGB' and not image.is_float
-    pixels = materials.image_pixels(image)
+    pixels = images.image_pixels(image)
     assert pixels.shape == (2, 4, 3) and pixels.dtype == np.float32
     c = np.asarray(byte_rgb) / 255.0
     expected = np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
@@ -131,12 +131,12 @@ def test_srgb_png_reads_back_linear(tmp_path):
     assert abs(pixels[0, 0, 0] - 0.5029) < 1e-3         # sRGB 188 is linear ~0.503
 
     image.colorspace_settings.name = 'Non-Color'        # data: returned as stored
-    np.testing.assert_allclose(materials.image_pixels(image)[0, 0], c, atol=1e-6)
+    np.testing.assert_allclose(images.image_pixels(image)[0, 0], c, atol=1e-6)
 
     linear = bpy.data.images.new("float", 3, 2, float_buffer=True)
     values = np.full((2, 3, 4), 0.25, np.float32)
     linear.pixels.foreach_set(values.ravel())
-    np.testing.assert_array_equal(materials.image_pixels(linear), 0.25)
+    np.testing.assert_array_equal(images.image_pixels(linear), 0.25)
 
 
 def test_principled_with_image_texture_and_uv_map(tmp_path):
@@ -152,7 +152,7 @@ def test_principled_with_image_texture_and_uv_map(tmp_path):
     surface = materials.surface_of(material)
     assert surface["albedo_image"] == image and surface["uv_map"] == ''
     assert surface["albedo_factor"] == 1.0 and surface["warning"] == ''
-    np.testing.assert_allclose(surface["albedo"], materials.image_mean(image), rtol=1e-6)
+    np.testing.assert_allclose(surface["albedo"], images.image_mean(image), rtol=1e-6)
 
     uv = tree.nodes.new("ShaderNodeUVMap")
     uv.uv_map = "Second"
