@@ -1,6 +1,5 @@
 """Atlas packing, projected UVs and the texel-space rasterizer."""
 import sys
-import time
 import warnings
 
 import numpy as np
@@ -166,12 +165,12 @@ def test_validate_catches_overlap():
         A.validate(at)
 
 
-def test_shelf_speed_10k():
+def test_shelf_packs_10k():
+    """10,000 maps all placed, valid; the packing time is bench/bench_atlas.py's."""
     sizes = log_uniform(10_000, np.random.default_rng(7))
-    t = time.perf_counter()
     at = A.pack(sizes, margin=2, method="shelf")
-    assert time.perf_counter() - t < 2.0       # measured ~0.05 s
     A.validate(at)
+    assert len(at.sizes) == 10_000 and np.array_equal(at.sizes, sizes)
 
 
 # ------------------------------------------------------------------ UVs ---
