@@ -1,10 +1,14 @@
-"""Make the checkout importable as the package ``shadow_maps``.
+"""Make the checkout importable as the package ``shadow_maps``; mark the slow tests.
 
 The repository root *is* the extension package, whatever the clone's folder is
-called, so the tests load it under its real name from the checkout.
+called, so the tests load it under its real name from the checkout. Tests
+listed in :data:`SLOW` get the ``slow`` marker: ``scripts/test.sh --fast``
+(``pytest -m "not slow"``) leaves them out; the default run keeps them.
 """
 import pathlib
 import sys
+
+import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared"
@@ -13,3 +17,28 @@ sys.path.insert(0, str(ROOT / "tests"))        # dask_farm: a farm of real proce
 from checkout import alias_checkout  # noqa: E402
 
 alias_checkout()
+
+#: Left out of the fast tier: whole files (Blender bakes, Cycles renders, the
+#: built zip and the Blender 5.0 run, the Blender farm bake) and single tests
+#: that take over ~5 s on a shared 2-core machine. Node ids without parameters.
+SLOW = frozenset({
+    "tests/blender/test_bake_operator.py",
+    "tests/blender/test_emitters_vs_cycles.py",
+    "tests/blender/test_extension_package.py",
+    "tests/blender/test_farm_bake.py",
+    "tests/blender/test_indirect_bake.py",
+    "tests/core/test_emitters.py::test_penumbra_halo_catches_the_edge_of_a_soft_shadow",
+    "tests/core/test_farm.py::test_indirect_pass_on_the_farm_equals_the_local_pool",
+    "tests/core/test_htf.py::test_fuzz_only_htferror_escapes",
+    "tests/core/test_indirect.py::test_closed_box_with_one_emitting_wall_absorbs_what_it_emits",
+    "tests/core/test_indirect.py::test_furnace_converges_to_emission_over_one_minus_albedo",
+    "tests/core/test_indirect.py::test_no_light_under_a_resting_box_and_deterministic_whatever_the_executor",
+    "tests/core/test_indirect.py::test_shots_land_where_the_rays_land",
+})
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        test = item.nodeid.split("[")[0]
+        if test in SLOW or test.split("::")[0] in SLOW:
+            item.add_marker(pytest.mark.slow)
