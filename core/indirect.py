@@ -137,26 +137,32 @@ def _bracket(offsets, pos, f, x):
 
 def _pair_union(pairs, n):
     """The distinct (texel, patch) pairs of ``pairs`` (a list of (texels, patches)
-    arrays), as int32 ``(patches, texels)`` sorted by patch, then texel; ``n``
-    the number of texels.  Built in place: the pairs run to tens of millions."""
+    arrays, emptied here so that each is freed once copied), as int32
+    ``(patches, texels)`` sorted by patch, then texel; ``n`` the number of texels.
+    About 17 bytes a pair at the peak: the pairs run to tens of millions."""
     total = sum(len(t) for t, _ in pairs)
     key = np.empty(total, np.int64)
     a = 0
-    for t, m in pairs:
+    while pairs:
+        t, m = pairs.pop(0)
         k = key[a:a + len(t)]
         k[:] = m
         k *= n
         k += t
         a += len(t)
+        del t, m, k
     key.sort()
     keep = np.ones(total, bool)
     np.not_equal(key[1:], key[:-1], out=keep[1:])
-    key = key[keep]
-    del keep
-    pm = np.empty(len(key), np.int32)
-    pt = np.empty(len(key), np.int32)
-    np.floor_divide(key, n, out=pm, casting="unsafe")
-    np.remainder(key, n, out=pt, casting="unsafe")
+    count = int(keep.sum())
+    pm = np.empty(count, np.int32)
+    pt = np.empty(count, np.int32)
+    step, at = 1 << 22, 0
+    for a in range(0, total, step):
+        kk = key[a:a + step][keep[a:a + step]]
+        np.floor_divide(kk, n, out=pm[at:at + len(kk)], casting="unsafe")
+        np.remainder(kk, n, out=pt[at:at + len(kk)], casting="unsafe")
+        at += len(kk)
     return pm, pt
 
 
@@ -438,7 +444,7 @@ class Indirect:
         return E
 
     def _corners(self):
-        """(N,4) element index of each texel's four surrounding elements (-1:
+        """(N,4) int32 element index of each texel's four surrounding elements (-1:
         missing) and (N,4) bilinear weights (a one-node axis repeats its node)."""
         if self._corner_cache is not None:
             return self._corner_cache
@@ -449,7 +455,7 @@ class Indirect:
         f = tx.face << 42
         want = np.stack([f + (a0 << 21) + b0, f + (a1 << 21) + b0,
                          f + (a0 << 21) + b1, f + (a1 << 21) + b1], 1)
-        idx = sampling.find_keys(self.element_key, want)
+        idx = sampling.find_keys(self.element_key, want).astype(np.int32)
         wts = np.stack([(1 - s) * (1 - t), s * (1 - t), (1 - s) * t, s * t], 1)
         self._corner_cache = idx, wts
         return idx, wts
@@ -481,7 +487,11 @@ class Indirect:
         without a surrounding element take their own element's)."""
         Ee = self.element_irradiance()
         idx, w, tot = self._weights()
-        out = np.einsum("nk,nkc->nc", w, Ee[np.maximum(idx, 0)])
+        out = np.empty((len(idx), 3))
+        step = 1 << 18                              # (step, 4, 3) corner values at once
+        for a in range(0, len(idx), step):
+            out[a:a + step] = np.einsum("nk,nkc->nc", w[a:a + step],
+                                        Ee[np.maximum(idx[a:a + step], 0)])
         none = tot <= 0
         out[none] = Ee[np.maximum(self.element_of_texel[none], 0)]
         return out, Ee, tot
@@ -520,8 +530,9 @@ class Indirect:
                                     0.02, 0.2)
         et, em = yield from _within(self._edge_pairs(idx, w, tot, C, use, Lm, ref), 0.2, 0.25)
         self.refined = int(len(np.unique(et)))
-        pm, pt = _pair_union([(pt, pm), (et, em)], len(tx))
-        del et, em
+        pairs = [(pt, pm), (et, em)]
+        del pt, pm, et, em
+        pm, pt = _pair_union(pairs, len(tx))
         self.near_pairs = int(len(pt))
         col = np.full(sv.n_patches, -1, np.int64)
         col[use] = np.arange(len(use))

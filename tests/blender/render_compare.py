@@ -90,8 +90,27 @@ def pixel_rays(scene, size, offsets):
     return np.array(origins), np.array(dirs)
 
 
-def comparison_mask(scene, size, emitter_names, dilate=1):
-    """(H, W) bool: pixels whose centre and corners hit one face of one non-emitter object."""
+#: A face (cluster) is flat when every triangle's normal is within this of its mean (degrees).
+FLAT_DEGREES = 1.0
+
+
+def _flat_keys(tris, keys):
+    """(T,) bool: triangles ``tris`` (T, 3, 3) whose face ``keys`` (T,) is flat."""
+    n = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])      # area-weighted
+    uniq, inv = np.unique(keys, return_inverse=True)
+    mean = np.stack([np.bincount(inv, n[:, c], minlength=len(uniq)) for c in range(3)], 1)
+    mean /= np.maximum(np.linalg.norm(mean, axis=1, keepdims=True), 1e-300)
+    unit = n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+    cos = np.einsum("ij,ij->i", unit, mean[inv])
+    worst = np.ones(len(uniq))
+    np.minimum.at(worst, inv, cos)
+    return (worst >= np.cos(np.radians(FLAT_DEGREES)))[inv]
+
+
+def comparison_mask(scene, size, emitter_names, dilate=1, flat=True):
+    """(H, W) bool: pixels whose centre and corners hit one face of one non-emitter
+    object (``flat``: a flat face; on a curved one, a column, the display's
+    interpolation between texels, not the bake, sets much of the value)."""
     depsgraph = bpy.context.evaluated_depsgraph_get()
     tris, ids = [], []
     objects = [o for o in scene.objects if o.type == 'MESH']
@@ -111,8 +130,11 @@ def comparison_mask(scene, size, emitter_names, dilate=1):
         if obj.name in emitter_names:
             key = -np.ones_like(key)
         ids.append(key)
-    tracer = visibility.build(np.concatenate(tris))
+    tris = np.concatenate(tris)
+    tracer = visibility.build(tris)
     ids = np.concatenate(ids)
+    if flat:
+        ids = np.where(_flat_keys(tris, ids) | (ids < 0), ids, -3)
     offsets = [(0.5, 0.5), (0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)]
     origins, dirs = pixel_rays(scene, size, offsets)
     hit_ids = []
