@@ -25,7 +25,7 @@ INDIRECT_SECONDS = 220e-6
 #: Peak memory of a bake: a fixed part (Blender, the scene, the worker processes'
 #: code) and bytes per texel (the maps, the samples, the indirect pass's texels).
 BASE_BYTES = 600 << 20
-BYTES_PER_TEXEL = 1600     # atrium: 1.9 KB at 1.3M texels, 1.5 KB at 3.9M
+BYTES_PER_TEXEL = 1100     # atrium, bake and workers together: 1.1 KB at 1.3M texels, 0.85 KB at 3.9M
 #: A bake longer than this (seconds) is asked for (UI) or needs --yes (CLI).
 LONG_BAKE = 3600.0
 

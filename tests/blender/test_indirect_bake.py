@@ -213,3 +213,31 @@ def test_atrium_furnace_loses_little_light_per_bounce():
     got = (E[seen] * tx.area[seen]).sum() / tx.area[seen].sum()
     print(f"atrium furnace: {got / (c / (1 - rho)) - 1:+.4f} ({int(seen.sum())} texels)")
     assert got == pytest.approx(c / (1 - rho), rel=0.025)
+
+
+def test_atrium_render_matches_path_tracing():
+    """The atrium (sun, area light, point light; 104k triangles, 50 objects) baked at
+    0.23 m texels with 16 bounces, rendered by Eevee from its maps, against a Cycles
+    path-traced render (512 spp, 16 bounces, 100 px), over pixels showing one flat face.
+
+    Measured: relative RMSE 6.8 %, mean -3.0 / -2.7 / -2.5 % (R, G, B); the issue's
+    target is 6 % and within 2 %, which this bake does not reach yet (docs/bake.md,
+    Known limits: Cycles' own bake into the same UVs, shown the same way, is -1.0 %).
+    Tolerances: RMSE 8.5 % (the reference's noise at 512 spp and 100 px adds about
+    1.5 %), mean within -4 .. +1.5 % per channel: a regression guard; the bake was
+    -10 % before hidden element nodes and covered texels were handled."""
+    sys.path.insert(0, str(ROOT / "sample_blends"))
+    import build_samples
+    scene = build_samples.build_atrium()
+    s = scene.shadow_maps
+    s.objects, s.texel_size, s.indirect_bounces = 'ALL', 0.23, 16
+    assert bpy.ops.shadow_maps.bake() == {'FINISHED'}
+    mask = rc.comparison_mask(scene, 100, set())
+    ours, _ = rc.render_linear(scene, rc.eevee_engine(), 100, samples=16)
+    bpy.ops.shadow_maps.live_lighting()
+    ref, _ = rc.render_linear(scene, 'CYCLES', 100, samples=512, max_bounces=16)
+    rmse, mean, count = rc.relative_rmse(ours, ref, mask)
+    print(f"atrium: rmse {rmse:.4f} mean {mean} over {count} px")
+    assert count > 3000
+    assert rmse < 0.085
+    assert np.all(mean > -0.04) and np.all(mean < 0.015)
