@@ -13,7 +13,8 @@ own): a bake with the scene's defaults (direct + inter-reflection) through
 the add-on's ``BakeSession``, the operator's path, and printed: texels, faces,
 seconds per phase (layout: faces, charts, maps; direct; indirect: set-up,
 solve, texel stage), the images written, and the peak resident memory of the
-bake's process and of its worker processes.
+bake's process, of its largest worker process, and of both together (``all MB``:
+sampled every 0.25 s over the process tree, the figure the 4 GB target is about).
 
 ``--compare T``: our bake at texel size T, then Cycles into the same
 ``ShadowMap`` UVs (DIFFUSE bake, direct + indirect + colour, per-object float
@@ -47,6 +48,40 @@ def _peak_mb():
     return own, kids
 
 
+def _tree_rss_mb(pid="self"):
+    """Resident MB of a process and all its descendants now (Linux /proc; 0 elsewhere)."""
+    total = 0.0
+    try:
+        with open(f"/proc/{pid}/status") as fh:
+            total = next(int(x.split()[1]) for x in fh if x.startswith("VmRSS")) / 1024
+        for task in os.listdir(f"/proc/{pid}/task"):
+            with open(f"/proc/{pid}/task/{task}/children") as fh:
+                total += sum(_tree_rss_mb(c) for c in fh.read().split())
+    except (OSError, StopIteration):
+        pass
+    return total
+
+
+class _TreePeak:
+    """Largest resident MB of this process and its workers together, sampled every
+    0.25 s in a thread (the bake's process and its pool peak at different times)."""
+
+    def __init__(self):
+        import threading
+        self.peak, self._stop = 0.0, threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self):
+        while not self._stop.wait(0.25):
+            self.peak = max(self.peak, _tree_rss_mb())
+
+    def stop(self):
+        self._stop.set()
+        self._thread.join()
+        return max(self.peak, _tree_rss_mb())
+
+
 def _scene(texel, workers):
     import bpy  # noqa: F401
     import build_samples
@@ -68,6 +103,7 @@ def bake_once(texel, workers):
     objects = scene_io.target_objects(bpy.context, 'ALL')
     n_tris = sum(len(o.data.polygons) for o in objects)
     t0 = time.perf_counter()
+    tree = _TreePeak()
     session = bake_session.BakeSession(bpy.context, objects, workers=workers)
     times, phase, t_phase = {}, None, time.perf_counter()
     last_print = time.perf_counter()
@@ -88,13 +124,15 @@ def bake_once(texel, workers):
     write = time.perf_counter() - t_write
     ind = getattr(session, "indirect", None)
     own, kids = _peak_mb()
+    together = tree.stop()
     out = dict(texel=texel, texels=int(result.texels), faces=int(session.bake_input.n_faces),
                polygons=n_tris, objects=len(objects),
                prepare=session.prepare_seconds, layout=times.get('LAYOUT', 0.0),
                direct=times.get('DIRECT', 0.0),
                indirect_setup=times.get('PREPARE', 0.0), solve=times.get('INDIRECT', 0.0),
                texel_stage=times.get('GATHER', 0.0), write=write,
-               total=time.perf_counter() - t0, peak_mb=own, workers_peak_mb=kids)
+               total=time.perf_counter() - t0, peak_mb=own, workers_peak_mb=kids,
+               together_peak_mb=together)
     if ind is not None:
         out.update(elements=len(ind.elements), patches=int(ind.solver.n_patches),
                    shots=int(ind.solver.shots), form_factors=ind.form_factors,
@@ -240,7 +278,7 @@ def main():
     if args.texels:
         print(f"{'texel':>7} {'texels':>9} {'faces':>6} {'layout':>7} {'direct':>7} "
               f"{'ind.set':>7} {'solve':>6} {'texel':>6} {'write':>6} {'total':>7} "
-              f"{'tex/s':>7} {'peak MB':>8} {'workers':>8}  indirect", flush=True)
+              f"{'tex/s':>7} {'peak MB':>8} {'workers':>8} {'all MB':>7}  indirect", flush=True)
         for texel in (float(x) for x in args.texels.split(",") if x):
             r = _child(args, "--one", texel)
             indirect = (f"{r['elements']} elements, {r['patches']} patches, "
@@ -250,7 +288,8 @@ def main():
                   f"{r['prepare'] + r['layout']:7.1f} {r['direct']:7.1f} "
                   f"{r['indirect_setup']:7.1f} {r['solve']:6.1f} {r['texel_stage']:6.1f} "
                   f"{r['write']:6.1f} {r['total']:7.1f} {r['texels'] / r['direct']:7.0f} "
-                  f"{r['peak_mb']:8.0f} {r['workers_peak_mb']:8.0f}  {indirect}", flush=True)
+                  f"{r['peak_mb']:8.0f} {r['workers_peak_mb']:8.0f} {r['together_peak_mb']:7.0f}  "
+                  f"{indirect}", flush=True)
     if args.compare:
         r = _child(args, "--cmp", args.compare)
         print(f"\nagainst Cycles path traced ({r['reference_spp']} spp, {r['bounces']} bounces, "

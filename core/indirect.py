@@ -50,6 +50,8 @@ from . import patches as patches_mod
 from . import radiosity
 from . import sampling
 from . import texels as texels_mod
+from . import texel_stage
+from .element_grid import axis_nodes, nearest_node
 from .factor_pool import FactorPool, HitItems
 
 __all__ = ["Indirect", "add_to_pages", "choose_stride", "REACH_CLIP"]
@@ -57,15 +59,6 @@ __all__ = ["Indirect", "add_to_pages", "choose_stride", "REACH_CLIP"]
 #: Largest gain on what elements pass on of a shot (its measured reach over the
 #: factors' sum; a shot is never passed on above what lands, however small the sum).
 REACH_CLIP = 1.5
-#: The texel stage corrects a texel for a patch whose light the interpolation may
-#: get wrong by more than this fraction of the texel's indirect irradiance (of
-#: ``FLOOR`` x the mean over the scene, in the dark).
-CORRECT = 0.02
-FLOOR = 0.05
-#: Patches near a texel corrected at most (the largest possible errors first).
-NEAR_PATCHES = 8
-#: Patches corrected at most where a texel's elements disagree.
-EDGE_PATCHES = 24
 #: ``form_factors='auto'`` takes analytic factors up to this many element x patch
 #: pairs (the Cornell box at 1 cm: 4,096 x 1,024), the hemicube beyond (a scene of
 #: thousands of small faces: the analytic solve cost 130 s against the hemicube's
@@ -76,94 +69,11 @@ ANALYTIC_PAIRS = 10_000_000
 HIDDEN = 0.5
 #: Test rays per node (and per candidate texel) of that check.
 BURIAL_PROBE = 16
-_BITS = 21
-
-
-def _within(gen, lo, hi):
-    """Run a generator of fractions (0..1) as the part [lo, hi] of a longer one;
-    returns its return value."""
-    try:
-        while True:
-            yield lo + (hi - lo) * next(gen)
-    except StopIteration as stop:
-        return stop.value
 
 
 def choose_stride(n_texels, max_elements):
     """Element stride (>= 1) giving about ``max_elements`` elements."""
     return max(1, int(np.ceil(np.sqrt(n_texels / max(1, int(max_elements))))))
-
-
-def _axis_nodes(res, stride):
-    """Element nodes along one axis of every face: CSR ``(offsets (F+1,), pos)``.
-
-    ``0, stride, ..., res - 1`` where the axis is at least ``stride`` long,
-    else its middle map vertex."""
-    res = np.asarray(res, np.int64)
-    long = res - 1 >= stride
-    reg = -(-res // stride)                               # 0, stride, ... below res
-    extra = ((res - 1) % stride) != 0                     # res - 1 not on the grid
-    count = np.where(long, reg + extra, 1)
-    offsets = np.concatenate([[0], np.cumsum(count)]).astype(np.int64)
-    owner = np.repeat(np.arange(len(res)), count)
-    k = np.arange(offsets[-1]) - offsets[owner]
-    pos = np.where(long[owner], np.minimum(k * stride, res[owner] - 1), (res[owner] - 1) // 2)
-    return offsets, pos
-
-
-def _nearest_node(offsets, pos, f, x):
-    """Index (within face ``f``'s nodes) of the node nearest ``x`` (ties: lower)."""
-    key = (np.repeat(np.arange(len(offsets) - 1), np.diff(offsets)) << _BITS) + pos
-    q = (f << _BITS) + x
-    k = np.searchsorted(key, q, side="left")            # first node >= x
-    lo, hi = offsets[f], offsets[f + 1] - 1
-    right = np.clip(k, lo, hi)
-    left = np.clip(k - 1, lo, hi)
-    use_left = (x - pos[left]) <= (pos[right] - x)
-    return np.where(use_left, left, right) - lo
-
-
-def _bracket(offsets, pos, f, x):
-    """Nodes (a0, a1) within face ``f`` around ``x`` and the weight of a1."""
-    n = offsets[f + 1] - offsets[f]
-    key = (np.repeat(np.arange(len(offsets) - 1), np.diff(offsets)) << _BITS) + pos
-    k = np.searchsorted(key, (f << _BITS) + x, side="right") - 1 - offsets[f]
-    a0 = np.clip(k, 0, np.maximum(n - 2, 0))
-    a1 = np.minimum(a0 + 1, n - 1)
-    p0, p1 = pos[offsets[f] + a0], pos[offsets[f] + a1]
-    w = np.where(p1 > p0, (x - p0) / np.where(p1 > p0, p1 - p0, 1), 0.0)
-    return a0, a1, w
-
-
-def _pair_union(pairs, n):
-    """The distinct (texel, patch) pairs of ``pairs`` (a list of (texels, patches)
-    arrays, emptied here so that each is freed once copied), as int32
-    ``(patches, texels)`` sorted by patch, then texel; ``n`` the number of texels.
-    About 17 bytes a pair at the peak: the pairs run to tens of millions."""
-    total = sum(len(t) for t, _ in pairs)
-    key = np.empty(total, np.int64)
-    a = 0
-    while pairs:
-        t, m = pairs.pop(0)
-        k = key[a:a + len(t)]
-        k[:] = m
-        k *= n
-        k += t
-        a += len(t)
-        del t, m, k
-    key.sort()
-    keep = np.ones(total, bool)
-    np.not_equal(key[1:], key[:-1], out=keep[1:])
-    count = int(keep.sum())
-    pm = np.empty(count, np.int32)
-    pt = np.empty(count, np.int32)
-    step, at = 1 << 22, 0
-    for a in range(0, total, step):
-        kk = key[a:a + step][keep[a:a + step]]
-        np.floor_divide(kk, n, out=pm[at:at + len(kk)], casting="unsafe")
-        np.remainder(kk, n, out=pt[at:at + len(kk)], casting="unsafe")
-        at += len(kk)
-    return pm, pt
 
 
 class Indirect:
@@ -270,7 +180,7 @@ class Indirect:
         if hasattr(self, "solver"):
             return
         bi, o = self.input, self._options
-        tx = yield from _within(texels_mod.texels_steps(bi, self.result, self.tracer,
+        tx = yield from texels_mod.within(texels_mod.texels_steps(bi, self.result, self.tracer,
                                                          faces=self.faces), 0.0, 0.7)
         self.texels = tx
         self.stride = choose_stride(len(tx), o["max_elements"])
@@ -332,11 +242,11 @@ class Indirect:
         """Elements: the texels on each face's grid nodes (vectorized over faces)."""
         tx = self.texels
         res = np.asarray(self.input.views.resolution, np.int64).reshape(-1, 2)
-        self._gu = _axis_nodes(res[:, 0], self.stride)
-        self._gv = _axis_nodes(res[:, 1], self.stride)
+        self._gu = axis_nodes(res[:, 0], self.stride)
+        self._gv = axis_nodes(res[:, 1], self.stride)
         (ou, pu), (ov, pv) = self._gu, self._gv
-        a = _nearest_node(ou, pu, tx.face, tx.i)
-        b = _nearest_node(ov, pv, tx.face, tx.j)
+        a = nearest_node(ou, pu, tx.face, tx.i)
+        b = nearest_node(ov, pv, tx.face, tx.j)
         el_key = (tx.face << 42) + (a << 21) + b            # (face, a, b) of the nearest node
         on_node = (pu[ou[tx.face] + a] == tx.i) & (pv[ov[tx.face] + b] == tx.j)
         nodes = np.flatnonzero(on_node)
@@ -443,22 +353,10 @@ class Indirect:
             E += self.solver.ambient_irradiance()
         return E
 
-    def _corners(self):
-        """(N,4) int32 element index of each texel's four surrounding elements (-1:
-        missing) and (N,4) bilinear weights (a one-node axis repeats its node)."""
-        if self._corner_cache is not None:
-            return self._corner_cache
-        tx = self.texels
-        (ou, pu), (ov, pv) = self._gu, self._gv
-        a0, a1, s = _bracket(ou, pu, tx.face, tx.i)
-        b0, b1, t = _bracket(ov, pv, tx.face, tx.j)
-        f = tx.face << 42
-        want = np.stack([f + (a0 << 21) + b0, f + (a1 << 21) + b0,
-                         f + (a0 << 21) + b1, f + (a1 << 21) + b1], 1)
-        idx = sampling.find_keys(self.element_key, want).astype(np.int32)
-        wts = np.stack([(1 - s) * (1 - t), s * (1 - t), (1 - s) * t, s * t], 1)
-        self._corner_cache = idx, wts
-        return idx, wts
+    def texel_steps(self, chunk=64):
+        """Generator of the texel stage (:func:`.texel_stage.texel_steps`): yields
+        the fraction done; the result is :attr:`final_irradiance` (N,3)."""
+        return texel_stage.texel_steps(self, chunk)
 
     def texel_irradiance(self, gather=True):
         """(N,3) indirect irradiance at every texel (:meth:`texel_steps`).
@@ -467,274 +365,11 @@ class Indirect:
         live previews).
         """
         if not gather:
-            return self._interpolated()[0]
+            return texel_stage.interpolated(self)[0]
         if self.final_irradiance is None:
             for _ in self.texel_steps():
                 pass
         return self.final_irradiance
-
-    def _weights(self):
-        """(N,4) corner elements (-1: missing) and weights renormalized over the
-        corners that exist (all zero where none does), and (N,) the weight found."""
-        idx, wts = self._corners()
-        w = np.where(idx >= 0, wts, 0.0)
-        tot = w.sum(axis=1)
-        w = np.where(tot[:, None] > 0, w / np.where(tot > 0, tot, 1.0)[:, None], 0.0)
-        return idx, w, tot
-
-    def _interpolated(self):
-        """(N,3) bilinear interpolation of the elements' irradiance (texels
-        without a surrounding element take their own element's)."""
-        Ee = self.element_irradiance()
-        idx, w, tot = self._weights()
-        out = np.empty((len(idx), 3))
-        step = 1 << 18                              # (step, 4, 3) corner values at once
-        for a in range(0, len(idx), step):
-            out[a:a + step] = np.einsum("nk,nkc->nc", w[a:a + step],
-                                        Ee[np.maximum(idx[a:a + step], 0)])
-        none = tot <= 0
-        out[none] = Ee[np.maximum(self.element_of_texel[none], 0)]
-        return out, Ee, tot
-
-    def texel_steps(self, chunk=64):
-        """Generator of the texel stage (after the solve): yields the fraction
-        done after each batch of patches; the result is :attr:`final_irradiance`
-        (N,3).
-
-        Every texel starts from the bilinear interpolation of its elements.  It
-        is then corrected exactly, ``pi L_m (F(texel -> m) - F_interp(texel, m))``,
-        for the few patches m whose light the interpolation may get wrong by more
-        than :data:`CORRECT` of the texel's indirect light: patches close to it
-        (junctions, objects standing on a face; at most :data:`NEAR_PATCHES`, the
-        most important first) and, where its elements disagree (shadow and
-        contact edges), the patches whose factors differ most between them (at
-        most :data:`EDGE_PATCHES`).  The cost per texel is bounded, whatever the
-        number of patches."""
-        tx, sv = self.texels, self.solver
-        out, Ee, tot = self._interpolated()
-        idx, w, _ = self._weights()
-        L = sv.shot_radiance
-        Lm = L @ radiosity.LUMA
-        use = np.flatnonzero(Lm > 0)
-        Yt = out @ radiosity.LUMA
-        mean = float((Yt * tx.area).sum() / max(tx.area.sum(), 1e-300))
-        yield 0.0
-        C = self._column_matrix(use)                      # (Ne, |use|) factor columns
-        yield 0.02
-        ref = CORRECT * np.maximum(Yt, FLOOR * max(mean, 0.0))
-        # an element's own texel keeps what the solve gave it (its factors are the solve's)
-        others = np.ones(len(tx), bool)
-        others[self.element_texel] = False
-        ref = np.where(others, ref, np.inf)
-        pt, pm = yield from _within(self._near_pairs(np.flatnonzero(others), use, ref),
-                                    0.02, 0.2)
-        et, em = yield from _within(self._edge_pairs(idx, w, tot, C, use, Lm, ref), 0.2, 0.25)
-        self.refined = int(len(np.unique(et)))
-        pairs = [(pt, pm), (et, em)]
-        del pt, pm, et, em
-        pm, pt = _pair_union(pairs, len(tx))
-        self.near_pairs = int(len(pt))
-        col = np.full(sv.n_patches, -1, np.int64)
-        col[use] = np.arange(len(use))
-        starts = np.flatnonzero(np.r_[True, pm[1:] != pm[:-1]]) if len(pm) else np.zeros(0, int)
-        ends = np.r_[starts[1:], len(pm)]
-        ms = pm[starts]
-        own = np.maximum(self.element_of_texel, 0)
-        yield 0.25
-        for c0 in range(0, len(ms), chunk):
-            sl = range(c0, min(len(ms), c0 + chunk))
-            jobs = [(int(ms[k]), pt[starts[k]:ends[k]]) for k in sl]
-            factors = self.pool.factors(tx.points, tx.normals, sv.polygons, jobs,
-                                        self.patch_contours)
-            for (m, t), F in zip(jobs, factors):
-                c = col[m]
-                Fi = np.einsum("nk,nk->n", w[t], C[np.maximum(idx[t], 0), c])
-                Fi = np.where(tot[t] > 0, Fi, C[own[t], c])
-                out[t] += np.pi * (F - Fi)[:, None] * L[m]
-            yield 0.25 + 0.75 * min(1.0, (c0 + chunk) / max(len(ms), 1))
-        self.final_irradiance = self._partly_buried(np.maximum(out, 0.0))
-
-    def _column_matrix(self, use):
-        """(Ne, k) float32 factor columns of patches ``use`` (the solver's cache,
-        the missing ones computed now)."""
-        sv = self.solver
-        need = [m for m in use.tolist() if not sv.have[m]]
-        fresh = dict(zip(need, self._columns(need))) if need else {}
-        out = np.empty((len(self.elements), len(use)), np.float32)
-        for k, m in enumerate(use.tolist()):
-            col = sv.column(m)
-            out[:, k] = col if col is not None else fresh[m]
-        return out
-
-    def _edge_pairs(self, idx, w, tot, C, use, Lm, ref):
-        """(texels, patches) to correct where a texel's elements disagree: per
-        such texel the patches whose factors differ most between its corner
-        elements, as long as that difference times their radiance exceeds
-        ``ref`` (at most :data:`EDGE_PATCHES`).  Candidates are the patches
-        that light one of its corner elements most (a patch whose light differs
-        much between the corners lights one of them much)."""
-        Ee = self.element_irradiance()
-        Yc = Ee[np.maximum(idx, 0)] @ radiosity.LUMA
-        valid = (idx >= 0) & (w > 0)
-        hi = np.where(valid, Yc, -np.inf).max(axis=1)
-        lo = np.where(valid, Yc, np.inf).min(axis=1)
-        any_ = valid.any(axis=1)
-        hi, lo = np.where(any_, hi, 0.0), np.where(any_, lo, 0.0)
-        uneven = any_ & (hi - lo > self.refine * 0.5 * (hi + lo))
-        uneven |= (tot > 0) & (tot < 1.0 - 1e-9)          # a missing corner: judge it too
-        cand = np.flatnonzero(uneven & np.isfinite(ref))
-        empty = (np.zeros(0, np.int64), np.zeros(0, np.int64))
-        if not len(cand) or not len(use):
-            return empty
-        yield 0.0
-        L = (np.pi * Lm[use]).astype(np.float32)
-        T = min(4 * EDGE_PATCHES, len(use))
-        # each element's brightest patches (columns of C), in chunks of elements
-        top_e = np.empty((len(C), T), np.int64)
-        step = max(1, (1 << 22) // len(use))
-        for a in range(0, len(C), step):
-            contrib = C[a:a + step] * L[None]
-            top_e[a:a + step] = (np.argpartition(-contrib, T - 1, axis=1)[:, :T]
-                                 if T < len(use) else np.arange(len(use)))
-        K = min(EDGE_PATCHES, 4 * T)
-        pt, pm = [], []
-        step = max(1, (1 << 22) // (16 * T))
-        for a in range(0, len(cand), step):
-            t = cand[a:a + step]
-            e = np.maximum(idx[t], 0)                          # (n, 4)
-            cm = top_e[e].reshape(len(t), -1)                  # (n, 4T) candidate columns
-            F4 = C[e[:, :, None], cm[:, None, :]]              # (n, 4, 4T)
-            v = valid[t][:, :, None]
-            spread = (np.where(v, F4, -np.inf).max(axis=1)
-                      - np.where(v, F4, np.inf).min(axis=1))   # (n, 4T)
-            score = spread * L[cm]
-            kk = min(K, score.shape[1])
-            top = np.argpartition(-score, kk - 1, axis=1)[:, :kk]
-            sc = np.take_along_axis(score, top, axis=1)
-            r, c = np.nonzero(sc > ref[t][:, None])
-            pt.append(t[r].astype(np.int32))
-            pm.append(use[cm[r, top[r, c]]].astype(np.int32))
-            yield min(1.0, (a + step) / len(cand))
-        if not pt:
-            return empty
-        pt, pm = np.concatenate(pt), np.concatenate(pm)
-        n = np.int64(len(self.texels))
-        u = np.unique(pm.astype(np.int64) * n + pt)              # a patch may come twice
-        return (u % n).astype(np.int32), (u // n).astype(np.int32)
-
-    def _partly_buried(self, out):
-        """Texels partly inside closed geometry get the indirect light of their
-        visible surface (`texels.partly_buried`): the hidden part of the cell does
-        not count (a render shows no dark line along the foot of a wall)."""
-        idx, visible, donor = texels_mod.partly_buried(self.input, self.result.side,
-                                                       self.texels, self.tracer,
-                                                       faces=self.faces)
-        if not len(idx):
-            return out
-        have = donor >= 0
-        n = have.sum(axis=1)
-        E = np.einsum("kd,kdc->kc", have.astype(np.float64), out[np.maximum(donor, 0)])
-        E = np.where(n[:, None] > 0, E / np.maximum(n, 1)[:, None], out[idx])
-        out = out.copy()
-        out[idx] = np.where(visible[:, None] > 0, E, 0.0)
-        return out
-
-    def _near_pairs(self, cand, use, ref):
-        """(texels, patches) within ``near`` element spacings of each other whose
-        light could be off by more than ``ref`` (N,) at the texel: the bound
-        ``pi L_m A_m / (pi d^2 + A_m)``, d the distance to the patch's bounding
-        sphere (at most :data:`NEAR_PATCHES` per texel, the largest bounds first).
-        A patch of a planar face gives the texels of its own face nothing.
-
-        The patches near each element are found first (elements x patches), then
-        each texel looks only at its element's."""
-        tx, sv, rc = self.texels, self.solver, self.elements
-        empty = (np.zeros(0, np.int64), np.zeros(0, np.int64))
-        if not len(use) or not len(cand) or self.near <= 0:
-            return empty
-        poly = sv.polygons[use]
-        centre = poly.mean(axis=1)
-        radius = np.linalg.norm(poly - centre[:, None], axis=2).max(axis=1)
-        pface = sv.rc.face[self._first_element(use)]
-        own_ok = ~self.planar[pface]
-        Lm = (sv.shot_radiance[use] @ radiosity.LUMA) * np.pi
-        Am = sv.patch_area[use]
-        h = np.asarray(self.input.views.texel_size)
-        cell_t = self.stride * h[tx.face]
-        gap0 = 0.5 * h[tx.face]                               # closest a texel gets: half a texel
-        # per element: the patches that may matter to one of its texels
-        e_of = np.maximum(self.element_of_texel, 0)
-        Ne = len(rc)
-        r_e = np.zeros(Ne)
-        np.maximum.at(r_e, e_of[cand], np.linalg.norm(tx.points[cand] - rc.points[e_of[cand]],
-                                                       axis=1))
-        ref_e = np.full(Ne, np.inf)
-        np.minimum.at(ref_e, e_of[cand], ref[cand])
-        cell_e = np.full(Ne, 0.0)
-        np.maximum.at(cell_e, e_of[cand], cell_t[cand])
-        gap_e = np.full(Ne, np.inf)
-        np.minimum.at(gap_e, e_of[cand], gap0[cand])
-        lists, owners = [], []
-        step = max(1, (1 << 22) // len(use))
-        for a in range(0, Ne, step):
-            e = np.arange(a, min(Ne, a + step))
-            D = np.sqrt(((rc.points[e][:, None, :] - centre[None]) ** 2).sum(axis=2))
-            gap = np.maximum(D - radius[None] - r_e[e][:, None], gap_e[e][:, None])
-            bound = Lm[None] * Am[None] / (np.pi * gap * gap + Am[None])
-            ok = ((D < radius[None] + self.near * cell_e[e][:, None] + r_e[e][:, None])
-                  & (bound > ref_e[e][:, None]))
-            r, c = np.nonzero(ok)
-            owners.append(e[r])
-            lists.append(c)
-            yield 0.2 * min(1.0, (a + step) / Ne)
-        owner = np.concatenate(owners)
-        col = np.concatenate(lists)
-        starts = np.searchsorted(owner, np.arange(Ne + 1))
-        # every texel against its element's list, in chunks of texels
-        n = starts[e_of[cand] + 1] - starts[e_of[cand]]
-        bounds = np.concatenate([[0], np.cumsum(n)])
-        cuts = np.searchsorted(bounds, np.arange(0, bounds[-1] + 1, 1 << 20))
-        cuts = np.unique(np.concatenate([cuts, [len(cand)]]))
-        pts, pms = [], []
-        for c0, c1 in zip(cuts[:-1], cuts[1:]):
-            nn = n[c0:c1]
-            t = np.repeat(np.arange(c0, c1), nn)
-            if not len(t):
-                continue
-            k = col[np.repeat(starts[e_of[cand[c0:c1]]] - np.concatenate([[0], np.cumsum(nn)[:-1]]),
-                              nn) + np.arange(nn.sum())]
-            tt = cand[t]
-            dv = tx.points[tt] - centre[k]
-            d = np.sqrt(np.einsum("ij,ij->i", dv, dv))
-            gap = np.maximum(d - radius[k], gap0[tt])
-            bound = Lm[k] * Am[k] / (np.pi * gap * gap + Am[k])
-            ok = ((d < radius[k] + self.near * cell_t[tt]) & (bound > ref[tt])
-                  & (own_ok[k] | (tx.face[tt] != pface[k])))
-            pt, pm, pb = tt[ok], use[k[ok]], bound[ok]          # grouped by texel
-            # texels with more than NEAR_PATCHES candidates keep the largest bounds
-            head = np.r_[0, np.flatnonzero(pt[1:] != pt[:-1]) + 1] if len(pt) else \
-                np.zeros(0, np.int64)
-            size = np.diff(np.r_[head, len(pt)])
-            over = np.repeat(size > NEAR_PATCHES, size)
-            keep = ~over
-            if over.any():
-                sel = np.flatnonzero(over)
-                grp = np.repeat(np.arange(len(size)), size)[sel]
-                top = np.zeros(len(size))
-                np.maximum.at(top, grp, pb[sel])
-                # within a texel's group: largest bound first (stable on ties)
-                key = grp + (1.0 - 0.5 * pb[sel] / top[grp])
-                sel = sel[np.argsort(key, kind="stable")]
-                g = np.repeat(np.arange(len(size)), size)[sel]
-                hs = np.r_[0, np.flatnonzero(g[1:] != g[:-1]) + 1]
-                rank = np.arange(len(sel)) - np.repeat(hs, np.diff(np.r_[hs, len(sel)]))
-                keep[sel[rank < NEAR_PATCHES]] = True
-            pts.append(pt[keep].astype(np.int32))       # pairs run to tens of millions
-            pms.append(pm[keep].astype(np.int32))
-            yield 0.2 + 0.8 * c1 / len(cand)
-        if not pts:
-            return empty
-        return np.concatenate(pts), np.concatenate(pms)
 
     def _first_element(self, ms):
         """An element of each patch ``ms``."""

@@ -257,7 +257,7 @@ def texels_steps(bake_input, result, tracer=None, faces=None):
     sign = np.where(side[s.face] == 1, -1.0, 1.0)
     alb = np.clip(sampling.albedo(bi, s), 0.0, 1.0)
     direct = np.asarray(baked.radiance, np.float64)
-    cov = yield from _part(_coverage_steps(bi, ft, s.face, s.i, s.j), 0.0, 0.5)
+    cov = yield from within(_coverage_steps(bi, ft, s.face, s.i, s.j), 0.0, 0.5)
     V = bi.triangles
     tri_area = 0.5 * np.linalg.norm(np.cross(V[:, 1] - V[:, 0], V[:, 2] - V[:, 0]), axis=1)
     F = bi.n_faces
@@ -421,7 +421,9 @@ def _visible_fraction(bi, ft, tx, cand, off, tracer, lit, scale, default):
     return vis
 
 
-def _part(gen, lo, hi):
+def within(gen, lo, hi):
+    """Run a generator of fractions (0..1) as the part [lo, hi] of a longer one;
+    returns its return value."""
     try:
         while True:
             yield lo + (hi - lo) * next(gen)
