@@ -7,7 +7,7 @@ when it is made, so the extension works without the farm.
 
 Tasks and keys
 --------------
-A bake task (:class:`.bake.Task`: rows of one face, or a block of whole small
+A bake task (:class:`.bake_tasks.Task`: rows of one face, or a block of whole small
 faces of one object) is sent as what its values depend on and nothing else:
 
 * the **scene** -- every triangle with albedo, emission, textures, UVs,
@@ -77,11 +77,11 @@ import threading
 
 import numpy as np
 
-from . import bake as bake_mod
 from . import executors as executors_mod
 from . import plain as plain_mod
 from . import sampling
 from . import task_cache as task_cache_mod
+from .bake_tasks import TaskResult
 from .farm_worker import (FarmError, check_environment, core_digest, core_zip, environment,
                           face_task, guarded, worker_info, worker_stats)
 
@@ -423,7 +423,7 @@ class DaskExecutor(executors_mod.Executor):
         state = {"scene": None}
         fn = self.remote(face_task)
         cache = self.cache
-        names = [f.name for f in dataclasses.fields(bake_mod.TaskResult)][1:]
+        names = [f.name for f in dataclasses.fields(TaskResult)][1:]
 
         def spec_of(f):
             if f not in specs:
@@ -485,7 +485,7 @@ class DaskExecutor(executors_mod.Executor):
             held.clear()
             state["scene"] = None
 
-        return submit, (lambda r: bake_mod.TaskResult(*r)), release
+        return submit, (lambda r: TaskResult(*r)), release
 
     # -- status -----------------------------------------------------------
     def progress(self):

@@ -25,10 +25,12 @@ import zipfile
 import numpy as np
 
 from . import __version__ as CORE_VERSION
-from . import bake as bake_mod
 from . import executors as executors_mod
 from . import plain as plain_mod
 from . import views as views_mod
+from .bake_input import BakeInput
+from .bake_tasks import Context, Task, run_task
+from .bake_worker import result_fields
 
 __all__ = ["FarmError", "core_digest", "core_zip", "environment", "check_environment",
            "guarded", "face_task", "worker_stats", "worker_info"]
@@ -141,7 +143,7 @@ _FACES = collections.OrderedDict()      # (scene, face, irradiance, quality) -> 
 _WSTATS = {"tasks": 0, "scene_loads": 0, "tracer_builds": 0}
 
 
-class _FaceContext(bake_mod.Context):
+class _FaceContext(Context):
     """A one-face bake context whose tracer covers the whole scene."""
 
     def __init__(self, bake_input, irradiance, quality, scene_tracer):
@@ -198,7 +200,7 @@ def _faces_input(scene, specs):
 
     view = {name: np.concatenate([np.asarray(sp["view"][name]) for sp in specs])
             for name in specs[0]["view"]}
-    return bake_mod.BakeInput(
+    return BakeInput(
         triangles=sub("triangles"), tri_face=tri_face,
         tri_albedo=sub("tri_albedo"), tri_emission=sub("tri_emission"),
         views=views_mod.Views(**view), atlas=None, emitters=scene["emitters"],
@@ -211,7 +213,7 @@ def face_task(blob, scene_hash, specs, face_hashes, rows, quality, irradiance, e
     """Worker entry: one task's values (see module doc), its faces numbered
     0..k-1 in task order and its triangles as the sub-input's.
 
-    Returns the :class:`.bake.TaskResult` fields after ``index`` (texel keys and
+    Returns the :class:`.bake_tasks.TaskResult` fields after ``index`` (texel keys and
     triangles local to the task: the client maps them back)."""
     with _W_LOCK:
         _WSTATS["tasks"] += 1
@@ -236,8 +238,8 @@ def face_task(blob, scene_hash, specs, face_hashes, rows, quality, irradiance, e
     k = len(specs)
     r0 = tuple(int(a) for a, _ in rows)
     r1 = tuple(int(b) for _, b in rows)
-    r = bake_mod.run_task(bake_mod.Task(0, tuple(range(k)), r0, r1, 0), ctx)
-    return bake_mod.result_fields(r)[1:]
+    r = run_task(Task(0, tuple(range(k)), r0, r1, 0), ctx)
+    return result_fields(r)[1:]
 
 
 def worker_stats():

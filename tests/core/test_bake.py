@@ -344,8 +344,8 @@ def test_determinism_across_task_sizes_and_order():
     ctx = bake.Context(bi, point_lights)
     tasks = bake.make_tasks(bi, 200)
     results = [bake.run_task(t, ctx) for t in reversed(tasks)]
-    a = bake._assemble(bi, results, 0.1, 0.0)
-    b = bake._assemble(bi, results[::-1], 0.1, 0.0)
+    a = bake.assemble(bi, results, 0.1, 0.0)
+    b = bake.assemble(bi, results[::-1], 0.1, 0.0)
     assert a.pages[0].tobytes() == b.pages[0].tobytes()
     assert a.power.tobytes() == b.power.tobytes()
 

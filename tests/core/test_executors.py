@@ -6,7 +6,7 @@ import time
 import numpy as np
 import pytest
 
-from shadow_maps.core import bake, cluster, executors, layout, scenes
+from shadow_maps.core import bake, bake_worker, cluster, executors, layout, scenes
 
 import standins
 
@@ -59,8 +59,8 @@ def test_serial_executor_interface():
 
 
 def test_portable_maps_core_functions_to_the_alias():
-    fn = executors.portable(bake._worker_run)
-    assert fn.__module__ == executors.ALIAS + ".bake"
+    fn = executors.portable(bake_worker.worker_run)
+    assert fn.__module__ == executors.ALIAS + ".bake_worker"
     assert executors.portable(square) is square
     assert executors.core_alias().__name__ == executors.ALIAS
 
