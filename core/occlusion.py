@@ -14,12 +14,8 @@ k_j = max(0, N.w) max(0, -n_e.w) / r^2 (``two_sided``: |n_e.w|), w the unit
 direction P -> y_j; samples with k_j = 0 (below the tangent plane, behind the
 emitter) are not traced.
 
-Sampling is deterministic: a 2D Sobol sequence (its prefixes of 2^m points
-are (0, m, 2)-nets, so every prefix is stratified), digitally shifted per
-receiver by a hash of the receiver's position and normal bits (noise instead
-of banding; independent of how receivers are batched), mapped onto the
-polygon by area (affine for parallelograms and triangles, else an area-
-weighted fan of triangles: convex polygons only).
+Sampling is deterministic (:mod:`.sample_points`): Sobol points digitally
+shifted per receiver, mapped onto the polygon by area.
 
 Adaptive: every receiver starts with ``min_samples`` rays.  Receivers whose
 traced rays all agree stop: all visible gives f = 1 and F_occ == F exactly
@@ -39,6 +35,9 @@ known about their visibility; F is then zero or tiny).
 
 import numpy as np
 
+from .sample_points import (concentric_disk, pieces_map, polygon_map, polygon_samples,
+                            receiver_shifts, sobol_2d)
+from .surface_factors import surface_factors
 from .visibility import shadow_segments
 
 __all__ = ["occluded_polygon_factors", "occluded_factor_matrix", "occluded_fraction",
@@ -46,165 +45,6 @@ __all__ = ["occluded_polygon_factors", "occluded_factor_matrix", "occluded_fract
            "polygon_samples", "receiver_shifts", "concentric_disk"]
 
 _RAYS_PER_BLOCK = 1 << 19
-
-
-# -- deterministic sample points -----------------------------------------------
-def _bitrev32(x):
-    x = x.astype(np.uint32)
-    x = ((x >> 1) & 0x55555555) | ((x & 0x55555555) << 1)
-    x = ((x >> 2) & 0x33333333) | ((x & 0x33333333) << 2)
-    x = ((x >> 4) & 0x0F0F0F0F) | ((x & 0x0F0F0F0F) << 4)
-    x = ((x >> 8) & 0x00FF00FF) | ((x & 0x00FF00FF) << 8)
-    return ((x >> 16) | (x << 16)).astype(np.uint32)
-
-
-def _sobol_bits(start, stop):
-    """First two Sobol dimensions of indices [start, stop) as uint32 (n, 2)."""
-    i = np.arange(start, stop, dtype=np.uint64).astype(np.uint32)
-    x = _bitrev32(i)
-    y = np.zeros_like(i)
-    v = np.uint32(1 << 31)
-    for j in range(32):
-        y ^= ((i >> np.uint32(j)) & np.uint32(1)) * v
-        v = np.uint32(v ^ (v >> np.uint32(1)))
-    return np.stack([x, y], axis=1)
-
-
-#: The first indices of the sequence, built once (every stage of every light reads them).
-_SOBOL_TABLE = _sobol_bits(0, 4096)
-_SOBOL_TABLE.flags.writeable = False
-
-
-def sobol_2d(start, stop, shift=None):
-    """Points of the 2D Sobol sequence, optionally digitally shifted.
-
-    Parameters
-    ----------
-    start, stop : int
-        Index range of the sequence.
-    shift : (N, 2) uint32, optional
-        Per-set XOR shifts (one point set per row).
-
-    Returns
-    -------
-    (stop-start, 2) or (N, stop-start, 2) float64 in (0, 1)
-        Cell centres ``(bits + 0.5) / 2**32``.
-    """
-    b = _SOBOL_TABLE[start:stop] if stop <= len(_SOBOL_TABLE) else _sobol_bits(start, stop)
-    if shift is not None:
-        b = b[None] ^ np.asarray(shift, np.uint32)[:, None, :]
-    return (b.astype(np.float64) + 0.5) * (1.0 / 4294967296.0)
-
-
-def concentric_disk(uv):
-    """Shirley-Chiu square-to-disk map (area preserving), (..., 2) -> (..., 2) on the
-    unit disk."""
-    a = 2 * uv[..., 0] - 1
-    b = 2 * uv[..., 1] - 1
-    big = np.abs(a) > np.abs(b)
-    r = np.where(big, a, b)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        phi = np.where(big, (np.pi / 4) * (b / a), np.pi / 2 - (np.pi / 4) * (a / b))
-    phi = np.where((a == 0) & (b == 0), 0.0, phi)
-    return np.stack([r * np.cos(phi), r * np.sin(phi)], axis=-1)
-
-
-def receiver_shifts(points, normals, salt=0):
-    """Per-receiver uint32 (N, 2) digital shifts from a hash of the bits.
-
-    A receiver's sample sequence depends on its own position and normal (and
-    ``salt``, to decorrelate emitters) only, never on its batch.
-    """
-    bits = np.ascontiguousarray(
-        np.concatenate([points, normals], axis=1), np.float64).view(np.uint64)
-    seed = (0x9E3779B97F4A7C15 ^ (int(salt) * 0x632BE59BD9B4E019)) & 0xFFFFFFFFFFFFFFFF
-    h = np.full(len(bits), seed, np.uint64)
-    with np.errstate(over="ignore"):
-        for k in range(bits.shape[1]):
-            h = h ^ bits[:, k]
-            h = h + np.uint64(0x9E3779B97F4A7C15)
-            h = (h ^ (h >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-            h = (h ^ (h >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-            h = h ^ (h >> np.uint64(31))
-    lo = (h & np.uint64(0xFFFFFFFF)).astype(np.uint32)
-    hi = (h >> np.uint64(32)).astype(np.uint32)
-    return np.stack([lo, hi], axis=1)
-
-
-def _polygon_map(polygon):
-    """Return (normal, area, mapper) for a planar convex polygon (K, 3).
-
-    ``mapper(uv (..., 2)) -> (..., 3)`` maps the unit square onto the
-    polygon with constant Jacobian (area-uniform).
-    """
-    P = np.asarray(polygon, np.float64).reshape(-1, 3)
-    K = len(P)
-    nv = np.zeros(3)
-    for i in range(K):                     # Newell normal (twice the area)
-        a, b = P[i], P[(i + 1) % K]
-        nv += np.cross(a, b)
-    area = 0.5 * np.linalg.norm(nv)
-    if area == 0:
-        raise ValueError("degenerate emitter polygon")
-    normal = nv / (2 * area)
-    size = np.max(np.ptp(P, axis=0))
-
-    def tri_map(uv, a, b, c):
-        u, v = uv[..., 0], uv[..., 1]
-        fold = u + v > 1.0                 # reflect the upper half: area kept
-        u = np.where(fold, 1.0 - u, u)
-        v = np.where(fold, 1.0 - v, v)
-        return a + u[..., None] * (b - a) + v[..., None] * (c - a)
-
-    if K == 4 and np.linalg.norm(P[0] + P[2] - P[1] - P[3]) <= 1e-12 * size:
-        def mapper(uv):
-            return (P[0] + uv[..., 0:1] * (P[1] - P[0])
-                    + uv[..., 1:2] * (P[3] - P[0]))
-    elif K == 3:
-        def mapper(uv):
-            return tri_map(uv, P[0], P[1], P[2])
-    else:
-        A = np.array([0.5 * np.dot(np.cross(P[i] - P[0], P[i + 1] - P[0]), normal)
-                      for i in range(1, K - 1)])
-        # near-repeated vertices (a patch clipped at a triangle's corner) give
-        # fan triangles of rounding-size area of either sign
-        if np.any(A < -1e-9 * np.abs(A).sum()):
-            raise ValueError("emitter polygon must be convex")
-        A = np.maximum(A, 0.0)
-        cdf = np.concatenate([[0.0], np.cumsum(A) / A.sum()])
-        cdf[-1] = 1.0
-
-        def mapper(uv):
-            u = uv[..., 0]
-            j = np.clip(np.searchsorted(cdf, u, side="right") - 1, 0, K - 3)
-            w = (u - cdf[j]) / (cdf[j + 1] - cdf[j])
-            uv2 = np.stack([np.clip(w, 0.0, 1.0), uv[..., 1]], axis=-1)
-            out = np.empty(u.shape + (3,))
-            for t in range(K - 2):
-                m = j == t
-                if m.any():
-                    out[m] = tri_map(uv2[m], P[0], P[t + 1], P[t + 2])
-            return out
-    return normal, area, mapper
-
-
-def polygon_samples(polygon, start, stop, shift=None):
-    """Area-uniform low-discrepancy points on a convex polygon.
-
-    Parameters
-    ----------
-    polygon : (K, 3) float64
-    start, stop : int
-        Index range of the Sobol sequence.
-    shift : (N, 2) uint32, optional
-        Per-receiver digital shifts.
-
-    Returns
-    -------
-    (n, 3) or (N, n, 3) float64
-    """
-    _, _, mapper = _polygon_map(polygon)
-    return mapper(sobol_2d(start, stop, shift))
 
 
 # -- the adaptive engine ---------------------------------------------------------
@@ -483,7 +323,7 @@ def occluded_polygon_factors(points, normals, polygon, tracer, two_sided=False,
         unoccluded = polygon_form_factors(P, Nn, poly[None],
                                           two_sided=two_sided)[:, 0]
     F = np.asarray(unoccluded, np.float64).reshape(-1)
-    n_e, _, mapper = _polygon_map(poly)
+    n_e, _, mapper = polygon_map(poly)
     shifts = receiver_shifts(P, Nn, salt)
 
     def batch(idx, lo, hi):
@@ -529,44 +369,6 @@ def _parallelogram(poly):
     return P[0], P[1] - P[0], P[3] - P[0]
 
 
-def _pieces_map(pieces):
-    """Area-uniform map of the unit square onto a set of planar convex pieces
-    (p, K, 3) (padding repeats vertices): ``mapper(uv (..., 2)) -> (points
-    (..., 3), normals (..., 3))``, or None when the pieces have no area."""
-    from .formfactor import distinct_vertices
-    tris, nrm = [], []
-    for q in pieces:
-        q = distinct_vertices(q)
-        if len(q) < 3:
-            continue
-        n = np.cross(q, np.roll(q, -1, axis=0)).sum(axis=0)
-        if not np.linalg.norm(n) > 0:
-            continue
-        n = n / np.linalg.norm(n)
-        for k in range(1, len(q) - 1):
-            tris.append((q[0], q[k], q[k + 1]))
-            nrm.append(n)
-    if not tris:
-        return None
-    T = np.asarray(tris)
-    N = np.asarray(nrm)
-    area = 0.5 * np.linalg.norm(np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0]), axis=1)
-    if not area.sum() > 0:
-        return None
-    cdf = np.concatenate([[0.0], np.cumsum(area) / area.sum()])
-    cdf[-1] = 1.0
-
-    def mapper(uv):
-        u, v = uv[..., 0], uv[..., 1]
-        t = np.clip(np.searchsorted(cdf, u, side="right") - 1, 0, len(T) - 1)
-        w = np.clip((u - cdf[t]) / np.maximum(cdf[t + 1] - cdf[t], 1e-300), 0.0, 1.0)
-        fold = w + v > 1.0
-        a, b = np.where(fold, 1.0 - w, w), np.where(fold, 1.0 - v, v)
-        X = T[t, 0] + a[..., None] * (T[t, 1] - T[t, 0]) + b[..., None] * (T[t, 2] - T[t, 0])
-        return X, N[t]
-    return mapper
-
-
 def occluded_surface_factors(points, normals, pieces, tracer, unoccluded, min_samples=16,
                              max_samples=256, tol=0.01, salt=0):
     """Factors ``unoccluded`` (N,) from receivers to a surface of several pieces
@@ -578,7 +380,7 @@ def occluded_surface_factors(points, normals, pieces, tracer, unoccluded, min_sa
     P = np.asarray(points, np.float64).reshape(-1, 3)
     Nn = np.asarray(normals, np.float64).reshape(-1, 3)
     F = np.asarray(unoccluded, np.float64).reshape(-1)
-    mapper = _pieces_map(pieces)
+    mapper = pieces_map(pieces)
     if mapper is None:
         return np.zeros(len(P))
     shifts = receiver_shifts(P, Nn, salt)
@@ -686,140 +488,6 @@ def occluded_factor_matrix(points, normals, polygons, tracer, min_samples=16,
     cols[ri, qj] = val
     out[:, quad] = cols
     return out
-
-
-def _compact(polys):
-    """Padded (p, K, 3) polygons with every vertex equal to the one before it
-    moved to the end: (polygons, (p,) vertex counts)."""
-    dup = np.zeros(polys.shape[:2], bool)
-    dup[:, 1:] = np.all(polys[:, 1:] == polys[:, :-1], axis=2)
-    order = np.argsort(dup, axis=1, kind="stable")
-    return np.take_along_axis(polys, order[..., None], axis=1), (~dup).sum(axis=1)
-
-
-#: A piece of a multi-piece surface -- or a group of its pieces of similar
-#: normal -- seen from farther than this many of its radii, wholly above the
-#: receiver's horizon and from the front of every piece, counts as a disk of its
-#: area: ``A cos cos' / (pi d^2 + A)`` (exact on the axis of a disk, about 1 %
-#: off elsewhere at this distance), not through its edges.
-FAR_PIECE = 4.0
-#: The same for a group of pieces (elongated, so it needs more distance).
-FAR_GROUP = 6.0
-#: Pieces are grouped by normal in bins of about this size (sine of the angle).
-_BIN = np.sin(np.radians(20.0))
-
-
-def _disks(P, N, cen, vec, area, two_sided):
-    """(n, p) factors of oriented disks (centre, area vector = area x normal, area)
-    from receivers (normals N unit), their distances (n, p), heights above the
-    receivers' horizons (n, p) and emitter-side cosines times area (n, p)."""
-    D = cen[None] - P[:, None]                                 # receiver -> disk
-    d2 = np.einsum("npj,npj->np", D, D)
-    up = np.einsum("npj,nj->np", D, N)
-    ce = -np.einsum("npj,pj->np", D, vec)
-    cf = np.abs(ce) if two_sided else np.maximum(ce, 0.0)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        F = np.maximum(up, 0.0) * cf / (d2 * (np.pi * d2 + area[None]))
-    return np.where(d2 > 0, F, 0.0), np.sqrt(d2), up, ce
-
-
-def surface_factors(points, normals, surfaces, two_sided=False):
-    """(n, M) unoccluded factors to M surfaces given as (p, K, 3) pieces each
-    (the sum over the pieces; padded pieces repeat their last vertex).
-
-    Single-piece surfaces are exact (the polygon kernel).  The pieces of a
-    surface of several pieces (a patch of a curved chart, cut by its triangles)
-    are grouped by normal; a group far from a receiver counts as one disk
-    (:data:`FAR_GROUP`), else each of its pieces does (a disk where it is far,
-    :data:`FAR_PIECE`, exact near the receiver).  Against the exact sum over
-    the pieces (a 57-degree arc of a cylinder cut in 32 quads, random receivers):
-    mean error 0.6 %, largest 6 %, the total over the receivers 0.5 %.
-    """
-    from .formfactor import polygon_form_factors, polygon_geometry, tangent_frames
-    P = np.asarray(points, np.float64).reshape(-1, 3)
-    N = np.asarray(normals, np.float64).reshape(-1, 3)
-    F = np.zeros((len(P), len(surfaces)))
-    if not surfaces or not len(P):
-        return F
-    K = max(c.shape[1] for c in surfaces)
-    sizes = np.array([len(c) for c in surfaces])
-    pieces = np.concatenate([c if c.shape[1] == K else
-                             np.concatenate([c, np.repeat(c[:, -1:], K - c.shape[1], axis=1)],
-                                            axis=1) for c in surfaces])
-    pieces, counts = _compact(pieces)
-    if np.all(sizes == 1):
-        return polygon_form_factors(P, N, pieces, counts=counts, two_sided=two_sided)
-    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
-    one = np.flatnonzero(sizes == 1)
-    if len(one):
-        F[:, one] = polygon_form_factors(P, N, pieces[starts[one]], counts=counts[starts[one]],
-                                         two_sided=two_sided)
-    Nu = N / np.maximum(np.linalg.norm(N, axis=1, keepdims=True), 1e-300)
-    sel = np.flatnonzero(np.repeat(sizes > 1, sizes))        # pieces of multi-piece surfaces
-    owner = np.repeat(np.arange(len(surfaces)), sizes)[sel]
-    pieces, counts = pieces[sel], counts[sel]
-    ne, area, cen, rad = polygon_geometry(pieces)
-    # groups: the pieces of a surface binned by normal in the surface's frame
-    S = len(surfaces)
-    V_s = np.stack([np.bincount(owner, area * ne[:, k], minlength=S) for k in range(3)], 1)
-    m_s = V_s / np.maximum(np.linalg.norm(V_s, axis=1, keepdims=True), 1e-300)
-    t_s, b_s = tangent_frames(m_s)
-    qx = np.rint(np.einsum("pj,pj->p", ne, t_s[owner]) / _BIN).astype(np.int64) + 8
-    qy = np.rint(np.einsum("pj,pj->p", ne, b_s[owner]) / _BIN).astype(np.int64) + 8
-    flip = np.einsum("pj,pj->p", ne, m_s[owner]) < 0
-    g, ginv = np.unique((owner * 2 + flip) * 400 + qx * 20 + qy, return_inverse=True)
-    ginv = ginv.reshape(-1)
-    G = len(g)
-    g_area = np.bincount(ginv, area, minlength=G)
-    g_cen = np.stack([np.bincount(ginv, area * cen[:, k], minlength=G) for k in range(3)], 1) \
-        / np.maximum(g_area, 1e-300)[:, None]
-    g_vec = np.stack([np.bincount(ginv, area * ne[:, k], minlength=G) for k in range(3)], 1)
-    g_n = g_vec / np.maximum(np.linalg.norm(g_vec, axis=1, keepdims=True), 1e-300)
-    g_rad = np.zeros(G)
-    np.maximum.at(g_rad, ginv, np.linalg.norm(cen - g_cen[ginv], axis=1) + rad)
-    g_cos = np.ones(G)                                       # cos of the group's widest tilt
-    np.minimum.at(g_cos, ginv, np.einsum("pj,pj->p", ne, g_n[ginv]))
-    g_sin = np.sqrt(np.maximum(0.0, 1.0 - np.clip(g_cos, -1.0, 1.0) ** 2))
-    g_sin = np.where(g_cos > 0, g_sin, 2.0)                  # a group wider than 90 degrees
-    g_owner = g // 800
-    order = np.argsort(ginv, kind="stable")
-    gcut = np.searchsorted(ginv[order], np.arange(G + 1))
-    step = max(1, (1 << 20) // max(1, G))
-    for a in range(0, len(P), step):
-        rows = np.arange(a, min(len(P), a + step))
-        Fd, d, up, ce = _disks(P[rows], Nu[rows], g_cen, g_vec, g_area, two_sided)
-        # a disk stands for its group when far, above the horizon, and every piece
-        # faces the receiver (or, two-sided, every piece faces it the same way)
-        facing = np.abs(ce) if two_sided else ce
-        ok = ((d > FAR_GROUP * g_rad[None]) & (up > g_rad[None])
-              & (facing > g_sin[None] * d * np.linalg.norm(g_vec, axis=1)[None]))
-        Fd = np.where(ok, Fd, 0.0)
-        for k in np.flatnonzero(~ok.all(axis=0)).tolist():   # groups some receivers are near
-            r = np.flatnonzero(~ok[:, k])
-            mine = order[gcut[k]:gcut[k + 1]]
-            Fd[r, k] = _pieces_near(P[rows[r]], N[rows[r]], Nu[rows[r]], pieces[mine],
-                                    counts[mine], (ne[mine], area[mine], cen[mine], rad[mine]),
-                                    two_sided).sum(axis=1)
-        for k in range(G):                                     # groups -> surfaces
-            F[rows, g_owner[k]] += Fd[:, k]
-    return F
-
-
-def _pieces_near(P, N, Nu, pieces, counts, geom, two_sided):
-    """(n, p) factors of pieces: exact near the receiver, disks far from it."""
-    from .formfactor import polygon_form_factors
-    ne, area, cen, rad = geom
-    Ff, d, up, _ = _disks(P, Nu, cen, ne * area[:, None], area, two_sided)
-    far = (d > FAR_PIECE * rad[None]) & (up > rad[None]) & (counts[None] >= 3)
-    near = ~far
-    r_any, c_any = np.flatnonzero(near.any(axis=1)), np.flatnonzero(near.any(axis=0))
-    Ff = np.where(far, Ff, 0.0)
-    if len(r_any) and len(c_any):
-        ex = polygon_form_factors(P[r_any], N[r_any], pieces[c_any], counts=counts[c_any],
-                                  two_sided=two_sided)
-        blk = np.ix_(r_any, c_any)
-        Ff[blk] = np.where(near[blk], ex, Ff[blk])
-    return Ff
 
 
 def polygon_factors(points, normals, polygons, tracer=None, surfaces=None,
