@@ -1,9 +1,10 @@
-"""ShadowMap (core/maps.py): the report's per-face map class."""
+"""ShadowMap (tests/core/shadow_map.py): the report's per-face map class."""
 import numpy as np
 import pytest
 
-from shadow_maps.core import bake, cluster, executors, layout, maps, sampling, scenes, views
+from shadow_maps.core import bake, cluster, executors, layout, sampling, scenes, views
 
+import shadow_map as maps
 import standins
 
 

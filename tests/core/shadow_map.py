@@ -1,4 +1,7 @@
-"""The shadow map of one face (the report's map class, §5).
+"""The shadow map of one face (the report's map class, §5): a test helper.
+
+The product writes maps as atlas pages; this class reads one face's map back
+from them, for the tests.
 
 A :class:`ShadowMap` stores the face's view frame (reference point, axes,
 origin of the map grid, texel size) and a regular grid of radiosity values
