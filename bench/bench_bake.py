@@ -1,6 +1,6 @@
 """Benchmark the bake (core/bake.py) on the Cornell box.
 
-Scene: ``core/scenes.py``'s Cornell box, scaled from millimetres to metres,
+Scene: ``sample_blends/scenes.py``'s Cornell box, scaled from millimetres to metres,
 clustered (``cluster.cluster_polygons``, 5 degrees) and laid out
 (``layout.build_layout``) at ``--texel`` (default 1 cm).  Emitter: the
 ceiling light quad as a MESH emitter (``emitters.mesh_emitters``, radiance
@@ -25,7 +25,9 @@ import time  # noqa: E402
 import numpy as np  # noqa: E402
 
 import _path  # noqa: E402,F401
-from shadow_maps.core import bake, cluster, executors, layout, sampling, scenes  # noqa: E402
+from shadow_maps.core import bake, cluster, executors, layout, sampling  # noqa: E402
+
+import scenes  # noqa: E402
 
 
 def cornell_input(texel, radiance):

@@ -1,6 +1,6 @@
 """Benchmark shadow-ray throughput of the visibility backends.
 
-Scenes: the furnished room (core/scenes.py, ~111k triangles) and the Cornell
+Scenes: the furnished room (sample_blends/scenes.py, ~111k triangles) and the Cornell
 box (38 triangles).  Rays: receivers at area-uniform random points of every
 surface except the light, each to a random point of the ceiling light
 (``shadow_segments`` offsets, as the bake traces them).  Per scene and
@@ -35,7 +35,9 @@ import time  # noqa: E402
 import numpy as np  # noqa: E402
 
 import _path  # noqa: E402,F401
-from shadow_maps.core import scenes, visibility  # noqa: E402
+from shadow_maps.core import visibility  # noqa: E402
+
+import scenes  # noqa: E402
 
 
 def shadow_rays(scene, light, n, seed=0):

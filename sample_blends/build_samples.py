@@ -7,7 +7,7 @@ light radiance 17 12 4), ``sun_room.blend`` (a room lit by a sun through a
 window plus an area light) and ``light_types.blend`` (one of each Blender light
 type and an emissive mesh) and ``atrium.blend`` (the procedural architectural
 scene of ``atrium.py``, the scale bench's) into ``out_dir`` (default: this folder).
-Geometry comes from ``core/scenes.py``; the world is black, so all light is the
+Geometry comes from ``scenes.py`` (beside this file); the world is black, so all light is the
 scene's own.
 """
 import math
@@ -18,15 +18,11 @@ import bpy
 import numpy as np
 
 HERE = pathlib.Path(__file__).resolve().parent
-ROOT = HERE.parent
 sys.path.insert(0, str(HERE))
 
 
 def _core_scenes():
-    sys.path.insert(0, str(ROOT / "scripts"))
-    from checkout import alias_checkout
-    alias_checkout()
-    from shadow_maps.core import scenes
+    import scenes
     return scenes
 
 

@@ -14,9 +14,14 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared"
 sys.path.insert(0, str(ROOT / "scripts"))
 sys.path.insert(0, str(ROOT / "tests"))        # dask_farm: a farm of real processes
+sys.path.insert(0, str(ROOT / "sample_blends"))  # scenes: the procedural scenes
 from checkout import alias_checkout  # noqa: E402
+import scenes  # noqa: E402
 
 alias_checkout()
+# tests/core/test_indirect.py still imports the scenes as ``shadow_maps.core.scenes``
+# (their home before sample_blends/); drop this once it imports ``scenes``.
+sys.modules.setdefault("shadow_maps.core.scenes", scenes)
 
 #: Left out of the fast tier: whole files (Blender bakes, Cycles renders, the
 #: built zip and the Blender 5.0 run, the Blender farm bake) and single tests

@@ -4,7 +4,9 @@ import pathlib
 import numpy as np
 import pytest
 
-from shadow_maps.core import cluster, htf, mesh_csr, scenes, weld
+from shadow_maps.core import cluster, htf, mesh_csr, weld
+
+import scenes
 
 DATA = pathlib.Path(__file__).resolve().parents[3] / "shared" / "data"
 

@@ -6,7 +6,9 @@ import time
 import numpy as np
 import pytest
 
-from shadow_maps.core import bake, bake_worker, cluster, executors, layout, scenes
+from shadow_maps.core import bake, bake_worker, cluster, executors, layout
+
+import scenes
 
 import standins
 

@@ -21,7 +21,9 @@ distributed = pytest.importorskip("distributed")
 
 import dask_farm  # noqa: E402
 from shadow_maps.core import bake, cluster, direct, emitters, executors, farm, layout  # noqa: E402
-from shadow_maps.core import plain, sampling, scenes, task_cache  # noqa: E402
+from shadow_maps.core import plain, sampling, task_cache  # noqa: E402
+
+import scenes  # noqa: E402
 
 IRR = direct.direct_irradiance
 pytestmark = pytest.mark.timeout(180)

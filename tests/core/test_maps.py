@@ -2,8 +2,9 @@
 import numpy as np
 import pytest
 
-from shadow_maps.core import bake, cluster, executors, layout, sampling, scenes, views
+from shadow_maps.core import bake, cluster, executors, layout, sampling, views
 
+import scenes
 import shadow_map as maps
 import standins
 

@@ -9,7 +9,9 @@ import math
 import numpy as np
 import pytest
 
-from shadow_maps.core import occlusion, scenes, visibility
+from shadow_maps.core import occlusion, visibility
+
+import scenes
 from shadow_maps.core.formfactor import polygon_form_factors
 from closed_forms import howell_b3  # noqa: E402  (tests/core helper)
 

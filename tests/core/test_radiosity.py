@@ -6,7 +6,9 @@ import numpy as np
 import pytest
 
 from shadow_maps.core import radiosity as rad
-from shadow_maps.core import scenes, visibility
+from shadow_maps.core import visibility
+
+import scenes
 from shadow_maps.core.formfactor import polygon_form_factors
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))

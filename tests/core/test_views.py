@@ -5,7 +5,9 @@ import pathlib
 import numpy as np
 import pytest
 
-from shadow_maps.core import cluster, fac, htf, scenes, views
+from shadow_maps.core import cluster, fac, htf, views
+
+import scenes
 
 DATA = pathlib.Path(__file__).resolve().parents[3] / "shared" / "data"
 

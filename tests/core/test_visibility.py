@@ -9,7 +9,9 @@ import pickle
 import numpy as np
 import pytest
 
-from shadow_maps.core import scenes, visibility
+from shadow_maps.core import visibility
+
+import scenes
 from shadow_maps.core.bvh import BVH
 
 BACKENDS = visibility.available_backends()

@@ -1,4 +1,8 @@
-"""Procedural test scenes as plain numpy triangle arrays.
+"""Procedural scenes as plain numpy triangle arrays, for the samples, tests and benches.
+
+Not part of the extension (``sample_blends/`` is left out of its zip and of the
+farm's core): ``build_samples.py`` builds the sample .blend files from them,
+tests and benches import this module with ``sample_blends/`` on ``sys.path``.
 
 Every builder returns a :class:`ProceduralScene`: triangles (T, 3, 3) float64,
 one group index per triangle (into ``names``) and the emitters as polygons
