@@ -14,6 +14,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared"
 sys.path.insert(0, str(ROOT / "scripts"))
 sys.path.insert(0, str(ROOT / "tests"))        # dask_farm: a farm of real processes
+sys.path.insert(0, str(ROOT / "sample_blends"))  # scenes: the procedural scenes
 from checkout import alias_checkout  # noqa: E402
 
 alias_checkout()

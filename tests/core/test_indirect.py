@@ -10,12 +10,13 @@ import sys
 import numpy as np
 import pytest
 
-from shadow_maps.core import bake, cluster, executors, indirect, layout, scenes, visibility
+from shadow_maps.core import bake, cluster, executors, indirect, layout, visibility
 from shadow_maps.core.formfactor import polygon_form_factors
 from shadow_maps.core import emitters as em
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from closed_forms import F_parallel, F_perpendicular  # noqa: E402  (tests/core helper)
+import scenes  # noqa: E402  (sample_blends/, on the path from tests/conftest.py)
 
 
 def prepare(tris, texel, albedo, emission=None, irradiance=None, receivers=None):
