@@ -5,8 +5,9 @@ import numpy as np
 import pytest
 
 from shadow_maps.core import bake, cluster, direct, emitters, executors, layout, sampling, \
-    scenes, views
+    views
 
+import scenes
 import standins
 
 SERIAL = executors.SerialExecutor()
