@@ -8,6 +8,7 @@ deletes every datablock a failed import created.
 """
 
 import contextlib
+import math
 
 import bpy
 import numpy as np
@@ -25,6 +26,28 @@ FLOAT32_MAX = float(np.finfo(np.float32).max)
 
 
 # ---------------------------------------------------------------- Blender -> soup
+
+def material_number(mat, default):
+    """HTF material number of material ``mat`` (None: no material): its
+    ``htf_material_index`` custom property, else ``default``.
+
+    Raises ValueError naming the material when the property is not a whole
+    number from 0 to :data:`MAX_MATERIAL_INDEX` (a user may have edited it)."""
+    if mat is not None:
+        mat = getattr(mat, "original", mat)       # the user's, not the depsgraph's copy
+    value = mat.get(MATERIAL_INDEX_KEY) if mat is not None else None
+    if value is None:
+        return int(default)
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+    if ok and (not math.isfinite(value) or value != int(value)
+               or not 0 <= int(value) <= MAX_MATERIAL_INDEX):
+        ok = False
+    if not ok:
+        raise ValueError(f"material '{mat.name}': its '{MATERIAL_INDEX_KEY}' property is "
+                         f"{value!r}, not a whole number from 0 to {MAX_MATERIAL_INDEX}: "
+                         "fix or delete the property")
+    return int(value)
+
 
 def objects_to_soup(objects, depsgraph, triangulate=False):
     """Merge mesh objects, evaluated and in world space, into one polygon soup.
@@ -76,9 +99,7 @@ def objects_to_soup(objects, depsgraph, triangulate=False):
                 mat = mslot.material
                 if mat not in materials:
                     materials.append(mat)
-                    number = mat.get(MATERIAL_INDEX_KEY) if mat is not None else None
-                    material_numbers.append(int(number) if number is not None
-                                            else len(materials))
+                    material_numbers.append(material_number(mat, len(materials)))
                 slot_numbers[k] = material_numbers[materials.index(mat)]
             if not evaluated.material_slots:
                 if None not in materials:

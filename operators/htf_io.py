@@ -104,8 +104,12 @@ class SHADOW_MAPS_OT_export_htf(bpy.types.Operator, ExportHelper):
             self.report({'ERROR'}, "No mesh object to export"
                         + (" (nothing selected)" if self.use_selection else ""))
             return {'CANCELLED'}
-        soup = htf_io.objects_to_soup(objects, context.evaluated_depsgraph_get(),
-                                        triangulate=self.triangulate)
+        try:
+            soup = htf_io.objects_to_soup(objects, context.evaluated_depsgraph_get(),
+                                            triangulate=self.triangulate)
+        except ValueError as error:
+            self.report({'ERROR'}, f"Export: {error}")
+            return {'CANCELLED'}
         fmt = "htf" if soup.is_triangles else "hpf"
         path = self.filepath
         root, ext = os.path.splitext(path)

@@ -139,6 +139,22 @@ def test_export_without_mesh_objects_is_refused():
     assert not bpy.ops.export_scene.htf.poll()
 
 
+@pytest.mark.parametrize("value", ["seven", 1.5, -1, 3e9, float("nan")])
+def test_export_refuses_a_bad_material_number_naming_the_material(tmp_path, cube_htf, value):
+    """A material's ``htf_material_index`` edited by hand to something that is not a
+    whole number in the format's range: one line naming the material, nothing written."""
+    obj = import_file(cube_htf)
+    mat = obj.material_slots[0].material
+    mat[htf_io.MATERIAL_INDEX_KEY] = value
+    out = tmp_path / "out.htf"
+    with pytest.raises(RuntimeError) as info:
+        bpy.ops.export_scene.htf(filepath=str(out), triangulate=True)
+    message = str(info.value).strip()
+    assert f"material '{mat.name}'" in message and htf_io.MATERIAL_INDEX_KEY in message
+    assert len(message.splitlines()) == 1 and "Traceback" not in message, message
+    assert not out.exists()
+
+
 # ------------------------------------------------------------ hostile input (issue 17)
 
 KINDS = ("objects", "meshes", "materials", "images")
