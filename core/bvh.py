@@ -24,21 +24,14 @@ tests then run in float32 on boxes rounded outward and padded by ``2e-6`` of
 the scene size, which exceeds the float32 rounding of clipped rays, so a box
 that the exact ray meets is never rejected (about 4x faster than float64).
 
-Triangle test
--------------
-Plücker edge tests in float64.  Edge coordinates are precomputed from the
-vertex values, so an edge shared by two triangles gives exactly negated side
-values in both (IEEE negation symmetry) and a ray through a shared edge hits
-at least one of them.  Around a shared vertex the side values are rounding
-noise, so values within ``1e-13`` of the bound on their terms count as zero;
-the inclusive test then accepts them and rays through vertices hit too.  The
-test is watertight, which keeps light from leaking through the seams of
-zero-thickness walls; triangles grow by about 1e-13 of the scene size.
+The triangle test is :mod:`.ray_triangle`.
 """
 
 import numpy as np
 
-__all__ = ["BVH", "triangle_hits", "brute_force_intersect"]
+from .ray_triangle import barycentrics, plucker_data, triangle_hits
+
+__all__ = ["BVH", "brute_force_intersect"]
 
 _TINY_DIR = 1e-300
 _HUGE_INV = 1e300
@@ -68,95 +61,6 @@ def _area(lo, hi):
     e = np.maximum(hi - lo, 0.0)
     return 2.0 * (e[..., 0] * e[..., 1] + e[..., 1] * e[..., 2]
                   + e[..., 2] * e[..., 0])
-
-
-def _plucker_data(tris):
-    """Per-triangle test data, (T, 28) float64.
-
-    Columns: edge directions U_k = p_{k+1} - p_k (0:9), edge moments
-    V_k = p_k x p_{k+1} (9:18), plane normal n = (p1-p0) x (p2-p0) (18:21),
-    n . p0 (21), |U_k| (22:25), |V_k| (25:28).
-    """
-    p = tris
-    q = p[:, [1, 2, 0]]
-    U = q - p
-    V = np.cross(p, q)
-    n = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
-    w = np.einsum("ij,ij->i", n, p[:, 0])
-    return np.ascontiguousarray(np.concatenate(
-        [U.reshape(-1, 9), V.reshape(-1, 9), n, w[:, None],
-         np.linalg.norm(U, axis=2), np.linalg.norm(V, axis=2)], axis=1))
-
-
-_ROUND = 1e-13   # side-value slack, relative to the bound on its terms
-
-
-def triangle_hits(data, o, d, m, t0, t1, on=None, dn=None):
-    """Watertight ray/triangle test for matched (ray, triangle) pairs.
-
-    Parameters
-    ----------
-    data : (P, 28) float64
-        Rows of :func:`_plucker_data` for each pair's triangle.
-    o, d, m : (P, 3) float64
-        Ray origin, direction and moment ``o x d``.
-    t0, t1 : (P,) float64
-        Accepted parameter interval (closed), in units of ``|d|``.
-    on, dn : (P,) float64, optional
-        ``|o|`` and ``|d|`` (computed when omitted).
-
-    Returns
-    -------
-    hit : (P,) bool
-    t : (P,) float64
-        Ray parameter of the plane crossing (meaningful where ``hit``).
-    s : (P, 3) float64
-        Edge side values; barycentrics are ``s / s.sum()`` (see
-        :func:`_bary`).
-
-    Notes
-    -----
-    Side values of an edge shared by two triangles are exact negations of
-    each other, so a ray through the edge hits one of them.  Around a shared
-    vertex the side values are pure rounding noise; a slack of
-    ``1e-13 * |d| (|V_k| + |o| |U_k|)`` (about 500 ulps of the bound on the
-    terms) makes such values count as zero, which the inclusive test
-    accepts, so rays through vertices hit too.  The slack widens each
-    triangle by about 1e-13 of the scene size.
-    """
-    if on is None:
-        on = np.sqrt(np.einsum("ij,ij->i", o, o))
-    if dn is None:
-        dn = np.sqrt(np.einsum("ij,ij->i", d, d))
-    s = np.empty((len(data), 3))
-    tol = np.empty((len(data), 3))
-    for k in range(3):
-        U = data[:, 3 * k:3 * k + 3]
-        V = data[:, 9 + 3 * k:12 + 3 * k]
-        # explicit left-to-right sum: exact negation for a shared edge
-        s[:, k] = (d[:, 0] * V[:, 0] + d[:, 1] * V[:, 1] + d[:, 2] * V[:, 2]
-                   + m[:, 0] * U[:, 0] + m[:, 1] * U[:, 1]
-                   + m[:, 2] * U[:, 2])
-        tol[:, k] = data[:, 25 + k] + on * data[:, 22 + k]
-    tol *= (_ROUND * dn)[:, None]
-    pos = (s >= -tol).all(axis=1)
-    neg = (s <= tol).all(axis=1)
-    n = data[:, 18:21]
-    nd = n[:, 0] * d[:, 0] + n[:, 1] * d[:, 1] + n[:, 2] * d[:, 2]
-    no = n[:, 0] * o[:, 0] + n[:, 1] * o[:, 1] + n[:, 2] * o[:, 2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = (data[:, 21] - no) / nd
-    hit = (pos | neg) & (nd != 0) & (t >= t0) & (t <= t1)
-    return hit, t, s
-
-
-def _bary(s):
-    """Barycentrics (u, v) of p1, p2 from side values s (P, 3)."""
-    tot = s[:, 0] + s[:, 1] + s[:, 2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        u = np.where(tot != 0, s[:, 2] / tot, 0.0)
-        v = np.where(tot != 0, s[:, 0] / tot, 0.0)
-    return u, v
 
 
 class BVH:
@@ -277,7 +181,7 @@ class BVH:
         order = np.concatenate(order)
         self.tri_id = order                      # leaf-order -> input index
         self.tris = tris[order]
-        self.data = _plucker_data(self.tris)
+        self.data = plucker_data(self.tris)
         N = len(self.child)
         # child boxes of every inner node, float32, rounded outward and
         # padded by BOX_PAD * scene size (see _trace), one row per
@@ -449,7 +353,7 @@ class BVH:
             if h.size:
                 _, _, s = triangle_hits(self.data[bi[h]], o[a:b][h], d[a:b][h],
                                         m[h], t0[a:b][h], bt[h])
-                uu, vv = _bary(s)
+                uu, vv = barycentrics(s)
                 t[a + h] = bt[h]
                 tri[a + h] = self.tri_id[bi[h]]
                 u[a + h] = uu
@@ -467,7 +371,7 @@ def brute_force_intersect(triangles, o, d, t0, t1):
     t, tri, u, v : as :meth:`BVH.intersect`
     """
     tris = np.asarray(triangles, np.float64).reshape(-1, 3, 3)
-    data = _plucker_data(tris)
+    data = plucker_data(tris)
     R, T = len(o), len(tris)
     m = np.cross(o, d)
     t = np.full(R, np.inf)
@@ -479,7 +383,7 @@ def brute_force_intersect(triangles, o, d, t0, t1):
                                    t0, np.minimum(t1, t))
         better = hit & (tt < t)
         if better.any():
-            uu, vv = _bary(s)
+            uu, vv = barycentrics(s)
             t[better] = tt[better]
             tri[better] = j
             u[better] = uu[better]

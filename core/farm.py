@@ -81,6 +81,7 @@ from . import executors as executors_mod
 from . import plain as plain_mod
 from . import sampling
 from . import task_cache as task_cache_mod
+from . import visibility
 from .bake_tasks import TaskResult
 from .farm_worker import (FarmError, check_environment, core_digest, core_zip, environment,
                           face_task, guarded, worker_info, worker_stats)
@@ -157,8 +158,9 @@ def task_key(env, scene_hash, face_hashes, rows, quality, irradiance):
     irradiance : dict
         Plain form of the irradiance function.
     """
+    pkg = visibility.backend_package(env["backend"])
     parts = [_KEY_VERSION, env["core"], env["numpy"], env["backend"],
-             env.get("embreex") if env["backend"] == "embree" else None,
+             env.get(pkg) if pkg else None,
              scene_hash, list(face_hashes), [[int(a), int(b)] for a, b in rows],
              repr(float(quality)), irradiance]
     h = hashlib.sha1(json.dumps(parts, sort_keys=True).encode())
@@ -264,7 +266,6 @@ class DaskExecutor(executors_mod.Executor):
         except ImportError:
             raise FarmError(f"farm baking needs dask[distributed]=={DASK_VERSION} "
                             "(bundled with the extension; for scripts: pip install it)") from None
-        from . import visibility
         self.address = _normal_address(address)
         self.timeout = float(timeout)
         if cache is True:

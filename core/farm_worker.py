@@ -121,13 +121,14 @@ def check_environment(want, have):
             if k == "core":
                 w, h = (w or "?")[:12], (h or "?")[:12]
             problems.append(f"{k} {h} (this session: {w})")
+    from . import visibility
     backend = want.get("backend")
+    pkg = visibility.backend_package(backend)
     if backend not in (have.get("backends") or []):
-        problems.append(f"no {backend!r} visibility backend (install embreex=="
-                        f"{want.get('embreex')})" if backend == "embree"
-                        else f"no {backend!r} visibility backend")
-    elif backend == "embree" and want.get("embreex") != have.get("embreex"):
-        problems.append(f"embreex {have.get('embreex')} (this session: {want.get('embreex')})")
+        problems.append(f"no {backend!r} visibility backend"
+                        + (f" (install {pkg}=={want.get(pkg)})" if pkg else ""))
+    elif pkg and want.get(pkg) != have.get(pkg):
+        problems.append(f"{pkg} {have.get(pkg)} (this session: {want.get(pkg)})")
     return problems
 
 

@@ -95,9 +95,11 @@ of room shadow rays in the bench).
 
 import numpy as np
 
-from .bvh import BVH, _bary, _plucker_data, triangle_hits
+from .bvh import BVH
+from .ray_triangle import barycentrics, plucker_data, triangle_hits
 
-__all__ = ["build", "available_backends", "default_backend", "Tracer",
+__all__ = ["build", "available_backends", "default_backend", "backend_package",
+           "Tracer", "NumpyTracer", "EmbreeTracer",
            "offset_points", "shadow_segments", "dilate_triangles",
            "OFFSET_REL", "CONTACT_REL", "DILATE_REL"]
 
@@ -118,10 +120,7 @@ def _embree_modules():
 
 def available_backends():
     """Names of the usable backends, fastest first (list of str)."""
-    out = ["numpy"]
-    if _embree_modules() is not None:
-        out.insert(0, "embree")
-    return out
+    return [name for name, cls in _BACKENDS.items() if cls.available()]
 
 
 def default_backend():
@@ -227,7 +226,7 @@ def shadow_segments(points, normals, ends, scale, end_normals=None,
 
 
 class Tracer:
-    """Ray queries against a fixed set of triangles.
+    """Ray queries against a fixed set of triangles; one subclass per backend.
 
     Build with :func:`build`.  Picklable (an Embree tracer rebuilds its
     scene when unpickled).
@@ -235,6 +234,7 @@ class Tracer:
     Attributes
     ----------
     backend : str
+        The backend's name (class attribute of the subclass).
     n_triangles : int
     center : (3,) float64
         Box centre subtracted from all coordinates internally.
@@ -244,15 +244,17 @@ class Tracer:
         Default trim of :meth:`occluded`, ``CONTACT_REL * scale``.
     """
 
-    def __init__(self, triangles, backend="auto"):
+    backend = None
+    package = None          # the distribution that pins its numbers (farm check)
+    _dir_dtype = np.float64  # precision of segment directions in occluded()
+
+    @classmethod
+    def available(cls):
+        """Whether this backend can be built here (bool)."""
+        return True
+
+    def __init__(self, triangles):
         tris = np.ascontiguousarray(triangles, dtype=np.float64).reshape(-1, 3, 3)
-        if backend == "auto":
-            backend = default_backend()
-        if backend not in ("numpy", "embree"):
-            raise ValueError(f"unknown backend {backend!r}")
-        if backend == "embree" and _embree_modules() is None:
-            raise RuntimeError("backend 'embree' needs the embreex package")
-        self.backend = backend
         self.n_triangles = len(tris)
         if len(tris):
             lo = tris.reshape(-1, 3).min(0)
@@ -266,32 +268,19 @@ class Tracer:
         self._setup()
 
     def _setup(self):
-        if self.backend == "numpy":
-            self._bvh = BVH(self._tris)
-            return
-        self._data = _plucker_data(self._tris) if self.n_triangles else None
-        rs, TriangleMesh = _embree_modules()
-        self._scene = rs.EmbreeScene(robust=True)
-        if self.n_triangles:
-            grown = dilate_triangles(self._tris, DILATE_REL * self.scale)
-            TriangleMesh(self._scene, grown.astype(np.float32))
-        # commit now (the first run commits); keeps build cost out of queries
-        self._scene.run(np.zeros((1, 3), np.float32),
-                        np.array([[0, 0, 1]], np.float32),
-                        dists=np.zeros(1, np.float32),
-                        query="OCCLUDED")
+        """Build the backend's structure over ``self._tris``."""
+        raise NotImplementedError
 
-    def __getstate__(self):
-        st = self.__dict__.copy()
-        if self.backend == "embree":        # the Embree scene is rebuilt
-            st.pop("_scene", None)
-            st.pop("_data", None)
-        return st
+    def _occluded_valid(self, O, D, e0, e1, inv, span):
+        """Backend any-hit on segments of positive length with ``span >= 0``:
+        ``O`` (R, 3) uncentred origins, ``D`` (R, 3) end - origin (``_dir_dtype``),
+        ``inv`` = 1 / |D|, ``span`` = 1 - (e0 + e1) * inv.  (R,) bool."""
+        raise NotImplementedError
 
-    def __setstate__(self, st):
-        self.__dict__.update(st)
-        if self.backend == "embree":
-            self._setup()
+    def _intersect(self, O, D, t0, t1):
+        """Backend closest hit: ``O`` centred origins, ``t0``/``t1`` (R,) bounds;
+        returns as :meth:`intersect`."""
+        raise NotImplementedError
 
     # -- queries -----------------------------------------------------------
     def occluded(self, origins, ends, eps=None):
@@ -328,12 +317,8 @@ class Tracer:
         return out
 
     def _occluded_chunk(self, O, E, e0, e1):
-        if self.backend == "numpy":
-            D = E - O
-            L = np.sqrt(np.einsum("ij,ij->i", D, D))
-        else:                               # Embree works in float32 anyway
-            D = (E - O).astype(np.float32)
-            L = np.sqrt(np.einsum("ij,ij->i", D, D))
+        D = (E - O).astype(self._dir_dtype, copy=False)
+        L = np.sqrt(np.einsum("ij,ij->i", D, D))
         with np.errstate(divide="ignore", invalid="ignore"):
             inv = 1.0 / L
             span = 1.0 - (e0 + e1) * inv
@@ -344,14 +329,7 @@ class Tracer:
             if idx.size:
                 res[idx] = self._occluded_chunk(O[idx], E[idx], e0, e1)
             return res
-        if self.backend == "numpy":
-            t0 = e0 * inv
-            return self._bvh.occluded(O - self.center, D, t0, 1.0 - e1 * inv)
-        o = (O - self.center).astype(np.float32)
-        if e0 != 0.0:
-            o += (e0 * inv)[:, None] * D
-        res = self._scene.run(o, D, dists=span, query="OCCLUDED")
-        return res != -1
+        return self._occluded_valid(O, D, e0, e1, inv, span)
 
     def intersect(self, origins, dirs, tmax=None):
         """Closest hit along rays.
@@ -383,8 +361,69 @@ class Tracer:
         t0 = np.zeros(R)
         if self.n_triangles == 0 or R == 0:
             return np.full(R, np.inf), np.full(R, -1, np.int64), np.zeros(R), np.zeros(R)
-        if self.backend == "numpy":
-            return self._bvh.intersect(O, D, t0, t1)
+        return self._intersect(O, D, t0, t1)
+
+
+class NumpyTracer(Tracer):
+    """The numpy backend: a :class:`~.bvh.BVH` over the centred triangles."""
+
+    backend = "numpy"
+
+    def _setup(self):
+        self._bvh = BVH(self._tris)
+
+    def _occluded_valid(self, O, D, e0, e1, inv, span):
+        t0 = e0 * inv
+        return self._bvh.occluded(O - self.center, D, t0, 1.0 - e1 * inv)
+
+    def _intersect(self, O, D, t0, t1):
+        return self._bvh.intersect(O, D, t0, t1)
+
+
+class EmbreeTracer(Tracer):
+    """The Embree backend: a robust Embree scene of the dilated triangles in
+    float32; closest hits re-measured in float64 with :mod:`.ray_triangle`."""
+
+    backend = "embree"
+    package = "embreex"
+    _dir_dtype = np.float32      # Embree works in float32 anyway
+
+    @classmethod
+    def available(cls):
+        return _embree_modules() is not None
+
+    def _setup(self):
+        self._data = plucker_data(self._tris) if self.n_triangles else None
+        rs, TriangleMesh = _embree_modules()
+        self._scene = rs.EmbreeScene(robust=True)
+        if self.n_triangles:
+            grown = dilate_triangles(self._tris, DILATE_REL * self.scale)
+            TriangleMesh(self._scene, grown.astype(np.float32))
+        # commit now (the first run commits); keeps build cost out of queries
+        self._scene.run(np.zeros((1, 3), np.float32),
+                        np.array([[0, 0, 1]], np.float32),
+                        dists=np.zeros(1, np.float32),
+                        query="OCCLUDED")
+
+    def __getstate__(self):
+        st = self.__dict__.copy()
+        st.pop("_scene", None)          # the Embree scene is rebuilt
+        st.pop("_data", None)
+        return st
+
+    def __setstate__(self, st):
+        self.__dict__.update(st)
+        self._setup()
+
+    def _occluded_valid(self, O, D, e0, e1, inv, span):
+        o = (O - self.center).astype(np.float32)
+        if e0 != 0.0:
+            o += (e0 * inv)[:, None] * D
+        res = self._scene.run(o, D, dists=span, query="OCCLUDED")
+        return res != -1
+
+    def _intersect(self, O, D, t0, t1):
+        R = len(O)
         d32 = np.ascontiguousarray(D, np.float32)
         lim = np.minimum(t1, np.float32(3.0e38)).astype(np.float32)
         res = self._scene.run(np.ascontiguousarray(O, np.float32), d32,
@@ -399,9 +438,19 @@ class Tracer:
             _, tt, s = triangle_hits(self._data[tri[h]], O[h], D[h], m,
                                      np.full(h.size, -np.inf),
                                      np.full(h.size, np.inf))
-            uu, vv = _bary(s)
+            uu, vv = barycentrics(s)
             t[h], u[h], v[h] = tt, uu, vv
         return t, tri, u, v
+
+
+_BACKENDS = {c.backend: c for c in (EmbreeTracer, NumpyTracer)}   # fastest first
+
+
+def backend_package(backend):
+    """The distribution whose version pins a backend's numbers (str), or None
+    (also for an unknown name)."""
+    cls = _BACKENDS.get(backend)
+    return cls.package if cls is not None else None
 
 
 def build(triangles, backend="auto"):
@@ -416,5 +465,13 @@ def build(triangles, backend="auto"):
     Returns
     -------
     Tracer
+        A :class:`NumpyTracer` or an :class:`EmbreeTracer`.
     """
-    return Tracer(triangles, backend)
+    if backend == "auto":
+        backend = default_backend()
+    cls = _BACKENDS.get(backend)
+    if cls is None:
+        raise ValueError(f"unknown backend {backend!r}")
+    if not cls.available():
+        raise RuntimeError(f"backend {backend!r} needs the {cls.package} package")
+    return cls(triangles)

@@ -312,6 +312,18 @@ def test_auto_backend_is_default():
     assert tr.backend == visibility.default_backend() == BACKENDS[0]
 
 
+def test_build_picks_one_backend_class():
+    tris = np.array([[[0, 0, 0], [1, 0, 0], [0, 1, 0]]], float)
+    for backend in BACKENDS:
+        tr = visibility.build(tris, backend)
+        assert isinstance(tr, visibility.Tracer) and tr.backend == backend
+    assert type(visibility.build(tris, "numpy")) is visibility.NumpyTracer
+    assert visibility.backend_package("embree") == "embreex"
+    assert visibility.backend_package("numpy") is None
+    with pytest.raises(ValueError):
+        visibility.build(tris, "optix")
+
+
 def _trace_in_child(tracer, o, d):
     t, tri, u, v = tracer.intersect(o, d)
     return t.tobytes(), tri.tobytes(), tracer.occluded(o, o + d).tobytes()
