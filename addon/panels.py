@@ -94,13 +94,3 @@ class RENDER_PT_shadow_maps(bpy.types.Panel):
 
 
 classes = (RENDER_PT_shadow_maps,)
-
-
-def register():
-    for cls in classes:
-        bpy.utils.register_class(cls)
-
-
-def unregister():
-    for cls in reversed(classes):
-        bpy.utils.unregister_class(cls)

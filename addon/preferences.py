@@ -36,13 +36,3 @@ class ShadowMapsPreferences(bpy.types.AddonPreferences):
 
 
 classes = (ShadowMapsPreferences,)
-
-
-def register():
-    for cls in classes:
-        bpy.utils.register_class(cls)
-
-
-def unregister():
-    for cls in reversed(classes):
-        bpy.utils.unregister_class(cls)

@@ -1,8 +1,7 @@
 """Scene and object settings (``scene.shadow_maps``, ``object.shadow_maps``)."""
 
 import bpy
-from bpy.props import (BoolProperty, EnumProperty, FloatProperty, IntProperty, PointerProperty,
-                       StringProperty)
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 
 
 class ShadowMapsSceneSettings(bpy.types.PropertyGroup):
@@ -122,19 +121,6 @@ class ShadowMapsProgress(bpy.types.PropertyGroup):
 
 
 classes = (ShadowMapsSceneSettings, ShadowMapsObjectSettings, ShadowMapsProgress)
-
-
-def register():
-    for cls in classes:
-        bpy.utils.register_class(cls)
-    bpy.types.Scene.shadow_maps = PointerProperty(type=ShadowMapsSceneSettings)
-    bpy.types.Object.shadow_maps = PointerProperty(type=ShadowMapsObjectSettings)
-    bpy.types.WindowManager.shadow_maps_progress = PointerProperty(type=ShadowMapsProgress)
-
-
-def unregister():
-    del bpy.types.WindowManager.shadow_maps_progress
-    del bpy.types.Object.shadow_maps
-    del bpy.types.Scene.shadow_maps
-    for cls in reversed(classes):
-        bpy.utils.unregister_class(cls)
+pointers = ((bpy.types.Scene, "shadow_maps", ShadowMapsSceneSettings),
+            (bpy.types.Object, "shadow_maps", ShadowMapsObjectSettings),
+            (bpy.types.WindowManager, "shadow_maps_progress", ShadowMapsProgress))
