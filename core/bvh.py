@@ -1,30 +1,10 @@
 """A bounding volume hierarchy over triangles, built and traversed with numpy.
 
-Build
------
-Top-down, one tree level at a time for all nodes of that level at once: the
-triangles of every node are sorted by centroid along the node's longest
-centroid axis, a full sweep evaluates the surface area heuristic (SAH) at
-every split position (segmented prefix / suffix bounds), and each node either
-becomes a leaf (at most ``max_leaf`` triangles and the SAH prefers it) or is
-split at its cheapest position.  Nodes are numbered breadth first; the two
-children of an inner node are adjacent (``child``, ``child + 1``) and their
-boxes are stored in the parent (``cbox``), so one gather per visited node
-fetches both.  The build is deterministic (stable sorts, ties by index).
-
-Traversal
----------
-Breadth first over (ray, node) pairs for a whole batch of rays: each step
-tests the child boxes of every pair's node, hit inner children form the next
-step's pairs, hit leaves expand into (ray, triangle) pairs that are tested at
-once.  Any-hit rays leave the loop at their first hit; closest-hit rays prune
-boxes beyond their best hit so far.  The Python loop runs over tree depth,
-never over rays.  Rays are first clipped to the root box in float64; the box
-tests then run in float32 on boxes rounded outward and padded by ``2e-6`` of
-the scene size, which exceeds the float32 rounding of clipped rays, so a box
-that the exact ray meets is never rejected (about 4x faster than float64).
-
-The triangle test is :mod:`.ray_triangle`.
+A binary SAH BVH built one tree level at a time (deterministic: stable
+sorts, ties by index) and traversed breadth first over (ray, node) pairs for
+a whole batch of rays, float32 conservative box tests, the exact float64
+triangle test of :mod:`.ray_triangle`.  Triangles (T, 3, 3) float64, rays
+(R, 3) float64, parameters in units of ``|d|``.  How: ``docs/visibility.md``.
 """
 
 import numpy as np

@@ -1,16 +1,10 @@
 """The exact ray/triangle test shared by both visibility backends.
 
-Plücker edge tests in float64.  Edge coordinates are precomputed from the
-vertex values, so an edge shared by two triangles gives exactly negated side
-values in both (IEEE negation symmetry) and a ray through a shared edge hits
-at least one of them.  Around a shared vertex the side values are rounding
-noise, so values within ``1e-13`` of the bound on their terms count as zero;
-the inclusive test then accepts them and rays through vertices hit too.  The
-test is watertight, which keeps light from leaking through the seams of
-zero-thickness walls; triangles grow by about 1e-13 of the scene size.
-
-Triangles are given as rows of :func:`plucker_data`, (T, 28) float64;
-rays and triangles come in matched pairs, one row each.
+A watertight Plücker edge test in float64 (a ray through an edge or vertex
+shared by two triangles hits at least one; triangles grow by about 1e-13 of
+the scene size).  Triangles are rows of :func:`plucker_data`, (T, 28)
+float64; rays and triangles come in matched pairs, one row each.  Why it is
+watertight: ``docs/visibility.md``.
 """
 
 import numpy as np

@@ -1,96 +1,19 @@
 """Visibility: batched ray queries over all scene triangles.
 
-``build(triangles, backend="auto")`` returns a :class:`Tracer` with
+``build(triangles, backend="auto")`` returns a :class:`Tracer` (a
+:class:`NumpyTracer` over :class:`~.bvh.BVH`, or an :class:`EmbreeTracer`
+when ``embreex`` imports; chosen once) with
 
 * ``occluded(origins, ends, eps=None) -> (R,) bool``: any hit on the
   segment origin -> end, trimmed (or, with a negative ``eps``, extended) at
   both ends;
 * ``intersect(origins, dirs, tmax=None) -> (t, tri, u, v)``: closest hit.
 
-Backends
---------
-``"numpy"``
-    :class:`~.bvh.BVH`, a binary SAH BVH built and traversed in numpy
-    (float32 conservative box tests, float64 watertight Plücker triangle
-    test).  Always available.
-``"embree"``
-    Intel Embree 4 through the optional ``embreex`` package, imported lazily
-    (absent -> not available).  Float32.  The scene uses Embree's robust
-    flag and every triangle is grown in its plane by ``DILATE_REL * scale``
-    (:func:`dilate_triangles`): measured on zero-thickness boxes, Embree's
-    default mode let 10% of segments aimed at wall vertices / edges through
-    and 221 of 1.8M grazing segments through wall interiors (148 still with
-    the dilation); robust mode alone let segments through float32-exactly
-    at wall junctions (receivers in corners); robust + dilation: none.
-``"auto"``
-    ``"embree"`` when ``embreex`` imports, else ``"numpy"``.  Chosen from
-    ``bench/bench_visibility.py`` (shadow rays from room surfaces to the
-    ceiling light, 1 core, this 2-core development machine, shared):
-
-    ==============  ===========  ===========  =============
-    Mrays/s         numpy BVH    embree       mathutils BVH
-    ==============  ===========  ===========  =============
-    room, 111k tri  0.26-0.34    3.9-4.9      0.10-0.22
-    Cornell, 38     0.55-0.60    5.2-5.7      0.82-1.03
-    ==============  ===========  ===========  =============
-
-    Build of the room: embree 0.47-0.6 s, numpy 1.8-2.8 s.  Embree is
-    ~12-15x the numpy BVH, so it is the default wherever it is installed.
-    It does not release the GIL, so parallelism means processes (a tracer
-    pickles; an Embree one rebuilds its scene when unpickled): 2 processes
-    gave 7.3-8.4 Mrays/s on the room (1.7-1.9x) when the second core was
-    idle, ~4.3 Mrays/s when another job held it.
-
-Both backends translate the scene so its box centre is the origin before
-building, which keeps Embree's float32 coordinates as precise as possible.
-
-Offsets (receiver on a surface, sample on an emitter)
------------------------------------------------------
-All tolerances are fractions of the scene size ``scale`` (the diagonal of
-the triangles' bounding box):
-
-``OFFSET_REL`` (1e-5)
-    A receiver point P with unit normal N is moved to ``P + OFFSET_REL *
-    scale * N`` (:func:`offset_points`), on the side the ray leaves to; an
-    emitter sample with a known normal is moved the same way toward the
-    receiver.  Both endpoints then lie off their own surfaces.
-``CONTACT_REL`` (1e-6)
-    :func:`shadow_segments` then *extends* the segment by this much at both
-    ends (``eps = -CONTACT_REL * scale``).  The own surface lies at least
-    ``OFFSET_REL * scale`` from the moved endpoint along the ray, so it is
-    never hit, while any other surface passing through or touching the
-    moved endpoint (a wall meeting the receiver's wall at a corner, a
-    zero-thickness wall the point lies on) is: light cannot leak through a
-    wall junction or a thin wall.  A surface closer than ``CONTACT_REL``
-    to a receiver therefore shadows it (contact shadow), which is the safe
-    side.  An emitter sample without a normal (a light that is not
-    geometry) is not moved; the segment is then trimmed by ``OFFSET_REL *
-    scale`` at that end instead, so geometry within that distance of the
-    sample is ignored.
-
-Both numbers sit well above float32 rounding of scene-centred coordinates
-(about 6e-8 of the scene size) and well below any modelled feature.
-
-Limits of the scheme: a surface parallel to the receiver's and closer than
-``OFFSET_REL * scale`` in front of it (a 0.1 mm rug in a 15 m scene) is
-jumped over; in an acute wedge (two walls meeting at angle a) receivers
-within ``OFFSET_REL * scale / tan(a)`` of the edge may be moved past the other
-wall; an emitter sample flush with another surface (a panel lying exactly
-in a zero-thickness wall) is moved to the receiver's side of it, so that
-wall does not block it.
-
-Determinism
------------
-The numpy backend is deterministic (ties in closest hits go to the lowest
-triangle index).  Embree is run single-threaded per query in the calling
-thread; two builds of the same triangles, in one process or in worker
-processes, gave bit-identical answers in the tests and the bench (Embree's
-builders are deterministic for a given input).  Embree's hit distances and
-barycentrics are recomputed in float64 from the triangle it reports, on the
-undilated triangle, so ``u, v`` may lie outside [0, 1] by ~``DILATE_REL``;
-the two backends may pick different triangles at exact edge ties and may
-disagree on segments grazing a surface within float32 rounding (about 1e-5
-of room shadow rays in the bench).
+Coordinates are scene units, arrays (R, 3) float64.  Shadow rays are offset
+by fractions of the scene size (``OFFSET_REL``, ``CONTACT_REL``:
+:func:`shadow_segments`).  The numpy backend is deterministic; Embree gives
+bit-identical answers for the same triangles.  Backends, their measurements,
+the offset scheme and its limits: ``docs/visibility.md``.
 """
 
 import numpy as np
@@ -103,9 +26,9 @@ __all__ = ["build", "available_backends", "default_backend", "backend_package",
            "offset_points", "shadow_segments", "dilate_triangles",
            "OFFSET_REL", "CONTACT_REL", "DILATE_REL"]
 
-OFFSET_REL = 1e-5
-CONTACT_REL = 1e-6
-DILATE_REL = 1e-6
+OFFSET_REL = 1e-5    # receivers and emitter samples move off their surface by this * scale
+CONTACT_REL = 1e-6   # shadow segments are then extended by this * scale at both ends
+DILATE_REL = 1e-6    # Embree's triangles grow in their planes by this * scale
 _CHUNK = 1 << 14
 
 
