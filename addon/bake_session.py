@@ -1,10 +1,10 @@
 """One bake, from the scene to images on the objects, in steps that can be cancelled.
 
 The operator (modal in the UI, synchronous in background mode) and the CLI drive
-a :class:`BakeSession`: ``prepare`` reads the scene into arrays (nothing in the
-scene changes), ``steps`` runs the core's tasks, ``finish`` writes everything at
-once — faces, ``ShadowMap`` UVs, the layout record, the images, the material
-hook-up. Cancelling before ``finish`` leaves the scene exactly as it was.
+a :class:`BakeSession`: creating it reads the scene into arrays (nothing in the
+scene changes), ``steps`` runs the layout and the core's passes, ``finish`` writes
+everything at once — faces, ``ShadowMap`` UVs, the layout record, the images, the
+material hook-up. Cancelling before ``finish`` leaves the scene exactly as it was.
 """
 
 import json

@@ -2,9 +2,8 @@
 
 The panel shows it, the Bake operator asks before a bake that would run for
 hours or exceed the memory, the command line refuses one without ``--yes``.
-Figures are rough by design (a bake's cost depends on the lights and the scene):
-the constants are the atrium's (``bench/bench_scale.py``, 2 cores), see
-docs/bake.md.
+Figures are rough by design (a bake's cost depends on the lights and the scene);
+where the constants come from: docs/bake.md.
 """
 import json
 import math

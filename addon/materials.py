@@ -1,48 +1,11 @@
 """Read materials the way Cycles sees a diffuse surface; never modifies them.
 
-What a material becomes (``surface_of``)
-----------------------------------------
-A surface is a Lambertian reflector with an albedo plus an emitter with a
-radiance. The active Material Output's *Surface* input (``get_output_node('ALL')``)
-is followed through these nodes:
-
-- **Principled BSDF**: albedo = *Base Color* × (1 − *Metallic*) × (1 − *Transmission
-  Weight*) (Cycles' diffuse weight); emission = *Emission Color* × *Emission
-  Strength* (same socket names in 4.2–5.0). The specular lobe is ignored: Cycles'
-  DIFFUSE bake of a default Principled (Specular IOR Level 0.5, Roughness 0.5) under
-  a sun at normal incidence gives 0.963 × base colour × E/π (0.986 at Roughness 1,
-  1.000 at Specular IOR Level 0), measured in ``tests/blender/test_materials.py``;
-  we take the base colour as the diffuse albedo, i.e. up to ~4 % too bright for
-  default Principled materials. Subsurface, coat and sheen are ignored.
-- **Diffuse BSDF**: albedo = *Color*.
-- **Emission**: emission = *Color* × *Strength*, albedo 0.
-- **Mix Shader** with an unlinked factor f: albedo and emission are (1−f)·A + f·B.
-  **Add Shader**: sums (an albedo above 1 is kept: Cycles sums the closures too).
-  A linked factor uses its socket value with a warning.
-- Other shader nodes: their *Color* input, if they have one, as a diffuse albedo
-  (with a warning); else Cycles' default grey 0.8 (with a warning).
-- Nothing linked to the Surface input: black (that is what Cycles renders).
-
-Colour inputs (*Base Color*, *Color*) may be fed by:
-
-- an **Image Texture** node (its *Color* output), reached directly or through
-  **Reroute** nodes: ``albedo_image`` is that image and ``uv_map`` the UV map
-  named by a **UV Map** node on its *Vector* input (through Reroutes), ''
-  (the object's active render UV map) when the input is unlinked. Any other
-  vector input (Mapping, ...) falls back to the image's mean colour, with a warning.
-- an **RGB** node: its constant colour.
-- anything else: the socket's own default value, with a warning naming the
-  material and the node.
-
-Emission colours fed by an image use its mean colour (with a warning): emission
-textures are not supported as textures.
-
-An image-textured albedo survives Mix/Add only when the other branch reflects
-nothing (e.g. textured diffuse + emission): it is then scaled by
-``albedo_factor``. Otherwise the image's mean colour is mixed, with a warning.
-
-Materials without a node tree (``use_nodes`` off, 4.x): ``diffuse_color``.
-No material (empty slot, no slots): Cycles' default surface, diffuse grey 0.8.
+:func:`surface_of` turns a material into a Lambertian albedo (linear RGB; above
+1 only from Add shaders) plus an emitted radiance (linear RGB, colour ×
+strength), with an optional albedo image and its UV map;
+unsupported node set-ups fall back to a socket value or an image's mean colour
+with a warning naming material and node.  The rules, node by node, and what
+they ignore: ``docs/bake.md`` (Materials).
 """
 
 import bpy
@@ -208,7 +171,7 @@ class _Reader:
 # ---------------------------------------------------------------- public
 
 def surface_of(material):
-    """How Cycles shades ``material`` as a diffuse reflector plus emitter (see module doc).
+    """How Cycles shades ``material`` as a diffuse reflector plus emitter (docs/bake.md).
 
     Returns
     -------

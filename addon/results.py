@@ -1,61 +1,13 @@
 """Baked results back into Blender: atlas images, storage, and a non-destructive hook-up.
 
-Images
-------
-``new_atlas_image`` makes a packed float RGBA image from OpenEXR pages (linear,
-**float32**, RGBA, ZIP — lossless; written with ``save_render`` and a scratch scene
-because ``Image.save()`` of a generated float image writes sRGB-encoded values into
-the EXR). One page is a plain image (source 'FILE'); several pages make a UDIM image
-(source 'TILED'), page k = tile 1001 + k, each tile its own size (the ``ShadowMap``
-UV map already shifts page k by (k % 10, k // 10)). Blender 4.5 has no Python access
-to the pixels of tiles after the first, hence the files: they are written to a
-temporary folder as ``<name>.<tile>.exr``, loaded as one image, packed and deleted.
-
-``store_image`` keeps an image with the .blend:
-
-- saved .blend: the packed EXR data written byte for byte next to it,
-  ``//shadow_maps/<scene>/<name>.exr`` (or ``<name>.<UDIM>.exr`` for tiles), relative
-  paths, then unpacked; all of a bake's files before any image changes. The folder's
-  rules (unique file names, the ``.shadow_maps.json`` record, no links, no user's
-  file replaced) are ``core/map_files.py``'s ``MapFolder``; the files the open
-  .blend's own baked images load count as the add-on's (maps of earlier versions).
-- never-saved .blend (``bpy.data.filepath == ''``): left packed, and saved inside the
-  .blend whenever the user saves it (baking never requires saving first).
-
-Hook-up (baked lighting)
-------------------------
-``hook_up`` never edits the user's materials or the mesh's material list: one hook
-material per image, ``"ShadowMaps <image>"`` (UV Map "ShadowMap" → Image Texture,
-linear, EXTEND → Emission strength 1 → Material Output), is put on every material
-slot of the object as an object-level override (slot link 'OBJECT'). What each slot
-held before — its link and its object-level material (a 'DATA' slot can hold one
-too) — is recorded in the object's custom property ``shadow_maps_hook``
-(an ID-property group: ``image``, ``material``, ``baked`` 0/1, ``links`` list,
-``materials`` {slot index: material}, ``added_slots``). An object without slots
-gets one empty mesh slot (``added_slots`` = 1), removed again on restore.
-
-An Emission-only shader is not lit by lamps or the world, in Eevee or Cycles, so
-nothing is counted twice on baked objects (objects left unbaked *are* lit by the
-baked surfaces' emission). What still changes Eevee's picture, and is left to the
-user (never changed silently): view transform / look / exposure / gamma (display
-only; the scene-linear render values stay exact), the film filter size (blurs
-texels), motion blur, depth of field, volumes in front of the surface, compositor
-glare (and ``eevee.use_bloom`` in Eevee Legacy, Blender 4.1 and older). Eevee samples
-image textures as half float (``Image.use_half_precision``, Blender's default, kept):
-the render matches the float32 maps to 1.5e-3 relative (measured in
-``tests/blender/test_results.py``).
-
-``restore`` puts every slot back exactly (link, object-level material), keeps the
-hook material and the image (the record keeps them alive) so ``reapply`` can show
-the bake again. ``clear`` restores, then removes everything Shadow Maps added to
-the object: the record, the hook material and the image when no other object or
-material still uses them, the ``ShadowMap`` UV map, the ``shadow_map_face`` and
-``shadow_map_cluster`` attributes, ``mesh["shadow_maps_layout"]``, and the object's
-``obj["shadow_maps"]`` settings storage when it holds only defaults (Blender creates
-it when an operator merely reads ``obj.shadow_maps``; a user's override is kept).
-The UV map / colour attribute that was active before is not re-activated. Image files
-already written to ``//shadow_maps/`` are kept on disk (other saved versions of the
-.blend may point at them); only the datablocks go.
+:func:`new_atlas_image` makes a packed float32 RGBA image of the OpenEXR pages
+(several pages: UDIM tiles 1001 + k); :func:`store_images` writes them beside a
+saved .blend (``//shadow_maps/<scene>/``, through :class:`core.map_files.MapFolder`)
+or leaves them packed; :func:`hook_up` shows them through one Emission material
+per image put on object-level slots (the user's materials untouched, what each
+slot held recorded in ``obj["shadow_maps_hook"]``); :func:`restore`,
+:func:`reapply` and :func:`clear` undo it.  Details and what still changes
+Eevee's picture: ``docs/bake.md`` (Maps in Blender).
 """
 
 import os
@@ -330,7 +282,9 @@ def _object_level(slot):
 
 
 def hook_up(obj, image):
-    """Show ``image`` (radiance, on the ``ShadowMap`` UVs) on ``obj``; see module doc.
+    """Show ``image`` (radiance, on the ``ShadowMap`` UVs) on ``obj``.
+
+    How (hook material, object-level slots, the record): docs/bake.md, Maps in Blender.
 
     Returns the hook material.
     """
@@ -449,8 +403,9 @@ def _drop_default_settings(obj):
 
 
 def clear(obj):
-    """Remove everything Shadow Maps added to ``obj`` (see module doc). Returns True if
-    anything was removed."""
+    """Remove everything Shadow Maps added to ``obj`` (docs/bake.md, Maps in Blender).
+
+    Returns True if anything was removed."""
     changed = restore(obj)
     record = _record(obj)
     material = image = None
