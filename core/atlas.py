@@ -25,14 +25,12 @@ and GPU friendly, wasting at most 3 rows/columns -- a power of two could
 waste up to 75 %), capped at ``max_size``.
 
 Packers.  ``"shelf"`` (pure numpy/Python, first-fit decreasing height on
-shelves, a few page widths tried) and ``"xatlas"`` (each grown rectangle is a
-2-triangle UV chart packed by ``xatlas.Atlas.add_uv_mesh``; its integer
-offset is recovered from the returned UVs and verified).  ``"auto"`` (the
-default) is the shelf packer: on rectangles shaped like real faces
-(log-uniform 2..200 texels, margin 2) it reaches a higher utilization than
-xatlas and is faster; see ``bench/bench_atlas.py``.  xatlas results that fail
-verification (non-integer or overlapping placement) fall back to the shelf
-packer with a warning, as does a missing xatlas.
+shelves, a few page widths tried; ``"auto"``, the default, why: docs/bake.md)
+and ``"xatlas"`` (each grown rectangle is a 2-triangle UV chart packed by
+``xatlas.Atlas.add_uv_mesh``; its integer offset is recovered from the
+returned UVs and verified).  xatlas results that fail verification
+(non-integer or overlapping placement) fall back to the shelf packer with a
+warning, as does a missing xatlas.
 """
 
 import math

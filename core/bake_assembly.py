@@ -1,26 +1,11 @@
 """The bake's assembly: task results into atlas pages, the side of each face.
 
-Sides
------
-The irradiance function returns E on the normal's side (``front``) and on
-the opposite side (``back``) of every sample; ``front`` is the side of the
-face's **view normal** (triangle normals are oriented to agree with it).
-Cycles lights and shows a single-sided surface from both sides, a map holds
-one value per texel, so one side is baked per face.  Rule: the side with the
-larger received power over the face, ``sum(Y(E)) * texel_size**2`` over the
-map vertices in the interior of the face (inside vertices whose four
-neighbours are inside too; ``Y`` = Rec.709 luminance).  Faces without
-interior vertices use their inside vertices, faces without those their
-footprint vertices; ties go to the front.  Vertices on the face's boundary
-are left out of the rule because shadow rays from the back of a solid's
-convex corner edge can leak (measured on the Cornell box blocks: the back of
-a block face gets light along its corner column only), which would flip a
-face that gets no front light to its back.  A room box with outward normals
-lit from inside therefore bakes its inside; a floor lit from above its upper
-side.  ``BakeResult.two_sided`` lists the faces whose weaker side still
-receives more than ``significant`` (10 %) of the stronger side's power, for
-the UI to report.  Emission is counted once on either side (Blender's
-emissive faces emit on both sides).
+Each face bakes one side: the one with the larger received power
+``sum(Y(E)) * texel_size**2`` (``Y`` Rec.709 luminance) over its interior map
+vertices (else its inside ones, else its footprint; ties: the front, the view
+normal's side).  ``BakeResult.two_sided`` lists the faces whose weaker side
+still gets more than ``significant`` (10 %) of that.  Why boundary vertices
+are left out: ``docs/bake.md`` (Sides).
 
 Nothing here imports Blender.
 """

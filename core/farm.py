@@ -1,65 +1,15 @@
 """Farm baking on a Dask distributed scheduler (the report's §4.4 map server).
 
 The scheduler plays the map server, each Blender session is a client, the
-workers run only this ``core`` package (numpy, no Blender).  Nothing here
-imports Dask at module level: :class:`DaskExecutor` imports ``distributed``
-when it is made, so the extension works without the farm.
-
-Tasks and keys
---------------
-A bake task (:class:`.bake_tasks.Task`: rows of one face, or a block of whole small
-faces of one object) is sent as what its values depend on and nothing else:
-
-* the **scene** -- every triangle with albedo, emission, textures, UVs,
-  shading normals, the emitters, the supersampling (:func:`scene_plain`):
-  one Dask task of key ``shadow_maps_scene-<hash>`` that returns the scene
-  as ``.npz`` bytes (no pickles), so the farm holds each scene once however
-  many clients bake it, and recomputes it from its spec if a worker dies;
-* each of its **faces** -- the global indices of its triangles (into the
-  scene) and its view (every :class:`.views.Views` field, one row;
-  :func:`face_spec`);
-* the rows, quality, irradiance function, and the environment (core
-  content hash, numpy version, visibility backend and Embree version).
-
-Not the faces' indices in the bake nor their atlas placement: a worker bakes
-the task's faces as faces 0..k-1 of a bake input holding only their triangles
-(values and order as in the scene; the tracer is built from the whole scene),
-which gives the same numbers bit for bit (see :mod:`.bake`: a texel depends
-only on its face's triangles, view and the scene), and the client re-labels
-the result with its own task index, faces and triangles.  The task's Dask key
-is the SHA-1 of all that (:func:`task_key`), so two sessions baking
-overlapping selections submit the same keys for the tasks they share (the
-bake's tasks never mix objects: an object's blocks are the same whatever else
-is baked) and the scheduler runs each once; results also go to a
-:class:`.task_cache.TaskCache` on the client, consulted before submitting.
-
-How the core reaches the workers
---------------------------------
-The client zips its own ``core/*.py`` as package :data:`.executors.ALIAS`
-and registers it as a Dask ``UploadFile`` worker plugin (named by the core's
-content hash, so workers started later, or restarted by their nanny after a
-crash, get it too).  A worker only needs Python 3.11 with
-``dask[distributed]``, numpy and (for the Embree backend) embreex of the
-pinned versions; the scheduler only Python and ``dask[distributed]``.
-:func:`.farm_worker.environment` is compared between client and every worker
-at connect time and again inside every task; a mismatch raises
-:class:`FarmError` naming the difference.
-
-The scheduler unpickles every task it is given, so no task names this
-package: a function runs as ``operator.call(f, *args)`` where ``f`` is the
-result of a task ``pickle.loads(<bytes>)`` (key ``shadow_maps_fn-...``)
-that only a worker evaluates (:meth:`DaskExecutor.remote`); arguments are
-builtins and numpy arrays; workers send back only builtin exceptions
-(:func:`.farm_worker.guarded`).  Both passes run there: the direct pass's
-blocks (:meth:`DaskExecutor.bake_submitter`) and the indirect pass's factor
-batches, hemicube rows and texel stage (:class:`.factor_pool.FactorPool`
-through :meth:`DaskExecutor.submit` and :meth:`DaskExecutor.share`).
-
-Security: Dask pickles task specs and results between client, scheduler
-and workers, so a farm must be trusted; bind it to loopback or a private
-network, or use ``tls://`` with certificates (docs/farm.md).  Nothing here
-unpickles data from outside the farm: scenes and cached results are
-``.npz`` files read with ``allow_pickle=False``.
+workers run only this ``core`` package (uploaded by the client, numpy, no
+Blender).  :class:`DaskExecutor` is an :class:`.executors.Executor`; it imports
+``distributed`` when it is made, so the extension works without the farm.
+A bake task is sent as what its values depend on (:func:`scene_plain`,
+:func:`face_spec`, rows, quality, irradiance, environment) and keyed by their
+SHA-1 (:func:`task_key`), so sessions share the tasks they have in common and
+results are cached on disk (:class:`.task_cache.TaskCache`).  Task graphs name
+only builtins, workers send back only builtin exceptions, nothing unpickles
+data from outside the farm.  How and why: ``docs/farm.md``.
 """
 from __future__ import annotations
 
@@ -412,7 +362,7 @@ class DaskExecutor(executors_mod.Executor):
 
     def bake_submitter(self, bake):
         """The :class:`.bake.Bake` hook: ``(submit(task) -> future,
-        wrap(result) -> TaskResult, release())``; see the module doc."""
+        wrap(result) -> TaskResult, release())``; what is sent: docs/farm.md."""
         bi = bake.input
         plain = scene_plain(bi)
         scene_hash = plain_mod.hash_plain(plain)

@@ -211,7 +211,7 @@ def _faces_input(scene, specs):
 
 
 def face_task(blob, scene_hash, specs, face_hashes, rows, quality, irradiance, env):
-    """Worker entry: one task's values (see module doc), its faces numbered
+    """Worker entry: one task's values (docs/farm.md, How a task travels), its faces numbered
     0..k-1 in task order and its triangles as the sub-input's.
 
     Returns the :class:`.bake_tasks.TaskResult` fields after ``index`` (texel keys and

@@ -2,33 +2,14 @@
 
 Every face gets one viewing transformation: a reference point (the face
 centre), a view point in front of it, a view-up vector, and a regular grid
-of *map vertices* ``r_ij`` on the view plane that covers the whole face.
-Surface points are projected **orthographically along the view normal**
-onto that plane (for a planar face this is the same as the report's central
-projection from the view point through ``r_ij``; for a curved face it is
-well defined as long as every polygon faces the view, which
-:mod:`.cluster` guarantees).
-
-Choices where the scan is ambiguous (also in ``docs/formats.md``):
-
-* **view normal** -- the face's area-weighted mean normal, signed by
-  ``winding``: ``"ccw"`` (default; Blender's polygon order, outward normals
-  by the right-hand rule), ``"cw"`` (the report's HTF files, cube.htf winds
-  clockwise seen from outside) or ``"auto"`` (``"cw"`` when the signed
-  volume of the whole input is negative, i.e. its right-hand normals point
-  inwards, else ``"ccw"``);
-* **reference point** -- the centre of the face's bounding rectangle in its
-  view plane; the plane passes through the face's area-weighted centroid
-  (the cube gives the face centres);
-* **view distance** -- the larger side of that rectangle (2 for the cube's
-  2 x 2 faces: view point = centre + 2 normal), unless given;
-* **up vector** -- world ``up`` (Y) projected onto the view plane; when the
-  normal is (anti)parallel to ``up``, ``sign(normal . up) * up_fallback``
-  (Z, or Y for Z up): normal -Y -> up -Z, +Y -> +Z as in cube.fac;
-* **resolution** -- map vertices ``res = ceil(extent / texel) + 1`` per axis
-  (at least 2); the texel grows for a face whose ``res`` would exceed
-  ``max_resolution``;
-* **focus** -- the constant 0.95 of the example (not used by the projection).
+of *map vertices* ``r_ij`` on the view plane that covers the whole face
+(``res = ceil(extent / texel) + 1`` per axis, at least 2).  Surface points
+are projected **orthographically along the view normal** onto that plane,
+in texel units (``r_ij`` at exactly ``(i, j)``); for a curved face this is
+well defined because every polygon faces the view (:mod:`.cluster`).  The
+choices where the scan is ambiguous (view normal and ``winding``, reference
+point, view distance, up vector, resolution, focus): ``docs/formats.md``
+(.fac).
 
 Nothing here imports Blender.
 """
@@ -165,7 +146,9 @@ def compute_views(points, poly_offsets, poly_indices, face, texel_size,
         Distance of the view point from the reference point; default the
         face's larger extent.
     winding : {"ccw", "cw", "auto"}
-        How the view normal's sign follows the polygon winding (module doc).
+        How the view normal's sign follows the polygon winding: ``"ccw"``
+        right-hand normals (Blender), ``"cw"`` the opposite (the report's
+        files), ``"auto"`` ``"cw"`` when the input's signed volume is negative.
     up_fallback : (3,) float, optional
         Up vector for faces whose normal is parallel to ``up`` (signed by
         ``normal . up``), made perpendicular to ``up``; default +Z, or +Y
