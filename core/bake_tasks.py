@@ -31,16 +31,10 @@ import numpy as np
 
 from . import sampling
 from .bake_input import BakeInput
+from .color import luminance
 
 __all__ = ["Context", "Task", "TaskResult", "make_tasks", "run_task", "abrupt_texels",
-           "texel_mean", "default_irradiance", "luminance", "EDGE_CONTRAST"]
-
-_LUMA = np.array([0.2126, 0.7152, 0.0722])
-
-
-def luminance(rgb):
-    """Rec.709 luminance of (..., 3) linear RGB."""
-    return np.asarray(rgb, np.float64) @ _LUMA
+           "texel_mean", "default_irradiance", "EDGE_CONTRAST"]
 
 
 # --------------------------------------------------------------- context ---

@@ -29,7 +29,8 @@ import numpy as np
 
 from .cluster_refine import RefineContext, enforce, merge_pass
 from .mesh_csr import (adjacent_polygon_pairs, area_vectors, as_points, bincount3, check_csr,
-                       corner_topology, cross, fan_triangles, unit)
+                       corner_topology, cross, fan_triangles)
+from .vectors import unit_and_length
 from .weld import connected_components, weld_vertices
 
 __all__ = ["ClusterResult", "cluster_polygons", "cluster_triangles", "merge_small_faces",
@@ -200,7 +201,7 @@ def cluster_polygons(points, poly_offsets, poly_indices, angle_deg, epsilon,
     rank[np.argsort(low)] = np.arange(F)
     face = rank[inv]
     S = bincount3(face, av, F)
-    fn, _ = unit(S)
+    fn, _ = unit_and_length(S)
     farea = np.bincount(face, weights=parea, minlength=F)
     dots = np.einsum("ij,ij->i", pnormal, fn[face])
     crs = np.linalg.norm(cross(pnormal, fn[face]), axis=1)
@@ -230,7 +231,7 @@ def _prepare(pts, off, idx, neighbour_deg, bound_deg, epsilon, mat=None):
     pid = weld_vertices(pts, epsilon)
     with np.errstate(invalid="ignore", over="ignore"):
         av, scale = area_vectors(pts, off, idx)
-    pnormal, parea = unit(av)
+    pnormal, parea = unit_and_length(av)
     counts = np.diff(off)
     with np.errstate(invalid="ignore", over="ignore"):
         degenerate = ~((parea * parea > _DEGENERATE_REL * scale * scale)

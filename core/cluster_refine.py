@@ -13,7 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .mesh_csr import bincount3, unit
+from .mesh_csr import bincount3
+from .vectors import unit_and_length
 from .projection_overlap import find_projection_overlaps, plane_frames
 from .weld import connected_components
 
@@ -112,7 +113,7 @@ def enforce(ctx, lab, check_overlap):
         fi = seg.inv
         G = seg.size
         S = bincount3(fi, AV[act], G)
-        m, L = unit(S)
+        m, L = unit_and_length(S)
         area_f = np.bincount(fi, weights=A[act], minlength=G)
         d = np.einsum("ij,ij->i", n[act], m[fi])
         viol = d < cos_b
@@ -325,7 +326,8 @@ def merge_pass(ctx, lab, allowed=None, check_overlap=False, spread=True):
         if cand.size == 0 or last_round:
             break
         ca, cb = cand // F, cand % F
-        score = np.einsum("ij,ij->i", unit(st.S[ca])[0], unit(st.S[cb])[0])
+        score = np.einsum("ij,ij->i", unit_and_length(st.S[ca])[0],
+                          unit_and_length(st.S[cb])[0])
         ends = np.concatenate([ca, cb])
         other = np.concatenate([cb, ca])
         q = np.round((1.0 - np.concatenate([score, score])) * 2 ** 23)
@@ -353,8 +355,8 @@ def merge_pass(ctx, lab, allowed=None, check_overlap=False, spread=True):
         rej = np.zeros(0, np.int64)
         fail = np.flatnonzero(~acc_j)
         if fail.size:
-            sc = np.einsum("ij,ij->i", unit(st.S[J[fail]])[0],
-                           unit(st.S[T[fail]])[0])
+            sc = np.einsum("ij,ij->i", unit_and_length(st.S[J[fail]])[0],
+                           unit_and_length(st.S[T[fail]])[0])
             o2 = np.lexsort((J[fail], -sc, T[fail]))
             tf_ = T[fail][o2]
             h2 = np.ones(o2.size, bool)
@@ -414,7 +416,7 @@ class _MergeState:
         self.fi = fi
         self.check_overlap = check_overlap
         self.S = bincount3(fi, ctx.AV, F)
-        mu, _ = unit(self.S)
+        mu, _ = unit_and_length(self.S)
         d = np.einsum("ij,ij->i", ctx.n, mu[fi])
         self.cos_r = np.ones(F)
         np.minimum.at(self.cos_r, fi, d)
@@ -440,11 +442,11 @@ class _MergeState:
         rank = np.cumsum(present) - 1
         g_of_j = rank[T]
         G = targets.size
-        mm, _ = unit(self.S[targets] + bincount3(g_of_j, self.S[J], G))
+        mm, _ = unit_and_length(self.S[targets] + bincount3(g_of_j, self.S[J], G))
         # cone test: angle(member mean, merged mean) + member radius <= bound
         mem = np.concatenate([targets, J])
         gm = np.concatenate([np.arange(G), g_of_j])
-        mu, _ = unit(self.S[mem])
+        mu, _ = unit_and_length(self.S[mem])
         ca = np.clip(np.einsum("ij,ij->i", mu, mm[gm]), -1.0, 1.0)
         cr = np.clip(self.cos_r[mem], -1.0, 1.0)
         cos_sum = ca * cr - np.sqrt(1 - ca * ca) * np.sqrt(1 - cr * cr)

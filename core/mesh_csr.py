@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["as_points", "check_csr", "corner_topology", "cross", "unit", "bincount3",
+__all__ = ["as_points", "check_csr", "corner_topology", "cross", "bincount3",
            "polygon_area_vectors", "area_vectors", "fan_triangles", "polygon_edges",
            "adjacent_polygon_pairs"]
 
@@ -83,14 +83,6 @@ def cross(a, b):
     out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
     out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
     return out
-
-
-def unit(v):
-    """Unit vectors (zero rows stay zero) and lengths."""
-    n = np.sqrt(np.einsum("...i,...i->...", v, v))
-    with np.errstate(invalid="ignore"):
-        out = v / np.where(n > 0, n, 1.0)[..., None]
-    return out, n
 
 
 def bincount3(idx, w, n):

@@ -8,7 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .mesh_csr import cross, unit
+from .mesh_csr import cross
+from .vectors import unit_and_length
 
 __all__ = ["find_projection_overlaps", "plane_frames"]
 
@@ -21,7 +22,7 @@ def plane_frames(normal):
     ax = np.zeros_like(n)
     k = np.argmin(np.abs(n), axis=1)
     ax[np.arange(n.shape[0]), k] = 1.0
-    e1, _ = unit(cross(ax, n))
+    e1, _ = unit_and_length(cross(ax, n))
     e2 = cross(n, e1)
     return e1, e2
 

@@ -102,7 +102,7 @@ __all__ = ["Receivers", "Step", "Solution", "Solver", "solve", "LUMA",
            "face_frames"]
 
 #: Rec. 709 luminance weights used to rank patches and for the stop test.
-LUMA = np.array([0.2126, 0.7152, 0.0722])
+from .color import LUMA  # noqa: E402  (one home for the weights)
 
 
 @dataclass

@@ -19,8 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .mesh_csr import (area_vectors, as_points, check_csr, corner_topology, cross, fan_triangles,
-                       unit)
+from .mesh_csr import area_vectors, as_points, check_csr, corner_topology, cross, fan_triangles
+from .vectors import unit_and_length
 
 __all__ = ["Views", "compute_views", "project", "plane_coordinates",
            "map_vertex_positions", "FOCUS"]
@@ -207,7 +207,7 @@ def compute_views(points, poly_offsets, poly_indices, face, texel_size,
     parea = np.where(nondeg, parea, 0.0)
     S = np.stack([np.bincount(face, weights=av[:, k], minlength=F)
                   for k in range(3)], axis=1)
-    normal, L = unit(S)
+    normal, L = unit_and_length(S)
     sign = 1.0
     if winding == "cw":
         sign = -1.0
