@@ -25,6 +25,8 @@ import numpy as np  # noqa: E402
 
 import _path  # noqa: E402,F401
 from shadow_maps.core import formfactor as ff  # noqa: E402
+from shadow_maps.core.polygon_arrays import pad_polygons  # noqa: E402
+from shadow_maps.core.vectors import tangent_frames  # noqa: E402
 
 
 def random_quads(rng, m, centre, spread, size):
@@ -32,7 +34,7 @@ def random_quads(rng, m, centre, spread, size):
     c = centre + rng.uniform(-spread, spread, (m, 3))
     n = rng.normal(size=(m, 3))
     n /= np.linalg.norm(n, axis=1)[:, None]
-    t, b = ff.tangent_frames(n)
+    t, b = tangent_frames(n)
     s = size * rng.uniform(0.5, 1.5, (m, 1, 1))
     uv = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]], float)
     return c[:, None] + s * (uv[None, :, :1] * t[:, None] + uv[None, :, 1:] * b[:, None])
@@ -74,7 +76,7 @@ def run(name, maker, n, m, repeat, rng):
         F = ff.polygon_form_factors(P, N, Q, two_sided=two)
         wall = min(wall, time.perf_counter() - t)
         cpu = min(cpu, time.process_time() - c)
-    polys, _ = ff.pad_polygons(Q)
+    polys, _ = pad_polygons(Q)
     d = np.einsum("mkj,nj->nmk", polys, N) - np.einsum("nj,nj->n", P, N)[:, None, None]
     clip = np.mean((d.min(2) < 0) & (d.max(2) > 0))
     evals = n * m * 4

@@ -73,8 +73,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import formfactor as _ff
-from . import lights as _li
+from .area_lights import area_light_polygon
+from .polygon_arrays import distinct_vertices
+from .vectors import tangent_frames, unit
 
 __all__ = ["Emitter", "from_blender_light", "mesh_emitters", "spot_mask_dirs", "KINDS"]
 
@@ -172,7 +173,7 @@ class Emitter:
                                 (len(T), 3)).copy()
             self.triangles, self.radiance = T, R
         if self.kind == "POLYGON":
-            self.polygon = _ff.distinct_vertices(np.asarray(self.polygon, dtype=np.float64).reshape(-1, 3))
+            self.polygon = distinct_vertices(np.asarray(self.polygon, dtype=np.float64).reshape(-1, 3))
             if self.surface is not None:
                 self.surface = np.asarray(self.surface, dtype=np.float64).reshape(
                     -1, *np.shape(self.surface)[-2:])
@@ -220,12 +221,12 @@ class Emitter:
     @property
     def direction(self):
         """Unit direction the light travels (local -Z)."""
-        return -_unit(self.matrix[:3, 2])
+        return -unit(self.matrix[:3, 2])
 
     def area_polygon(self, n_sides=None):
         """World vertices of an AREA emitter (front = local -Z)."""
-        return _li.area_light_polygon(self.matrix, self.shape, self.size, self.size_y,
-                                      n_sides)
+        return area_light_polygon(self.matrix, self.shape, self.size, self.size_y,
+                                  n_sides)
 
     def world_area(self):
         """AREA: world area (object scale included); MESH: total area."""
@@ -241,16 +242,10 @@ class Emitter:
         return float(a * (PI / 4 if self.shape in ("DISK", "ELLIPSE") else 1.0))
 
 
-def _unit(v):
-    v = np.asarray(v, dtype=np.float64)
-    n = np.linalg.norm(v, axis=-1, keepdims=True)
-    return np.divide(v, n, out=np.zeros_like(v), where=n > 0)
-
-
 def _frame_towards(position, direction):
     """Rigid 4x4 matrix at ``position`` whose local -Z is ``direction``."""
-    z = -_unit(_vec3(direction))
-    t, b = _ff.tangent_frames(z[None])
+    z = -unit(_vec3(direction))
+    t, b = tangent_frames(z[None])
     M = np.eye(4)
     M[:3, 0], M[:3, 1], M[:3, 2], M[:3, 3] = t[0], b[0], z, _vec3(position)
     return M
@@ -362,7 +357,7 @@ def spot_mask_dirs(em, dirs):
     (``inverse(matrix)``, normalised), as Cycles' ``spot_light_to_local``.
     """
     Minv = np.linalg.inv(em.matrix[:3, :3])
-    loc = _unit(np.asarray(dirs, np.float64) @ Minv.T)
+    loc = unit(np.asarray(dirs, np.float64) @ Minv.T)
     z = -loc[..., 2]
     c0 = math.cos(0.5 * em.spot_size)
     den = (1.0 - c0) * em.spot_blend

@@ -20,7 +20,7 @@ import numpy as np
 
 from . import occlusion
 from . import views as views_mod
-from .formfactor import distinct_vertices
+from .polygon_arrays import distinct_vertices
 from .patches import newell
 
 __all__ = ["HitItems", "FactorPool", "factor_groups", "patch_reach", "GROUP", "PATCH_TOL",
@@ -147,7 +147,7 @@ def patch_reach(tracer, items, polygons, ms, rays):
     element).  ``rays`` cosine-distributed rays per patch from points spread
     over its polygon (``polygons[m]``, front = its Newell normal), a Sobol
     sequence shifted by the patch index (deterministic, whatever the batch)."""
-    from .formfactor import tangent_frames
+    from .vectors import tangent_frames
     from .occlusion import concentric_disk, polygon_samples, sobol_2d
     ms = np.asarray(ms, np.int64)
     out = np.zeros(len(ms))

@@ -16,8 +16,7 @@ Stokes' theorem turns the area integral into a sum over the polygon's edges
 The minus sign belongs to this module's orientation convention: the emitter's
 front is the side its vertex order makes counter-clockwise (right-hand rule),
 and a receiver in front sees the vertices counter-clockwise, which makes the
-sum negative.  (``DESIGN.md`` section 2 writes the sum with a plus sign for
-vertices counter-clockwise seen from P; that sign is off by this minus.)
+sum negative.
 
 The sum is exact only for the part of the polygon above the receiver's
 tangent plane, so the polygon is clipped against that plane first
@@ -27,6 +26,9 @@ plane, and the pieces of the clip line contribute ``phi(entry) - phi(exit)``,
 where ``phi`` is the azimuth about ``N`` of the crossing point.  For a planar
 polygon that sum does not depend on how exits pair with entries, so
 non-convex polygons that the plane cuts into several pieces are exact too.
+The sums themselves are in `formfactor_edges`; this module sets up the local
+frames, culls, batches and stores.  Padded polygons and their geometry are
+in `polygon_arrays`.
 
 Conventions for the limiting cases (all finite, no NaN):
 
@@ -45,15 +47,15 @@ import math
 
 import numpy as np
 
+from .formfactor_edges import clip_sum_general, clip_sum_planar, edge_sum
+from .polygon_arrays import pad_polygons, polygon_geometry
+from .vectors import tangent_frames
+
 __all__ = [
     "PLANE_TOL",
     "NONPLANAR_TOL",
     "polygon_form_factors",
     "polygon_form_factor",
-    "polygon_geometry",
-    "pad_polygons",
-    "distinct_vertices",
-    "tangent_frames",
 ]
 
 #: A receiver closer than ``PLANE_TOL * size`` to an emitter's plane counts as
@@ -65,125 +67,12 @@ PLANE_TOL = 1e-9
 NONPLANAR_TOL = 1e-6
 
 _INV_2PI = 1.0 / (2.0 * math.pi)
-_TINY = 1e-300
 # Receiver x polygon pairs per work slab: small enough that the ~25 slab-sized
 # temporaries stay in the L2 cache, large enough to amortise numpy's per-call
-# overhead (measured best at 8k-16k).  Memory per slab is about
-# (3 K + 16) * 8 * _SLAB bytes (~2.7 MB for quads); straddling pairs are
-# clipped in batches of _SLAB / 2.
+# overhead.  Memory per slab is about (3 K + 16) * 8 * _SLAB bytes (~2.7 MB
+# for quads); straddling pairs are clipped in batches of _SLAB / 2.
 _SLAB = 12288
 
-
-# --------------------------------------------------------------------------
-# geometry helpers
-# --------------------------------------------------------------------------
-
-def pad_polygons(polygons, counts=None):
-    """Return polygons as float64 (M, K, 3) padded with their last vertex.
-
-    Parameters
-    ----------
-    polygons : array_like, (M, K, 3)
-        Vertices, padded to ``K``; the padding values are ignored.
-    counts : array_like of int, (M,), optional
-        Valid vertex counts (default ``K``).
-
-    Returns
-    -------
-    polys : ndarray, (M, K, 3)
-        Copy where vertices ``counts[m]..K-1`` repeat vertex ``counts[m]-1``;
-        repeated vertices give zero-length edges, which add nothing.
-    counts : ndarray of int64, (M,)
-        Counts clipped to ``[0, K]``.
-    """
-    polys = np.array(polygons, dtype=np.float64, copy=True)
-    if polys.ndim != 3 or polys.shape[-1] != 3:
-        raise ValueError("polygons must have shape (M, K, 3)")
-    M, K, _ = polys.shape
-    if counts is None:
-        counts = np.full(M, K, dtype=np.int64)
-    else:
-        counts = np.clip(np.asarray(counts, dtype=np.int64).reshape(M), 0, K)
-    short = counts < K
-    if np.any(short):
-        last = np.maximum(counts - 1, 0)
-        kk = np.arange(K)
-        src = np.where(kk[None, :] < counts[:, None], kk[None, :], last[:, None])
-        polys = np.take_along_axis(polys, src[:, :, None], axis=1)
-    return polys, counts
-
-
-def distinct_vertices(poly):
-    """A (K, 3) polygon without its repeated (padding) vertices."""
-    P = np.asarray(poly, np.float64)
-    keep = np.ones(len(P), bool)
-    keep[1:] = np.any(P[1:] != P[:-1], axis=1)
-    keep[0] = len(P) < 2 or np.any(P[0] != P[-1]) or keep[1:].sum() == 0
-    return P[keep]
-
-
-def polygon_geometry(polys):
-    """Vector area, unit normal, vertex centroid and radius of padded polygons.
-
-    Parameters
-    ----------
-    polys : ndarray, (M, K, 3)
-        Padded vertices (see `pad_polygons`).
-
-    Returns
-    -------
-    normal : ndarray, (M, 3)
-        Unit Newell normal (right-hand rule of the vertex order; zero for
-        degenerate polygons).
-    area : ndarray, (M,)
-        Area of the (planar) polygon, |vector area|.
-    centroid : ndarray, (M, 3)
-        Mean of the vertices.
-    radius : ndarray, (M,)
-        Largest vertex distance from ``centroid``.
-    """
-    c = polys.mean(axis=1)
-    q = polys - c[:, None, :]
-    vec = 0.5 * np.cross(q, np.roll(q, -1, axis=1)).sum(axis=1)
-    area = np.sqrt(np.einsum("ij,ij->i", vec, vec))
-    if polys.shape[1]:
-        radius = np.sqrt(np.einsum("ijk,ijk->ij", q, q).max(axis=1))
-    else:
-        radius = np.zeros(len(polys))
-    normal = np.zeros_like(vec)
-    ok = area > 0
-    normal[ok] = vec[ok] / area[ok, None]
-    return normal, area, c, radius
-
-
-def tangent_frames(normals):
-    """Right-handed orthonormal frames (T, B, N) around unit normals.
-
-    Branchless construction of Duff et al. (2017), continuous except at
-    ``N_z = 0``'s sign flip.
-
-    Parameters
-    ----------
-    normals : ndarray, (N, 3)
-        Unit normals.
-
-    Returns
-    -------
-    t, b : ndarray, (N, 3)
-        Tangent and bitangent, ``t x b = normals``.
-    """
-    x, y, z = normals[:, 0], normals[:, 1], normals[:, 2]
-    s = np.where(z >= 0.0, 1.0, -1.0)
-    a = -1.0 / (s + z)
-    b = x * y * a
-    t = np.stack([1.0 + s * x * x * a, s * b, -s * x], axis=1)
-    bt = np.stack([b, s + y * y * a, -y], axis=1)
-    return t, bt
-
-
-# --------------------------------------------------------------------------
-# the kernel
-# --------------------------------------------------------------------------
 
 class _Work:
     """Preallocated flat buffers for chunks of up to n x m pairs, K vertices."""
@@ -219,200 +108,6 @@ class _Work:
         self.Y = [x[n:2 * n] for x in self.L]
         self.Z = [x[2 * n:] for x in self.L]
         self.cur = m
-
-
-def _edge_sum(X, Y, Z, K, w):
-    """Unclipped edge sum, sum_k gamma_k (c_k)_z / |c_k|, in local frames.
-
-    ``X, Y, Z`` are lists of K (n, m) arrays: the vertices relative to the
-    receiver in its (T, B, N) frame.  Result in ``w.acc``; ``w.zmin`` and
-    ``w.zmax`` get the extreme heights above the tangent plane.
-    """
-    mul, sub, add = np.multiply, np.subtract, np.add
-    cx, cy, cz, s, dt, g, t, acc = w.cx, w.cy, w.cz, w.s, w.dt, w.g, w.t, w.acc
-    np.minimum(Z[0], Z[1], out=w.zmin)
-    np.maximum(Z[0], Z[1], out=w.zmax)
-    for k in range(K):
-        j = k + 1 if k + 1 < K else 0
-        ax, ay, az = X[k], Y[k], Z[k]
-        bx, by, bz = X[j], Y[j], Z[j]
-        if k > 1:
-            np.minimum(w.zmin, az, out=w.zmin)
-            np.maximum(w.zmax, az, out=w.zmax)
-        # c = a x b
-        mul(ay, bz, out=cx); mul(az, by, out=t); sub(cx, t, out=cx)
-        mul(az, bx, out=cy); mul(ax, bz, out=t); sub(cy, t, out=cy)
-        mul(ax, by, out=cz); mul(ay, bx, out=t); sub(cz, t, out=cz)
-        # |c|
-        mul(cx, cx, out=s); mul(cy, cy, out=t); add(s, t, out=s)
-        mul(cz, cz, out=t); add(s, t, out=s); np.sqrt(s, out=s)
-        # a . b
-        mul(ax, bx, out=dt); mul(ay, by, out=t); add(dt, t, out=dt)
-        mul(az, bz, out=t); add(dt, t, out=dt)
-        # gamma * c_z / |c|   (|c| = 0 gives c_z = 0: no NaN, contribution 0)
-        np.arctan2(s, dt, out=g)
-        add(s, _TINY, out=s)
-        mul(g, cz, out=g)
-        if k:
-            np.divide(g, s, out=g)
-            add(acc, g, out=acc)
-        else:
-            np.divide(g, s, out=acc)
-    return acc
-
-
-def _clip_common(X, Y, Z):
-    """Shared set-up of the clipped sums: above flags (bool, float), |R|^2."""
-    ins = [np.greater_equal(z, 0.0) for z in Z]
-    insf = [i.astype(np.float64) for i in ins]
-    rr = [x * x + y * y + z * z for x, y, z in zip(X, Y, Z)]
-    return ins, insf, rr
-
-
-def _clipped_edge(k, j, X, Y, Z, ins, insf, rr, b):
-    """Term of edge k -> j clipped to z >= 0; also its crossing point.
-
-    Edge k runs from ``S = a + ts e`` to ``E = a + te e`` (``e = b - a``):
-    ``ts = 0`` if a is above the plane, else the crossing parameter t;
-    ``te = 1`` if b is above, else t; t = 0 where the edge does not cross (an
-    edge wholly below collapses to a point).  S and E lie on the segment, so
-    ``S x E = (te - ts) (a x b)``: the clipped edge keeps the full edge's
-    cross-product direction, and ``S . E = |a|^2 + (ts + te) a.e +
-    ts te |e|^2``.  Results: ``b.g`` (the term), ``b.qx, b.qy`` (the point
-    a + t e, on the plane where the edge crosses).
-    """
-    mul, add, sub = np.multiply, np.add, np.subtract
-    ax, ay, az = X[k], Y[k], Z[k]
-    bx, by, bz = X[j], Y[j], Z[j]
-    t, ts, te, u = b.t, b.ts, b.te, b.u
-    cx, cy, cz, s, dt, ae, ee, se, g = b.cx, b.cy, b.cz, b.s, b.dt, b.ae, b.ee, b.se, b.g
-    # t = az / (az - bz) where the edge crosses (fmax / fmin turn the 0/0 and
-    # x/0 of the others into numbers, then they are zeroed)
-    np.not_equal(ins[k], ins[j], out=b.cross)
-    sub(az, bz, out=u)
-    np.divide(az, u, out=t)
-    np.fmax(t, 0.0, out=t); np.fmin(t, 1.0, out=t)
-    mul(t, b.cross, out=t)
-    sub(1.0, insf[k], out=ts); mul(ts, t, out=ts)
-    sub(1.0, t, out=te); mul(te, insf[j], out=te); add(te, t, out=te)
-    # c = a x b, |c|, a . b
-    mul(ay, bz, out=cx); mul(az, by, out=u); sub(cx, u, out=cx)
-    mul(az, bx, out=cy); mul(ax, bz, out=u); sub(cy, u, out=cy)
-    mul(ax, by, out=cz); mul(ay, bx, out=u); sub(cz, u, out=cz)
-    mul(cx, cx, out=s); mul(cy, cy, out=u); add(s, u, out=s)
-    mul(cz, cz, out=u); add(s, u, out=s); np.sqrt(s, out=s)
-    mul(ax, bx, out=dt); mul(ay, by, out=u); add(dt, u, out=dt)
-    mul(az, bz, out=u); add(dt, u, out=dt)
-    sub(dt, rr[k], out=ae)                                  # a . e
-    add(rr[j], rr[k], out=ee); sub(ee, dt, out=ee); sub(ee, dt, out=ee)   # |e|^2
-    add(ts, te, out=u); mul(u, ae, out=se); add(se, rr[k], out=se)
-    mul(ts, te, out=u); mul(u, ee, out=u); add(se, u, out=se)
-    # gamma(S, E) * c_z / |c| with |S x E| = (te - ts) |c|
-    sub(te, ts, out=u); mul(u, s, out=u)
-    np.arctan2(u, se, out=g)
-    add(s, _TINY, out=s); mul(g, cz, out=g); np.divide(g, s, out=g)
-    # the crossing point
-    sub(bx, ax, out=b.qx); mul(b.qx, t, out=b.qx); add(b.qx, ax, out=b.qx)
-    sub(by, ay, out=b.qy); mul(b.qy, t, out=b.qy); add(b.qy, ay, out=b.qy)
-
-
-class _ClipBuf:
-    """Scratch arrays of `_clipped_edge` for P pairs."""
-
-    def __init__(self, n):
-        for name in ("t", "ts", "te", "u", "v", "cx", "cy", "cz", "s", "dt", "ae", "ee",
-                     "se", "g", "qx", "qy"):
-            setattr(self, name, np.empty(n))
-        self.cross = np.empty(n, dtype=bool)
-
-
-@np.errstate(divide="ignore", invalid="ignore")
-def _clip_sum_planar(X, Y, Z, ex, ey, K):
-    """Clipped edge sum for planar polygons (clip points on one line).
-
-    Parameters
-    ----------
-    X, Y, Z : list of K ndarrays, (P,)
-        Vertices in the receivers' local frames.
-    ex, ey : ndarray, (P,)
-        Local x, y of the emitter's normal (any scale), signed so that
-        ``w = (ex, ey, 0)`` has ``w . X > 0`` on the clip line.  ``w`` is the
-        normal's projection on the tangent plane, so ``w . X`` is the same
-        for every point of the clip line (the receiver's distance to the
-        emitter's plane); the azimuth ``phi = atan2((w x X)_z, w . X)`` has no
-        branch cut there, and the clip segments exit -> entry add up to
-        ``sum(phi(entries)) - sum(phi(exits))`` however they pair.
-
-    Returns
-    -------
-    ndarray, (P,)
-        Sum over the clipped boundary of gamma * c_z / |c|.
-    """
-    n = X[0].shape[0]
-    ins, insf, rr = _clip_common(X, Y, Z)
-    b = _ClipBuf(n)
-    acc = np.zeros(n)
-    mul, add, sub = np.multiply, np.add, np.subtract
-    for k in range(K):
-        j = k + 1 if k + 1 < K else 0
-        _clipped_edge(k, j, X, Y, Z, ins, insf, rr, b)
-        add(acc, b.g, out=acc)
-        u, v, g = b.u, b.v, b.g
-        mul(ex, b.qx, out=u); mul(ey, b.qy, out=v); add(u, v, out=u)      # w . q
-        mul(ex, b.qy, out=v); mul(ey, b.qx, out=g); sub(v, g, out=v)      # (w x q)_z
-        np.arctan2(v, u, out=g)
-        sub(insf[j], insf[k], out=u)                   # +1 entry, -1 exit, 0 else
-        mul(g, u, out=g)
-        add(acc, g, out=acc)
-    return acc
-
-
-@np.errstate(divide="ignore", invalid="ignore")
-def _clip_sum_general(X, Y, Z, K):
-    """Clipped edge sum for any polygon (planar or not).
-
-    As in Sutherland-Hodgman, each entry point is joined to the last exit
-    point before it (cyclically) by a segment in the tangent plane, whose
-    term is the signed angle between the two points about the normal.  Two
-    laps over the edges: the first finds each polygon's last exit point.
-
-    Parameters
-    ----------
-    X, Y, Z : list of K ndarrays, (P,)
-
-    Returns
-    -------
-    ndarray, (P,)
-    """
-    n = X[0].shape[0]
-    ins, insf, rr = _clip_common(X, Y, Z)
-    b = _ClipBuf(n)
-    mul, add, sub = np.multiply, np.add, np.subtract
-    # lap 1: the last exit point p of each polygon
-    px, py = np.zeros(n), np.zeros(n)
-    ex_f = [insf[k] * (1.0 - insf[k + 1 if k + 1 < K else 0]) for k in range(K)]
-    en_f = [(1.0 - insf[k]) * insf[k + 1 if k + 1 < K else 0] for k in range(K)]
-    for k in range(K):
-        j = k + 1 if k + 1 < K else 0
-        t = np.divide(Z[k], Z[k] - Z[j])
-        np.fmax(t, 0.0, out=t); np.fmin(t, 1.0, out=t)
-        px += ((X[j] - X[k]) * t + X[k] - px) * ex_f[k]
-        py += ((Y[j] - Y[k]) * t + Y[k] - py) * ex_f[k]
-    # lap 2: the clipped edges, and the clip segments exit -> entry
-    acc = np.zeros(n)
-    for k in range(K):
-        j = k + 1 if k + 1 < K else 0
-        _clipped_edge(k, j, X, Y, Z, ins, insf, rr, b)
-        add(acc, b.g, out=acc)
-        u, cz, dt, g, qx, qy = b.u, b.cz, b.dt, b.g, b.qx, b.qy
-        mul(px, qy, out=cz); mul(py, qx, out=u); sub(cz, u, out=cz)
-        mul(px, qx, out=dt); mul(py, qy, out=u); add(dt, u, out=dt)
-        np.arctan2(cz, dt, out=g)
-        mul(g, en_f[k], out=g)
-        add(acc, g, out=acc)
-        sub(qx, px, out=u); mul(u, ex_f[k], out=u); add(px, u, out=px)
-        sub(qy, py, out=u); mul(u, ex_f[k], out=u); add(py, u, out=py)
-    return acc
 
 
 def polygon_form_factors(points, normals, polygons, counts=None, two_sided=False):
@@ -452,8 +147,7 @@ def polygon_form_factors(points, normals, polygons, counts=None, two_sided=False
     temporaries, whatever N and M are); only the (N, M) result scales.  Keep
     receivers of one face together: a slab whose receivers share a normal
     drops the polygons none of them can see before any per-pair work.
-    Throughput on one core: about 25-35 million receiver-edge evaluations a
-    second (``bench/bench_formfactor.py``).  Coordinates are shifted to the
+    Throughput: ``bench/bench_formfactor.py``.  Coordinates are shifted to the
     polygons' mean first vertex, so accuracy depends on distances within the
     scene, not on its offset from the origin, and each receiver's row is the
     same whatever other receivers share its call (bit for bit).
@@ -605,13 +299,13 @@ def _flush(pend, K, two_sided, out, gidx, T, B, ne, dev):
     ey = np.einsum("ij,ij->i", B[rows], nc) * sig
     easy = np.abs(hs) > 2.0 * dev[cols]
     if easy.all():
-        F = _clip_sum_planar(X, Y, Z, ex, ey, K)
+        F = clip_sum_planar(X, Y, Z, ex, ey, K)
     else:
         F = np.empty(len(rows))
         e, h = np.flatnonzero(easy), np.flatnonzero(~easy)
-        F[e] = _clip_sum_planar([x[e] for x in X], [y[e] for y in Y], [z[e] for z in Z],
-                                ex[e], ey[e], K)
-        F[h] = _clip_sum_general([x[h] for x in X], [y[h] for y in Y], [z[h] for z in Z], K)
+        F[e] = clip_sum_planar([x[e] for x in X], [y[e] for y in Y], [z[e] for z in Z],
+                               ex[e], ey[e], K)
+        F[h] = clip_sum_general([x[h] for x in X], [y[h] for y in Y], [z[h] for z in Z], K)
     F *= -_INV_2PI
     F = np.abs(F) if two_sided else np.maximum(F, 0.0)
     np.put(out, rows * out.shape[1] + gidx[cols], F)
@@ -663,7 +357,7 @@ def _chunk(P, A, Vo, neT, hc, tol, top, K, two_sided, w, pend, n0, m0):
         np.matmul(A2, Vo[k], out=w.L[k])
     X, Y, Z = w.X, w.Y, w.Z
 
-    S = _edge_sum(X, Y, Z, K, w)
+    S = edge_sum(X, Y, Z, K, w)
 
     # Pairs entirely at or below the tangent plane (zmax <= 0) see nothing;
     # pairs with a vertex below it (zmin < 0) are clipped later.

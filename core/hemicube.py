@@ -10,13 +10,14 @@ Cell order, used by `cell_directions` and `cell_weights` alike: the top face
 row-major (rows along the local y, columns along x), then the sides +x, +y,
 -x, -y, each row-major with rows going up (local z from 0 to 1) and ``res``
 columns across.  The local frame is (T, B, N) from
-`formfactor.tangent_frames` unless an ``up`` vector is given.
+`vectors.tangent_frames` unless an ``up`` vector is given.
 """
 import math
 
 import numpy as np
 
 from . import formfactor as _ff
+from .vectors import tangent_frames
 
 __all__ = ["delta_form_factors", "cell_weights", "cell_directions",
            "hemicube_form_factors", "receiver_rows"]
@@ -124,7 +125,7 @@ def cell_directions(res, normal, up=None):
     n = np.asarray(normal, dtype=np.float64).reshape(3)
     n = n / np.linalg.norm(n)
     if up is None:
-        t, b = _ff.tangent_frames(n[None])
+        t, b = tangent_frames(n[None])
         t, b = t[0], b[0]
     else:
         b = np.asarray(up, dtype=np.float64).reshape(3)
@@ -185,7 +186,7 @@ def receiver_rows(points, normals, tracer, items, n_items, res=32, exact=True,
     """Hemicube form factors from many receivers to every item, by ray casting.
 
     Each receiver's hemicube (``3 res^2`` cells, its frame from
-    :func:`.formfactor.tangent_frames`) is cast through ``tracer`` in batches;
+    :func:`.vectors.tangent_frames`) is cast through ``tracer`` in batches;
     the item each cell's ray hits first gets the cell's delta factor.
 
     Parameters
@@ -221,7 +222,7 @@ def receiver_rows(points, normals, tracer, items, n_items, res=32, exact=True,
     loc /= np.linalg.norm(loc, axis=1, keepdims=True)         # (C, 3)
     w = cell_weights(int(res), exact)
     C = len(w)
-    T, B = _ff.tangent_frames(N)
+    T, B = tangent_frames(N)
     step = max(1, int(rays_per_batch) // C)
     for r0 in range(0, R, step):
         r1 = min(R, r0 + step)

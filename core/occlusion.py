@@ -146,7 +146,7 @@ def occluded_fraction(points, normals, samples, tracer, sample_normals=None,
     """Kernel-weighted visible fraction of a set of emitter samples.
 
     For lights that bring their own deterministic samples (sphere, spot,
-    disk, sun: ``lights.emitter_samples``).  By default every sample is
+    disk, sun).  By default every sample is
     traced.  With ``min_samples`` the samples are used as growing prefixes
     (adaptive doubling, see the module doc): only do that when every prefix
     of 2^k samples is spread over the emitter (a Sobol order, as
@@ -530,7 +530,7 @@ def polygon_factors(points, normals, polygons, tracer=None, surfaces=None,
     (n, M) float
         ``F_unoccluded * visible fraction``.
     """
-    from .formfactor import distinct_vertices
+    from .polygon_arrays import distinct_vertices
     P = np.ascontiguousarray(points, np.float64).reshape(-1, 3)
     Nn = np.ascontiguousarray(normals, np.float64).reshape(-1, 3)
     polys = [distinct_vertices(q) for q in polygons]

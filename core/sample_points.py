@@ -1,4 +1,4 @@
-"""Deterministic sample points on emitters: Sobol points, shifts, area maps.
+"""Deterministic sample points on emitters: Sobol points, shifts, disk, cone and area maps.
 
 Sampling is deterministic: a 2D Sobol sequence (its prefixes of 2^m points
 are (0, m, 2)-nets, so every prefix is stratified), digitally shifted per
@@ -12,8 +12,10 @@ Nothing here imports Blender.
 
 import numpy as np
 
-__all__ = ["sobol_2d", "concentric_disk", "receiver_shifts", "polygon_map", "pieces_map",
-           "polygon_samples"]
+from .vectors import tangent_frames
+
+__all__ = ["sobol_2d", "concentric_disk", "cone_directions", "receiver_shifts", "polygon_map",
+           "pieces_map", "polygon_samples"]
 
 
 def _bitrev32(x):
@@ -74,6 +76,22 @@ def concentric_disk(uv):
         phi = np.where(big, (np.pi / 4) * (b / a), np.pi / 2 - (np.pi / 4) * (a / b))
     phi = np.where((a == 0) & (b == 0), 0.0, phi)
     return np.stack([r * np.cos(phi), r * np.sin(phi)], axis=-1)
+
+
+def cone_directions(axis, cos_max, uv, frames=None):
+    """Directions uniform in solid angle within cones, (n, S, 3).
+
+    ``axis`` (n, 3) unit cone axes, ``cos_max`` (n,) the cosine of each cone's
+    half-angle, ``uv`` (n, S, 2) points of the unit square (cosine from u,
+    azimuth from v); ``frames`` (t, b), each (n, 3), the tangent frames of the
+    axes (default `vectors.tangent_frames`).
+    """
+    t, b = frames if frames is not None else tangent_frames(axis)
+    ct = 1.0 - uv[..., 0] * (1.0 - cos_max[:, None])
+    st = np.sqrt(np.maximum(1.0 - ct * ct, 0.0))
+    ph = 2 * np.pi * uv[..., 1]
+    return ((st * np.cos(ph))[..., None] * t[:, None] + (st * np.sin(ph))[..., None] * b[:, None]
+            + ct[..., None] * axis[:, None])
 
 
 def receiver_shifts(points, normals, salt=0):
@@ -178,7 +196,7 @@ def pieces_map(pieces):
     """Area-uniform map of the unit square onto a set of planar convex pieces
     (p, K, 3) (padding repeats vertices): ``mapper(uv (..., 2)) -> (points
     (..., 3), normals (..., 3))``, or None when the pieces have no area."""
-    from .formfactor import distinct_vertices
+    from .polygon_arrays import distinct_vertices
     tris, nrm = [], []
     for q in pieces:
         q = distinct_vertices(q)

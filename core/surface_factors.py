@@ -59,7 +59,9 @@ def surface_factors(points, normals, surfaces, two_sided=False):
     the pieces (a 57-degree arc of a cylinder cut in 32 quads, random receivers):
     mean error 0.6 %, largest 6 %, the total over the receivers 0.5 %.
     """
-    from .formfactor import polygon_form_factors, polygon_geometry, tangent_frames
+    from .formfactor import polygon_form_factors
+    from .polygon_arrays import polygon_geometry
+    from .vectors import tangent_frames
     P = np.asarray(points, np.float64).reshape(-1, 3)
     N = np.asarray(normals, np.float64).reshape(-1, 3)
     F = np.zeros((len(P), len(surfaces)))

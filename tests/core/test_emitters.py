@@ -8,6 +8,7 @@ from shadow_maps.core import direct, occlusion
 from shadow_maps.core import emitters as em
 from shadow_maps.core import formfactor as ff
 from shadow_maps.core import lights as li
+from shadow_maps.core.vectors import tangent_frames
 from shadow_maps.core import visibility as vis
 
 PI = math.pi
@@ -33,7 +34,7 @@ def _floor(half=2.0):
 
 def _disk_quadrature(P, N, c, normal, r, dirs_mask=None, n_r=400, n_p=800):
     """Brute-force integral of cos+ cos' / t^2 over a disk (midpoint rule)."""
-    t, b = ff.tangent_frames(np.asarray(normal, float)[None])
+    t, b = tangent_frames(np.asarray(normal, float)[None])
     rr = (np.arange(n_r) + 0.5) / n_r * r
     pp = (np.arange(n_p) + 0.5) / n_p * 2 * PI
     R, PH = np.meshgrid(rr, pp, indexing="ij")

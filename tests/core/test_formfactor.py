@@ -1,4 +1,5 @@
-"""Tests of the analytic point-to-polygon form factor (core/formfactor.py).
+"""Tests of the analytic point-to-polygon form factor (core/formfactor.py, its edge
+sums core/formfactor_edges.py, padded polygons core/polygon_arrays.py).
 
 Every reference value is computed here from its own formula (Howell's
 catalogue, brute-force Gauss-Legendre integration of the defining integral,
@@ -10,6 +11,8 @@ import numpy as np
 import pytest
 
 from shadow_maps.core import formfactor as ff
+from shadow_maps.core import formfactor_edges as edges
+from shadow_maps.core import polygon_arrays as pa
 from closed_forms import howell_b3, howell_b4  # noqa: E402  (tests/core helper)
 
 PI = math.pi
@@ -191,8 +194,8 @@ def _uv_sphere(R, n_lat, n_lon):
 def test_sphere_polygon_mesh_bounds():
     R = 1.0
     Q = _uv_sphere(R, 48, 96)
-    polys, counts = ff.pad_polygons(Q)
-    ne, area, cen, rad = ff.polygon_geometry(polys)
+    polys, counts = pa.pad_polygons(Q)
+    ne, area, cen, rad = pa.polygon_geometry(polys)
     ok = area > 1e-12
     assert np.all(np.einsum("ij,ij->i", ne[ok], cen[ok]) > 0)     # outward fronts
     r_in = np.min(np.einsum("ij,ij->i", ne[ok], polys[ok, 0]))    # inscribed radius
@@ -551,8 +554,8 @@ def test_clip_paths_agree_on_planar_polygons():
     X, Y, Z = ([V[:, k, c] for k in range(K)] for c in range(3))
     ne = np.cross(V[:, 1] - V[:, 0], V[:, 2] - V[:, 0])
     sig = np.where(np.einsum("ij,ij->i", ne, V[:, 0]) < 0, -1.0, 1.0)
-    a = ff._clip_sum_planar(X, Y, Z, ne[:, 0] * sig, ne[:, 1] * sig, K)
-    b = ff._clip_sum_general(X, Y, Z, K)
+    a = edges.clip_sum_planar(X, Y, Z, ne[:, 0] * sig, ne[:, 1] * sig, K)
+    b = edges.clip_sum_general(X, Y, Z, K)
     straddle = (V[..., 2].min(1) < 0) & (V[..., 2].max(1) > 0)
     assert straddle.sum() > 1000
     assert np.max(np.abs(a - b)) < 1e-12

@@ -1,4 +1,5 @@
-"""Tests of the light-source factors and samplers (core/lights.py).
+"""Tests of the light-source factors (core/lights.py, core/area_lights.py) and the
+test samplers (tests/core/light_records.py).
 
 References are independent: brute-force quadrature of the defining
 integrals, polygon meshes through the form-factor kernel with provable
@@ -9,8 +10,13 @@ import math
 import numpy as np
 import pytest
 
+from shadow_maps.core import area_lights as A
 from shadow_maps.core import formfactor as ff
 from shadow_maps.core import lights as L
+from shadow_maps.core import polygon_arrays as pa
+from shadow_maps.core.vectors import tangent_frames
+
+import light_records as R  # noqa: E402  (tests/core helper: records and samplers)
 
 PI = math.pi
 
@@ -60,7 +66,7 @@ def ngon(c, u, v, n, scale=1.0):
 
 def disk_quad(P, N, c, ne, a, nr=64, nphi=256):
     """Brute-force F to a disk: Gauss-Legendre in radius x trapezoid in angle."""
-    t, b = ff.tangent_frames(ne[None])
+    t, b = tangent_frames(ne[None])
     x, w = np.polynomial.legendre.leggauss(nr)
     r = 0.5 * a * (x + 1)
     wr = 0.5 * a * w * r
@@ -101,8 +107,8 @@ def test_cone_is_continuous_across_the_horizon_cases():
 def test_sphere_factor_vs_polygon_sphere_bounds():
     c, R = np.array([0.3, -0.2, 0.5]), 1.0
     Q = uv_sphere(c, R)
-    polys, _ = ff.pad_polygons(Q)
-    ne, area, cen, rad = ff.polygon_geometry(polys)
+    polys, _ = pa.pad_polygons(Q)
+    ne, area, cen, rad = pa.polygon_geometry(polys)
     ok = area > 1e-12
     r_in = np.min(np.einsum("ij,ij->i", ne[ok], polys[ok, 0] - c))
     rng = np.random.default_rng(0)
@@ -198,12 +204,12 @@ def test_sun_factor_closed_form_and_far_disk():
     # the same cone: G = F_disk / sin^2 d, exactly, for every normal
     D = 1e3
     c = D * to_sun
-    Fd = L.disk_form_factor(np.zeros((400, 3)), N, c, -to_sun, D * math.tan(d))
+    Fd = A.disk_form_factor(np.zeros((400, 3)), N, c, -to_sun, D * math.tan(d))
     full = above | (ct < -math.sin(d))
     assert np.allclose(Fd[full] / math.sin(d) ** 2, G[full], rtol=1e-9, atol=1e-12)
     # horizon band: the disk falls back to a clipped polygon; bound by the
     # inscribed and circumscribed polygons' factors
-    t, b = ff.tangent_frames(-to_sun[None])
+    t, b = tangent_frames(-to_sun[None])
     n = 256
     R = D * math.tan(d)
     ins = ngon(c, t[0] * R, b[0] * R, n)
@@ -242,14 +248,14 @@ def test_area_rect_is_the_kernel_and_emits_along_minus_z():
             poly = poly[::-1]
         P = M[:3, 3] + rng.normal(size=(300, 3)) * 2
         N = unit(rng.normal(size=(300, 3)))
-        F = L.area_light_factor(P, N, M, "RECTANGLE", sx, sy)
+        F = A.area_light_factor(P, N, M, "RECTANGLE", sx, sy)
         ref = ff.polygon_form_factors(P, N, poly[None])[:, 0]
         assert np.allclose(F, ref, atol=1e-15)
         side = (P - M[:3, 3]) @ front
         assert np.all(F[side < -1e-9] == 0) and np.any(F[side > 0] > 0)
         # SQUARE ignores size_y
-        Fs = L.area_light_factor(P, N, M, "SQUARE", sx, 5.0)
-        assert np.allclose(Fs, L.area_light_factor(P, N, M, "RECTANGLE", sx, sx), atol=1e-15)
+        Fs = A.area_light_factor(P, N, M, "SQUARE", sx, 5.0)
+        assert np.allclose(Fs, A.area_light_factor(P, N, M, "RECTANGLE", sx, sx), atol=1e-15)
 
 
 def test_area_disk_exact_b12_and_quadrature():
@@ -258,7 +264,7 @@ def test_area_disk_exact_b12_and_quadrature():
     a = 0.75
     h = np.array([0.1, 0.5, 1.0, 4.0])
     P = np.c_[np.zeros((4, 2)), -h]
-    F = L.area_light_factor(P, np.tile([0, 0, 1.0], (4, 1)), M, "DISK", 2 * a)
+    F = A.area_light_factor(P, np.tile([0, 0, 1.0], (4, 1)), M, "DISK", 2 * a)
     assert np.allclose(F, a * a / (h * h + a * a), rtol=1e-13, atol=0)
     # off axis, tilted receivers fully in front: brute-force quadrature
     rng = np.random.default_rng(5)
@@ -267,12 +273,12 @@ def test_area_disk_exact_b12_and_quadrature():
     for _ in range(60):
         Pp = c + np.r_[rng.uniform(-2, 2, 2), rng.uniform(0.3, 2)]
         Nn = unit(-ne + 0.4 * rng.normal(size=3))
-        t, b = ff.tangent_frames(ne[None])
+        t, b = tangent_frames(ne[None])
         rim = c + a * (np.cos(np.linspace(0, 2 * PI, 400))[:, None] * t[0]
                        + np.sin(np.linspace(0, 2 * PI, 400))[:, None] * b[0])
         if ((rim - Pp) @ Nn).min() <= 1e-6 or (Pp - c) @ ne <= 0:
             continue
-        got = L.disk_form_factor([Pp], [Nn], c, ne, a)[0]
+        got = A.disk_form_factor([Pp], [Nn], c, ne, a)[0]
         assert abs(got - disk_quad(Pp, Nn, c, ne, a)) < 1e-10
         n_ok += 1
     assert n_ok > 20
@@ -287,7 +293,7 @@ def test_area_disk_and_ellipse_polygon_error_bounds():
     front = -M3[:, 2]
     for shape, sx, sy in (("DISK", 1.0, 1.0), ("ELLIPSE", 1.2, 0.4)):
         u, v = M3[:, 0] * sx / 2, M3[:, 1] * sy / 2
-        n = L.DISK_SIDES
+        n = A.DISK_SIDES
         ins = ngon(c, u, v, n)
         cir = ngon(c, u, v, n, 1 / math.cos(PI / n))
         if np.cross(ins[1] - ins[0], ins[2] - ins[0]) @ front < 0:
@@ -296,7 +302,7 @@ def test_area_disk_and_ellipse_polygon_error_bounds():
         N = unit(rng.normal(size=(400, 3)))
         P = P[(P - c) @ front > 0.05]
         N = N[: len(P)]
-        F = L.area_light_factor(P, N, M, shape, sx, sy)
+        F = A.area_light_factor(P, N, M, shape, sx, sy)
         Fi = ff.polygon_form_factors(P, N, ins[None])[:, 0]
         Fc = ff.polygon_form_factors(P, N, cir[None])[:, 0]
         # inclusion bounds hold for the visible (clipped) parts as well
@@ -307,12 +313,12 @@ def test_area_disk_and_ellipse_polygon_error_bounds():
 def test_disk_exact_agrees_with_fine_polygon_away_from_rim():
     rng = np.random.default_rng(7)
     c, ne, a = np.zeros(3), np.array([0, 0, 1.0]), 1.0
-    t, b = ff.tangent_frames(ne[None])
+    t, b = tangent_frames(ne[None])
     P = np.c_[rng.uniform(-2, 2, (3000, 2)), rng.uniform(0.1, 3, 3000)]
     N = unit(rng.normal(size=(3000, 3)))
     low = -np.einsum("ij,ij->i", P - c, N) - a * np.sqrt(1 - (N @ ne) ** 2)
     P, N = P[low > 0], N[low > 0]
-    Fe = L.disk_form_factor(P, N, c, ne, a)
+    Fe = A.disk_form_factor(P, N, c, ne, a)
     poly = ngon(c, t[0] * a, b[0] * a, 2048, math.sqrt(2 * PI / (2048 * math.sin(2 * PI / 2048))))
     Fp = ff.polygon_form_factors(P, N, poly[None])[:, 0]
     assert np.max(np.abs(Fe - Fp)) < 1e-6
@@ -324,13 +330,13 @@ def test_disk_exact_agrees_with_fine_polygon_away_from_rim():
 
 def test_hammersley_is_stratified():
     for n in (1, 7, 64, 100):
-        h = L.hammersley(n)
+        h = R.hammersley(n)
         assert h.shape == (n, 2) and h.min() > 0 and h.max() < 1
         # one point per column stratum, and the row strata of 2^b are hit once
         assert np.array_equal(np.floor(h[:, 0] * n), np.arange(n))
         b = max(1, math.ceil(math.log2(max(n, 2))))
         assert len(np.unique(np.floor(h[:, 1] * 2 ** b))) == n
-    assert np.array_equal(L.hammersley(16), L.hammersley(16))          # deterministic
+    assert np.array_equal(R.hammersley(16), R.hammersley(16))          # deterministic
 
 
 def test_area_samples_lie_on_the_light_and_integrate():
@@ -339,7 +345,7 @@ def test_area_samples_lie_on_the_light_and_integrate():
     Minv = np.linalg.inv(M)
     for shape, sx, sy in (("SQUARE", 1.0, 3.0), ("RECTANGLE", 1.0, 0.5), ("DISK", 0.8, 9.0),
                           ("ELLIPSE", 1.2, 0.6)):
-        S = L.area_light_samples(M, shape, sx, sy, 256)
+        S = R.area_light_samples(M, shape, sx, sy, 256)
         assert S.shape == (256, 3)
         loc = np.c_[S, np.ones(256)] @ Minv.T
         assert np.allclose(loc[:, 2], 0, atol=1e-12)
@@ -352,8 +358,8 @@ def test_area_samples_lie_on_the_light_and_integrate():
         # a sample estimate of the unoccluded factor converges to the kernel
         P = M[:3, 3] - 1.5 * M[:3, 2] / np.linalg.norm(M[:3, 2]) + [0.1, 0.2, 0.0]
         Nn = unit(M[:3, 3] - P)
-        poly = L.area_light_polygon(M, shape, sx, sy, n_sides=512)
-        ne, area, _, _ = ff.polygon_geometry(poly[None])
+        poly = A.area_light_polygon(M, shape, sx, sy, n_sides=512)
+        ne, area, _, _ = pa.polygon_geometry(poly[None])
         d = S - P
         r2 = np.einsum("ij,ij->i", d, d)
         est = np.mean((d @ Nn) * np.abs(d @ ne[0]) / (PI * r2 * r2)) * area[0]
@@ -364,17 +370,17 @@ def test_area_samples_lie_on_the_light_and_integrate():
 def test_polygon_and_sphere_samples():
     tri = np.array([[0, 0, 0], [2, 0, 0], [0, 1, 0.0]])
     quad = np.array([[0, 0, 0], [2, 0, 0], [2, 1, 0], [0, 1, 0.0]])
-    S = L.polygon_samples(quad, 50)
+    S = R.polygon_samples(quad, 50)
     assert S.shape == (50, 3) and np.all((S[:, 0] >= 0) & (S[:, 0] <= 2) & (S[:, 1] >= 0) & (S[:, 1] <= 1))
     assert np.allclose(S.mean(0), [1, 0.5, 0], atol=0.05)
-    St = L.polygon_samples(tri, 40)
+    St = R.polygon_samples(tri, 40)
     assert np.all(St[:, 0] / 2 + St[:, 1] <= 1 + 1e-12)
     c, r = np.array([1.0, 2, 3]), 0.5
-    Ss = L.sphere_samples(c, r, 300)
+    Ss = R.sphere_samples(c, r, 300)
     assert np.allclose(np.linalg.norm(Ss - c, axis=1), r)
     assert np.allclose(Ss.mean(0), c, atol=5e-3)
     P = np.array([[1.0, 2, 6], [4, 2, 3], [1.0, 2.1, 3.1]])            # last one inside
-    V = L.sphere_visible_samples(P, c, r, 64)
+    V = R.sphere_visible_samples(P, c, r, 64)
     assert V.shape == (3, 64, 3)
     assert np.allclose(np.linalg.norm(V[:2] - c, axis=2), r)
     # visible from P: (x - c).(P - c) >= r^2
@@ -385,26 +391,26 @@ def test_polygon_and_sphere_samples():
 
 def test_sun_directions_and_dispatch():
     to_sun = unit([0.2, 0.5, 1.0])
-    D = L.sun_directions(to_sun, math.radians(10), 128)
+    D = R.sun_directions(to_sun, math.radians(10), 128)
     assert D.shape == (128, 3) and np.allclose(np.linalg.norm(D, axis=1), 1)
     assert np.all(D @ to_sun >= math.cos(math.radians(5)) - 1e-12)
     assert np.allclose(unit(D.mean(0)), to_sun, atol=1e-3)
-    assert np.allclose(L.sun_directions(to_sun, 0.0, 4), to_sun)
+    assert np.allclose(R.sun_directions(to_sun, 0.0, 4), to_sun)
     rng = np.random.default_rng(9)
     P = rng.normal(size=(20, 3))
     N = unit(rng.normal(size=(20, 3)))
-    lights = [L.PointLight([0, 0, 3], 0.2), L.SpotLight([0, 0, 3], [0, 0, -1], 1.0, 0.2, 0.1),
-              L.SunLight(to_sun, 0.1), L.AreaLight(np.eye(4), "disk", 0.5)]
+    lights = [R.PointLight([0, 0, 3], 0.2), R.SpotLight([0, 0, 3], [0, 0, -1], 1.0, 0.2, 0.1),
+              R.SunLight(to_sun, 0.1), R.AreaLight(np.eye(4), "disk", 0.5)]
     refs = [L.point_light_factor(P, N, [0, 0, 3], 0.2),
             L.spot_light_factor(P, N, [0, 0, 3], [0, 0, -1], 1.0, 0.2, 0.1),
             L.sun_light_factor(N, to_sun, 0.1),
-            L.area_light_factor(P, N, np.eye(4), "DISK", 0.5)]
+            A.area_light_factor(P, N, np.eye(4), "DISK", 0.5)]
     for lt, ref in zip(lights, refs):
-        assert np.array_equal(L.light_factor(lt, P, N), ref)
-    assert L.emitter_samples(lights[0], 8).shape == (8, 3)
-    assert L.emitter_samples(lights[0], 8, points=P).shape == (20, 8, 3)
-    assert L.emitter_samples(L.PointLight([1, 2, 3]), 4, points=P).shape == (20, 4, 3)
-    assert L.emitter_samples(lights[2], 8).shape == (8, 3)
-    assert L.emitter_samples(lights[3], 8).shape == (8, 3)
+        assert np.array_equal(R.light_factor(lt, P, N), ref)
+    assert R.emitter_samples(lights[0], 8).shape == (8, 3)
+    assert R.emitter_samples(lights[0], 8, points=P).shape == (20, 8, 3)
+    assert R.emitter_samples(R.PointLight([1, 2, 3]), 4, points=P).shape == (20, 4, 3)
+    assert R.emitter_samples(lights[2], 8).shape == (8, 3)
+    assert R.emitter_samples(lights[3], 8).shape == (8, 3)
     with pytest.raises(TypeError):
-        L.light_factor(object(), P, N)
+        R.light_factor(object(), P, N)
