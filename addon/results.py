@@ -441,11 +441,6 @@ def clear(obj):
     return changed
 
 
-def baked_objects(objects):
-    """The objects that carry a bake record (shown or not)."""
-    return [o for o in objects if _record(o) is not None]
-
-
 def has_shadow_maps_data(obj):
     """True when ``clear`` would remove something from ``obj``."""
     if _record(obj) is not None:

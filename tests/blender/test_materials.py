@@ -5,6 +5,8 @@ import pytest
 
 from shadow_maps.addon import images, materials, results
 
+import material_table  # noqa: E402  (tests/blender helper)
+
 
 def node_material(name="M"):
     material = bpy.data.materials.new(name)
@@ -190,13 +192,13 @@ def test_material_table_reads_users_materials_while_baked():
     b.data.materials.append(blue)
     image = results.new_atlas_image("bake", [(2, 2)], [np.ones((2, 2, 4), np.float32)])
     results.hook_up(a, image)
-    table, slots = materials.material_table([a, b])
+    table, slots = material_table.material_table([a, b])
     assert table == [red, blue]
     assert [s.tolist() for s in slots] == [[0, 1], [1]]
     bpy.ops.mesh.primitive_plane_add(location=(6, 0, 0))
-    table, slots = materials.material_table([bpy.context.active_object])
+    table, slots = material_table.material_table([bpy.context.active_object])
     assert table == [None] and slots[0].tolist() == [0]
-    index = materials.polygon_materials(a.data, materials.material_table([a])[1][0])
+    index = material_table.polygon_materials(a.data, material_table.material_table([a])[1][0])
     assert index.tolist() == [0]
 
 
