@@ -194,7 +194,7 @@ def assemble(bi, results, significant, t_start):
                   np.zeros((0, 2, 3), np.float32), np.zeros((0, 2))]
     order = np.argsort(fields[0], kind="stable")
     keys, tri, bary, inside, interior, rad, luma = (a[order] for a in fields)
-    face = keys >> 42
+    face = sampling.key_parts(keys)[0]
     cls = np.where(interior, 0, np.where(inside, 1, 2))
     slot = face * 3 + cls
     area = np.asarray(views.texel_size, np.float64)[face] ** 2

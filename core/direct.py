@@ -30,6 +30,7 @@ import math
 import numpy as np
 
 from . import light_irradiance as _li
+from . import packed_keys
 from .emitters import Emitter
 from .mesh_irradiance import mesh_irradiance
 from .occlusion import polygon_factors
@@ -96,8 +97,10 @@ def _one_side(em, P, N, tracer, counts, salt):
     raise ValueError(em.kind)
 
 
-_AROUND = np.array([(dx << 42) + (dy << 21) + dz for dx in (-1, 0, 1)
-                    for dy in (-1, 0, 1) for dz in (-1, 0, 1)], np.int64)
+_STEPS = np.array([(dx, dy, dz) for dx in (-1, 0, 1) for dy in (-1, 0, 1)
+                   for dz in (-1, 0, 1)], np.int64)
+_AROUND = packed_keys.pack(*(_STEPS.T + 1)) - packed_keys.pack(1, 1, 1)   # key steps
+_HALF = packed_keys.LIMIT // 2
 
 
 def near_any(points, seeds, radius):
@@ -111,8 +114,8 @@ def near_any(points, seeds, radius):
     S = np.flatnonzero(seeds)
     if not S.size or radius <= 0:
         return out
-    k = np.clip(np.floor(P / radius), -(1 << 20) + 1, (1 << 20) - 2).astype(np.int64) + (1 << 20)
-    code = (k[:, 0] << 42) | (k[:, 1] << 21) | k[:, 2]
+    k = np.clip(np.floor(P / radius), -_HALF + 1, _HALF - 2).astype(np.int64) + _HALF
+    code = packed_keys.pack(k[:, 0], k[:, 1], k[:, 2])
     order = np.argsort(code, kind="stable")
     sc = code[order]
     want = (code[S][:, None] + _AROUND[None]).ravel()             # (S*27,)

@@ -46,6 +46,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import bake as bake_mod
+from . import packed_keys
 from . import patches as patches_mod
 from . import radiosity
 from . import sampling
@@ -247,7 +248,7 @@ class Indirect:
         (ou, pu), (ov, pv) = self._gu, self._gv
         a = nearest_node(ou, pu, tx.face, tx.i)
         b = nearest_node(ov, pv, tx.face, tx.j)
-        el_key = (tx.face << 42) + (a << 21) + b            # (face, a, b) of the nearest node
+        el_key = packed_keys.pack(tx.face, a, b)            # (face, a, b) of the nearest node
         on_node = (pu[ou[tx.face] + a] == tx.i) & (pv[ov[tx.face] + b] == tx.j)
         nodes = np.flatnonzero(on_node)
         nodes = nodes[np.argsort(el_key[nodes], kind="stable")]
@@ -295,7 +296,7 @@ class Indirect:
                 nodes[e[order][first]] = mine[order][first]
         self.element_texel = nodes                  # (Ne,) texel index of each element
         self.element_of_texel = of                  # (N,) element of each texel, -1: none
-        self.element_ab = np.stack([(keys >> 21) & ((1 << 21) - 1), keys & ((1 << 21) - 1)], 1)
+        self.element_ab = np.stack(packed_keys.unpack(keys)[1:], 1)
         self.element_key = keys                     # (Ne,) (face, a, b), ascending
         self._texel_ok = keep
 
@@ -475,5 +476,5 @@ class Indirect:
 def add_to_pages(bake_input, pages, keys, radiance):
     """Add per-map-vertex radiance (N,3) at texel ``keys`` to the pages (copies),
     margins dilated per face as the direct bake fills them."""
-    faces = np.unique(np.asarray(keys, np.int64) >> 42)
+    faces = np.unique(packed_keys.unpack(keys)[0])
     return bake_mod.fill_pages(bake_input, faces, keys, radiance, pages=pages, add=True)

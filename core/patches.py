@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import packed_keys
 from . import views as views_mod
 
 #: A patch whose texels cover less of its polygon than this fraction is cut to
@@ -251,7 +252,7 @@ def patch_geometry(bi, ft, tx, texel_ok, element_texel, element_of_texel, elemen
     (`radiosity.patch_rectangles`).
     """
     views = bi.views
-    key = (element_face << 42) + ((element_ab[:, 0] // q) << 21) + element_ab[:, 1] // q
+    key = packed_keys.pack(element_face, element_ab[:, 0] // q, element_ab[:, 1] // q)
     uniq, patch_of = np.unique(key, return_inverse=True)
     patch_of = patch_of.reshape(-1)
     M = len(uniq)
@@ -269,7 +270,7 @@ def patch_geometry(bi, ft, tx, texel_ok, element_texel, element_of_texel, elemen
     lo_j = np.full(M, big); hi_j = np.full(M, -big)
     np.minimum.at(lo_i, p_tx, tx.i[ok]); np.maximum.at(hi_i, p_tx, tx.i[ok])
     np.minimum.at(lo_j, p_tx, tx.j[ok]); np.maximum.at(hi_j, p_tx, tx.j[ok])
-    pf = uniq >> 42
+    pf = packed_keys.unpack(uniq)[0]
     ext = np.asarray(views.extent, np.float64)[pf] / np.asarray(views.texel_size)[pf, None]
     s0 = np.clip(lo_i - 0.5, 0.0, ext[:, 0]); s1 = np.clip(hi_i + 0.5, 0.0, ext[:, 0])
     t0 = np.clip(lo_j - 0.5, 0.0, ext[:, 1]); t1 = np.clip(hi_j + 0.5, 0.0, ext[:, 1])

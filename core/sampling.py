@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import uv_raster
+from . import packed_keys, uv_raster
 from . import views as views_mod
 
 __all__ = ["Samples", "FaceTriangles", "texel_keys", "key_parts", "find_keys",
@@ -39,21 +39,18 @@ __all__ = ["Samples", "FaceTriangles", "texel_keys", "key_parts", "find_keys",
 
 #: Samples on a triangle's edge are moved this far into it (in texels).
 EDGE_INSET = 1e-3
-_BITS = 21
-_MASK = (1 << _BITS) - 1
 
 
 def texel_keys(face, i, j):
-    """(n,) int64 keys ``(face << 42) | (j << 21) | i``: sorting them orders
-    texels by face, row, column; ``key + (dj << 21) + di`` is a neighbour."""
-    return ((np.asarray(face, np.int64) << (2 * _BITS)) | (np.asarray(j, np.int64) << _BITS)
-            | np.asarray(i, np.int64))
+    """(n,) int64 keys ``(face << 42) | (j << 21) | i`` (`packed_keys.pack`): sorting
+    them orders texels by face, row, column; ``key + (dj << 21) + di`` is a neighbour."""
+    return packed_keys.pack(face, j, i)
 
 
 def key_parts(keys):
     """(face, i, j) of packed texel keys."""
-    k = np.asarray(keys, np.int64)
-    return k >> (2 * _BITS), k & _MASK, (k >> _BITS) & _MASK
+    f, j, i = packed_keys.unpack(keys)
+    return f, i, j
 
 
 def find_keys(sorted_keys, want):

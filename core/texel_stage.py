@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import packed_keys
 from . import radiosity
 from . import sampling
 from . import texels as texels_mod
@@ -71,9 +72,7 @@ def _corners(ind):
     (ou, pu), (ov, pv) = ind._gu, ind._gv
     a0, a1, s = bracket(ou, pu, tx.face, tx.i)
     b0, b1, t = bracket(ov, pv, tx.face, tx.j)
-    f = tx.face << 42
-    want = np.stack([f + (a0 << 21) + b0, f + (a1 << 21) + b0,
-                     f + (a0 << 21) + b1, f + (a1 << 21) + b1], 1)
+    want = packed_keys.pack(tx.face[:, None], np.c_[a0, a1, a0, a1], np.c_[b0, b0, b1, b1])
     idx = sampling.find_keys(ind.element_key, want).astype(np.int32)
     wts = np.stack([(1 - s) * (1 - t), s * (1 - t), (1 - s) * t, s * t], 1)
     ind._corner_cache = idx, wts

@@ -180,7 +180,7 @@ def _coverage_steps(bi, ft, face, i, j):
         cell, cnt = np.unique(sampling.texel_keys(sf, sx // ks, sy // ks), return_counts=True)
         at = sampling.find_keys(cell, want)
         ok = at >= 0
-        kc = kf[np.searchsorted(fs, cell[at[ok]] >> 42)]
+        kc = kf[np.searchsorted(fs, sampling.key_parts(cell[at[ok]])[0])]
         out[ok] = cnt[at[ok]] / (kc * kc)
         yield c1 / len(faces)
     return out
