@@ -18,16 +18,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import occlusion
+from . import occlusion, visibility
 from . import views as views_mod
 from .polygon_arrays import distinct_vertices
 from .patches import newell
 
-__all__ = ["HitItems", "FactorPool", "factor_groups", "patch_reach", "GROUP", "PATCH_TOL",
-           "HC_OFFSET"]
-
-#: Hemicube and reach ray origins leave the surface by this fraction of the scene size.
-HC_OFFSET = 1e-6
+__all__ = ["HitItems", "FactorPool", "factor_groups", "patch_reach", "GROUP", "PATCH_TOL"]
 
 
 @dataclass
@@ -91,7 +87,7 @@ def _hemicube_worker(ref, points, normals, items, n_items, res):
     from .hemicube import receiver_rows
     tracer = _tracer_for(ref)
     return receiver_rows(points, normals, tracer, HitItems(**items), n_items, res,
-                         offset=HC_OFFSET * tracer.scale)
+                         offset=visibility.CAST_REL * tracer.scale)
 
 
 # -- factor batches, here or in worker processes ---------------------------------
@@ -166,7 +162,7 @@ def patch_reach(tracer, items, polygons, ms, rays):
         O = np.concatenate([polygon_samples(distinct_vertices(polygons[m]), 0, rays,
                                             sh[c:c + 1])[0]
                             for c, m in enumerate(part.tolist())])
-        O += np.repeat(HC_OFFSET * tracer.scale * n, rays, axis=0)
+        O += np.repeat(visibility.CAST_REL * tracer.scale * n, rays, axis=0)
         t, tri, _, _ = tracer.intersect(O, D)
         hit = np.flatnonzero(tri >= 0)
         ok = np.zeros(len(O), bool)
@@ -284,7 +280,7 @@ class FactorPool:
         if self.ref is None or len(points) < 64:
             from .hemicube import receiver_rows
             return receiver_rows(points, normals, self.tracer, items, n_items, res,
-                                 offset=HC_OFFSET * self.tracer.scale)
+                                 offset=visibility.CAST_REL * self.tracer.scale)
         plain = vars(items)
         return self._spread(_hemicube_worker, len(points), lambda a, b: (
             points[a:b], normals[a:b], plain, n_items, res))

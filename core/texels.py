@@ -18,6 +18,7 @@ import numpy as np
 from . import sampling
 from . import uv_raster
 from . import views as views_mod
+from .visibility import CAST_REL, offset_points
 
 __all__ = ["Texels", "texels", "texels_steps", "lit_normals", "buried", "hidden_fraction",
            "partly_buried",
@@ -224,7 +225,7 @@ def hidden_fraction(points, normals, tracer, lit, scale, rays=BURIAL_RAYS):
     b = np.cross(N, a)
     D = (local[None, :, :1] * a[:, None] + local[None, :, 1:2] * b[:, None]
          + local[None, :, 2:] * N[:, None]).reshape(-1, 3)
-    O = np.repeat(points + 1e-6 * scale * N, len(local), axis=0)
+    O = np.repeat(offset_points(points, N, scale, CAST_REL), len(local), axis=0)
     _, tri, _, _ = tracer.intersect(O, D)
     hit = tri >= 0
     back = np.zeros(len(tri), bool)

@@ -11,7 +11,7 @@ when ``embreex`` imports; chosen once) with
 
 Coordinates are scene units, arrays (R, 3) float64.  Shadow rays are offset
 by fractions of the scene size (``OFFSET_REL``, ``CONTACT_REL``:
-:func:`shadow_segments`).  The numpy backend is deterministic; Embree gives
+:func:`shadow_segments`), closest-hit rays from a surface by ``CAST_REL``.  The numpy backend is deterministic; Embree gives
 bit-identical answers for the same triangles.  Backends, their measurements,
 the offset scheme and its limits: ``docs/visibility.md``.
 """
@@ -24,11 +24,13 @@ from .ray_triangle import barycentrics, plucker_data, triangle_hits
 __all__ = ["build", "available_backends", "default_backend", "backend_package",
            "Tracer", "NumpyTracer", "EmbreeTracer",
            "offset_points", "shadow_segments", "dilate_triangles",
-           "OFFSET_REL", "CONTACT_REL", "DILATE_REL"]
+           "OFFSET_REL", "CONTACT_REL", "CAST_REL", "DILATE_REL"]
 
-OFFSET_REL = 1e-5    # receivers and emitter samples move off their surface by this * scale
-CONTACT_REL = 1e-6   # shadow segments are then extended by this * scale at both ends
-DILATE_REL = 1e-6    # Embree's triangles grow in their planes by this * scale
+# Offsets, as fractions of the scene size ``Tracer.scale`` (docs/visibility.md, "Offsets"):
+OFFSET_REL = 1e-5    # shadow rays: receivers and emitter samples move off their surface by this
+CONTACT_REL = 1e-6   # shadow segments are then extended by this at both ends
+CAST_REL = 1e-6      # closest-hit rays cast from a surface (hemicubes, reach, burial) start this far off it
+DILATE_REL = 1e-6    # Embree's triangles grow in their planes by this
 _CHUNK = 1 << 14
 
 
