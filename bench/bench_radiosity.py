@@ -22,42 +22,30 @@ for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ[_v] = "1"
 
 import argparse  # noqa: E402
+import sys  # noqa: E402
 import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-import _path  # noqa: E402,F401
-from shadow_maps.core import radiosity as rad  # noqa: E402
+import _path  # noqa: E402
 from shadow_maps.core.formfactor import polygon_form_factors  # noqa: E402
 
+sys.path.insert(0, str(_path.ROOT / "tests" / "core"))
+from radiosity_blocks import BlockSolver, box_receivers  # noqa: E402  (the block patches)
 
-def box_receivers(n, albedo=0.5):
-    h = 1.0 / n
-    I, J = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
-    I, J = I.ravel(), J.ravel()
-    P, Nn, fa, ij, org, U, V = [], [], [], [], [], [], []
-    e = np.eye(3)
-    for f in range(6):
-        a, s = divmod(f, 2)
-        u, v, w = e[(a + 1) % 3], e[(a + 2) % 3], e[a]
-        o = s * w + 0.5 * h * (u + v)
-        P.append(o + h * (I[:, None] * u + J[:, None] * v))
-        Nn.append(np.tile(w * (1.0 if s == 0 else -1.0), (n * n, 1)))
-        fa.append(np.full(n * n, f)); ij.append(np.stack([I, J], 1))
-        org.append(o); U.append(u); V.append(v)
-    P, Nn = np.concatenate(P), np.concatenate(Nn)
+
+def light_box(n, albedo=0.5):
+    """The box, its first-bounce radiance from the ceiling light."""
+    rc = box_receivers(n, albedo)
     light = np.array([[0.3, 0.3, 0.999], [0.3, 0.7, 0.999],
                       [0.7, 0.7, 0.999], [0.7, 0.3, 0.999]])   # faces down
-    F = polygon_form_factors(P, Nn, light[None])[:, 0]
-    r0 = np.repeat((albedo * 10.0 * F)[:, None], 3, 1)
-    return rad.Receivers(points=P, normals=Nn, albedo=albedo, area=h * h,
-                         face=np.concatenate(fa), ij=np.concatenate(ij),
-                         face_origin=np.array(org), face_u=np.array(U),
-                         face_v=np.array(V), face_texel=h, radiance0=r0)
+    F = polygon_form_factors(rc.points, rc.normals, light[None])[:, 0]
+    rc.radiance0 = np.repeat((albedo * 10.0 * F)[:, None], 3, 1)
+    return rc
 
 
 def run(rc, budget, **kw):
-    s = rad.Solver(rc, **kw)
+    s = BlockSolver(rc, **kw)
     t0 = time.perf_counter()
     stopped = False
     for _ in s.steps():
@@ -81,7 +69,7 @@ def main():
     shots_at = {}
     for mode in ("bounded", "fixed"):
         for n in map(int, a.sizes.split(",")):
-            rc = box_receivers(n)
+            rc = light_box(n)
             kw = dict(threshold=a.threshold)
             if mode == "fixed":
                 kw["patch_texels"] = 8

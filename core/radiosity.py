@@ -1,90 +1,14 @@
-"""Inter-reflection by progressive-refinement radiosity on the maps.
+"""Progressive-refinement radiosity (Cohen et al. 1988) on map vertices.
 
-The report (§6, future work) proposes to run the energy distribution on the
-shadow maps themselves instead of on patches.  This module does that with
-Cohen et al.'s progressive refinement (SIGGRAPH 1988), two-level:
-
-* **receivers** are the map vertices (every one of them, N in all);
-* **shooters** are *patches*: blocks of ``patch_texels x patch_texels`` map
-  vertices of one face.  A patch's unshot power per channel is
-  ``Phi = pi * sum(unshot_radiance * area)`` over its map vertices; it shoots
-  as the rectangle its vertices' cells cover in the face plane (cell of
-  vertex (i, j): ``[(i-1/2) h, (i+1/2) h] x [(j-1/2) h, (j+1/2) h]``, h the
-  face's texel), with uniform radiance ``L = Phi / (pi * A_rect)`` (so the
-  power that leaves it is exactly Phi).  Exact for planar faces.
-
-A shot adds, at every receiver r, ``E_r = pi L F(r -> patch)`` (analytic
-point-to-polygon factor, times the traced visible fraction when a tracer is
-given), ``B_r += albedo_r E_r / pi`` and the same to r's unshot radiance; the
-patch's unshot is set to 0.  Receivers coplanar with the patch get F = 0 by
-the kernel itself.  ``radiance0`` (the direct bake's first-bounce reflected
-radiance, without emission) is the initial unshot radiance; emission is never
-shot again (the direct bake did it).  ``Solution.radiance`` is the indirect
-radiance to *add* to the direct result (it excludes ``radiance0``).
-
-Choices
--------
-* Patch selection: the ``batch`` patches with the largest unshot luminance
-  (Rec. 709 weights) shoot together in one step (one vectorised form-factor
-  call of N x batch), ties broken by the lower patch index (deterministic).
-  Patches shot together do not see each other's energy of this step; it goes
-  to their unshot and is shot later, so the fixed point is unchanged.
-  When the ``batch`` brightest patches all have their factor column cached,
-  the step shoots every cached patch that holds light instead (a *sweep*,
-  one matrix product, no new factors): in a closed, bright room the unshot
-  light falls by only about (1 - albedo) / patches per shot, and the tens of
-  thousands of shots it needs would otherwise be taken ``batch`` at a time
-  (a 4 m room, albedo 0.7, 10 cm texels: 8,000 shots, 500 steps to 1 %).
-* Cost per shot is O(N).  Shots to converge grow with the number of patches,
-  so with a fixed ``patch_texels`` total cost grows as N * patches ~ N^2 /
-  patch_texels^2.  ``max_patches`` bounds the patch count (patch_texels is
-  enlarged, the same for all faces) so that the cost grows linearly in N;
-  ``bench/bench_radiosity.py`` measures both.
-* Energy bookkeeping per step, per channel: ``shot`` (power leaving the
-  shooters), ``received = sum E_r area_r``, ``absorbed = sum (1-albedo) E
-  area``, ``reflected = sum albedo E area`` (goes to unshot), ``escaped =
-  shot - received``.  ``escaped`` is light that hits no receiver (an open
-  scene) *plus* the discretisation error of sampling irradiance at map
-  vertices (can be slightly negative).  Invariant, exact to rounding at every
-  step: initial unshot = sum(absorbed) + sum(escaped) + unshot now.
-* Stop: unshot power < ``threshold`` x the initial one in every RGB channel
-  (and, while the next shots reuse cached factors, on to ``free_factor`` x
-  that, unless what is left lies with patches that never shot), or
-  ``max_shots`` patch shots, or no patch with positive power.
-* ``ambient=True``: Cohen's ambient term for the energy not yet shot,
-  ``albedo_r * R * sum(unshot A) / sum(A)``, ``R = 1 / (1 - mean albedo)``
-  (area-weighted), added to ``radiance`` (for previews; it is not part of
-  the energy bookkeeping).
-* ``tracer=None`` skips visibility (convex enclosures such as a box, or a
-  quick preview); with a tracer the factors come from
-  :func:`occlusion.polygon_factors` (deterministic, keyed by receiver), the
-  function that gives a rectangular area light's direct light: a patch's
-  shot is a polygon emitter's light.
-* ``two_sided`` is passed to the factor kernels: patches reflect from both
-  sides (receivers behind a patch's plane receive too).
-* A patch's rectangle is the bounding box of its vertices' cells.  Where a
-  block is only partly inside the face (the map grid covers the face's
-  bounding rectangle; vertices outside the face are not receivers) or a
-  border vertex's cell overhangs the face edge by h/2, the rectangle covers
-  more than the surface: the power is still exact (L uses the rectangle's
-  area) but is emitted from slightly the wrong place.
-* Escaped also counts light stopped by geometry that has no receivers (a
-  blocker in the tracer but not in the maps).
-* ``hemicube=True``: factors from Cohen & Greenberg's hemicube at every
-  receiver (``hemicube_res``, exact cell factors), cast by rays against the
-  patches themselves (:func:`patch_hemicube_rows`): the patches are the whole
-  scene (a ``tracer`` is not used), they hide each other, and a patch seen
-  from its back hides what is behind it and receives nothing (unless
-  ``two_sided``).  All factors are computed at the first shot.
-* Bounce cap (``bounces``): unshot light is kept per generation, so the
-  number of reflections is known; the last generation is received but not
-  shot again.  A new generation whose power would be below
-  :data:`NEGLIGIBLE` of the initial power is merged into the one before
-  (its light may take one bounce more than the cap; energy is unchanged):
-  otherwise a cap of 64 bounces keeps 64 generations of which all but the
-  first 20 or so hold nothing measurable, and every step pays for them.
-
-Nothing here imports Blender.
+Receivers (:class:`Receivers`, N rows) are map vertices; shooters are patches given by
+the caller, ``(patch_of (N,), polygons (M,4,3), area (M,))`` in scene units, each
+shooting its unshot power ``Phi = pi * sum(unshot_radiance * area)`` (W, per RGB
+channel) as uniform radiance ``Phi / (pi * area)``; the factor columns (N,) per patch
+come from the caller's ``columns`` hook (else `occlusion.polygon_factors`).  A shot adds
+``E = pi L F`` at each receiver and ``albedo E / pi`` to its radiance and unshot
+radiance.  ``radiance0`` (the direct bake's reflected radiance) is the initial unshot;
+``Solution.radiance`` is the indirect radiance to add to it.  Choices (batches, sweeps,
+stop test, bounce cap, energy bookkeeping): ``docs/bake.md``, "The solver".
 """
 from __future__ import annotations
 
@@ -93,13 +17,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .occlusion import polygon_factors
+from .packed_keys import LIMIT
 
 #: A generation holding less than this fraction of the initial power (in
 #: every channel) is not opened; its light joins the generation before.
 NEGLIGIBLE = 1e-7
 
-__all__ = ["Receivers", "Step", "Solution", "Solver", "solve", "LUMA",
-           "face_frames"]
+__all__ = ["Receivers", "Step", "Solution", "Solver", "LUMA", "face_frames",
+           "patch_rectangles", "NEGLIGIBLE"]
 
 #: Rec. 709 luminance weights used to rank patches and for the stop test.
 from .color import LUMA  # noqa: E402  (one home for the weights)
@@ -163,7 +88,7 @@ class Receivers:
             raise ValueError("face indices out of range of the face arrays")
         if np.any(self.area < 0) or np.any(self.albedo < 0) or np.any(self.albedo > 1):
             raise ValueError("need area >= 0 and 0 <= albedo <= 1")
-        if n and (self.ij.min() < 0 or self.ij.max() >= 1 << 21):
+        if n and (self.ij.min() < 0 or self.ij.max() >= LIMIT):
             raise ValueError("map-vertex indices must be in [0, 2**21)")
 
     def __len__(self):
@@ -192,7 +117,6 @@ class Solution:
     history: list = field(default_factory=list)   # list of Step
     converged: bool = False
     n_patches: int = 0
-    patch_texels: int = 0
 
 
 def face_frames(views):
@@ -208,30 +132,6 @@ def face_frames(views):
     o = (np.asarray(views.centre, np.float64)
          + views.origin[:, :1] * u + views.origin[:, 1:2] * v)
     return o, u, v, np.asarray(views.texel_size, np.float64)
-
-
-def _patch_keys(rc, p):
-    """One int64 per receiver, ordered by (face, i // p, j // p)."""
-    return (rc.face << 42) + ((rc.ij[:, 0] // p) << 21) + rc.ij[:, 1] // p
-
-
-def _count_patches(rc, p):
-    return len(np.unique(_patch_keys(rc, p)))
-
-
-def _patches(rc, p):
-    """Patch index per receiver and the patch rectangles (M,4,3), areas (M,)."""
-    uniq, inv = np.unique(_patch_keys(rc, p), return_inverse=True)
-    inv = inv.reshape(-1)
-    M = len(uniq)
-    big = np.iinfo(np.int64).max
-    imin = np.full(M, big); jmin = np.full(M, big)
-    imax = np.full(M, -big); jmax = np.full(M, -big)
-    np.minimum.at(imin, inv, rc.ij[:, 0]); np.maximum.at(imax, inv, rc.ij[:, 0])
-    np.minimum.at(jmin, inv, rc.ij[:, 1]); np.maximum.at(jmax, inv, rc.ij[:, 1])
-    poly, area = patch_rectangles(rc, uniq >> 42, imin - 0.5, imax + 0.5,
-                                  jmin - 0.5, jmax + 0.5, inv)
-    return inv, poly, area
 
 
 def patch_rectangles(rc, face, s0, s1, t0, t1, patch_of):
@@ -261,12 +161,29 @@ class Solver:
 
     ``steps()`` is a generator: it yields a :class:`Step` after each batch of
     shots and can be abandoned at any point; ``radiance`` (and
-    ``solution()``) are valid between steps.
+    ``solution()``) are valid between steps; ``run()`` goes to the end.
 
-    Extra parameters
-    ----------------
-    patches : (patch_of (N,), polygons (M,4,3), area (M,)), optional
-        Shooters given by the caller instead of ``patch_texels`` blocks.
+    Parameters
+    ----------
+    receivers : Receivers (or its fields as a dict)
+    tracer : visibility.Tracer, optional
+        Occlusion for the built-in factors (None: unoccluded).
+    patches : (patch_of (N,), polygons (M,4,3), area (M,))
+        The shooters: patch of each receiver, its polygon (front towards the
+        baked side) and area (m^2).
+    threshold : float
+        Stop when the unshot power is below this fraction of the initial power
+        in every RGB channel.
+    max_shots : int, optional
+        Stop after this many patch shots.
+    two_sided : bool
+        Patches shoot from both sides (built-in factors).
+    ambient : bool
+        Add Cohen's ambient term for the light not yet shot to ``radiance``.
+    progress : callable, optional
+        ``progress(shots, unshot_fraction)`` after each step.
+    batch : int
+        Patches shot together in one step (the brightest, ties: lower index).
     bounces : int, optional
         Bounce cap: unshot light is kept per generation (``radiance0`` is
         generation 0) and generation ``bounces - 1`` is the last one shot;
@@ -286,11 +203,10 @@ class Solver:
         ``threshold * free_factor``; 1 stops at the threshold.
     """
 
-    def __init__(self, receivers, tracer=None, threshold=0.01, max_shots=None,
-                 patch_texels=8, two_sided=False, hemicube=False,
-                 ambient=False, progress=None, batch=16, max_patches=None,
-                 min_samples=16, max_samples=64, patches=None, bounces=None,
-                 cache_bytes=768 << 20, columns=None, free_factor=0.1, hemicube_res=64):
+    def __init__(self, receivers, tracer=None, *, patches, threshold=0.01, max_shots=None,
+                 two_sided=False, ambient=False, progress=None, batch=16,
+                 min_samples=16, max_samples=64, bounces=None,
+                 cache_bytes=768 << 20, columns=None, free_factor=0.1):
         rc = receivers if isinstance(receivers, Receivers) else Receivers(**receivers)
         self.rc = rc
         self.tracer = tracer
@@ -303,26 +219,11 @@ class Solver:
         self.progress = progress
         self.batch = max(1, int(batch))
         self.min_samples, self.max_samples = int(min_samples), int(max_samples)
-        if patches is not None:
-            patch_of, poly, area = patches
-            self.patch_of = np.asarray(patch_of, np.int64).reshape(len(rc))
-            self.polygons = np.asarray(poly, np.float64)
-            self.patch_area = np.asarray(area, np.float64)
-            self.patch_texels = 0
-        else:
-            p = max(1, int(patch_texels))
-            if max_patches is not None and len(rc):
-                # smallest block (>= patch_texels) giving at most max_patches
-                p = max(p, int(np.sqrt(len(rc) / max(1, int(max_patches)))))
-                while _count_patches(rc, p) > max_patches and p < 1 << 30:
-                    p += 1
-            self.patch_texels = p
-            self.patch_of, self.polygons, self.patch_area = _patches(rc, p)
+        patch_of, poly, area = patches
+        self.patch_of = np.asarray(patch_of, np.int64).reshape(len(rc))
+        self.polygons = np.asarray(poly, np.float64)
+        self.patch_area = np.asarray(area, np.float64)
         self.n_patches = len(self.polygons)
-        if hemicube and columns is None:
-            self.columns = self._hemicube_columns
-            self._hemicube = None
-            self.hemicube_res = int(hemicube_res)
         self.bounces = None if bounces is None else max(0, int(bounces))
         G = 1 if self.bounces is None else max(1, self.bounces)
         self.B = np.zeros((len(rc), 3))
@@ -399,18 +300,9 @@ class Solver:
     def solution(self):
         return Solution(radiance=self.radiance, unshot_fraction=self.unshot_fraction,
                         shots=self.shots, history=list(self.history),
-                        converged=self.converged, n_patches=self.n_patches,
-                        patch_texels=self.patch_texels)
+                        converged=self.converged, n_patches=self.n_patches)
 
     # -- shooting -------------------------------------------------------------
-    def _hemicube_columns(self, ms):
-        if self._hemicube is None:
-            self._hemicube = patch_hemicube_rows(self.rc.points, self.rc.normals,
-                                                 self.polygons, self.hemicube_res,
-                                                 self.two_sided)
-            self.set_matrix(np.asfortranarray(self._hemicube))
-        return [self._hemicube[:, m] for m in ms]
-
     def set_matrix(self, matrix):
         """Give every patch's factor column at once ((N, M), e.g. the hemicube's):
         no column is computed or copied again."""
@@ -548,43 +440,3 @@ class Solver:
         for _ in self.steps():
             pass
         return self.solution()
-
-
-def patch_hemicube_rows(points, normals, polygons, res=64, two_sided=False):
-    """(N, M) hemicube factors from receivers to (M,K,3) patch polygons, the
-    patches being the only geometry (:func:`.hemicube.receiver_rows`)."""
-    from . import visibility
-    from .hemicube import receiver_rows
-    poly = np.asarray(polygons, np.float64)
-    M, K = poly.shape[:2]
-    tris = np.concatenate([np.stack([poly[:, 0], poly[:, k], poly[:, k + 1]], 1)
-                           for k in range(1, K - 1)])              # fans, (M*(K-2),3,3)
-    owner = np.tile(np.arange(M), K - 2)
-    area2 = np.linalg.norm(np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0]), axis=1)
-    keep = area2 > 1e-12 * max(float(area2.max()), 1e-300)
-    tris, owner = tris[keep], owner[keep]
-    normal = np.cross(poly, np.roll(poly, -1, axis=1)).sum(axis=1)     # Newell
-    tracer = visibility.build(tris)
-
-    def items(origins, dirs, t, tri):
-        m = owner[tri]
-        if two_sided:
-            return m
-        return np.where(np.einsum("ij,ij->i", normal[m], dirs) < 0, m, -1)
-
-    return receiver_rows(points, normals, tracer, items, M, res,
-                         offset=1e-6 * tracer.scale)
-
-
-def solve(receivers, tracer=None, threshold=0.01, max_shots=None, patch_texels=8,
-          two_sided=False, hemicube=False, ambient=False, progress=None, **kw):
-    """Run :class:`Solver` to the end; returns a :class:`Solution`.
-
-    ``progress(shots, unshot_fraction)`` is called after each step.  Extra
-    keywords (``batch``, ``max_patches``, ``min_samples``, ``max_samples``)
-    go to :class:`Solver`.
-    """
-    return Solver(receivers, tracer, threshold=threshold, max_shots=max_shots,
-                  patch_texels=patch_texels, two_sided=two_sided,
-                  hemicube=hemicube, ambient=ambient, progress=progress,
-                  **kw).run()

@@ -1,7 +1,5 @@
-"""Progressive-refinement radiosity on map vertices (core/radiosity.py)."""
-import os
-import sys
-
+"""Progressive-refinement radiosity on map vertices (core/radiosity.py), shooting
+from blocks of map vertices (tests/core/radiosity_blocks.py)."""
 import numpy as np
 import pytest
 
@@ -10,40 +8,9 @@ from shadow_maps.core import visibility
 
 import scenes
 from shadow_maps.core.formfactor import polygon_form_factors
-
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from closed_forms import F_parallel, F_perpendicular  # noqa: E402  (tests/core helper)
-
-
-def box_receivers(n, albedo=0.5, radiance0=None, faces=range(6)):
-    """Unit cube [0,1]^3, inward normals, n x n cell-centred map vertices a wall.
-
-    Wall k = 2 a + s lies on x_a = s (a = axis, s = 0/1); u, v = the next
-    axes.  ``faces`` selects the walls present (drop one for an open box).
-    """
-    P, Nn, fa, ij, org, U, V = [], [], [], [], [], [], []
-    h = 1.0 / n
-    I, J = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
-    I, J = I.ravel(), J.ravel()
-    for k, f in enumerate(faces):
-        a, s = divmod(f, 2)
-        e = np.eye(3)
-        u, v, w = e[(a + 1) % 3], e[(a + 2) % 3], e[a]
-        o = s * w + 0.5 * h * (u + v)
-        P.append(o + h * (I[:, None] * u + J[:, None] * v))
-        Nn.append(np.tile(w * (1.0 if s == 0 else -1.0), (n * n, 1)))
-        fa.append(np.full(n * n, k))
-        ij.append(np.stack([I, J], 1))
-        org.append(o); U.append(u); V.append(v)
-    P = np.concatenate(P)
-    N = len(P)
-    if radiance0 is None:
-        radiance0 = np.ones((N, 3))
-    return rad.Receivers(points=P, normals=np.concatenate(Nn), albedo=albedo,
-                         area=h * h, face=np.concatenate(fa),
-                         ij=np.concatenate(ij), face_origin=np.array(org),
-                         face_u=np.array(U), face_v=np.array(V),
-                         face_texel=h, radiance0=radiance0)
+from closed_forms import F_parallel, F_perpendicular  # tests/core helpers
+from radiosity_blocks import (BlockSolver, block_patches, box_receivers, patch_hemicube_rows,
+                              patch_keys, solve)
 
 
 def test_closed_form_factors():
@@ -56,19 +23,19 @@ def test_closed_form_factors():
 @pytest.mark.parametrize("rho", [0.3, 0.7])
 def test_furnace_converged(rho):
     rc = box_receivers(12, albedo=rho)
-    sol = rad.solve(rc, threshold=1e-4, patch_texels=4)
+    sol = solve(rc, threshold=1e-4, patch_texels=4)
     exact = rho / (1 - rho)                   # B0 = 1
     assert sol.converged and sol.unshot_fraction < 1e-4
     assert np.abs(sol.radiance / exact - 1).max() < 5e-3
     # patches tile the box exactly: each receiver's factors sum to 1
-    F = polygon_form_factors(rc.points, rc.normals, rad.Solver(rc, patch_texels=4).polygons)
+    F = polygon_form_factors(rc.points, rc.normals, BlockSolver(rc, patch_texels=4).polygons)
     assert np.abs(F.sum(1) - 1).max() < 1e-9
 
 
 def test_furnace_ambient_preview():
     rho = 0.6
     rc = box_receivers(8, albedo=rho)
-    s = rad.Solver(rc, threshold=0.3, patch_texels=4, ambient=True, free_factor=1.0)
+    s = BlockSolver(rc, threshold=0.3, patch_texels=4, ambient=True, free_factor=1.0)
     sol = s.run()
     assert sol.unshot_fraction > 0.05          # far from converged ...
     plain = s.B.mean() / (rho / (1 - rho))
@@ -81,7 +48,7 @@ def test_furnace_ambient_preview():
 
 
 def _energy_check(rc, **kw):
-    s = rad.Solver(rc, **kw)
+    s = BlockSolver(rc, **kw)
     init = s.initial.copy()
     absorbed = np.zeros(3)
     escaped = np.zeros(3)
@@ -133,7 +100,7 @@ def test_cube_one_emitter_vs_six_patches():
     emitter = np.array([[0, 0, 0], [0, 1, 0], [0, 1, 1], [0, 0, 1.0]])
     Fe = polygon_form_factors(rc.points, rc.normals, emitter[None])[:, 0]
     rc.radiance0 = np.repeat((rho * Le * Fe)[:, None], 3, 1)   # direct bake
-    sol = rad.solve(rc, threshold=1e-4, patch_texels=4)
+    sol = solve(rc, threshold=1e-4, patch_texels=4)
     total = rc.radiance0 + sol.radiance
     avg = np.array([total[rc.face == k, 0].mean() for k in range(6)])
     # The 6-patch solution assumes uniform radiosity per wall.  The four
@@ -155,7 +122,7 @@ def test_matches_dense_linear_solve():
     emitter = np.array([[0, 0, 0], [0, 1, 0], [0, 1, 1], [0, 0, 1.0]])
     Fe = polygon_form_factors(rc.points, rc.normals, emitter[None])[:, 0]
     rc.radiance0 = np.repeat((rho * Fe)[:, None], 3, 1)
-    s = rad.Solver(rc, patch_texels=1, threshold=1e-6)
+    s = BlockSolver(rc, patch_texels=1, threshold=1e-6)
     K = polygon_form_factors(rc.points, rc.normals, s.polygons)
     Bt = np.linalg.solve(np.eye(len(rc)) - rho * K, rc.radiance0[:, 0])
     sol = s.run()
@@ -178,17 +145,8 @@ def test_closed_bright_room_converges_in_few_steps():
     rc.albedo = np.full((len(rc), 3), 0.9)
     rc.albedo[rc.face == 5] = 0.05
     rc.radiance0 = np.where((rc.face == 0)[:, None], 1.0, 0.0) * np.ones(3)
-    key = np.where(rc.face == 5, rad._patch_keys(rc, 1), rad._patch_keys(rc, 4))
-    uniq, inv = np.unique(key, return_inverse=True)
-    inv = inv.reshape(-1)
-    M = len(uniq)
-    lo_i, hi_i = np.full(M, 1 << 30), np.full(M, -1)
-    lo_j, hi_j = lo_i.copy(), hi_i.copy()
-    np.minimum.at(lo_i, inv, rc.ij[:, 0]); np.maximum.at(hi_i, inv, rc.ij[:, 0])
-    np.minimum.at(lo_j, inv, rc.ij[:, 1]); np.maximum.at(hi_j, inv, rc.ij[:, 1])
-    poly, area = rad.patch_rectangles(rc, uniq >> 42, lo_i - 0.5, hi_i + 0.5,
-                                      lo_j - 0.5, hi_j + 0.5, inv)
-    s = rad.Solver(rc, patches=(inv, poly, area), threshold=0.01, bounces=64,
+    key = np.where(rc.face == 5, patch_keys(rc, 1), patch_keys(rc, 4))
+    s = rad.Solver(rc, patches=block_patches(rc, key), threshold=0.01, bounces=64,
                    max_shots=30_000)
     sol = s.run()
     assert sol.converged and sol.unshot_fraction < 0.01 and s.shots < 30_000
@@ -206,12 +164,12 @@ def test_determinism_and_early_stop():
     rng = np.random.default_rng(3)
     rc = box_receivers(8, albedo=0.5)
     rc.radiance0 = rng.random((len(rc), 3))
-    a = rad.solve(rc, threshold=1e-3, patch_texels=4)
-    b = rad.solve(rc, threshold=1e-3, patch_texels=4)
+    a = solve(rc, threshold=1e-3, patch_texels=4)
+    b = solve(rc, threshold=1e-3, patch_texels=4)
     assert a.radiance.tobytes() == b.radiance.tobytes()
     assert [h.patches.tolist() for h in a.history] == [h.patches.tolist() for h in b.history]
 
-    s = rad.Solver(rc, threshold=1e-3, patch_texels=4, batch=4)
+    s = BlockSolver(rc, threshold=1e-3, patch_texels=4, batch=4)
     prev = None
     for k, st in enumerate(s.steps()):
         r = s.radiance
@@ -225,15 +183,15 @@ def test_determinism_and_early_stop():
     assert part.shots == 12 and not part.converged
     assert 0 < part.radiance.mean() < a.radiance.mean()
     # max_shots stops as well
-    m = rad.solve(rc, max_shots=10, patch_texels=4, batch=4)
+    m = solve(rc, max_shots=10, patch_texels=4, batch=4)
     assert m.shots == 10
 
 
 def test_with_tracer_matches_unoccluded_in_convex_box():
     rc = box_receivers(6, albedo=0.5)
     tr = visibility.build(scenes.closed_box(n=2).triangles)
-    a = rad.solve(rc, threshold=1e-2, patch_texels=3)
-    b = rad.solve(rc, tr, threshold=1e-2, patch_texels=3)
+    a = solve(rc, threshold=1e-2, patch_texels=3)
+    b = solve(rc, tr, threshold=1e-2, patch_texels=3)
     assert a.shots == b.shots
     # nothing occludes, but a few shadow rays from receivers next to a
     # corner hit the adjacent wall (ray offsets): measured max 0.26 %
@@ -248,8 +206,8 @@ def test_blocker_casts_indirect_shadow():
     slab = scenes.box((0.3, 0.3, 0.45), (0.7, 0.7, 0.55))
     walls = scenes.closed_box(n=2).triangles
     tr = visibility.build(np.concatenate([walls, slab]))
-    free = rad.solve(rc, threshold=0.5, patch_texels=4)
-    occ = rad.solve(rc, tr, threshold=0.5, patch_texels=4)
+    free = solve(rc, threshold=0.5, patch_texels=4)
+    occ = solve(rc, tr, threshold=0.5, patch_texels=4)
     floor = rc.face == 0
     centre = floor & (np.abs(rc.points[:, 0] - 0.5) < 0.15) & (np.abs(rc.points[:, 1] - 0.5) < 0.15)
     assert np.all(occ.radiance[centre, 0] < 0.7 * free.radiance[centre, 0])
@@ -269,10 +227,10 @@ def test_hemicube_solver_matches_the_analytic_one():
     emitter = np.array([[0, 0, 0], [0, 1, 0], [0, 1, 1], [0, 0, 1.0]])
     Fe = polygon_form_factors(rc.points, rc.normals, emitter[None])[:, 0]
     rc.radiance0 = np.repeat((rho * Fe)[:, None], 3, 1)
-    ana = rad.solve(rc, threshold=1e-4, patch_texels=4)
-    s = rad.Solver(rc, threshold=1e-4, patch_texels=4, hemicube=True, hemicube_res=16)
+    ana = solve(rc, threshold=1e-4, patch_texels=4)
+    s = BlockSolver(rc, threshold=1e-4, patch_texels=4, hemicube=True, hemicube_res=16)
     hc = s.run()
-    rows = rad.patch_hemicube_rows(rc.points, rc.normals, s.polygons, 16)
+    rows = patch_hemicube_rows(rc.points, rc.normals, s.polygons, 16)
     assert np.abs(rows.sum(axis=1) - 1).max() < 1e-9
     own = s.patch_of
     assert rows[np.arange(len(rc)), own].max() == 0.0     # a flat patch never sees itself
@@ -284,7 +242,7 @@ def test_hemicube_solver_matches_the_analytic_one():
 
 def test_max_patches():
     rc = box_receivers(8)
-    s = rad.Solver(rc, patch_texels=1, max_patches=30)
+    s = BlockSolver(rc, patch_texels=1, max_patches=30)
     assert s.n_patches <= 30 and s.patch_texels > 1
     assert s.patch_area.sum() == pytest.approx(6.0)
 
@@ -293,7 +251,7 @@ def test_progress_callback_and_face_frames():
     from shadow_maps.core import views as views_mod
     calls = []
     rc = box_receivers(4)
-    sol = rad.solve(rc, threshold=0.05, patch_texels=2, batch=3,
+    sol = solve(rc, threshold=0.05, patch_texels=2, batch=3,
                     progress=lambda n, u: calls.append((n, u)))
     assert len(calls) == len(sol.history) > 1
     assert [c[0] for c in calls] == [h.shots for h in sol.history]
