@@ -11,7 +11,7 @@ import numpy as np
 
 from .ray_triangle import barycentrics, plucker_data, triangle_hits
 
-__all__ = ["BVH", "brute_force_intersect"]
+__all__ = ["BVH"]
 
 _TINY_DIR = 1e-300
 _HUGE_INV = 1e300
@@ -339,33 +339,3 @@ class BVH:
                 u[a + h] = uu
                 v[a + h] = vv
         return t, tri, u, v
-
-
-def brute_force_intersect(triangles, o, d, t0, t1):
-    """Reference closest hit by testing every ray against every triangle.
-
-    Same watertight test as the BVH; O(R * T) work, for tests only.
-
-    Returns
-    -------
-    t, tri, u, v : as :meth:`BVH.intersect`
-    """
-    tris = np.asarray(triangles, np.float64).reshape(-1, 3, 3)
-    data = plucker_data(tris)
-    R, T = len(o), len(tris)
-    m = np.cross(o, d)
-    t = np.full(R, np.inf)
-    tri = np.full(R, -1, np.int64)
-    u = np.zeros(R)
-    v = np.zeros(R)
-    for j in range(T):      # loop over triangles, vectorized over rays
-        hit, tt, s = triangle_hits(np.broadcast_to(data[j], (R, data.shape[1])), o, d, m,
-                                   t0, np.minimum(t1, t))
-        better = hit & (tt < t)
-        if better.any():
-            uu, vv = barycentrics(s)
-            t[better] = tt[better]
-            tri[better] = j
-            u[better] = uu[better]
-            v[better] = vv[better]
-    return t, tri, u, v

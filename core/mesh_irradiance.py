@@ -133,5 +133,5 @@ def _mesh_fraction_samples(p, n, c, C, T, e1, e2, tn, area, lum, tracer, two_sid
     if K > 1:
         w /= np.where(pk > 0, pk, np.inf)
     Y += p[:, None]
-    return (sample_fraction(p, n, Y, w, tracer, (n0, nmax, tol), en=en, two_sided=two_sided),
+    return (sample_fraction(p, n, Y, w, tracer, (n0, nmax, tol), en=en),
             np.count_nonzero(w > 0, axis=1))

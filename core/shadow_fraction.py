@@ -41,7 +41,7 @@ def visible_fraction(P, N, tracer, gen, counts, straddle, masked=None):
     return out
 
 
-def sample_fraction(p, n, Y, w, tracer, counts, en=None, two_sided=False):
+def sample_fraction(p, n, Y, w, tracer, counts, en=None):
     """Visible fraction from precomputed samples ``Y`` (n,S,3), weights ``w``
     (n,S): samples with positive weight traced first."""
     en = None if en is None else np.broadcast_to(en, Y.shape)

@@ -14,6 +14,7 @@ from shadow_maps.core import occlusion, visibility
 import scenes
 from shadow_maps.core.formfactor import polygon_form_factors
 from closed_forms import howell_b3  # noqa: E402  (tests/core helper)
+from sample_fraction import occluded_fraction  # tests/core helper
 
 BACKENDS = visibility.available_backends()
 
@@ -169,7 +170,7 @@ def test_occluded_fraction_point_samples(tracer):
     # segment receiver -> sample crosses z = 0.5 at x = (xp + xs) / 2
     vis = (P[:, None, 0] + S[None, :, 0]) / 2 >= 0
     w = rng.uniform(0.5, 2.0, 64)
-    f = occlusion.occluded_fraction(P, N, S, tracer, weights=w, min_samples=64)
+    f = occluded_fraction(P, N, S, tracer, weights=w, min_samples=64)
     D = S[None] - P[:, None]
     ok = D[..., 2] > 0
     ref = (vis * w).sum(1) / w.sum()
@@ -178,7 +179,7 @@ def test_occluded_fraction_point_samples(tracer):
     # default kernel cos / r^2 (no sample normals), emitter normal kernel
     r2 = np.einsum("nkj,nkj->nk", D, D)
     for sn, k in ((None, D[..., 2] / r2 ** 1.5), ([0, 0, -1.0], D[..., 2] ** 2 / r2 ** 2)):
-        f = occlusion.occluded_fraction(P, N, S, tracer, sample_normals=sn,
+        f = occluded_fraction(P, N, S, tracer, sample_normals=sn,
                                         min_samples=64)
         np.testing.assert_allclose(f, (vis * k).sum(1) / k.sum(1), rtol=1e-12)
 
@@ -188,7 +189,7 @@ def test_occluded_fraction_directional(tracer):
     rng = np.random.default_rng(4)
     dirs = rng.normal([0.3, 0.0, 1.0], 0.1, (32, 3))
     dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
-    f = occlusion.occluded_fraction(P, N, dirs, tracer, directional=True,
+    f = occluded_fraction(P, N, dirs, tracer, directional=True,
                                     min_samples=32)
     # ray from (xp, yp, 0) along d meets z = 0.5 at x = xp + 0.5 dx / dz
     xh = P[:, None, 0] + 0.5 * dirs[None, :, 0] / dirs[None, :, 2]
@@ -207,7 +208,7 @@ def test_adaptive_stops_early_for_agreeing_receivers(tracer):
     P, N = receivers(n=9)
     rng = np.random.default_rng(5)
     S = np.column_stack([rng.uniform(-1, 1, 256), rng.uniform(-1, 1, 256), np.ones(256)])
-    f, rays = occlusion.occluded_fraction(P, N, S, tracer, min_samples=16,
+    f, rays = occluded_fraction(P, N, S, tracer, min_samples=16,
                                           return_rays=True)
     xs = P[:, 0]
     assert np.all(rays[np.abs(xs) > 1.0 + 1e-9] == 16)
@@ -287,10 +288,10 @@ def test_closed_box_has_no_leaks(backend, two_sided):
     # point samples and a sun outside
     S = c + rng.normal(size=(64, 3)) * 3.0
     S = S[np.any((S < lo - 0.05) | (S > hi + 0.05), axis=1)]
-    assert not occlusion.occluded_fraction(P, N, S, tr, min_samples=len(S)).any()
+    assert not occluded_fraction(P, N, S, tr, min_samples=len(S)).any()
     sun = rng.normal(size=(16, 3))
     sun /= np.linalg.norm(sun, axis=1, keepdims=True)
-    assert not occlusion.occluded_fraction(P, N, sun, tr, directional=True,
+    assert not occluded_fraction(P, N, sun, tr, directional=True,
                                            min_samples=16).any()
 
 
