@@ -143,8 +143,8 @@ def patch_reach(tracer, items, polygons, ms, rays):
     element).  ``rays`` cosine-distributed rays per patch from points spread
     over its polygon (``polygons[m]``, front = its Newell normal), a Sobol
     sequence shifted by the patch index (deterministic, whatever the batch)."""
-    from .vectors import tangent_frames
-    from .occlusion import concentric_disk, polygon_samples, sobol_2d
+    from .vectors import frame_directions, tangent_frames
+    from .sample_points import cosine_hemisphere, polygon_samples, sobol_2d
     ms = np.asarray(ms, np.int64)
     out = np.zeros(len(ms))
     step = max(1, (1 << 18) // max(1, rays))
@@ -154,11 +154,9 @@ def patch_reach(tracer, items, polygons, ms, rays):
         n /= np.linalg.norm(n, axis=1, keepdims=True)                      # (k,3)
         sh = np.stack([(part * 0x9E3779B1) & 0xFFFFFFFF,
                        (part * 0x85EBCA77 + 0x165667B1) & 0xFFFFFFFF], 1).astype(np.uint32)
-        d2 = concentric_disk(sobol_2d(0, rays, sh[:, ::-1]))          # (k,R,2)
-        z = np.sqrt(np.maximum(0.0, 1.0 - (d2 * d2).sum(-1)))
         t_, b_ = tangent_frames(n)
-        D = (d2[..., :1] * t_[:, None] + d2[..., 1:] * b_[:, None]
-             + z[..., None] * n[:, None]).reshape(-1, 3)
+        D = frame_directions(cosine_hemisphere(sobol_2d(0, rays, sh[:, ::-1])),   # (k,R,3)
+                             t_, b_, n).reshape(-1, 3)
         O = np.concatenate([polygon_samples(distinct_vertices(polygons[m]), 0, rays,
                                             sh[c:c + 1])[0]
                             for c, m in enumerate(part.tolist())])

@@ -17,7 +17,7 @@ import math
 import numpy as np
 
 from . import formfactor as _ff
-from .vectors import tangent_frames
+from .vectors import frame_directions, tangent_frames
 
 __all__ = ["delta_form_factors", "cell_weights", "cell_directions",
            "hemicube_form_factors", "receiver_rows"]
@@ -134,7 +134,7 @@ def cell_directions(res, normal, up=None):
         t = np.cross(b, n)
     loc = _local_points(res)
     loc /= np.linalg.norm(loc, axis=1, keepdims=True)
-    return loc[:, :1] * t + loc[:, 1:2] * b + loc[:, 2:] * n
+    return frame_directions(loc, t[None], b[None], n[None])[0]
 
 
 def hemicube_form_factors(point, normal, cast_fn, res, n_items=None, offset=0.0,
@@ -226,8 +226,7 @@ def receiver_rows(points, normals, tracer, items, n_items, res=32, exact=True,
     step = max(1, int(rays_per_batch) // C)
     for r0 in range(0, R, step):
         r1 = min(R, r0 + step)
-        D = (loc[None, :, :1] * T[r0:r1, None] + loc[None, :, 1:2] * B[r0:r1, None]
-             + loc[None, :, 2:] * N[r0:r1, None]).reshape(-1, 3)
+        D = frame_directions(loc, T[r0:r1], B[r0:r1], N[r0:r1]).reshape(-1, 3)
         O = np.repeat(P[r0:r1] + offset * N[r0:r1], C, axis=0)
         t, tri, _, _ = tracer.intersect(O, D)
         ids = np.full(len(D), -1, np.int64)

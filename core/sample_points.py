@@ -12,10 +12,10 @@ Nothing here imports Blender.
 
 import numpy as np
 
-from .vectors import tangent_frames
+from .vectors import frame_directions, tangent_frames
 
-__all__ = ["sobol_2d", "concentric_disk", "cone_directions", "receiver_shifts", "polygon_map",
-           "pieces_map", "polygon_samples"]
+__all__ = ["sobol_2d", "concentric_disk", "cosine_hemisphere", "cone_directions",
+           "receiver_shifts", "polygon_map", "pieces_map", "polygon_samples"]
 
 
 def _bitrev32(x):
@@ -78,6 +78,15 @@ def concentric_disk(uv):
     return np.stack([r * np.cos(phi), r * np.sin(phi)], axis=-1)
 
 
+def cosine_hemisphere(uv):
+    """Cosine-distributed unit directions about +z, (..., 3), from points ``uv``
+    (..., 2) of the unit square: the concentric disk lifted to the hemisphere
+    (Malley's method).  `vectors.frame_directions` turns them to a normal's frame."""
+    d = concentric_disk(uv)
+    z = np.sqrt(np.maximum(0.0, 1.0 - (d * d).sum(-1)))
+    return np.concatenate([d, z[..., None]], axis=-1)
+
+
 def cone_directions(axis, cos_max, uv, frames=None):
     """Directions uniform in solid angle within cones, (n, S, 3).
 
@@ -90,8 +99,7 @@ def cone_directions(axis, cos_max, uv, frames=None):
     ct = 1.0 - uv[..., 0] * (1.0 - cos_max[:, None])
     st = np.sqrt(np.maximum(1.0 - ct * ct, 0.0))
     ph = 2 * np.pi * uv[..., 1]
-    return ((st * np.cos(ph))[..., None] * t[:, None] + (st * np.sin(ph))[..., None] * b[:, None]
-            + ct[..., None] * axis[:, None])
+    return frame_directions(np.stack([st * np.cos(ph), st * np.sin(ph), ct], axis=-1), t, b, axis)
 
 
 def receiver_shifts(points, normals, salt=0):

@@ -18,6 +18,7 @@ import numpy as np
 from . import sampling
 from . import uv_raster
 from . import views as views_mod
+from .vectors import frame_directions
 from .visibility import CAST_REL, offset_points
 
 __all__ = ["Texels", "texels", "texels_steps", "lit_normals", "buried", "hidden_fraction",
@@ -214,8 +215,11 @@ def hidden_fraction(points, normals, tracer, lit, scale, rays=BURIAL_RAYS):
         return np.concatenate([hidden_fraction(points[a:a + step], normals[a:a + step],
                                                tracer, lit, scale, rays)
                                for a in range(0, n, step)])
-    from .occlusion import sobol_2d
+    from .sample_points import sobol_2d
     uv = sobol_2d(1, 1 + rays)                              # (k, 2), same for all
+    # cosine-spread over an annulus (r^2 in [0.05, 0.95]: no ray grazes the surface or
+    # runs along the normal), in a frame of its own: not `sample_points.cosine_hemisphere`
+    # (its disk and frame give other directions, and other bits)
     r, phi = np.sqrt(0.05 + 0.9 * uv[:, 0]), 2 * np.pi * uv[:, 1]
     local = np.stack([r * np.cos(phi), r * np.sin(phi), np.sqrt(1 - r * r)], 1)
     N = normals
@@ -223,8 +227,7 @@ def hidden_fraction(points, normals, tracer, lit, scale, rays=BURIAL_RAYS):
     a = np.cross(N, a)
     a /= np.linalg.norm(a, axis=1, keepdims=True)
     b = np.cross(N, a)
-    D = (local[None, :, :1] * a[:, None] + local[None, :, 1:2] * b[:, None]
-         + local[None, :, 2:] * N[:, None]).reshape(-1, 3)
+    D = frame_directions(local, a, b, N).reshape(-1, 3)
     O = np.repeat(offset_points(points, N, scale, CAST_REL), len(local), axis=0)
     _, tri, _, _ = tracer.intersect(O, D)
     hit = tri >= 0

@@ -1,4 +1,5 @@
-"""Small vector kernels on (..., 3) float64 arrays: rows, unit vectors, tangent frames.
+"""Small vector kernels on (..., 3) float64 arrays: rows, unit vectors, tangent frames
+and directions given in them.
 
 `unit` and `unit_and_length` differ on purpose: `unit` gives zero where a row
 has no length (zero, NaN, or so small that its square underflows); the mesh
@@ -8,7 +9,7 @@ Nothing here imports Blender.
 """
 import numpy as np
 
-__all__ = ["rows", "unit", "unit_and_length", "tangent_frames"]
+__all__ = ["rows", "unit", "unit_and_length", "tangent_frames", "frame_directions"]
 
 
 def rows(a):
@@ -54,3 +55,11 @@ def tangent_frames(normals):
     t = np.stack([1.0 + s * x * x * a, s * b, -s * x], axis=1)
     bt = np.stack([b, s + y * y * a, -y], axis=1)
     return t, bt
+
+
+def frame_directions(local, t, b, n):
+    """World vectors of ``local`` ones given in frames (x along ``t``, y along ``b``,
+    z along ``n``, each (k, 3)): ``local`` (S, 3) shared by every frame or (k, S, 3)
+    per frame -> (k, S, 3)."""
+    L = local if local.ndim == 3 else local[None]
+    return L[..., :1] * t[:, None] + L[..., 1:2] * b[:, None] + L[..., 2:] * n[:, None]
