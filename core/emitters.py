@@ -1,72 +1,15 @@
-"""Blender's emitters in radiometric terms.
+"""Blender's emitters in radiometric terms: `Emitter` records.
 
-Nothing here imports Blender: ``addon/scene_lights.py`` reads the light
-objects and calls `from_blender_light`; the bake passes the records to
-``direct.direct_irradiance``.
+`from_blender_light` (called by ``addon/scene_lights.py`` with a light's settings) and
+`mesh_emitters` (emissive triangles) make the records that ``direct.direct_irradiance``
+lights receivers with.  ``Emitter.color`` holds, per linear RGB channel: radiant
+intensity I [W/sr] (POINT, SPOT), irradiance E_sun [W/m^2] on a surface facing the sun
+(SUN), radiance L [W/(m^2 sr)] (AREA, MESH, POLYGON); Blender's strength is
+``S = color * energy * 2**exposure``.  The conversions, the geometry each kind stands
+for (Cycles 4.5 semantics) and their measurement against Cycles: ``docs/bake.md``,
+"Emitters".
 
-Units (measured against Cycles 4.5 DIFFUSE bakes, see the table below and
-``tests/blender/test_emitters_vs_cycles.py``).  Blender's light strength is
-``S = color * energy * 2**exposure`` (times ``temperature_color`` when
-``use_temperature``), per linear RGB channel.  ``diffuse_factor`` is *not*
-applied by Cycles (measured: a 0.7 factor changes nothing) and is ignored.
-
-=======================  ===========================  ============================
-Blender light            ``Emitter.color`` holds      conversion (``normalize`` on /
-                                                      off)
-=======================  ===========================  ============================
-POINT / SPOT, radius 0   radiant intensity I [W/sr]   I = S / (4 pi)  /  I = S / pi
-POINT / SPOT, radius r   I [W/sr]; the emitting       I = S / (4 pi)  /  I = S r^2
-                         surface has radiance
-                         I / (pi r^2)
-SUN                      irradiance E_sun [W/m^2] on  E_sun = S  /
-                         a surface facing the sun     E_sun = S pi sin^2(angle/2)
-                                                      (S if angle = 0)
-AREA                     radiance L [W/(m^2 sr)]      L = S / (pi A)  /  L = S / pi
-                                                      A: world area (object scale
-                                                      included; disk / ellipse
-                                                      pi/4 sx sy)
-MESH (emission shader)   radiance per triangle        L = emission color x strength
-                         [W/(m^2 sr)], both sides
-POLYGON (no Blender      radiance L [W/(m^2 sr)] on   -- (a patch of the indirect
-light)                   a convex polygon             pass shooting its light)
-=======================  ===========================  ============================
-
-Geometry and semantics (Cycles 4.5):
-
-* POINT with radius r and ``use_soft_falloff`` off: a uniform sphere (exact
-  `lights.sphere_form_factor`).  With ``use_soft_falloff`` on (Blender's
-  default): a uniform *disk* of radius r centred on the light and facing each
-  receiver point, so a receiver facing the light at distance d gets
-  ``E = I cos / (d^2 + r^2)`` instead of ``I cos / d^2``.
-* SPOT: the point model times Blender's cone mask ``smoothstep((z - c0) /
-  ((1 - c0) blend))``, ``c0 = cos(spot_size / 2)``, z the cosine between the
-  spot axis (local -Z) and the direction the light travels, evaluated *per
-  emitting point* (the ray from the sampled point on the sphere or disk to
-  the receiver), in the light's local frame (non-uniform object scale
-  squeezes the cone).  Sphere model: no mask for receivers inside the sphere.
-  ``use_square`` is ignored (not measured; the Cycles spot kernel code we
-  read has no square cone).
-* SUN with ``angle``: a uniform disk of that angular diameter, exact also when
-  it straddles the horizon (`lights.sun_light_factor`).
-* AREA: emits from its front (local -Z) only, Lambertian.  ``spread`` < 180
-  degrees is not modelled (recorded in ``Emitter.spread``; treated as 180).
-* MESH: emissive triangles emit from both sides (Cycles).
-* POLYGON: one-sided uniform polygon; square and rectangular AREA lights are
-  evaluated as POLYGON emitters, through ``occlusion.polygon_factors``, the function the
-  indirect pass shoots its patches with: polygon light of every bounce takes
-  one path.
-
-Measured (Cycles 4.5 CPU bakes, 32x32 texels, adaptive sampling off; the
-same constants hold in Blender 5.0.1, unoccluded check): every conversion
-above agrees to better than 0.05 % in the mean (area: ratio to P/(pi A)
-1.00003-1.00006; point, spot, sun, mesh within Cycles' noise), and the
-per-texel error on fully lit texels is at Cycles' noise level (0.02-0.13 %
-RMS) except where the first 16 shadow rays all missed a small part of a
-blocker (sphere light with a blocker: 0.36 % RMS at quality 1, 0.07 % at
-quality 4).  ``tests/blender/test_emitters_vs_cycles.py`` prints the table.
-
-The irradiance these emitters give receivers is computed in `direct`
-(``direct.direct_irradiance``).
+Nothing here imports Blender.
 """
 import math
 from dataclasses import dataclass, field
@@ -89,7 +32,7 @@ def _vec3(x):
 
 @dataclass
 class Emitter:
-    """One emitter in radiometric units (see the module table).
+    """One emitter in radiometric units (module docstring; docs/bake.md, "Emitters").
 
     Attributes
     ----------

@@ -1,45 +1,15 @@
 """Analytic point-to-polygon form factors (Jacob 1993, EQ.7 and appendix 7.4).
 
-The factor from a differential receiver at ``P`` (unit normal ``N``) to a
-Lambertian polygon ``A`` is
-
-    F = (1/pi) * integral_A  cos(theta_r) cos(theta_e) / r**2  dA,
-
-so a polygon of uniform radiance ``L`` gives the irradiance ``E = pi L F``.
-Stokes' theorem turns the area integral into a sum over the polygon's edges
-(the report's EQ.7, Lambert's / Nusselt's edge formula)::
-
-    F = -1/(2 pi) * sum_i  gamma_i * N . (R_i x R_i+1) / |R_i x R_i+1|,
-
-    R_i = p_i - P,   gamma_i = angle between R_i and R_i+1  (atan2 form).
-
-The minus sign belongs to this module's orientation convention: the emitter's
-front is the side its vertex order makes counter-clockwise (right-hand rule),
-and a receiver in front sees the vertices counter-clockwise, which makes the
-sum negative.
-
-The sum is exact only for the part of the polygon above the receiver's
-tangent plane, so the polygon is clipped against that plane first
-(Sutherland-Hodgman, only for the pairs that straddle it).  The clipped
-boundary is never built explicitly: every edge contributes its part above the
-plane, and the pieces of the clip line contribute ``phi(entry) - phi(exit)``,
-where ``phi`` is the azimuth about ``N`` of the crossing point.  For a planar
-polygon that sum does not depend on how exits pair with entries, so
-non-convex polygons that the plane cuts into several pieces are exact too.
-The sums themselves are in `formfactor_edges`; this module sets up the local
-frames, culls, batches and stores.  Padded polygons and their geometry are
-in `polygon_arrays`.
-
-Conventions for the limiting cases (all finite, no NaN):
-
-* receiver in the emitter's plane (including on an edge or vertex of it, and
-  an emitter seen edge-on): 0, the value of the integral there (cos_e = 0);
-* emitter vertices or edges lying in the receiver's tangent plane: the
-  continuous limit (they are kept by the clip);
-* degenerate polygons (fewer than 3 valid vertices, zero area): 0;
-* receiver behind a one-sided emitter: 0;
-* bent (non-planar) polygons: the sum over the fan of triangles from
-  vertex 0, each with its own plane (`NONPLANAR_TOL`).
+``F = (1/pi) integral_A cos(theta_r) cos(theta_e) / r**2 dA`` from a receiver at ``P``
+(unit normal ``N``) to a Lambertian polygon ``A`` (scene units; a polygon of uniform
+radiance ``L`` gives ``E = pi L F``), as the report's edge sum over the polygon clipped
+to the receiver's tangent plane (the sums: `formfactor_edges`; padded polygons:
+`polygon_arrays`); this module sets up the local frames, culls, batches and stores.
+Orientation: an emitter's front is the side its vertex order makes counter-clockwise
+(right-hand rule).  Limiting cases are finite: 0 in the emitter's plane, behind a
+one-sided emitter and for degenerate polygons; the continuous limit for vertices in the
+tangent plane; a bent polygon is the fan of its triangles from vertex 0
+(`NONPLANAR_TOL`).  The derivation and the clip: ``docs/bake.md``, "Form factors".
 
 Nothing here imports Blender.
 """

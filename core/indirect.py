@@ -1,43 +1,14 @@
-"""Inter-reflection on top of a direct bake, on the maps themselves.
+"""Inter-reflection on top of a direct bake, on the maps themselves (the report's §6).
 
-The report's future work (§6): run the energy distribution on the shadow maps
-instead of on patches.  Three levels, all made of map vertices:
-
-* **texels** -- every map vertex a direct bake evaluated (N of them,
-  :mod:`.texels`); what the maps finally hold.  Texels inside closed geometry
-  are *buried* and get no area.
-* **elements** -- the receivers of the progressive-refinement solve
-  (:class:`.radiosity.Solver`): on each face a grid of map vertices every
-  ``stride`` texels (plus its last row and column); an axis of a face
-  shorter than ``stride`` has one node, at its middle, so a small face is one
-  element whatever the budget.  A texel belongs to its nearest element; an
-  element's area, albedo and first-bounce radiance are the area-weighted
-  sums/means of its texels', so the first bounce shoots exactly the power the
-  direct bake reflected.
-* **patches** -- blocks of ``patch`` x ``patch`` elements of one face: the
-  shooters (:mod:`.patches`).
-
-Shots carry occluded analytic factors (:mod:`.occlusion`, batches in
-:mod:`.factor_pool`); a patch's factor column is computed once and reused when
-it shoots again.  After the solve, each texel's indirect irradiance is
-interpolated bilinearly from the elements around it (linearly along a
-one-node axis), plus a **near-field** correction for the patches of *other*
-faces within ``near`` element spacings (a patch in the texel's own plane
-gives it nothing): there the patch's uniform radiance is replaced by its
-elements' (``pi sum_e S_e F(texel -> cell e)`` minus the interpolated patch
-term).  Where the elements around a texel differ by more than ``refine``
-(relative, Rec. 709 luminance) -- shadow and contact edges -- or one is
-missing, the texel **gathers** exactly: ``E = pi sum_m F(texel -> patch m)
-L_m``, ``L_m`` the total radiance patch m shot.
-
-Cost: the solve is elements x patches factors (each with a few shadow rays),
-the texel stage near pairs x elements per patch plus gathered texels x
-patches: both grow as N (element and patch counts follow ``max_elements``),
-not N^2.  ``bench/bench_indirect.py`` and ``bench/bench_scale.py`` measure it.
-
-Everything is deterministic: factors sample by receiver position
-(:mod:`.occlusion`), patches are chosen by power with index tie-breaks, and
-factor batches are grouped the same way on every executor.
+Three levels, all made of map vertices: **texels** (every baked map vertex,
+:mod:`.texels`: what the maps finally hold), **elements** (on each face a grid of map
+vertices every ``stride`` texels: the receivers of :class:`.radiosity.Solver`) and
+**patches** (blocks of ``patch`` x ``patch`` elements: the shooters, :mod:`.patches`).
+:class:`Indirect` builds them, solves with occluded analytic or hemicube factors
+(:mod:`.factor_pool`), and gives every texel's indirect irradiance ((N, 3) linear RGB,
+W/m^2; :mod:`.texel_stage`) and the direct bake's pages with it added.  Deterministic,
+whatever the executor.  What it computes, why, and its cost: ``docs/bake.md``,
+"Inter-reflection".
 
 Nothing here imports Blender.
 """

@@ -19,13 +19,8 @@ sun                ``G`` (dimensionless)            ``E = E_sun * G``;
                                                     surface facing the sun
 =================  ===============================  =========================
 
-A sphere of radius r and radiance L has intensity ``I = pi r^2 L`` in every
-direction, so ``G = F / r^2`` for r > 0 and ``G = max(cos, 0) / d^2`` (the
-report's point radiator) for r = 0; both are the same wherever the sphere is
-fully above the receiver's horizon, where ``F = (r/d)^2 cos``.  Likewise the
-sun's ``G`` is ``cos`` wherever its disk is fully above the horizon.  The
-horizon-straddling cases are exact too (`cone_projected_solid_angle`).
-
+Horizon-straddling lights are exact (`cone_projected_solid_angle`); how the
+factors relate (``G = F / r^2`` for a sphere): ``docs/bake.md``, "Emitters".
 Blender's light frame: a light emits along its local -Z.
 
 Nothing here imports Blender.
