@@ -30,6 +30,7 @@ import math
 import numpy as np
 
 from . import emitters as _em
+from . import environment as _env
 from . import formfactor as _ff
 from . import lights as _li
 from . import occlusion as _oc
@@ -488,6 +489,8 @@ def _polygon(em, P, N, tracer, counts, salt):
 
 def _one_side(em, P, N, tracer, counts, salt):
     """RGB irradiance (n, 3) and visible fraction (n,) (1: unshadowed)."""
+    if em.kind == _env.KIND:                 # the world, at infinity
+        return _env.environment_irradiance(em, P, N, tracer, counts, salt)
     if em.kind == "MESH":
         return _mesh(em, P, N, tracer, counts, salt)
     if em.kind in ("POINT", "SPOT"):
