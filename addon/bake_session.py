@@ -14,9 +14,10 @@ import time
 import bpy
 import numpy as np
 
-from . import materials, results, scene_io, scene_lights
+from . import materials, results, scene_io, scene_lights, world
 from ..core import bake as core_bake
 from ..core import cluster as core_cluster
+from ..core import environment as core_environment
 from ..core import executors
 from ..core import indirect as core_indirect
 from ..core import map_files
@@ -129,8 +130,16 @@ class BakeSession:
         if emissive.any():
             emitters += scene_lights.mesh_emitters(data["triangles"][emissive],
                                                    data["tri_emission"][emissive])
+        self.world_seconds = 0.0
+        if self.settings.use_world:                # last: lamps keep their salts
+            t_world = time.perf_counter()
+            environment = world.world_environment(self.scene, self.warnings)
+            self.world_seconds = time.perf_counter() - t_world
+            if environment is not None:
+                emitters.append(environment)
         if not emitters:
-            raise BakeError("no emitters: the scene has no light and no emissive material")
+            raise BakeError("no emitters: the scene has no light, no emissive material "
+                            "and no world light")
         self._data, self._emitters = data, emitters
         self.farm = None
         self._own_executor = None
@@ -343,6 +352,13 @@ class BakeSession:
         settings = self.settings
         settings.last_bake_seconds = time.perf_counter() - self.started + self.prepare_seconds
         settings.last_bake_texels = int(result.texels)
+        settings.last_bake_world_share = 0.0
+        if any(getattr(e, "kind", "") == core_environment.KIND for e in self._emitters):
+            t_share = time.perf_counter()
+            settings.last_bake_world_share = core_environment.bake_world_share(
+                self.bake_input, result, core_bake.Context(self.bake_input).tracer,
+                core_bake.default_irradiance(), settings.shadow_quality)
+            self.world_seconds += time.perf_counter() - t_share
         if result.two_sided:
             self.warnings.append(f"{len(result.two_sided)} face(s) are lit on both sides; "
                                  "the side with more light was baked")

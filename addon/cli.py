@@ -248,6 +248,8 @@ def cmd_bake(args):
         settings.shadow_quality = args.quality
     if args.direct_only:
         settings.indirect = False
+    if args.no_world:
+        settings.use_world = False
     if args.bounces is not None:
         settings.indirect, settings.indirect_bounces = args.bounces > 0, max(1, args.bounces)
     if args.unshot is not None:
@@ -292,6 +294,9 @@ def cmd_bake(args):
                       pack=not args.save)
     else:
         _run_operator(bpy.ops.shadow_maps.bake, pack=not args.save)
+    if settings.last_bake_world_share > 0:
+        print(f"shadow_maps: world light: {100 * settings.last_bake_world_share:.1f} % of "
+              "the direct light", flush=True)
     if out_folder is not None:
         images = {bake_session.image_name(settings, obj, bpy.context.scene):
                   results.baked_image(obj) for obj in objects}
@@ -348,6 +353,8 @@ def build_parser():
                    help="shadow quality, 0.1 to 64 (default: the scene's)")
     p.add_argument("--direct-only", action="store_true",
                    help="no inter-reflection (default: the scene's Indirect Light setting)")
+    p.add_argument("--no-world", action="store_true",
+                   help="leave out the world's light (background, HDRI, sky)")
     p.add_argument("--bounces", type=_number(int, 0, 1000),
                    help="indirect bounces at most, 0 to 1000 (0 = direct only)")
     p.add_argument("--unshot", type=_number(float, 1e-5, 0.5), help="stop bouncing when "

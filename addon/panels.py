@@ -45,6 +45,7 @@ class RENDER_PT_shadow_maps(bpy.types.Panel):
         col.prop(settings, "shadow_quality")
         col.prop(settings, "supersample")
         col.prop(settings, "edge_samples")
+        col.prop(settings, "use_world")
         col = layout.column(heading="Indirect")
         col.prop(settings, "indirect", text="Bounce Light")
         sub = col.column()

@@ -59,6 +59,10 @@ class ShadowMapsSceneSettings(bpy.types.PropertyGroup):
         "inside a texel (an object standing on a surface, a hard shadow edge): such "
         "texels hold the mean over their footprint, as a Cycles bake does; 1: the "
         "value at the texel's centre everywhere", default=3, min=1, max=8)
+    use_world: BoolProperty(
+        name="World Light", description="Light from the world (background colour, HDRI, "
+        "sky) as Cycles renders it, with shadow rays to the sky; on by default, no effect "
+        "with a black world", default=True)
     indirect: BoolProperty(
         name="Indirect Light", description="Let light bounce between surfaces (progressive "
         "refinement radiosity on the maps); off bakes direct light only", default=True)
@@ -94,6 +98,9 @@ class ShadowMapsSceneSettings(bpy.types.PropertyGroup):
     last_bake_seconds: FloatProperty(name="Last Bake Time", default=0.0, min=0.0,
                                      subtype='TIME_ABSOLUTE', unit='TIME_ABSOLUTE')
     last_bake_texels: IntProperty(name="Last Bake Texels", default=0, min=0)
+    last_bake_world_share: FloatProperty(name="World Share", description="Fraction of "
+                                         "the last bake's direct light that came from "
+                                         "the world", default=0.0, min=0.0, max=1.0)
     objects: EnumProperty(
         name="Objects", description="Which mesh objects the operators work on",
         items=(('SELECTED', "Selected", "Selected mesh objects"),

@@ -367,3 +367,31 @@ def world_share(points, normals, emitters, tracer, irradiance, quality=1.0):
     r = irradiance(points, normals, rest, tracer, quality=quality)[0] @ _LUMA if rest else 0.0
     total = float(np.sum(w) + np.sum(r))
     return float(np.sum(w)) / total if total > 0 else 0.0
+
+
+#: Texels the bake's report measures the world's share on (evenly strided).
+SHARE_TEXELS = 2048
+
+
+def bake_world_share(bake_input, result, tracer, irradiance, quality=1.0,
+                     limit=SHARE_TEXELS):
+    """`world_share` over at most ``limit`` of a finished bake's map vertices (every
+    k-th inside one, on its baked side): the report's "world: x % of the direct
+    light"; 0 without an environment."""
+    from . import sampling
+    if not any(getattr(e, "kind", None) == KIND for e in bake_input.emitters):
+        return 0.0
+    texels = result.baked
+    if texels is None or not len(texels):
+        return 0.0
+    s = texels.samples()
+    inside = np.flatnonzero(s.inside)
+    pick = inside[::max(1, -(-len(inside) // int(limit)))]
+    if not pick.size:
+        return 0.0
+    mask = np.zeros(len(s.inside), bool)
+    mask[pick] = True
+    s = sampling.surface(bake_input, s.take(mask), inset=False)
+    side = np.asarray(result.side)[s.face]
+    N = np.where((side == 1)[:, None], -s.normals, s.normals)
+    return world_share(s.points, N, bake_input.emitters, tracer, irradiance, quality)

@@ -85,6 +85,9 @@ class SHADOW_MAPS_OT_bake(bpy.types.Operator):
             extra = (f", indirect light {ind.solver.shots} shots ({how}), "
                      f"{100 * ind.unshot_fraction:.2f} % unshot"
                      + (" (stopped early)" if stopped else ""))
+        share = context.scene.shadow_maps.last_bake_world_share
+        if share > 0:
+            extra += f", world {100 * share:.1f} % of the direct light"
         self.report({'INFO'}, f"Baked {result.texels:,} texels of {len(self.session.objects)} "
                     f"object(s) in {context.scene.shadow_maps.last_bake_seconds:.1f} s{extra}")
         return {'FINISHED'}

@@ -1,0 +1,235 @@
+"""World light (addon/world.py, core/environment.py) in real Blender, against Cycles.
+
+Every scene is built of closed slabs (thick walls): a map holds one side of a face,
+and a thin wall under an open sky is lit on both sides.
+"""
+import math
+import pathlib
+import sys
+import time
+
+import bpy
+import numpy as np
+import pytest
+
+from shadow_maps.addon import bake_session, scene_io, world as addon_world
+from shadow_maps.core import environment as env_mod
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT / "tests" / "blender"))
+sys.path.insert(0, str(ROOT / "sample_blends"))
+import render_compare as rc  # noqa: E402
+import build_samples as bs  # noqa: E402
+import scenes  # noqa: E402
+
+GREY = (0.5, 0.5, 0.5)
+
+
+def set_world(scene, colour=None, strength=1.0):
+    world = bpy.data.worlds.new("World")
+    world.use_nodes = True
+    bg = world.node_tree.nodes["Background"]
+    if colour is not None:
+        bg.inputs["Color"].default_value = (*colour, 1.0)
+    bg.inputs["Strength"].default_value = strength
+    scene.world = world
+    return world
+
+
+def slab(name, lo, hi, mat, scene):
+    return bs.mesh_object(name, scenes.box(lo, hi), mat, scene.collection)
+
+
+def counts_of_data():
+    return (len(bpy.data.scenes), len(bpy.data.objects), len(bpy.data.cameras),
+            len(bpy.data.images), len(bpy.data.worlds))
+
+
+# ---------------------------------------------------------------- reading the world --
+def test_world_kinds(empty_scene):
+    """Black / missing / diffuse-invisible worlds give nothing; a plain Background its
+    colour x strength; a world with nodes plugged in is rendered."""
+    scene = empty_scene
+    scene.world = None
+    assert addon_world.world_environment(scene) is None
+    set_world(scene, (0.0, 0.0, 0.0))
+    assert addon_world.world_environment(scene) is None
+    w = set_world(scene, (0.2, 0.4, 0.6), 2.0)
+    env = addon_world.world_environment(scene)
+    assert env.radiance is None
+    np.testing.assert_allclose(env.color, [0.4, 0.8, 1.2], rtol=1e-6)
+    w.cycles_visibility.diffuse = False
+    assert addon_world.world_environment(scene) is None
+
+
+def test_rendered_map_layout_and_nothing_left_behind(empty_scene):
+    """The world rendered by Cycles (Texture Coordinate > Generated = the direction)
+    matches `environment.pixel_directions` (cosine > 0.999 at every pixel of a 64 x 32
+    map: the pixels' mean direction is within their half-diagonal, 2.8 degrees, of the
+    centre's); the temporary scene, camera, image and Render Result are gone after."""
+    scene = empty_scene
+    w = set_world(scene)
+    tree = w.node_tree
+    coords = tree.nodes.new("ShaderNodeTexCoord")
+    tree.links.new(coords.outputs["Generated"], tree.nodes["Background"].inputs["Color"])
+    before = counts_of_data()
+    m = addon_world.render_world(w, size=(64, 32), samples=16)
+    assert counts_of_data() == before
+    assert bpy.data.images.get("Render Result") is None
+    d = m / np.linalg.norm(m, axis=2, keepdims=True)
+    cos = (d * env_mod.pixel_directions(32, 64)).sum(axis=2)
+    assert cos.min() > 0.999
+
+
+# ------------------------------------------------------------------ scenes --
+def open_box_scene(scene):
+    """An open-topped box (2 x 2 m inside, 1 m high, 0.1 m slabs) under a uniform grey world."""
+    set_world(scene, GREY, 1.0)
+    white = bs.diffuse_material("White", (0.8, 0.8, 0.8))
+    t = 0.1
+    slab("Floor", (-1 - t, -1 - t, -t), (1 + t, 1 + t, 0.0), white, scene)
+    slab("Wall -x", (-1 - t, -1 - t, 0.0), (-1, 1 + t, 1.0), white, scene)
+    slab("Wall +x", (1, -1 - t, 0.0), (1 + t, 1 + t, 1.0), white, scene)
+    slab("Wall -y", (-1, -1 - t, 0.0), (1, -1, 1.0), white, scene)
+    slab("Wall +y", (-1, 1, 0.0), (1, 1 + t, 1.0), white, scene)
+    bs.add_camera(scene, (0.0, -1.8, 2.6), (0.0, 0.1, 0.0), lens=30.0, sensor=36.0)
+    scene.shadow_maps.objects = 'ALL'
+    scene.shadow_maps.texel_size = 0.08
+    return scene
+
+
+def hdri_image(name="Sky", H=64, W=128, sky=(0.15, 0.22, 0.35), sun=(4000.0, 3600.0, 3000.0),
+               rows=(22, 24), cols=(62, 64)):
+    """An equirectangular image: a dim sky and a 2 x 2-pixel sun at about 28 degrees
+    elevation towards +X (Blender's layout: the centre column looks along +X)."""
+    px = np.zeros((H, W, 4), np.float32)
+    px[..., :3] = sky
+    px[..., 3] = 1.0
+    px[rows[0]:rows[1], cols[0]:cols[1], :3] = sun
+    image = bpy.data.images.new(name, W, H, float_buffer=True, alpha=False)
+    image.colorspace_settings.name = 'Linear Rec.709' if 'Linear Rec.709' in [
+        c.identifier for c in image.colorspace_settings.bl_rna.properties["name"].enum_items] \
+        else 'Linear'
+    image.pixels.foreach_set(px[::-1].ravel())          # Blender's rows grow upwards
+    image.pack()
+    return image
+
+
+def window_room_scene(scene):
+    """A 3 x 3 x 2.4 m room of 0.1 m slabs with a 1 x 1 m window in its +x wall, lit only
+    through it by an HDRI with a small sun, rotated 20 degrees by the mapping."""
+    w = set_world(scene)
+    tree = w.node_tree
+    tex = tree.nodes.new("ShaderNodeTexEnvironment")
+    tex.image = hdri_image()
+    mapping = tree.nodes.new("ShaderNodeMapping")
+    mapping.inputs["Rotation"].default_value = (0.0, 0.0, math.radians(20.0))
+    coords = tree.nodes.new("ShaderNodeTexCoord")
+    tree.links.new(coords.outputs["Generated"], mapping.inputs["Vector"])
+    tree.links.new(mapping.outputs["Vector"], tex.inputs["Vector"])
+    tree.links.new(tex.outputs["Color"], tree.nodes["Background"].inputs["Color"])
+    white = bs.diffuse_material("White", (0.75, 0.75, 0.75))
+    t = 0.1
+    slab("Floor", (-1.5 - t, -1.5 - t, -t), (1.5 + t, 1.5 + t, 0.0), white, scene)
+    slab("Ceiling", (-1.5 - t, -1.5 - t, 2.4), (1.5 + t, 1.5 + t, 2.4 + t), white, scene)
+    slab("Wall -x", (-1.5 - t, -1.5 - t, 0.0), (-1.5, 1.5 + t, 2.4), white, scene)
+    slab("Wall -y", (-1.5, -1.5 - t, 0.0), (1.5, -1.5, 2.4), white, scene)
+    slab("Wall +y", (-1.5, 1.5, 0.0), (1.5, 1.5 + t, 2.4), white, scene)
+    # +x wall with a window y in [-0.9, 0.1], z in [0.9, 1.9]
+    x0, x1 = 1.5, 1.5 + t
+    slab("Wall +x a", (x0, -1.5 - t, 0.0), (x1, -0.9, 2.4), white, scene)
+    slab("Wall +x b", (x0, 0.1, 0.0), (x1, 1.5 + t, 2.4), white, scene)
+    slab("Wall +x c", (x0, -0.9, 0.0), (x1, 0.1, 0.9), white, scene)
+    slab("Wall +x d", (x0, -0.9, 1.9), (x1, 0.1, 2.4), white, scene)
+    bs.add_camera(scene, (-1.3, 1.2, 2.0), (0.6, -0.6, 0.2), lens=16.0, sensor=36.0)
+    scene.shadow_maps.objects = 'ALL'
+    scene.shadow_maps.texel_size = 0.1
+    return scene
+
+
+def sky_scene(scene):
+    """A 6 x 6 m ground slab with two boxes under Blender's default Sky Texture
+    (Nishita, sun disc at 15 degrees)."""
+    w = set_world(scene)
+    tree = w.node_tree
+    sky = tree.nodes.new("ShaderNodeTexSky")
+    sky.sun_rotation = math.radians(60.0)
+    tree.links.new(sky.outputs["Color"], tree.nodes["Background"].inputs["Color"])
+    grey = bs.diffuse_material("Grey", (0.6, 0.6, 0.6))
+    red = bs.diffuse_material("Red", (0.7, 0.25, 0.2))
+    slab("Ground", (-3, -3, -0.1), (3, 3, 0.0), grey, scene)
+    slab("Box", (-0.8, -0.5, 0.0), (0.2, 0.5, 0.6), red, scene)
+    slab("Pillar", (0.8, 0.6, 0.0), (1.2, 1.0, 1.4), grey, scene)
+    bs.add_camera(scene, (0.0, -4.5, 3.5), (0.0, 0.3, 0.0), lens=24.0, sensor=36.0)
+    scene.shadow_maps.objects = 'ALL'
+    scene.shadow_maps.texel_size = 0.1
+    return scene
+
+
+def _bake(scene, indirect):
+    scene.shadow_maps.indirect = indirect
+    t0 = time.perf_counter()
+    assert bpy.ops.shadow_maps.bake() == {'FINISHED'}
+    return time.perf_counter() - t0
+
+
+def _compare(scene, label, indirect, samples, size=48):
+    seconds = _bake(scene, indirect)
+    rmse, mean, count = rc.baked_vs_cycles(scene, size, samples=samples,
+                                           max_bounces=64 if indirect else 0, emitters=())
+    share = scene.shadow_maps.last_bake_world_share
+    print(f"\n{label} {'full' if indirect else 'direct'}: bake {seconds:.1f} s, world "
+          f"{100 * share:.1f} %, Eevee(baked) vs Cycles {samples} spp: RMSE "
+          f"{100 * rmse:.2f} % over {count} px, mean {np.round(100 * mean, 2)} %")
+    return rmse, mean, count
+
+
+def test_open_box_under_a_uniform_world_matches_cycles(empty_scene):
+    """(a) Direct and full bakes within the issue's 3 % relative RMSE and 1 % per channel
+    of Cycles path tracing.  Closed form: the irradiance the bake's own input gives at
+    the floor centre (emitters and triangles as the session read them) is
+    pi L 4 B3(1, 1, 1) (Howell), the sky seen through the opening, within 0.3 % over
+    64 points (mean; shadow-ray noise 0.5 % RMS per point, see the core test)."""
+    sys.path.insert(0, str(ROOT / "tests" / "core"))
+    from closed_forms import howell_b3
+    from shadow_maps.core import direct, visibility
+    scene = open_box_scene(empty_scene)
+    session = bake_session.BakeSession(bpy.context, scene_io.target_objects(bpy.context, 'ALL'))
+    try:
+        tracer = visibility.build(session._data["triangles"])
+        rng = np.random.default_rng(0)
+        P = np.column_stack([1e-3 * rng.normal(size=(64, 2)), np.zeros(64)])
+        E = direct.direct_irradiance(P, np.tile([0.0, 0.0, 1.0], (64, 1)), session._emitters,
+                                     tracer)[0]
+    finally:
+        session.cancel()
+    exact = math.pi * GREY[0] * 4 * howell_b3(1.0, 1.0, 1.0)
+    assert E.mean(axis=0) == pytest.approx([exact] * 3, rel=0.003)
+    rmse, mean, count = _compare(scene, "open box", False, samples=256)
+    assert count > 500
+    assert rmse < 0.03 and np.all(np.abs(mean) < 0.01)
+    rmse, mean, count = _compare(scene, "open box", True, samples=512)
+    assert rmse < 0.03 and np.all(np.abs(mean) < 0.01)
+
+
+def test_window_room_lit_by_an_hdri_matches_cycles(empty_scene):
+    """(b) A room lit only through a window by an equirectangular HDRI made here (a small
+    bright sun on a dim sky, rotated by a Mapping node): direct and full within 3 % RMSE
+    and 1 % per channel of Cycles."""
+    scene = window_room_scene(empty_scene)
+    rmse, mean, count = _compare(scene, "window room", False, samples=512)
+    assert count > 500
+    assert rmse < 0.03 and np.all(np.abs(mean) < 0.01)
+    rmse, mean, count = _compare(scene, "window room", True, samples=1024)
+    assert rmse < 0.03 and np.all(np.abs(mean) < 0.01)
+
+
+def test_ground_under_the_sky_texture_matches_cycles(empty_scene):
+    """(c) A ground with two boxes under the Nishita sky and its sun disc: direct and full
+    within 3 % RMSE and 1 % per channel of Cycles."""
+    scene = sky_scene(empty_scene)
+    rmse, mean, count = _compare(scene, "sky", False, samples=256)
+    assert count > 500
+    assert rmse < 0.03 and np.all(np.abs(mean) < 0.01)
+    rmse, mean, count = _compare(scene, "sky", True, samples=512)
+    assert rmse < 0.03 and np.all(np.abs(mean) < 0.01)
