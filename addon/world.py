@@ -36,7 +36,10 @@ __all__ = ["world_environment", "render_world", "MAP_SIZE", "MAP_SAMPLES"]
 #: Equirectangular map (width, height) of a world that is not one colour.
 MAP_SIZE = (1024, 512)
 #: Cycles samples per map pixel (16 to 256 gave the sky's irradiance within 0.2 %).
-MAP_SAMPLES = 32
+MAP_SAMPLES = 1024
+#: ... adaptive: at least this many, more where the noise is above `MAP_NOISE`.
+MAP_MIN_SAMPLES = 16
+MAP_NOISE = 0.002
 #: The panoramic camera's rotation that gives `core.environment`'s layout
 #: (row 0 the zenith, the centre column +X), checked in tests/blender/test_world.py.
 CAMERA_ROTATION = (math.pi / 2, 0.0, -math.pi / 2)
@@ -140,7 +143,11 @@ def render_world(world, size=MAP_SIZE, samples=MAP_SAMPLES):
         c = scene.cycles
         c.device = 'CPU'
         c.samples = int(samples)
-        c.use_adaptive_sampling = False
+        # pixels of uniform radiance stop at the minimum; a sun disc's edge pixels
+        # (its energy) take up to ``samples``
+        c.use_adaptive_sampling = True
+        c.adaptive_min_samples = MAP_MIN_SAMPLES
+        c.adaptive_threshold = MAP_NOISE
         c.use_denoising = False
         c.pixel_filter_type = 'BOX'
         c.filter_width = 1.0

@@ -205,20 +205,39 @@ def _parts(env):
     return p[2]
 
 
+def _per_normal(fn, N):
+    """``fn(normals)`` evaluated once per distinct normal (a flat face's texels share
+    theirs): the same values, computed row by row, whatever the batch."""
+    if len(N) < 2:
+        return fn(N)
+    U, inv = np.unique(N, axis=0, return_inverse=True)
+    return fn(U)[inv.reshape(-1)]
+
+
 def _sky_e0(parts, N):
     if parts.uniform:
         return np.broadcast_to(PI * parts.sky_color, (len(N), 3)).copy()
-    out = np.zeros((len(N), 3))
-    for a in range(0, len(N), _E0_BLOCK):
-        d = N[a:a + _E0_BLOCK] @ parts.moments                             # (n, B*3)
-        out[a:a + _E0_BLOCK] = np.maximum(d, 0.0).reshape(len(d), -1, 3).sum(axis=1)
-    return out
+
+    def e0(U):
+        out = np.zeros((len(U), 3))
+        for a in range(0, len(U), _E0_BLOCK):
+            d = np.einsum("nk,km->nm", U[a:a + _E0_BLOCK], parts.moments)  # no BLAS: per row
+            out[a:a + _E0_BLOCK] = np.maximum(d, 0.0).reshape(len(d), -1, 3).sum(axis=1)
+        return out
+    return _per_normal(e0, N)
 
 
 def _sun_e0(parts, N):
     s = parts.sun
-    cos = np.maximum(N @ s["dirs"].T, 0.0)                                 # (n, K)
-    return cos @ (s["radiance"] * s["omega"][:, None])
+    LO = s["radiance"] * s["omega"][:, None]
+
+    def e0(U):
+        out = np.zeros((len(U), 3))
+        for a in range(0, len(U), _E0_BLOCK):
+            cos = np.maximum(U[a:a + _E0_BLOCK] @ s["dirs"].T, 0.0)        # (n, K)
+            out[a:a + _E0_BLOCK] = np.einsum("nk,kc->nc", cos, LO)
+        return out
+    return _per_normal(e0, N)
 
 
 def unoccluded_irradiance(env, normals):
@@ -241,7 +260,7 @@ def _trace(tracer, P, N, dirs, weights):
     if go.size:
         rec = go // k
         Pr = P[rec]
-        far = 2.0 * tracer.scale + np.linalg.norm(Pr - tracer.center, axis=1)
+        far = (2.0 * tracer.scale + np.linalg.norm(P - tracer.center, axis=1))[rec]
         ends = Pr + dirs.reshape(-1, 3)[go] * far[:, None]
         O, E, eps = shadow_segments(Pr, N[rec], ends, tracer.scale)
         vis[go] = ~tracer.occluded(O, E, eps)
