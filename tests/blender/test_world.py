@@ -218,7 +218,8 @@ def test_open_box_under_a_uniform_world_matches_cycles(empty_scene):
 
 @pytest.mark.xfail(strict=True, reason="not yet within the issue's bounds: direct "
                    "measured 4.6 % RMSE, mean -1.2 % at 0.05 m texels (6.5 %, -1.2 % at "
-                   "0.1 m): the error sits on the sun patch's penumbra")
+                   "0.1 m): the error sits on the sun patch's penumbra; full bake 14.9 %, "
+                   "mean -5.7 % against 1024 samples")
 def test_window_room_lit_by_an_hdri_matches_cycles(empty_scene):
     """(b) A room lit only through a window by an equirectangular HDRI made here (a small
     bright sun on a dim sky, rotated by a Mapping node): direct and full within 3 % RMSE
@@ -233,7 +234,8 @@ def test_window_room_lit_by_an_hdri_matches_cycles(empty_scene):
 
 @pytest.mark.xfail(strict=True, reason="not yet within the issue's RMSE bound: direct "
                    "measured 3.4 % RMSE (mean +0.1 %, within bounds), the same against "
-                   "1024 and 256 Cycles samples: the boxes' sun shadow edges")
+                   "1024 and 256 Cycles samples: the boxes' sun shadow edges; full bake "
+                   "2.99 %, mean +0.05 %")
 def test_ground_under_the_sky_texture_matches_cycles(empty_scene):
     """(c) A ground with two boxes under the Nishita sky and its sun disc: direct and full
     within 3 % RMSE and 1 % per channel of Cycles."""
