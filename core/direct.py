@@ -29,6 +29,7 @@ import math
 
 import numpy as np
 
+from . import environment as _env
 from . import light_irradiance as _li
 from . import packed_keys
 from .emitters import Emitter
@@ -71,6 +72,8 @@ def _polygon(em, P, N, tracer, counts, salt):
 
 def _one_side(em, P, N, tracer, counts, salt):
     """RGB irradiance (n, 3) and visible fraction (n,) (1: unshadowed)."""
+    if em.kind == _env.KIND:                 # the world, at infinity
+        return _env.environment_irradiance(em, P, N, tracer, counts, salt)
     if em.kind == "MESH":
         return mesh_irradiance(em, P, N, tracer, counts, salt)
     if em.kind in ("POINT", "SPOT"):
