@@ -179,9 +179,8 @@ class Indirect:
             self.form_factors = ("analytic" if self.tracer is None or pairs <= ANALYTIC_PAIRS
                                  else "hemicube")
         self.solver = radiosity.Solver(
-            rc, self.tracer, threshold=o["threshold"], bounces=o["bounces"],
-            ambient=o["ambient"], patches=(patch_of, poly, area), batch=o["batch"],
-            min_samples=self.min_samples, max_samples=self.max_samples, columns=self._columns)
+            rc, threshold=o["threshold"], bounces=o["bounces"], ambient=o["ambient"],
+            patches=(patch_of, poly, area), batch=o["batch"], columns=self._columns)
         self.solver_polygons = self.solver.polygons
         yield 1.0
 

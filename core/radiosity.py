@@ -4,7 +4,7 @@ Receivers (:class:`Receivers`, N rows) are map vertices; shooters are patches gi
 the caller, ``(patch_of (N,), polygons (M,4,3), area (M,))`` in scene units, each
 shooting its unshot power ``Phi = pi * sum(unshot_radiance * area)`` (W, per RGB
 channel) as uniform radiance ``Phi / (pi * area)``; the factor columns (N,) per patch
-come from the caller's ``columns`` hook (else `occlusion.polygon_factors`).  A shot adds
+come from the caller's ``columns`` hook.  A shot adds
 ``E = pi L F`` at each receiver and ``albedo E / pi`` to its radiance and unshot
 radiance.  ``radiance0`` (the direct bake's reflected radiance) is the initial unshot;
 ``Solution.radiance`` is the indirect radiance to add to it.  Choices (batches, sweeps,
@@ -16,7 +16,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .occlusion import polygon_factors
 from .packed_keys import LIMIT
 
 #: A generation holding less than this fraction of the initial power (in
@@ -166,8 +165,6 @@ class Solver:
     Parameters
     ----------
     receivers : Receivers (or its fields as a dict)
-    tracer : visibility.Tracer, optional
-        Occlusion for the built-in factors (None: unoccluded).
     patches : (patch_of (N,), polygons (M,4,3), area (M,))
         The shooters: patch of each receiver, its polygon (front towards the
         baked side) and area (m^2).
@@ -176,8 +173,6 @@ class Solver:
         in every RGB channel.
     max_shots : int, optional
         Stop after this many patch shots.
-    two_sided : bool
-        Patches shoot from both sides (built-in factors).
     ambient : bool
         Add Cohen's ambient term for the light not yet shot to ``radiance``.
     progress : callable, optional
@@ -189,36 +184,31 @@ class Solver:
         generation 0) and generation ``bounces - 1`` is the last one shot;
         what it reflects is added to the radiance but never shot
         (``Step.dropped``).  None: unlimited.
-    min_samples, max_samples : int
-        Shadow rays per receiver and patch (:func:`occlusion.polygon_factors`).
     cache_bytes : int
         Factor columns (receivers x patch, with visibility) are kept and
         reused when a patch shoots again, up to this many bytes.
-    columns : callable, optional
-        ``columns(patch_ids) -> list of (N,) factors`` replaces the
-        built-in computation (e.g. spread over worker processes).
+    columns : callable
+        ``columns(patch_ids) -> list of (N,) factors`` from every receiver to
+        each patch (with occlusion); it may instead hand the whole (N, M)
+        matrix over by :meth:`set_matrix` (the hemicube).
     free_factor : float
         Below ``threshold`` the solver goes on shooting while every shot
         reuses cached factor columns (matrix-vector work only), down to
         ``threshold * free_factor``; 1 stops at the threshold.
     """
 
-    def __init__(self, receivers, tracer=None, *, patches, threshold=0.01, max_shots=None,
-                 two_sided=False, ambient=False, progress=None, batch=16,
-                 min_samples=16, max_samples=64, bounces=None,
-                 cache_bytes=768 << 20, columns=None, free_factor=0.1):
+    def __init__(self, receivers, *, patches, columns, threshold=0.01, max_shots=None,
+                 ambient=False, progress=None, batch=16, bounces=None,
+                 cache_bytes=768 << 20, free_factor=0.1):
         rc = receivers if isinstance(receivers, Receivers) else Receivers(**receivers)
         self.rc = rc
-        self.tracer = tracer
         self.columns = columns
         self.free_factor = float(free_factor)
         self.threshold = float(threshold)
         self.max_shots = None if max_shots is None else int(max_shots)
-        self.two_sided = bool(two_sided)
         self.ambient = bool(ambient)
         self.progress = progress
         self.batch = max(1, int(batch))
-        self.min_samples, self.max_samples = int(min_samples), int(max_samples)
         patch_of, poly, area = patches
         self.patch_of = np.asarray(patch_of, np.int64).reshape(len(rc))
         self.polygons = np.asarray(poly, np.float64)
@@ -322,16 +312,11 @@ class Solver:
         need = [m for m in sel.tolist() if not self.have[m]]
         fresh = {}
         if need:
-            if self.columns is not None:
-                cols = self.columns(need)
-                if self.have[need].all():        # the hook gave the whole matrix
-                    cols = None
-                else:
-                    cols = np.stack(cols, axis=1)
-            else:       # patches are polygon emitters: the direct light's path
-                cols = polygon_factors(rc.points, rc.normals, list(self.polygons[need]),
-                                       self.tracer, two_sided=self.two_sided,
-                                       counts=(self.min_samples, self.max_samples, 0.01))
+            cols = self.columns(need)
+            if self.have[need].all():            # the hook gave the whole matrix
+                cols = None
+            else:
+                cols = np.stack(cols, axis=1)
             if cols is not None:
                 for m, col in zip(need, cols.T):
                     if self.matrix is not None:

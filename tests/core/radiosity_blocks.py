@@ -14,6 +14,7 @@ import numpy as np
 
 from shadow_maps.core import packed_keys, radiosity, visibility
 from shadow_maps.core.hemicube import receiver_rows
+from shadow_maps.core.occlusion import polygon_factors
 
 __all__ = ["box_receivers", "patch_keys", "block_patches", "patch_hemicube_rows",
            "BlockSolver", "solve"]
@@ -97,12 +98,23 @@ def patch_hemicube_rows(points, normals, polygons, res=64, two_sided=False):
                          offset=visibility.CAST_REL * tracer.scale)
 
 
+def polygon_columns(rc, polygons, tracer=None, two_sided=False, counts=(16, 64, 0.01)):
+    """A `radiosity.Solver` ``columns`` hook: occluded factors from the receivers
+    ``rc`` to the patch polygons (`occlusion.polygon_factors`; the direct light's
+    path, patches as polygon emitters)."""
+    def columns(ms):
+        return list(polygon_factors(rc.points, rc.normals, list(np.asarray(polygons)[ms]),
+                                    tracer, two_sided=two_sided, counts=counts).T)
+    return columns
+
+
 class BlockSolver(radiosity.Solver):
     """`radiosity.Solver` on ``patch_texels`` blocks (see the module docstring);
     other keywords go to the solver."""
 
     def __init__(self, receivers, tracer=None, patch_texels=8, max_patches=None,
-                 hemicube=False, hemicube_res=64, **kw):
+                 hemicube=False, hemicube_res=64, two_sided=False, min_samples=16,
+                 max_samples=64, columns=None, **kw):
         rc = (receivers if isinstance(receivers, radiosity.Receivers)
               else radiosity.Receivers(**receivers))
         p = max(1, int(patch_texels))
@@ -111,9 +123,14 @@ class BlockSolver(radiosity.Solver):
             p = max(p, int(np.sqrt(len(rc) / max(1, int(max_patches)))))
             while len(np.unique(patch_keys(rc, p))) > max_patches and p < 1 << 30:
                 p += 1
-        super().__init__(rc, tracer, patches=block_patches(rc, patch_keys(rc, p)), **kw)
+        patches = block_patches(rc, patch_keys(rc, p))
+        if columns is None:
+            columns = polygon_columns(rc, patches[1], tracer, two_sided,
+                                      (min_samples, max_samples, 0.01))
+        super().__init__(rc, patches=patches, columns=columns, **kw)
         self.patch_texels = p
-        if hemicube and self.columns is None:
+        self.two_sided = bool(two_sided)
+        if hemicube:
             self.columns = self._hemicube_columns
             self._hemicube = None
             self.hemicube_res = int(hemicube_res)

@@ -10,7 +10,7 @@ import scenes
 from shadow_maps.core.formfactor import polygon_form_factors
 from closed_forms import F_parallel, F_perpendicular  # tests/core helpers
 from radiosity_blocks import (BlockSolver, block_patches, box_receivers, patch_hemicube_rows,
-                              patch_keys, solve)
+                              patch_keys, polygon_columns, solve)
 
 
 def test_closed_form_factors():
@@ -146,8 +146,9 @@ def test_closed_bright_room_converges_in_few_steps():
     rc.albedo[rc.face == 5] = 0.05
     rc.radiance0 = np.where((rc.face == 0)[:, None], 1.0, 0.0) * np.ones(3)
     key = np.where(rc.face == 5, patch_keys(rc, 1), patch_keys(rc, 4))
-    s = rad.Solver(rc, patches=block_patches(rc, key), threshold=0.01, bounces=64,
-                   max_shots=30_000)
+    patches = block_patches(rc, key)
+    s = rad.Solver(rc, patches=patches, columns=polygon_columns(rc, patches[1]),
+                   threshold=0.01, bounces=64, max_shots=30_000)
     sol = s.run()
     assert sol.converged and sol.unshot_fraction < 0.01 and s.shots < 30_000
     assert len(sol.history) < 150, len(sol.history)
