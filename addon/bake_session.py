@@ -21,6 +21,7 @@ from ..core import environment as core_environment
 from ..core import executors
 from ..core import indirect as core_indirect
 from ..core import map_files
+from ..core import texels as core_texels
 
 
 #: Below this many sample points a bake runs in Blender's process (no worker start-up;
@@ -230,7 +231,11 @@ class BakeSession:
         self.phase = 'DIRECT'
         self.phase_started = time.perf_counter()
         yield from self.run.steps(timeout=timeout)
-        if not self.settings.indirect or self.run.cancelled:
+        if self.run.cancelled:
+            return
+        if not self.settings.indirect:
+            yield from self._visible_steps()
+            self.phase = 'DONE'
             return
         self.phase = 'PREPARE'
         self.phase_started = time.perf_counter()
@@ -260,6 +265,22 @@ class BakeSession:
             yield int(1000 * fraction), 1000
         self.phase = 'DONE'
 
+    def _visible_steps(self):
+        """Direct light only: find the texels whose map vertex looks out from inside
+        geometry (they show a neighbour's light, as with inter-reflection)."""
+        self.phase = 'VISIBLE'
+        self.phase_started = time.perf_counter()
+        tracer = core_bake.Context(self.bake_input).tracer
+        if tracer is None:
+            return
+        yield 0, 1000
+        gen = core_texels.texels_steps(self.bake_input, self.run.result(), tracer)
+        try:
+            while True:
+                yield int(1000 * next(gen)), 1000
+        except StopIteration as stop:
+            self.visible = stop.value
+
     def _indirect_executor(self):
         """The indirect pass's executor: the farm or the local pool the direct pass
         used, or a pool started for it when the direct pass ran here (a small bake)."""
@@ -281,7 +302,7 @@ class BakeSession:
                 return None
             elapsed = time.perf_counter() - self.phase_started
             return elapsed * math.log(u / goal) / math.log(u0 / u)
-        if phase in ('GATHER', 'PREPARE'):
+        if phase in ('GATHER', 'PREPARE', 'VISIBLE'):
             elapsed = time.perf_counter() - self.phase_started
             return None if done <= 0 else elapsed * (1000 - done) / done
         if phase == 'LAYOUT':
@@ -294,6 +315,10 @@ class BakeSession:
         (``final=False``: the indirect light shot so far, interpolated)."""
         result = self.run.result()
         ind = getattr(self, "indirect", None)
+        if ind is None and getattr(self, "visible", None) is not None:
+            tx = self.visible
+            return core_indirect.add_to_pages(self.bake_input, result.pages, tx.keys,
+                                              core_indirect.hidden_shift(tx))
         if ind is None or not hasattr(ind, "solver"):       # stopped before its first shot
             return result.pages
         if final and ind.final_irradiance is not None:

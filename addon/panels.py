@@ -67,6 +67,9 @@ class RENDER_PT_shadow_maps(bpy.types.Panel):
             elif progress.phase == 'GATHER':
                 col.progress(factor=progress.done / max(progress.total, 1),
                              text=f"Indirect: refining texels{eta} (Esc stops)")
+            elif progress.phase == 'VISIBLE':
+                col.progress(factor=progress.done / max(progress.total, 1),
+                             text=f"Finding texels inside geometry{eta} (Esc cancels)")
             elif progress.phase == 'PREPARE':
                 col.progress(factor=progress.done / max(progress.total, 1),
                              text=f"Indirect: preparing{eta} (Esc stops)")

@@ -26,7 +26,7 @@ from . import texel_stage
 from .element_grid import axis_nodes, nearest_node
 from .factor_pool import FactorPool, HitItems
 
-__all__ = ["Indirect", "add_to_pages", "choose_stride", "REACH_CLIP"]
+__all__ = ["Indirect", "add_to_pages", "hidden_shift", "choose_stride", "REACH_CLIP"]
 
 #: Largest gain on what elements pass on of a shot (its measured reach over the
 #: factors' sum; a shot is never passed on above what lands, however small the sum).
@@ -110,7 +110,7 @@ class Indirect:
     """
 
     def __init__(self, bake_input, result, tracer=None, threshold=0.01, bounces=None,
-                 ambient=False, max_elements=4096, patch=2, near=2.0, refine=0.5,
+                 ambient=False, max_elements=4096, patch=1, near=2.0, refine=0.5,
                  min_samples=4, max_samples=16, batch=16, executor=None,
                  form_factors="auto", hemicube_res=32, reach_rays=1024, lazy=False):
         if form_factors not in ("auto", "analytic", "hemicube"):
@@ -195,7 +195,7 @@ class Indirect:
         rc, sv = self.elements, self.solver
         if self.form_factors == "hemicube":
             items = self._hit_items()
-            rows = np.zeros((len(rc), sv.n_patches), order="F")
+            rows = np.zeros((len(rc), sv.n_patches), np.float32, order="F")
             step = max(64, (len(rc) + 19) // 20)
             for a in range(0, len(rc), step):
                 b = min(len(rc), a + step)
@@ -401,7 +401,8 @@ class Indirect:
         if self.form_factors == "hemicube":
             if self._hc_columns is None:       # one item buffer per element, all patches
                 # column-major: each patch's column is a contiguous view
-                self._hc_columns = np.asfortranarray(self._hemicube_rows(rc.points, rc.normals))
+                self._hc_columns = np.asfortranarray(self._hemicube_rows(rc.points, rc.normals),
+                                                     np.float32)
                 self.solver.set_matrix(self._hc_columns)
             return [self._hc_columns[:, m] for m in ms]
         every = np.arange(len(rc))
@@ -438,9 +439,23 @@ class Indirect:
         return self.texels.albedo * self.texel_irradiance(gather) / np.pi
 
     def pages(self, gather=True):
-        """The direct bake's pages with the indirect radiance added (copies)."""
+        """The direct bake's pages with the indirect radiance added (copies); a
+        texel whose map vertex looks out from inside geometry shows the direct
+        light of its neighbour that looks out too (`texels.hidden_donors`)."""
         tx = self.texels
-        return add_to_pages(self.input, self.result.pages, tx.keys, self.texel_radiance(gather))
+        return add_to_pages(self.input, self.result.pages, tx.keys,
+                            self.texel_radiance(gather) + hidden_shift(tx))
+
+
+def hidden_shift(tx):
+    """(N,3) what texels whose map vertex looks out from inside geometry add to
+    their direct light to show their neighbour's (`texels.hidden_donors`; zero
+    elsewhere)."""
+    out = np.zeros((len(tx), 3))
+    if tx.radiance0_shift is not None:
+        idx, shift = tx.radiance0_shift
+        out[idx] = shift
+    return out
 
 
 def add_to_pages(bake_input, pages, keys, radiance):

@@ -338,9 +338,9 @@ class Solver:
         radiance ``L`` (T, k, 3): one product with the whole matrix when the
         shooters are most of it (a sweep), else with their columns."""
         if self.matrix is not None and len(sel) > 0.25 * self.n_patches and self.have[sel].all():
-            full = np.zeros((L.shape[0], self.n_patches, 3))
-            full[:, sel] = L
-            return np.pi * np.matmul(self.matrix[None], full)
+            full = np.zeros((L.shape[0], self.n_patches, 3), self.matrix.dtype)
+            full[:, sel] = L                  # in the matrix's precision: no copy of it
+            return np.pi * np.matmul(self.matrix[None], full).astype(np.float64)
         return np.pi * np.matmul(self._factors(sel)[None], L)
 
     def steps(self):

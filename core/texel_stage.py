@@ -24,12 +24,12 @@ __all__ = ["texel_steps", "interpolated", "CORRECT", "FLOOR", "NEAR_PATCHES",
 #: The texel stage corrects a texel for a patch whose light the interpolation may
 #: get wrong by more than this fraction of the texel's indirect irradiance (of
 #: ``FLOOR`` x the mean over the scene, in the dark).
-CORRECT = 0.02
+CORRECT = 0.01
 FLOOR = 0.05
 #: Patches near a texel corrected at most (the largest possible errors first).
-NEAR_PATCHES = 8
+NEAR_PATCHES = 16
 #: Patches corrected at most where a texel's elements disagree.
-EDGE_PATCHES = 24
+EDGE_PATCHES = 48
 
 
 def _pair_union(pairs, n):
@@ -160,7 +160,7 @@ def texel_steps(ind, chunk=64):
             Fi = np.where(tot[t] > 0, Fi, C[own[t], c])
             out[t] += np.pi * (F - Fi)[:, None] * L[m]
         yield 0.25 + 0.75 * min(1.0, (c0 + chunk) / max(len(ms), 1))
-    ind.final_irradiance = _partly_buried(ind, np.maximum(out, 0.0))
+    ind.final_irradiance = _hidden_points(ind, _partly_buried(ind, np.maximum(out, 0.0)))
 
 
 def _column_matrix(ind, use):
@@ -248,6 +248,17 @@ def _partly_buried(ind, out):
     E = np.where(n[:, None] > 0, E / np.maximum(n, 1)[:, None], out[idx])
     out = out.copy()
     out[idx] = np.where(visible[:, None] > 0, E, 0.0)
+    return out
+
+
+def _hidden_points(ind, out):
+    """Texels whose map vertex looks out from inside geometry take the indirect
+    light of a neighbour that looks out (`texels.hidden_donors`)."""
+    idx, donor = texels_mod.hidden_donors(ind.texels)
+    if not len(idx):
+        return out
+    out = out.copy()
+    out[idx] = out[donor]
     return out
 
 

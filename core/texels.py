@@ -55,6 +55,9 @@ class Texels:
         The sample the direct bake took.
     open_face : (F,) bool
         Faces that mostly look out (:func:`_open_faces`; None without a tracer).
+    hidden : (N,) float32
+        :func:`hidden_fraction` of each live map vertex (0 elsewhere, and without a
+        tracer).
     """
     face: np.ndarray
     i: np.ndarray
@@ -68,6 +71,8 @@ class Texels:
     tri: np.ndarray = None
     bary: np.ndarray = None
     open_face: np.ndarray = None
+    hidden: np.ndarray = None
+    radiance0_shift: tuple = None
 
     def __len__(self):
         return len(self.face)
@@ -287,11 +292,18 @@ def texels_steps(bake_input, result, tracer=None, faces=None):
             b = live[a:a + _RECEIVERS]
             hf[a:a + len(b)] = hidden_fraction(tx.points[b], tx.normals[b], tracer, lit, scale)
             yield 0.5 + 0.5 * (a + len(b)) / len(live)
+        tx.hidden = np.zeros(len(tx), np.float32)
+        tx.hidden[live] = hf
         tx.open_face = _open_faces(tx.face[live], hf, bi.n_faces)
         lost = _covered(hf, tx.face[live], tx.open_face)
         tx.buried[live[lost]] = True
         tx.area = np.where(tx.buried, 0.0, tx.area)
         tx.area = visible_area(bi, tx, tracer, ft, lit, scale, area)
+        # a map vertex inside geometry saw no light of its own: its texel reflects
+        # (and shoots) what a neighbour that looks out reflects
+        idx, donor = hidden_donors(tx)
+        tx.radiance0_shift = idx, tx.radiance0[donor] - tx.radiance0[idx]
+        tx.radiance0[idx] = tx.radiance0[donor]
     return tx
 
 
@@ -423,6 +435,37 @@ def _visible_fraction(bi, ft, tx, cand, off, tracer, lit, scale, default):
         seen = np.bincount(owner[ok], (~hidden).astype(np.float64), minlength=len(cs))
         vis[a:a + len(cs)] = np.where(cnt > 0, seen / np.maximum(cnt, 1.0), vis[a:a + len(cs)])
     return vis
+
+
+#: A live map vertex whose :func:`hidden_fraction` is above this looks out from
+#: inside geometry (the foot of a box sunk into a floor, a face's border under an
+#: abutting box): its texel shows the light of a neighbour that looks out.
+HIDDEN_POINT = 0.5
+
+
+def hidden_donors(tx):
+    """``(idx (k,), donor (k,))``: map vertices that look out from inside geometry
+    (:data:`HIDDEN_POINT`; buried ones too) and the 8-neighbour each takes its light from
+    (live, looking out, the least hidden, then the largest area, then the first
+    in row order); vertices without such a neighbour are left out."""
+    empty = np.zeros(0, np.int64), np.zeros(0, np.int64)
+    if tx.hidden is None:
+        return empty
+    live = (tx.area > 0) & ~tx.buried
+    idx = np.flatnonzero(tx.hidden > HIDDEN_POINT)          # buried ones too
+    if not len(idx):
+        return empty
+    nbr = _neighbours(tx.keys, idx)                              # (k, 8)
+    n0 = np.maximum(nbr, 0)
+    good = (nbr >= 0) & live[n0] & (tx.hidden[n0] <= HIDDEN_POINT)
+    hid = np.where(good, tx.hidden[n0].astype(np.float64), np.inf)
+    best = good & (hid == hid.min(axis=1)[:, None])
+    area = np.where(best, tx.area[n0], -np.inf)
+    best &= area == area.max(axis=1)[:, None]
+    col = np.argmax(best, axis=1)                  # the first such, in neighbour order
+    rows = np.arange(len(idx))
+    ok = best[rows, col]
+    return idx[ok], nbr[rows[ok], col[ok]]
 
 
 def within(gen, lo, hi):

@@ -109,6 +109,9 @@ class SHADOW_MAPS_OT_bake(bpy.types.Operator):
         elif phase == 'PREPARE':
             key = (phase, done // 250)
             text = f"indirect light: preparing elements and patches {done / 10:.0f}%{left}"
+        elif phase == 'VISIBLE':
+            key = (phase, done // 250)
+            text = f"finding texels inside geometry {done / 10:.0f}%{left}"
         elif phase == 'INDIRECT':
             key = (phase, int(-4 * math.log10(max(session.unshot, 1e-9))))
             text = f"indirect light: {100 * session.unshot:.2f} % unshot{left}"

@@ -358,6 +358,7 @@ def room_with_box(texel=0.05):
 
 
 def test_no_light_under_a_resting_box_and_deterministic_whatever_the_executor():
+    from shadow_maps.core import texels as texels_mod
     bi, res = room_with_box()
     tr = visibility.build(bi.triangles)
     ind, Ei = solve(bi, res, tr)
@@ -367,7 +368,14 @@ def test_no_light_under_a_resting_box_and_deterministic_whatever_the_executor():
     under = footprint & (tx.normals[:, 2] > 0.5)          # the floor under the box
     assert under.sum() > 20
     assert np.all(tx.area[under] == 0)                   # buried: neither shoots nor receives
-    assert np.all(Ei[footprint] == 0)                    # nor does the box's bottom
+    # nor does the box's bottom; only the floor's texels along the box's outline (one
+    # texel in) show the light of the visible floor beside them (texels.hidden_donors)
+    deep = np.maximum(np.abs(tx.points[:, 0] - 0.5), np.abs(tx.points[:, 1] - 0.5)) < 0.14 - 0.05
+    assert np.all(Ei[footprint & deep] == 0)
+    rim = np.flatnonzero(footprint & ~deep & (Ei.max(axis=1) > 0))
+    idx, donor = texels_mod.hidden_donors(tx)
+    assert np.isin(rim, idx).all()
+    np.testing.assert_array_equal(Ei[idx], Ei[donor])
     # the floor right next to the box gets bounce light (no leak, no black seam)
     near = ((tx.points[:, 2] < 1e-6) & (np.abs(tx.points[:, 0] - 0.5) < 0.25)
             & (np.abs(tx.points[:, 1] - 0.5) > 0.17) & (np.abs(tx.points[:, 1] - 0.5) < 0.22))
@@ -458,3 +466,42 @@ def test_cost_grows_with_elements_not_with_texels_squared():
     (n0, e0, m0), (n1, e1, m1) = sizes
     assert n1 > 3.5 * n0
     assert e1 <= 1.5 * 1024 and e1 * m1 < 2.0 * e0 * m0
+
+
+def test_texels_inside_geometry_show_the_light_of_a_neighbour_that_looks_out():
+    """A box sunk 3 cm into the floor slab of a lit room: the rows of its sides
+    below the floor look out from inside the slab (their burial rays meet its unlit
+    side), so their own light is none.  Each such texel with a neighbour that
+    looks out shows that neighbour's direct and indirect light (``hidden_donors``),
+    so the display's interpolation draws no dark seam where the box enters the
+    floor; its reflected light is the neighbour's too (radiance0)."""
+    from shadow_maps.core import texels as texels_mod
+    room = scenes.closed_box(n=2).triangles
+    slab = scenes.box((0.0, 0.0, -0.1), (1.0, 1.0, 0.0))          # the floor is a slab
+    block = scenes.box((0.35, 0.35, -0.03), (0.65, 0.65, 0.3))
+    lamp = np.array([[[0.05, 0.4, 0.98], [0.25, 0.6, 0.98], [0.25, 0.4, 0.98]],
+                     [[0.05, 0.4, 0.98], [0.05, 0.6, 0.98], [0.25, 0.6, 0.98]]])
+    tris = np.concatenate([room, slab, block, lamp])
+    emission = np.zeros((len(tris), 3))
+    emission[len(room) + len(slab) + len(block):] = 5.0
+    receivers = np.arange(len(tris)) < len(room) + len(slab) + len(block)
+    bi, res = prepare(tris, 0.02, 0.6, emission=emission, receivers=receivers)
+    tr = visibility.build(tris)
+    tx = texels_mod.texels(bi, res, tr)
+    side = (np.abs(tx.points[:, 0] - 0.35) < 1e-6) & (np.abs(tx.normals[:, 2]) < 0.1)
+    below = side & (tx.points[:, 2] < -0.005)
+    above = side & (tx.points[:, 2] > 0.005) & (tx.points[:, 2] < 0.04)
+    idx, donor = texels_mod.hidden_donors(tx)
+    seam = np.flatnonzero(below & (tx.points[:, 2] > -0.015))    # the row just under the floor
+    assert len(seam) >= 10 and np.all(tx.hidden[seam] > texels_mod.HIDDEN_POINT)
+    assert np.isin(seam, idx).all()
+    assert np.all(tx.hidden[donor] <= texels_mod.HIDDEN_POINT)
+    assert np.isin(donor[np.isin(idx, seam)], np.flatnonzero(above)).all()
+    np.testing.assert_array_equal(tx.radiance0[idx], tx.radiance0[donor])
+    shift = indirect.hidden_shift(tx)
+    assert np.all(shift[np.setdiff1d(np.arange(len(tx)), idx)] == 0) and np.any(shift[seam] > 0)
+    row = np.flatnonzero(side & (np.abs(tx.points[:, 2] - 0.01) < 1e-3))
+    assert tx.radiance0[row, 0].mean() > 0
+    np.testing.assert_allclose(tx.radiance0[seam, 0].mean(), tx.radiance0[row, 0].mean(), rtol=0.05)
+    ind, Ei = solve(bi, res, tr)
+    np.testing.assert_array_equal(Ei[idx], Ei[donor])
