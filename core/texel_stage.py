@@ -24,12 +24,12 @@ __all__ = ["texel_steps", "interpolated", "CORRECT", "FLOOR", "NEAR_PATCHES",
 #: The texel stage corrects a texel for a patch whose light the interpolation may
 #: get wrong by more than this fraction of the texel's indirect irradiance (of
 #: ``FLOOR`` x the mean over the scene, in the dark).
-CORRECT = 0.01
+CORRECT = 0.02
 FLOOR = 0.05
 #: Patches near a texel corrected at most (the largest possible errors first).
-NEAR_PATCHES = 16
+NEAR_PATCHES = 8
 #: Patches corrected at most where a texel's elements disagree.
-EDGE_PATCHES = 48
+EDGE_PATCHES = 24
 
 
 def _pair_union(pairs, n):
