@@ -4,6 +4,7 @@ Every scene is built of closed slabs (thick walls): a map holds one side of a fa
 and a thin wall under an open sky is lit on both sides.
 """
 import math
+import os
 import pathlib
 import sys
 import time
@@ -46,6 +47,13 @@ def counts_of_data():
 
 
 # ---------------------------------------------------------------- reading the world --
+#: Comparisons known to miss the issue's bounds (3.5 minutes of CI that can only
+#: confirm it): run with SHADOW_MAPS_KNOWN_LIMITS=1 to measure them again.
+KNOWN_LIMIT = pytest.mark.skipif(not os.environ.get("SHADOW_MAPS_KNOWN_LIMITS"),
+                                 reason="known limit (docs/bake.md): set "
+                                        "SHADOW_MAPS_KNOWN_LIMITS=1 to measure it")
+
+
 def test_world_kinds(empty_scene):
     """Black / missing / diffuse-invisible worlds give nothing; a plain Background its
     colour x strength; a world with nodes plugged in is rendered."""
@@ -216,6 +224,7 @@ def test_open_box_under_a_uniform_world_matches_cycles(empty_scene):
     assert rmse < 0.03 and np.all(np.abs(mean) < 0.01)
 
 
+@KNOWN_LIMIT
 @pytest.mark.xfail(strict=True, reason="not yet within the issue's bounds: direct "
                    "measured 4.6 % RMSE, mean -1.2 % at 0.05 m texels (6.5 %, -1.2 % at "
                    "0.1 m): the error sits on the sun patch's penumbra; full bake 14.9 %, "
@@ -232,6 +241,7 @@ def test_window_room_lit_by_an_hdri_matches_cycles(empty_scene):
         assert rmse < 0.03 and np.all(np.abs(mean) < 0.01)
 
 
+@KNOWN_LIMIT
 @pytest.mark.xfail(strict=True, reason="not yet within the issue's RMSE bound: direct "
                    "measured 3.4 % RMSE (mean +0.1 %, within bounds), the same against "
                    "1024 and 256 Cycles samples: the boxes' sun shadow edges; full bake "
