@@ -220,7 +220,7 @@ def test_atrium_render_matches_path_tracing():
     0.23 m texels with 16 bounces, rendered by Eevee from its maps, against a Cycles
     path-traced render (512 spp, 16 bounces, 100 px), over pixels showing one flat face.
 
-    Measured: relative RMSE 6.1 %, mean -2.1 / -1.9 / -1.9 % (R, G, B); the issue's
+    Measured: relative RMSE 6.1 %, mean -2.2 / -2.0 / -2.0 % (R, G, B); the issue's
     target is 6 % and within 2 % (docs/bake.md, Known limits: Cycles' own bake into
     the same UVs, shown the same way, is -1.0 %).  Tolerances: RMSE 7.5 % (the
     reference's noise at 512 spp and 100 px adds about 1.5 %), mean within -3 .. +1.5 %
