@@ -35,7 +35,7 @@ from . import views as views_mod
 
 __all__ = ["Samples", "FaceTriangles", "texel_keys", "key_parts", "find_keys",
            "neighbour_keys", "sample_rows", "surface", "locate", "albedo",
-           "subsample_offsets", "geometry", "EDGE_INSET"]
+           "subsample_offsets", "geometry", "EDGE_INSET", "CELL_POINTS"]
 
 #: Samples on a triangle's edge are moved this far into it (in texels).
 EDGE_INSET = 1e-3
@@ -386,8 +386,24 @@ def locate(bi, ft, face, q):
     return tri_out, bary
 
 
+#: Texture points per side at most when a texel's cell is averaged over an albedo
+#: texture (:func:`albedo`): K x K points, K the cell's extent in texture pixels.
+CELL_POINTS = 16
+#: Texture points evaluated at once (memory bound of :func:`albedo`).
+_CELL_CHUNK = 1 << 18
+
+
 def albedo(bi, s):
-    """(n, 3) albedo of samples (textured: times the texture at the point's UV)."""
+    """(n, 3) albedo of samples: a textured triangle's albedo times the mean of its
+    texture over the sample's texel cell.
+
+    The cell is the texel's square ``[-0.5, 0.5]^2`` around the sample in its face's
+    map (texel units), carried into the texture by the triangle's affine map from
+    map to UV coordinates; it is averaged over K x K bilinear texture points, K the
+    cell's larger extent in texture pixels (1: the point value, as before; at most
+    :data:`CELL_POINTS`).  A texture finer than the texels thus gives the cell's
+    mean albedo, not an aliased point sample (docs/bake.md, Materials).
+    """
     alb = bi.tri_albedo[s.tri]
     if bi.tri_texture is None or not len(s.tri):
         return alb
@@ -396,8 +412,47 @@ def albedo(bi, s):
     for k in np.unique(tex[tex >= 0]):
         sel = np.flatnonzero(tex == k)
         uv = np.einsum("nk,nkd->nd", s.bary[sel], bi.tri_uv[s.tri[sel]])
-        out[sel] *= _bilinear_repeat(bi.textures[k], uv)
+        img = bi.textures[k]
+        J = _uv_per_texel(bi, s.face[sel], s.tri[sel])            # (m, 2, 2)
+        h, w = img.shape[:2]
+        ext = np.maximum(np.abs(J[:, 0, :] * w).sum(axis=1), np.abs(J[:, 1, :] * h).sum(axis=1))
+        K = np.clip(np.ceil(ext), 1, CELL_POINTS).astype(np.int64)
+        K[~np.isfinite(ext)] = 1
+        mean = np.empty((len(sel), 3))
+        for kk in np.unique(K).tolist():
+            rows = np.flatnonzero(K == kk)
+            if kk == 1:
+                mean[rows] = _bilinear_repeat(img, uv[rows])
+                continue
+            c = (np.arange(kk) + 0.5) / kk - 0.5
+            off = np.stack(np.meshgrid(c, c, indexing="xy"), -1).reshape(-1, 2)   # (k2, 2)
+            step = max(1, _CELL_CHUNK // len(off))
+            for a in range(0, len(rows), step):
+                r = rows[a:a + step]
+                pts = uv[r, None, :] + np.einsum("nij,kj->nki", J[r], off)   # (m, k2, 2)
+                vals = _bilinear_repeat(img, pts.reshape(-1, 2)).reshape(len(r), len(off), 3)
+                mean[r] = vals.mean(axis=1)
+        out[sel] *= mean
     return out
+
+
+def _uv_per_texel(bi, face, tri):
+    """(m, 2, 2) Jacobian d(uv)/d(map s, t) of triangles ``tri`` in faces ``face``'s
+    maps (texel units); zero for a triangle degenerate in the map."""
+    st = views_mod.project(bi.triangles[tri].reshape(-1, 3), np.repeat(face, 3),
+                           bi.views).reshape(-1, 3, 2)
+    uv = bi.tri_uv[tri]
+    S = np.stack([st[:, 1] - st[:, 0], st[:, 2] - st[:, 0]], axis=-1)    # columns (m,2,2)
+    U = np.stack([uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0]], axis=-1)
+    det = S[:, 0, 0] * S[:, 1, 1] - S[:, 0, 1] * S[:, 1, 0]
+    ok = np.abs(det) > 1e-12
+    inv = np.zeros_like(S)
+    d = np.where(ok, det, 1.0)
+    inv[:, 0, 0], inv[:, 1, 1] = S[:, 1, 1] / d, S[:, 0, 0] / d
+    inv[:, 0, 1], inv[:, 1, 0] = -S[:, 0, 1] / d, -S[:, 1, 0] / d
+    J = np.einsum("nij,njk->nik", U, inv)
+    J[~ok] = 0.0
+    return J
 
 
 def _bilinear_repeat(img, uv):
@@ -412,6 +467,9 @@ def _bilinear_repeat(img, uv):
     y0 = y0.astype(np.int64) % h
     x1 = (x0 + 1) % w
     y1 = (y0 + 1) % h
-    im = img.astype(np.float64)[..., :3]
-    return ((im[y0, x0] * (1 - fx) + im[y0, x1] * fx) * (1 - fy)
-            + (im[y1, x0] * (1 - fx) + im[y1, x1] * fx) * fy)
+    im = img[..., :3]
+
+    def at(yy, xx):
+        return im[yy, xx].astype(np.float64)
+    return ((at(y0, x0) * (1 - fx) + at(y0, x1) * fx) * (1 - fy)
+            + (at(y1, x0) * (1 - fx) + at(y1, x1) * fx) * fy)
