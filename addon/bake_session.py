@@ -20,6 +20,7 @@ from ..core import cluster as core_cluster
 from ..core import environment as core_environment
 from ..core import executors
 from ..core import indirect as core_indirect
+from ..core import lighting as core_lighting
 from ..core import map_files
 from ..core import texels as core_texels
 
@@ -155,10 +156,21 @@ class BakeSession:
         self.run = None
         self.layout = None
         self._snapshot = None
+        self.lighting = getattr(self.settings, "map_mode", 'RADIANCE') == 'LIGHTING'
+        self._live_specular = bool(getattr(self.settings, "live_specular", False))
         self.phase, self.unshot = 'LAYOUT', 1.0
         self.prepare_seconds = time.perf_counter() - t0
         self.started = time.perf_counter()
         self.phase_started = self.started
+
+    @property
+    def map_mode(self):
+        """'RADIANCE' or 'LIGHTING': what the maps of this bake hold."""
+        return 'LIGHTING' if getattr(self, "lighting", False) else 'RADIANCE'
+
+    @property
+    def live_specular(self):
+        return self._live_specular
 
     @property
     def total(self):
@@ -200,6 +212,10 @@ class BakeSession:
             tri_normals=data["tri_normals"], supersample=settings.supersample, edge_samples=settings.edge_samples,
             face_group=inputs["face_object"])
         self._data = None
+        # lighting maps: the direct pass bakes E / pi on white surfaces (core/lighting.py)
+        self.direct_input = (core_lighting.white_input(self.bake_input) if self.lighting
+                             else self.bake_input)
+        self._direct_result = None
         executor = self._executor
         if executor is None:
             # Starting worker processes costs about half a second: small bakes run here.
@@ -210,7 +226,7 @@ class BakeSession:
             executor = (executors.SerialExecutor() if small
                         else executors.ProcessExecutor(self.workers or None))
             self._own_executor = executor
-        self.run = core_bake.Bake(self.bake_input, executor, quality=settings.shadow_quality)
+        self.run = core_bake.Bake(self.direct_input, executor, quality=settings.shadow_quality)
         yield n, n
 
     def steps(self, timeout=None):
@@ -242,7 +258,7 @@ class BakeSession:
         settings = self.settings
         context = core_bake.Context(self.bake_input)
         self.indirect = core_indirect.Indirect(
-            self.bake_input, self.run.result(), context.tracer,
+            self.bake_input, self.direct_result(), context.tracer,
             threshold=settings.indirect_threshold, bounces=settings.indirect_bounces,
             ambient=settings.indirect_ambient, executor=self._indirect_executor(),
             form_factors=settings.form_factors.lower(),
@@ -274,12 +290,23 @@ class BakeSession:
         if tracer is None:
             return
         yield 0, 1000
-        gen = core_texels.texels_steps(self.bake_input, self.run.result(), tracer)
+        gen = core_texels.texels_steps(self.direct_input, self.run.result(), tracer)
         try:
             while True:
                 yield int(1000 * next(gen)), 1000
         except StopIteration as stop:
             self.visible = stop.value
+
+    def direct_result(self):
+        """The direct pass's result in radiance terms (the indirect pass's start):
+        the bake's own, or in lighting mode the radiance made of the white bake
+        (`core.lighting.radiance_result`)."""
+        if not self.lighting:
+            return self.run.result()
+        if self._direct_result is None:
+            self._direct_result = core_lighting.radiance_result(self.bake_input,
+                                                                self.run.result())
+        return self._direct_result
 
     def _indirect_executor(self):
         """The indirect pass's executor: the farm or the local pool the direct pass
@@ -315,6 +342,8 @@ class BakeSession:
         (``final=False``: the indirect light shot so far, interpolated)."""
         result = self.run.result()
         ind = getattr(self, "indirect", None)
+        if self.lighting:
+            return self._lighting_pages(result, ind, final)
         if ind is None and getattr(self, "visible", None) is not None:
             tx = self.visible
             return core_indirect.add_to_pages(self.bake_input, result.pages, tx.keys,
@@ -324,6 +353,17 @@ class BakeSession:
         if final and ind.final_irradiance is not None:
             return ind.pages()
         return ind.pages(gather=False)
+
+    def _lighting_pages(self, result, ind, final):
+        """:meth:`pages` of lighting maps: irradiance / pi, direct + indirect."""
+        bi = self.bake_input
+        if ind is None:
+            tx = getattr(self, "visible", None)
+            return core_lighting.pages(bi, result, tx) if tx is not None else result.pages
+        if not hasattr(ind, "solver"):
+            return result.pages
+        gather = final and ind.final_irradiance is not None
+        return core_lighting.pages(bi, result, ind.texels, ind.texel_irradiance(gather))
 
     def cancel(self):
         """Stop the bake; nothing has been written to the scene."""
@@ -409,6 +449,7 @@ class BakeSession:
                 images[name] = results.new_atlas_image(
                     name + (" (new)" if final else " (preview)"), sizes,
                     [pages_data[p] for p in pages])
+                images[name][results.IMAGE_MODE_KEY] = self.map_mode
             if final:
                 results.store_images(images, self.blend_filepath, self.scene.name)
         except BaseException as error:
@@ -420,13 +461,16 @@ class BakeSession:
             if isinstance(error, OSError):
                 raise BakeError(f"the maps could not be written: {error}") from None
             raise
+        hook_warnings = self.warnings if final else []
         for k, obj in enumerate(self.objects):
             start, stop = inputs["loop_ranges"][k]
             mesh = obj.data
             scene_io.write_face_attribute(mesh, self.faces[k])
             scene_io.write_uv_map(mesh, layout.loop_uv[start:stop])
             mesh[scene_io.LAYOUT_KEY] = json.dumps(records[k])
-            results.hook_up(obj, images[names[k]])   # drops a previous preview's material
+            # (drops a previous preview's materials)
+            results.hook_up(obj, images[names[k]], mode=self.map_mode,
+                            specular=self.live_specular, warnings=hook_warnings)
             mesh.update()
         if final:
             for name, image in images.items():   # the old image of the same name is gone now
@@ -475,8 +519,9 @@ class _Snapshot:
             record = obj.get(results.HOOK_KEY)
             hook = None
             if record is not None:
-                hook = (record.get("image"), record.get("material"), int(record.get("baked", 0)))
-                for block in hook[:2]:
+                hook = (record.get("image"), record.get("material"), int(record.get("baked", 0)),
+                        record.get("mode"), bool(record.get("specular", 0)))
+                for block in [hook[0]] + results._shown_materials(record):
                     if block is not None:
                         self.fake.append((block, block.use_fake_user))
                         block.use_fake_user = True
@@ -499,19 +544,26 @@ class _Snapshot:
             mesh = obj.data
             hook = entry["hook"]
             current = obj.get(results.HOOK_KEY)
-            preview_material = current.get("material") if current is not None else None
+            preview_materials = results._shown_materials(current)
             if hook is None:
                 results.restore(obj)
                 if current is not None:
                     del obj[results.HOOK_KEY]
             elif hook[2]:
-                results.hook_up(obj, hook[0])
+                results.hook_up(obj, hook[0], mode=hook[3], specular=hook[4])
             else:
                 results.restore(obj)
                 current = obj[results.HOOK_KEY]
-                current["image"], current["material"] = hook[0], hook[1]
-            if _alive(preview_material):    # hook_up may have dropped it already
-                results.drop_if_unused(preview_material)
+                current["image"] = hook[0]
+                if hook[1] is not None:
+                    current["material"] = hook[1]
+                elif "material" in current:
+                    del current["material"]
+                if hook[3] is not None:
+                    current["mode"], current["specular"] = hook[3], int(hook[4])
+            for material in preview_materials:    # hook_up may have dropped them already
+                if _alive(material):
+                    results.drop_if_unused(material)
             attribute = mesh.attributes.get(scene_io.FACE_ATTRIBUTE)
             if entry["face"] is None:
                 if attribute is not None:

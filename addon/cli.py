@@ -256,6 +256,13 @@ def cmd_bake(args):
         settings.indirect_threshold = args.unshot
     if args.form_factors is not None:
         settings.form_factors = args.form_factors.upper()
+    if args.maps is not None:
+        settings.map_mode = args.maps.upper()
+    if args.live_specular:
+        if settings.map_mode != 'LIGHTING':
+            raise CommandError("--live-specular: only with lighting maps (--maps lighting; "
+                               f"{args.input} bakes radiance maps)")
+        settings.live_specular = True
     from . import estimates, scene_io
     objects = scene_io.target_objects(bpy.context, 'ALL')
     if not objects:
@@ -362,6 +369,12 @@ def build_parser():
                    "bounce, 0.00001 to 0.5 (default 0.01)")
     p.add_argument("--form-factors", choices=("auto", "analytic", "hemicube"),
                    help="how bounced light finds its receivers (default: the scene's)")
+    p.add_argument("--maps", choices=("radiance", "lighting"),
+                   help="what the maps store: radiance (the light leaving the surfaces, "
+                   "shown as it is) or lighting (the light arriving, multiplied with the "
+                   "materials' own colours at display time); default: the scene's")
+    p.add_argument("--live-specular", action="store_true",
+                   help="lighting maps: keep the materials' specular lobes live in Eevee")
     p.add_argument("--out", metavar="FOLDER",
                    help="write the maps as OpenEXR files into this folder (created when "
                    "missing; files it holds that Shadow Maps did not write are never "

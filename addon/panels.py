@@ -30,6 +30,10 @@ class RENDER_PT_shadow_maps(bpy.types.Panel):
         col.prop(settings, "margin")
         col.prop(settings, "atlas_scope")
         col.prop(settings, "atlas_size")
+        col.prop(settings, "map_mode")
+        sub = col.column()
+        sub.active = settings.map_mode == 'LIGHTING'
+        sub.prop(settings, "live_specular")
         obj = context.object
         if obj is not None and obj.type == 'MESH':
             col.prop(obj.shadow_maps, "texel_size", text=f"{obj.name} Texel Size")

@@ -58,6 +58,19 @@ class ShadowMapsSceneSettings(bpy.types.PropertyGroup):
         "inside a texel (an object standing on a surface, a hard shadow edge): such "
         "texels hold the mean over their footprint, as a Cycles bake does; 1: the "
         "value at the texel's centre everywhere", default=3, min=1, max=8)
+    map_mode: EnumProperty(
+        name="Maps", description="What the maps store and how the baked objects show them",
+        items=(('RADIANCE', "Radiance", "The light leaving the surface (albedo x light, "
+                "emission included), shown by an Emission material: textures finer than a "
+                "texel are blurred to it; the default"),
+               ('LIGHTING', "Lighting", "The light arriving at the surface (irradiance / pi), "
+                "multiplied at display time with the material's own colour at full "
+                "resolution: its textures, UVs and nodes kept")),
+        default='RADIANCE')
+    live_specular: BoolProperty(
+        name="Live Specular", description="Lighting maps: keep the materials' specular, "
+        "metallic, coat and sheen lobes live in Eevee (its lights and probes) on top of "
+        "the baked diffuse light", default=False)
     use_world: BoolProperty(
         name="World Light", description="Light from the world (background colour, HDRI, "
         "sky) as Cycles renders it, with shadow rays to the sky; on by default, no effect "

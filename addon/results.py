@@ -24,6 +24,12 @@ HOOK_KEY = "shadow_maps_hook"
 HOOK_IMAGE_KEY = "shadow_maps_image"      # on a hook material: its image
 HOOK_PREFIX = "ShadowMaps "
 FIRST_TILE = 1001
+IMAGE_MODE_KEY = "shadow_maps_mode"       # on a baked image: 'RADIANCE' or 'LIGHTING'
+#: on a lighting-mode display material: the user's material it shows (absent: none)
+DISPLAY_SOURCE_KEY = "shadow_maps_source"
+DISPLAY_KIND_KEY = "shadow_maps_display"  # 'COPY' (the user's nodes) or 'MEAN' (fallback)
+DISPLAY_SPECULAR_KEY = "shadow_maps_specular"
+MODES = ('RADIANCE', 'LIGHTING')
 
 
 # ---------------------------------------------------------------- images
@@ -250,7 +256,60 @@ def _hook_material(image):
     return material
 
 
+def _find_display(image, user, specular):
+    for material in bpy.data.materials:
+        if (material.get(HOOK_IMAGE_KEY) == image and material.get(DISPLAY_KIND_KEY)
+                and material.get(DISPLAY_SOURCE_KEY) == user
+                and bool(material.get(DISPLAY_SPECULAR_KEY, 0)) == bool(specular)
+                and material.node_tree is not None):
+            return material
+    return None
+
+
+def display_material(user, image, specular=False, warnings=None):
+    """The lighting-mode display material of the user's material ``user`` (None: an
+    empty slot) and the lighting ``image``: a copy of ``user`` whose diffuse BSDFs
+    show the map times their own colour (:mod:`.display`), made once per (material,
+    image, specular); set-ups it cannot reproduce fall back to the material's mean
+    albedo × the map, with a line in ``warnings``."""
+    from . import display, materials
+    found = _find_display(image, user, specular)
+    if found is not None:
+        return found
+    label = "(no material)" if user is None else user.name
+    material = None
+    uses_nodes = user is not None and user.node_tree is not None
+    if uses_nodes and bpy.app.version < (5, 0, 0):
+        uses_nodes = user.use_nodes
+    if uses_nodes:
+        material = user.copy()
+        material.use_fake_user = False
+        try:
+            display.convert(material, image, specular)
+            kind = 'COPY'
+        except display.Unsupported as error:
+            bpy.data.materials.remove(material)
+            material = None
+            where = f", node '{error.node.name}'" if error.node is not None else ""
+            if warnings is not None:
+                warnings.append(f"material '{user.name}'{where}: {error.reason}; its "
+                                "lighting map is shown with its mean colour")
+    if material is None:
+        material = bpy.data.materials.new("shadow_maps display")
+        display.build_mean(material, image, materials.surface_of(user)["albedo"])
+        kind = 'MEAN'
+    material.name = f"{HOOK_PREFIX}{image.name} {label}"
+    material[HOOK_IMAGE_KEY] = image
+    material[DISPLAY_KIND_KEY] = kind
+    material[DISPLAY_SPECULAR_KEY] = int(bool(specular))
+    if user is not None:
+        material[DISPLAY_SOURCE_KEY] = user
+    return material
+
+
 def is_hook_material(material):
+    """True for the materials Shadow Maps made to show a bake (radiance hook or
+    lighting display)."""
     return material is not None and material.get(HOOK_IMAGE_KEY) is not None
 
 
@@ -281,18 +340,51 @@ def _object_level(slot):
     return link, material
 
 
-def hook_up(obj, image):
-    """Show ``image`` (radiance, on the ``ShadowMap`` UVs) on ``obj``.
+def _user_material(obj, record, k):
+    """The user's material of slot ``k`` while ``record`` (baked) holds what the
+    slots held: the recorded object-level one, or the mesh's."""
+    links = list(record.get("links", ()))
+    if k < len(links) and links[k] == 'OBJECT':
+        return record.get("materials", {}).get(str(k))
+    mesh_materials = obj.data.materials
+    return mesh_materials[k] if k < len(mesh_materials) else None
 
-    How (hook material, object-level slots, the record): docs/bake.md, Maps in Blender.
 
-    Returns the hook material.
+def _shown_materials(record):
+    """The hook and display materials a record refers to."""
+    if record is None:
+        return []
+    out = [record.get("material")] + list(record.get("display", {}).values())
+    return [m for m in out if m is not None]
+
+
+def image_mode(image):
+    """'RADIANCE' or 'LIGHTING': what a baked image holds (images of earlier
+    versions: radiance)."""
+    mode = image.get(IMAGE_MODE_KEY, 'RADIANCE') if image is not None else 'RADIANCE'
+    return mode if mode in MODES else 'RADIANCE'
+
+
+def hook_up(obj, image, mode=None, specular=False, warnings=None):
+    """Show ``image`` (on the ``ShadowMap`` UVs) on ``obj``.
+
+    ``mode`` 'RADIANCE': the image holds outgoing radiance, shown by one Emission
+    hook material per image; 'LIGHTING': it holds irradiance / pi, shown by a
+    display material per (user material, image) that multiplies it with the
+    material's own diffuse colour (``specular``: the specular lobes stay live);
+    default: the image's own mode (:func:`image_mode`).  Unsupported node set-ups
+    add a line to ``warnings`` (a list).  How (materials, object-level slots, the
+    record): docs/bake.md, Maps in Blender.
+
+    Returns the material of the first slot.
     """
     if obj.type != 'MESH':
         raise ValueError(f"'{obj.name}' is not a mesh")
-    material = _hook_material(image)
+    mode = image_mode(image) if mode is None else mode
+    if mode not in MODES:
+        raise ValueError(f"map mode must be one of {MODES}, not {mode!r}")
     record = _record(obj)
-    old_material = record.get("material") if record is not None else None
+    old = _shown_materials(record)
     if not is_baked(obj):
         added = 0
         if not obj.material_slots:
@@ -304,21 +396,44 @@ def hook_up(obj, image):
             links.append(link)
             if mat is not None:
                 materials[str(k)] = mat
-        obj[HOOK_KEY] = {"image": image, "material": material, "baked": 1, "links": links,
+        obj[HOOK_KEY] = {"image": image, "baked": 1, "links": links,
                          "materials": materials, "added_slots": added}
-    else:
-        record["image"] = image
+        record = obj[HOOK_KEY]
+    record["image"] = image
+    record["mode"] = mode
+    record["specular"] = int(bool(specular))
+    if mode == 'RADIANCE':
+        material = _hook_material(image)
+        shown = [material] * len(obj.material_slots)
         record["material"] = material
-    for slot in obj.material_slots:
+        record["display"] = {}
+    else:
+        cache = {}
+        shown = []
+        for k in range(len(obj.material_slots)):
+            user = _user_material(obj, record, k)
+            key = None if user is None else user.name_full
+            if key not in cache:
+                cache[key] = display_material(user, image, specular, warnings)
+            shown.append(cache[key])
+        if "material" in record:
+            del record["material"]
+        record["display"] = {str(k): m for k, m in enumerate(shown)}
+    for slot, material in zip(obj.material_slots, shown):
         slot.link = 'OBJECT'
         slot.material = material
-    if old_material is not None and old_material != material:
-        drop_if_unused(old_material)
-    return material
+    for material in old:
+        if material not in shown:
+            drop_if_unused(material)
+    return shown[0] if shown else None
 
 
 def restore(obj):
-    """Back to live lighting: every slot exactly as before ``hook_up``. Returns True if done."""
+    """Back to live lighting: every slot exactly as before ``hook_up``. Returns True if done.
+
+    Lighting-mode display materials are dropped (made again from the user's
+    materials, as they are then, by :func:`reapply`); the radiance hook material and
+    the image stay with the record."""
     record = _record(obj)
     if record is None or not record.get("baked", 0):
         return False
@@ -337,21 +452,29 @@ def restore(obj):
     else:
         for _ in range(min(added, len(mesh_materials))):
             mesh_materials.pop()
+    display = list(record.get("display", {}).values())
     record["baked"] = 0
     record["links"] = []
     record["materials"] = {}
     record["added_slots"] = 0
+    record["display"] = {}
+    for material in display:
+        drop_if_unused(material)
     return True
 
 
-def reapply(obj):
-    """Show the bake again after ``restore``. Returns True when the image still exists."""
+def reapply(obj, specular=None, warnings=None):
+    """Show the bake again after ``restore`` (in the mode its image was baked in;
+    ``specular`` None: as last shown). Returns True when the image still exists."""
     record = _record(obj)
     if record is None or record.get("image") is None:
         return False
     if is_baked(obj):
         return True
-    hook_up(obj, record["image"])
+    if specular is None:
+        specular = bool(record.get("specular", 0))
+    hook_up(obj, record["image"], mode=record.get("mode"), specular=specular,
+            warnings=warnings)
     return True
 
 
@@ -373,9 +496,18 @@ def user_slot_materials(obj):
     return out
 
 
+def _alive_id(block):
+    try:
+        block.name
+    except ReferenceError:
+        return False
+    return True
+
+
 def drop_if_unused(material):
-    """Remove a hook material and then its image when nothing else uses them."""
-    if material is None or not is_hook_material(material):
+    """Remove a hook (or display) material and then its image when nothing else
+    uses them."""
+    if material is None or not _alive_id(material) or not is_hook_material(material):
         return
     image = material.get(HOOK_IMAGE_KEY)
     if material.users == 0:
@@ -408,14 +540,14 @@ def clear(obj):
     Returns True if anything was removed."""
     changed = restore(obj)
     record = _record(obj)
-    material = image = None
+    shown = image = None
     if record is not None:
-        material, image = record.get("material"), record.get("image")
+        shown, image = _shown_materials(record), record.get("image")
         del obj[HOOK_KEY]
         changed = True
-    if material is not None:
+    for material in shown or ():
         drop_if_unused(material)
-    elif image is not None and image.users == 0:
+    if image is not None and _alive_id(image) and image.users == 0:
         bpy.data.images.remove(image)
     if _drop_default_settings(obj):
         changed = True
