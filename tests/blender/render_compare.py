@@ -36,8 +36,11 @@ def _setup(scene, size):
     scene.render.image_settings.color_depth = '32'
 
 
-def render_linear(scene, engine, size, samples=None, max_bounces=None, seed=0):
-    """Render to a float EXR and return (H, W, 3) linear RGB (row 0 at the bottom)."""
+def render_linear(scene, engine, size, samples=None, max_bounces=None, seed=0,
+                  filter_size=1.0):
+    """Render to a float EXR and return (H, W, 3) linear RGB (row 0 at the bottom).
+
+    ``filter_size``: Eevee's film filter (pixels; Cycles always uses a 1 px box)."""
     _setup(scene, size)
     scene.render.engine = engine
     if engine == 'CYCLES':
@@ -55,7 +58,7 @@ def render_linear(scene, engine, size, samples=None, max_bounces=None, seed=0):
             scene.cycles.diffuse_bounces = max_bounces
     else:
         scene.eevee.taa_render_samples = samples or 16
-        scene.render.filter_size = 1.0
+        scene.render.filter_size = filter_size
     folder = tempfile.mkdtemp(prefix="sm_render_")
     path = os.path.join(folder, "render.exr")
     scene.render.filepath = path
