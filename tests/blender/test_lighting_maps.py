@@ -144,3 +144,224 @@ def test_live_specular_brings_the_mean_within_two_percent_of_cycles():
           f"(RMSE {100 * live[0]:.2f} %), radiance {np.round(100 * radiance[1], 2)} %")
     assert np.all(np.abs(live[1]) < 0.02)
     assert np.mean(radiance[1]) < -0.02          # the specular lobe is missing
+
+
+# ---------------------------------------------------------------- hook-up: exact restore
+
+def node_state(material):
+    """A material's nodes, their inputs' values and its links, as plain data."""
+    if material.node_tree is None:
+        return None
+    nodes = []
+    for n in material.node_tree.nodes:
+        values = []
+        for i in n.inputs:
+            v = getattr(i, "default_value", None)
+            values.append((i.identifier, tuple(v) if hasattr(v, "__len__") else v))
+        nodes.append((n.bl_idname, n.name, tuple(values),
+                      getattr(getattr(n, "image", None), "name", None)))
+    links = sorted((l.from_node.name, l.from_socket.identifier, l.to_node.name,
+                    l.to_socket.identifier) for l in material.node_tree.links)
+    return sorted(nodes), links
+
+
+def slot_state(obj):
+    out = []
+    for s in obj.material_slots:
+        link = s.link
+        s.link = 'OBJECT'
+        own = s.material
+        s.link = link
+        out.append((s.link, s.material and s.material.name, own and own.name))
+    return out
+
+
+def user_scene():
+    """A plane with three slots: a DATA slot hiding an object-level material, an
+    object-level one, an empty object-level one; node materials with a texture,
+    metallic, emission and a material without nodes."""
+    bpy.ops.mesh.primitive_plane_add(size=2.0)
+    obj = bpy.context.active_object
+    obj.name = "P"
+    scene_io.write_uv_map(obj.data, np.zeros((4, 2)))
+    image = checker_image(16, 4)
+    textured = principled_material("Textured", image=image)
+    metal = principled_material("Metal", base=(0.9, 0.6, 0.2))
+    bsdf = next(n for n in metal.node_tree.nodes if n.type == 'BSDF_PRINCIPLED')
+    bsdf.inputs["Metallic"].default_value = 0.7
+    bsdf.inputs["Emission Strength"].default_value = 2.0
+    bsdf.inputs["Emission Color"].default_value = (0.1, 0.2, 0.3, 1.0)
+    plain = bpy.data.materials.new("Plain")
+    hidden = principled_material("Hidden")
+    for m in (textured, plain, bpy.data.materials.new("MeshC")):
+        obj.data.materials.append(m)
+    obj.material_slots[0].link = 'OBJECT'
+    obj.material_slots[0].material = hidden
+    obj.material_slots[0].link = 'DATA'
+    obj.material_slots[1].link = 'OBJECT'
+    obj.material_slots[1].material = metal
+    obj.material_slots[2].link = 'OBJECT'
+    return obj
+
+
+def lighting_image(name="Bake P"):
+    px = np.ones((2, 2, 4), np.float32)
+    image = results.new_atlas_image(name, [(2, 2)], [px])
+    image[results.IMAGE_MODE_KEY] = 'LIGHTING'
+    return image
+
+
+def data_state():
+    return {"materials": {m.name: node_state(m) for m in bpy.data.materials},
+            "images": sorted(bpy.data.images.keys())}
+
+
+@pytest.mark.parametrize("specular", [False, True])
+def test_lighting_hook_up_restore_reapply_switch_and_clear_are_exact(specular):
+    """Lighting display materials on every slot (the user's materials' nodes unchanged,
+    the user's view of the slots unchanged); restore, reapply, a switch to radiance and
+    back, and clear give back the slots, materials and data exactly."""
+    obj = user_scene()
+    before_slots, before_data = slot_state(obj), data_state()
+    users = [bpy.data.materials[n] for n in ("Textured", "Metal")] + [None]
+    image = lighting_image()
+    warnings = []
+    first = results.hook_up(obj, image, specular=specular, warnings=warnings)
+    shown = [s.material for s in obj.material_slots]
+    assert all(s.link == 'OBJECT' for s in obj.material_slots)
+    assert all(results.is_hook_material(m) for m in shown) and len(set(shown)) == 3
+    assert first == shown[0] and shown[0].get(results.DISPLAY_SOURCE_KEY) == users[0]
+    assert [m.get(results.DISPLAY_KIND_KEY) for m in shown] == ['COPY', 'COPY', 'MEAN']
+    assert all(bool(m[results.DISPLAY_SPECULAR_KEY]) == specular for m in shown)
+    from shadow_maps.addon import materials
+    assert materials.object_materials(obj) == [users[0], users[1], None]
+    assert {k: v for k, v in data_state()["materials"].items()
+            if not k.startswith(results.HOOK_PREFIX)} == before_data["materials"]
+    assert warnings == []
+    # the display keeps the user's texture node and reads the map on ShadowMap UVs
+    nodes = shown[0].node_tree.nodes
+    assert any(n.type == 'TEX_IMAGE' and n.image.name == "Checker" for n in nodes)
+    assert any(n.type == 'UVMAP' and n.uv_map == scene_io.UV_MAP for n in nodes)
+    assert any(n.type == 'TEX_IMAGE' and n.image == image for n in nodes)
+    lit = [n for n in shown[1].node_tree.nodes if n.type == 'BSDF_PRINCIPLED']
+    assert len(lit) == (2 if specular else 1)      # metal part kept live with specular
+    assert results.hook_up(obj, image, specular=specular) == first     # idempotent
+    image_name = image.name
+
+    assert results.restore(obj)
+    assert slot_state(obj) == before_slots
+    assert data_state() == dict(before_data, images=sorted(before_data["images"]
+                                                           + [image_name]))
+    assert results.reapply(obj) and obj.material_slots[1].material.get(
+        results.DISPLAY_SOURCE_KEY) == users[1]
+
+    radiance = results.new_atlas_image("Bake P radiance", [(2, 2)], [np.ones((2, 2, 4),
+                                                                             np.float32)])
+    hook = results.hook_up(obj, radiance)          # switch: no display material left
+    assert [s.material for s in obj.material_slots] == [hook] * 3
+    hook_name = hook.name
+    assert not [m for m in bpy.data.materials if m.get(results.DISPLAY_KIND_KEY)]
+    assert image_name not in bpy.data.images.keys()          # replaced, unused: gone
+    again = lighting_image("Bake P again")
+    results.hook_up(obj, again, specular=specular)   # and back: no radiance hook left
+    assert hook_name not in bpy.data.materials.keys()
+    assert "Bake P radiance" not in bpy.data.images.keys()
+    assert results.restore(obj) and slot_state(obj) == before_slots
+    assert results.reapply(obj)
+    assert results.clear(obj)
+    assert slot_state(obj) == before_slots
+    assert data_state() == before_data               # both images gone too
+    assert results.HOOK_KEY not in obj.keys()
+
+
+def test_unsupported_set_up_falls_back_to_its_mean_colour_with_a_warning():
+    """A Glossy BSDF mixed in (lit by Eevee without live specular): the display is
+    the material's mean colour x the map, and the warning names material and node."""
+    obj = user_scene()
+    material = bpy.data.materials["Textured"]
+    tree = material.node_tree
+    glossy = tree.nodes.new("ShaderNodeBsdfGlossy")
+    glossy.name = "Shine"
+    mix = tree.nodes.new("ShaderNodeMixShader")
+    out = tree.get_output_node('EEVEE')
+    bsdf = next(n for n in tree.nodes if n.type == 'BSDF_PRINCIPLED')
+    tree.links.new(bsdf.outputs[0], mix.inputs[1])
+    tree.links.new(glossy.outputs[0], mix.inputs[2])
+    tree.links.new(mix.outputs[0], out.inputs["Surface"])
+    warnings = []
+    shown = results.hook_up(obj, lighting_image(), warnings=warnings)
+    assert shown.get(results.DISPLAY_KIND_KEY) == 'MEAN'
+    assert len(warnings) == 1 and "'Textured'" in warnings[0] and "'Shine'" in warnings[0]
+    warnings = []
+    results.restore(obj)
+    live = results.hook_up(obj, results.baked_image(obj), specular=True, warnings=warnings)
+    assert live.get(results.DISPLAY_KIND_KEY) == 'COPY' and warnings == []
+
+
+def test_bakes_in_both_modes_then_clear_leave_the_scene_as_it_was():
+    """Real bakes: lighting with live specular, Live, Baked, a radiance bake (the
+    display materials go), a lighting bake (the hook goes), Clear: every slot,
+    material and image as before the first bake. The lighting map times the albedo
+    is the radiance map (0.5 %: the same direct light, no texture)."""
+    from test_bake_operator import snapshot
+    material = principled_material("Floor", base=(0.5, 0.4, 0.3))
+    scene, floor = floor_scene(material, texel=0.1)
+    before = snapshot()
+    bake(scene, 'LIGHTING', specular=True)
+    light_px = np.array(results.baked_image(floor).pixels[:]).reshape(-1, 4)
+    assert floor.material_slots[0].material.get(results.DISPLAY_SPECULAR_KEY) == 1
+    assert bpy.ops.shadow_maps.live_lighting() == {'FINISHED'}
+    assert floor.material_slots[0].material == material
+    assert bpy.ops.shadow_maps.baked_lighting() == {'FINISHED'}
+    assert floor.material_slots[0].material.get(results.DISPLAY_SOURCE_KEY) == material
+    bake(scene, 'RADIANCE')
+    rad_px = np.array(results.baked_image(floor).pixels[:]).reshape(-1, 4)
+    assert not [m for m in bpy.data.materials if m.get(results.DISPLAY_KIND_KEY)]
+    assert results.image_mode(results.baked_image(floor)) == 'RADIANCE'
+    on = rad_px[:, 3] > 0
+    np.testing.assert_allclose(rad_px[on, :3], light_px[on, :3] * [0.5, 0.4, 0.3],
+                               rtol=5e-3, atol=1e-6)
+    bake(scene, 'LIGHTING')
+    assert not [m for m in bpy.data.materials
+                if results.is_hook_material(m) and not m.get(results.DISPLAY_KIND_KEY)]
+    assert bpy.ops.shadow_maps.clear() == {'FINISHED'}
+    after = snapshot()
+    assert after == before
+
+
+# ---------------------------------------------------------------- command line
+
+def test_cli_maps_option_bakes_lighting_maps_and_refuses_bad_values(tmp_path):
+    """``--maps lighting --live-specular`` bakes lighting maps shown with live
+    specular; the lighting map x 0.8 (the cube has no material: Cycles' grey) is
+    the radiance map of ``--maps radiance``; a bad ``--maps`` value or
+    ``--live-specular`` with radiance maps is one error line naming the option,
+    and nothing is written."""
+    from test_cli import TEXEL, build_cube, ok, one_error, run_cli, tree
+    blend = build_cube(tmp_path / "scene" / "cube.blend")
+    before = tree(blend.parent)
+    one_error(run_cli("bake", blend, "--maps", "albedo", "--save"), "--maps")
+    one_error(run_cli("bake", blend, "--maps", "radiance", "--live-specular", "--save"),
+              "--live-specular")
+    assert tree(blend.parent) == before
+    ok(run_cli("bake", blend, "--texel-size", TEXEL, "--direct-only", "--maps", "radiance",
+               "--out", tmp_path / "radiance"))
+    ok(run_cli("bake", blend, "--texel-size", TEXEL, "--direct-only", "--maps", "lighting",
+               "--live-specular", "--save"))
+    pixels = {}
+    for kind, path in (("radiance", tmp_path / "radiance" / "ShadowMap Cube.exr"),
+                       ("lighting", blend.parent / "shadow_maps" / "Scene"
+                        / "ShadowMap Cube.exr")):
+        image = bpy.data.images.load(str(path))
+        pixels[kind] = np.array(image.pixels[:]).reshape(-1, 4)
+        bpy.data.images.remove(image)
+    on = pixels["radiance"][:, 3] > 0
+    assert on.sum() > 50
+    np.testing.assert_allclose(pixels["radiance"][on, :3], 0.8 * pixels["lighting"][on, :3],
+                               rtol=1e-5, atol=1e-7)
+    bpy.ops.wm.open_mainfile(filepath=str(blend))
+    cube = bpy.data.objects["Cube"]
+    assert results.image_mode(results.baked_image(cube)) == 'LIGHTING'
+    shown = cube.material_slots[0].material
+    assert shown.get(results.DISPLAY_KIND_KEY) == 'MEAN' and shown[results.DISPLAY_SPECULAR_KEY]
+    assert bpy.context.scene.shadow_maps.map_mode == 'LIGHTING'
