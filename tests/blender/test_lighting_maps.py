@@ -365,3 +365,35 @@ def test_cli_maps_option_bakes_lighting_maps_and_refuses_bad_values(tmp_path):
     shown = cube.material_slots[0].material
     assert shown.get(results.DISPLAY_KIND_KEY) == 'MEAN' and shown[results.DISPLAY_SPECULAR_KEY]
     assert bpy.context.scene.shadow_maps.map_mode == 'LIGHTING'
+
+
+def test_a_lighting_preview_rolled_back_restores_a_radiance_or_lighting_bake():
+    """Esc during the indirect pass (Keep Partial Bake off) of a lighting bake: the
+    preview (display materials) is undone exactly over a radiance bake and over a
+    lighting bake with live specular; the indirect light adds to the lighting map."""
+    from test_bake_operator import image_bytes, snapshot
+    from test_indirect_bake import _run_until, _session
+    material = principled_material("Floor", base=(0.5, 0.4, 0.3))
+    scene, floor = floor_scene(material, texel=0.1)
+    bpy.ops.mesh.primitive_plane_add(size=2.0, location=(1.0, 0.0, 1.0),
+                                     rotation=(0.0, 1.5707963, 0.0))
+    bpy.context.active_object.name = "wall"
+    scene.shadow_maps.indirect = True
+    for mode, specular in (('RADIANCE', False), ('LIGHTING', True)):
+        bake(scene, mode, specular)
+        baked = snapshot()
+        pixels = image_bytes(results.baked_image(floor))
+        scene.shadow_maps.map_mode = 'LIGHTING'
+        scene.shadow_maps.live_specular = False
+        session = _session(bpy.context)
+        _run_until(session, 'INDIRECT', extra=1)
+        pages = session.pages(final=False)
+        direct = session.run.result().pages
+        assert sum(float(p[..., :3].sum()) for p in pages) > 1.001 * sum(
+            float(p[..., :3].sum()) for p in direct)
+        session.preview()
+        assert floor.material_slots[0].material.get(results.DISPLAY_KIND_KEY) == 'COPY'
+        session.rollback()
+        assert snapshot() == baked
+        assert image_bytes(results.baked_image(floor)) == pixels
+        bpy.ops.shadow_maps.live_lighting()
