@@ -52,7 +52,13 @@ class SHADOW_MAPS_OT_baked_lighting(bpy.types.Operator):
     def execute(self, context):
         objects = [o for o in _scene_objects(context)
                    if results.has_bake(o) and not results.is_baked(o)]
-        count = sum(results.reapply(o) for o in objects)
+        settings = getattr(context.scene, "shadow_maps", None)
+        specular = bool(settings.live_specular) if settings is not None else None
+        warnings = []
+        # lighting maps: the display follows the panel's Live Specular as it is now
+        count = sum(results.reapply(o, specular=specular, warnings=warnings) for o in objects)
+        for line in dict.fromkeys(warnings):
+            self.report({'WARNING'}, line)
         self.report({'INFO'}, f"Baked lighting on {count} object(s)")
         return {'FINISHED'}
 
