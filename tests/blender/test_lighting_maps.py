@@ -103,10 +103,13 @@ def floor_figures(scene, reference, eevee_samples=16):
 def test_lighting_maps_keep_a_texture_finer_than_the_texels():
     """A 1024² checker of 32-pixel squares (6.25 cm) over a 2 m floor, baked at 5 cm
     texels, rendered 128 px (1.6 cm a pixel) from above. Lighting maps: Eevee within
-    3 % relative RMSE of Cycles (256 spp) over the floor, the issue's bound; what
-    remains is the two renderers' texture and pixel filtering at the squares' edges
-    and Cycles' noise. Radiance maps show each 5 cm texel's mean colour: several
-    times that (the figure is printed and must stay above 10 %)."""
+    3 % relative RMSE of Cycles (256 spp) over the floor (the issue's bound; measured
+    0.22 %, mean -0.15 %: Cycles' noise and the maps' interpolation of a smooth
+    light). Radiance maps show each 5 cm texel's mean colour: 54.5 % (printed; must
+    stay above 10 %). The texture samples *Closest*: at *Linear* Eevee reads this 8 x
+    minified texture through its mipmaps and Cycles integrates the pixel, 23.9 % apart
+    with no map at all (an Emission of the texture), so the comparison would measure
+    the renderers' texture filtering, not the maps (docs/bake.md, Lighting maps)."""
     image = checker_image()
     material = principled_material("Checker", image=image, specular=0.0, roughness=1.0)
     scene, floor = floor_scene(material)
