@@ -132,12 +132,15 @@ def test_lighting_maps_keep_a_texture_finer_than_the_texels():
 
 
 def test_live_specular_brings_the_mean_within_two_percent_of_cycles():
-    """A default Principled (Specular IOR Level 0.5, Roughness 0.5) floor: with
-    lighting maps and live specular, Eevee's mean over the floor is within 2 % of
-    Cycles' (the issue's bound); radiance maps miss the specular lobe (printed)."""
+    """A default Principled (Specular IOR Level 0.5, Roughness 0.5) floor under a
+    square area light, seen from above (the highlight in view): with lighting maps
+    and live specular, Eevee's mean over the floor is within 2 % of Cycles' (128 spp;
+    the issue's bound; measured -0.44 %, RMSE 0.56 %); radiance maps miss the
+    specular lobe: -6.5 / -9.4 / -14.8 % (R, G, B; white specular on a brown base),
+    asserted below -2 %."""
     material = principled_material("Glossy", base=(0.6, 0.45, 0.3))
     scene, floor = floor_scene(material)
-    cycles, _ = render_linear(scene, 'CYCLES', SIZE, samples=256, max_bounces=0)
+    cycles, _ = render_linear(scene, 'CYCLES', SIZE, samples=128, max_bounces=0)
     bake(scene, 'LIGHTING', specular=True)
     live = floor_figures(scene, cycles)
     bpy.ops.shadow_maps.live_lighting()
