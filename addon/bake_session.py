@@ -478,6 +478,7 @@ class BakeSession:
                 if old is not None and old != image and old.users == 0:
                     bpy.data.images.remove(old)
                 image.name = name
+                results.rename_materials(image)
 
 
 def _alive(block):

@@ -307,6 +307,19 @@ def display_material(user, image, specular=False, warnings=None):
     return material
 
 
+def rename_materials(image):
+    """Name the hook and display materials of ``image`` after its (new) name."""
+    for material in bpy.data.materials:
+        if material.get(HOOK_IMAGE_KEY) != image:
+            continue
+        if material.get(DISPLAY_KIND_KEY):
+            source = material.get(DISPLAY_SOURCE_KEY)
+            label = source.name if source is not None else "(no material)"
+            material.name = f"{HOOK_PREFIX}{image.name} {label}"
+        else:
+            material.name = HOOK_PREFIX + image.name
+
+
 def is_hook_material(material):
     """True for the materials Shadow Maps made to show a bake (radiance hook or
     lighting display)."""

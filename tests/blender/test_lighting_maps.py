@@ -316,6 +316,7 @@ def test_bakes_in_both_modes_then_clear_leave_the_scene_as_it_was():
     bake(scene, 'LIGHTING', specular=True)
     light_px = np.array(results.baked_image(floor).pixels[:]).reshape(-1, 4)
     assert floor.material_slots[0].material.get(results.DISPLAY_SPECULAR_KEY) == 1
+    assert floor.material_slots[0].material.name == "ShadowMaps ShadowMap floor Floor"
     assert bpy.ops.shadow_maps.live_lighting() == {'FINISHED'}
     assert floor.material_slots[0].material == material
     assert bpy.ops.shadow_maps.baked_lighting() == {'FINISHED'}
