@@ -38,6 +38,7 @@ SLOW = frozenset({
     "tests/blender/test_world.py::test_lamps_and_world_bake_the_sum_of_the_two_apart",
     "tests/core/test_emitters.py::test_penumbra_halo_catches_the_edge_of_a_soft_shadow",
     "tests/core/test_farm.py::test_indirect_pass_on_the_farm_equals_the_local_pool",
+    "tests/core/test_farm.py::test_lighting_maps_bake_on_the_farm_as_locally",
     "tests/core/test_htf.py::test_fuzz_only_htferror_escapes",
     "tests/core/test_indirect.py::test_closed_box_with_one_emitting_wall_absorbs_what_it_emits",
     "tests/core/test_indirect.py::test_furnace_converges_to_emission_over_one_minus_albedo",

@@ -340,3 +340,20 @@ def test_indirect_pass_on_the_farm_equals_the_local_pool(executor):
         assert remote == local, ff
         ran = [t for t in ts.data if str(t["key"]).startswith("call-")]
         assert len(ran) >= 4, ff                  # the batches ran on the workers
+
+
+def test_lighting_maps_bake_on_the_farm_as_locally(executor, full, local_maps):
+    """The direct pass of lighting maps (core/lighting.py: the white input) runs on
+    the farm unchanged: bit for bit the local bake, the same sides as the radiance
+    bake, and no texel brighter than E / pi can make it (radiance / albedo)."""
+    from shadow_maps.core import lighting
+    white = lighting.white_input(full)
+    local = bake.bake(white, executors.SerialExecutor(), irradiance=IRR)
+    res = bake.bake(white, executor, irradiance=IRR)
+    assert same_maps(res, local)
+    assert np.array_equal(res.side, local_maps.side)
+    alb = sampling.albedo(full, local_maps.baked.samples())
+    emi = full.tri_emission[local_maps.baked.tri]
+    lit = alb.min(axis=1) > 0
+    np.testing.assert_allclose(res.baked.radiance[lit] * alb[lit],
+                               local_maps.baked.radiance[lit] - emi[lit], rtol=1e-5, atol=1e-7)
