@@ -404,3 +404,32 @@ def test_a_lighting_preview_rolled_back_restores_a_radiance_or_lighting_bake():
         assert snapshot() == baked
         assert image_bytes(results.baked_image(floor)) == pixels
         bpy.ops.shadow_maps.live_lighting()
+
+
+class _Layout:
+    """Records what a panel draws (every call returns a sub-layout)."""
+
+    def __init__(self, log, parent=None):
+        self.log, self.parent = log, parent
+        self.active = True
+
+    def __getattr__(self, name):
+        def call(*args, **kwargs):
+            if name == "prop":
+                self.log.append((args[1], self.active and (self.parent is None
+                                                           or self.parent.active)))
+            return _Layout(self.log, self)
+        return call
+
+
+def test_panel_shows_maps_and_live_specular_active_only_for_lighting_maps():
+    from shadow_maps.addon import panels
+    scene = bpy.context.scene
+    for mode, active in (('RADIANCE', False), ('LIGHTING', True)):
+        scene.shadow_maps.map_mode = mode
+        log = []
+        fake = type("Panel", (), {})()
+        fake.layout = _Layout(log)
+        panels.RENDER_PT_shadow_maps.draw(fake, bpy.context)
+        shown = dict(log)
+        assert shown["map_mode"] is True and shown["live_specular"] is active
