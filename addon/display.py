@@ -128,7 +128,7 @@ class _Builder:
     def one_minus(self, socket, near, dy):
         m = self.node("ShaderNodeMath", near, -450, dy, operation='SUBTRACT', use_clamp=True)
         m.inputs[0].default_value = 1.0
-        self.feed(m.inputs[1], socket)
+        self.feed(m.inputs[1], socket, 0.0)
         return m.outputs[0]
 
     def times(self, a, b, near, dy):
