@@ -63,8 +63,17 @@ SUN_PIXELS = 4096
 #: Sky rays: the first stage takes at least this many (a window seen from deep in a
 #: room covers a few per cent of the hemisphere) ...
 SKY_FIRST = 64
-#: ... and a receiver that sees part of the sky this many times the lamps' rays.
+#: ... and this many times the lamps' first and most rays: the direct pass's second
+#: look around penumbrae (`direct.direct_irradiance`, ``ring``) asks for 4 x the first
+#: rays, so a receiver whose 64 first rays all missed a small window takes 256 new
+#: ones there (with the first count fixed at 64 it took the same 64 again: the window
+#: room's wall beside the window, lit through it at grazing angles, read 22 % low).
 SKY_RAYS = 4
+#: A receiver whose first sky rays are all blocked takes this many times as many
+#: before it is taken as seeing no sky (`_fraction`): the direct pass's edge test
+#: (`bake_tasks.abrupt_texels`) reads a receiver that missed a window among others
+#: that saw it as a light edge, and its texel mean takes first-stage rays only.
+SKY_DARK = 4
 #: Sky blocks of the E0 sum (rows, columns) at most.
 _SKY_BLOCKS = (32, 64)
 #: Rays per tracing block.
@@ -267,20 +276,24 @@ def _trace(tracer, P, N, dirs, weights):
     return vis.reshape(n, k)
 
 
-def _fraction(P, N, tracer, gen, n0, nmax):
+def _fraction(P, N, tracer, gen, n0, nmax, nzero=0):
     """Per-channel visible fraction (n, 3) from ``gen(idx, lo, hi) -> (dirs (m, k, 3),
     weights (m, k, 3))``: the first ``n0`` rays, then up to ``nmax`` for the
     receivers whose first positive rays disagree (or that had fewer than
-    ``n0 / 2`` positive ones)."""
+    ``n0 / 2`` positive ones).  With ``nzero > n0``, a receiver whose first rays
+    were all blocked takes rays up to ``nzero`` before it is taken as hidden
+    (and up to ``nmax`` when one of them escapes): a small opening seen from
+    afar (a window from deep in a room, 2 % of the cosine-weighted hemisphere)
+    is missed by all 64 first rays of 27 % of the receivers."""
     n = len(P)
     sw = np.zeros((n, 3))
     sv = np.zeros((n, 3))
     nvis = np.zeros(n, np.int64)
     npos = np.zeros(n, np.int64)
-    active = np.arange(n)
-    for lo, hi in ((0, n0), (n0, nmax)):
+
+    def shoot(active, lo, hi):
         if hi <= lo or not active.size:
-            break
+            return
         step = max(1, _RAYS_PER_BLOCK // (hi - lo))
         for a in range(0, active.size, step):
             idx = active[a:a + step]
@@ -291,9 +304,16 @@ def _fraction(P, N, tracer, gen, n0, nmax):
             sv[idx] += np.where(vis[..., None], w, 0.0).sum(axis=1)
             nvis[idx] += (vis & pos).sum(axis=1)
             npos[idx] += pos.sum(axis=1)
-        if lo == 0:
-            agree = ((nvis[active] == npos[active]) | (nvis[active] == 0))
-            active = active[~(agree & (2 * npos[active] >= n0))]
+
+    everyone = np.arange(n)
+    shoot(everyone, 0, n0)
+    enough = 2 * npos >= n0
+    more = everyone[~(((nvis == npos) | (nvis == 0)) & enough)]
+    if nzero > n0:
+        dark = everyone[(nvis == 0) & enough]
+        shoot(dark, n0, nzero)
+        shoot(dark[nvis[dark] > 0], nzero, nmax)
+    shoot(more, n0, nmax)
     f = np.divide(sv, sw, out=np.zeros_like(sv), where=sw > 0)
     f[(nvis == npos) & (npos > 0)] = 1.0
     f[nvis == 0] = 0.0
@@ -339,8 +359,8 @@ def environment_irradiance(env, points, normals, tracer=None, counts=(16, 256, 0
     (luminance-weighted; 1 unshadowed), for ``direct.direct_irradiance``.
 
     ``counts`` are the lamps' (first-stage rays, rays at most, tolerance):
-    the sun part takes them as they are, the sky part at least `SKY_FIRST`
-    first and `SKY_RAYS` times as many at most.  Of ``salt`` only the parity (the
+    the sun part takes them as they are, the sky part `SKY_RAYS` times as many
+    (at least `SKY_FIRST` first).  Of ``salt`` only the parity (the
     receiver's side in ``direct.direct_irradiance``) is used: the world's rays do not
     depend on its place among the emitters, so lamps and world baked together are
     exactly the sum of the two baked apart.
@@ -359,8 +379,9 @@ def environment_irradiance(env, points, normals, tracer=None, counts=(16, 256, 0
     on = np.flatnonzero((sky > 0).any(axis=1))
     if on.size:
         shifts = receiver_shifts(P[on], N[on], salt)
+        first = max(SKY_RAYS * n0, SKY_FIRST)
         f = _fraction(P[on], N[on], tracer, _sky_gen(parts, P[on], N[on], shifts),
-                      max(n0, SKY_FIRST), max(SKY_RAYS * nmax, SKY_FIRST))
+                      first, max(SKY_RAYS * nmax, first), SKY_DARK * first)
         E[on] += sky[on] * f
     if sun is not None:
         on = np.flatnonzero((sun > 0).any(axis=1))

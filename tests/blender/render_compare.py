@@ -56,11 +56,23 @@ def render_linear(scene, engine, size, samples=None, max_bounces=None, seed=0):
     else:
         scene.eevee.taa_render_samples = samples or 16
         scene.render.filter_size = 1.0
+    system = bpy.context.preferences.system
+    anisotropic = system.anisotropic_filter
+    if engine != 'CYCLES':
+        # Anisotropic filtering (Blender's default 2x) reaches across a chart's margin
+        # into the next chart of the atlas where a face is seen at a grazing angle or
+        # small: the window room's full bake read 14.8 % RMSE with it, 4.6 % without
+        # (a Cycles bake into the same UVs shown the same way: 15.7 %).  The maps are
+        # compared, not the viewport's texture filter.
+        system.anisotropic_filter = 'FILTER_0'
     folder = tempfile.mkdtemp(prefix="sm_render_")
     path = os.path.join(folder, "render.exr")
     scene.render.filepath = path
     t0 = time.perf_counter()
-    bpy.ops.render.render(write_still=True)
+    try:
+        bpy.ops.render.render(write_still=True)
+    finally:
+        system.anisotropic_filter = anisotropic
     seconds = time.perf_counter() - t0
     image = bpy.data.images.load(path, check_existing=False)
     try:
@@ -110,7 +122,12 @@ def _flat_keys(tris, keys):
 def comparison_mask(scene, size, emitter_names, dilate=1, flat=True):
     """(H, W) bool: pixels whose centre and corners hit one face of one non-emitter
     object (``flat``: a flat face; on a curved one, a column, the display's
-    interpolation between texels, not the bake, sets much of the value)."""
+    interpolation between texels, not the bake, sets much of the value).
+
+    The scene's resolution is set to ``size`` x ``size`` first: the camera's frame
+    (``view_frame``) follows the aspect ratio, and a 16:9 frame's rays do not go
+    through the square render's pixels."""
+    _setup(scene, size)
     depsgraph = bpy.context.evaluated_depsgraph_get()
     tris, ids = [], []
     objects = [o for o in scene.objects if o.type == 'MESH']
