@@ -175,3 +175,33 @@ def test_world_share():
     yl = direct.direct_irradiance(P, N, [lamp], tracer)[0].sum()
     assert share == pytest.approx(yw / (yw + yl), rel=1e-9)
     assert env_mod.world_share(P, N, [lamp], tracer, direct.direct_irradiance) == 0.0
+
+
+def test_a_small_window_seen_from_afar_is_not_missed():
+    """A closed 3 x 3 x 2.4 m room of 0.1 m slabs with a 1 x 1 m window; a uniform world.
+    The wall beside the window sees it at grazing angles (about 2 % of its cosine-weighted
+    hemisphere): with 64 first rays a third of its receivers missed the window and
+    counted as dark (mean 23 % low); a receiver whose first rays all miss now takes 4 x
+    as many first.  The first look alone and the penumbra ring's second look (4 x the
+    first rays) are within 1.5 % of 4096 rays (190 receivers)."""
+    import sys
+    import pathlib
+    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[2] / "sample_blends"))
+    import scenes
+    t = 0.1
+    slabs = [((-1.5 - t, -1.5 - t, -t), (1.5 + t, 1.5 + t, 0)),
+             ((-1.5 - t, -1.5 - t, 2.4), (1.5 + t, 1.5 + t, 2.4 + t)),
+             ((-1.5 - t, -1.5 - t, 0), (-1.5, 1.5 + t, 2.4)),
+             ((-1.5, -1.5 - t, 0), (1.5, -1.5, 2.4)), ((-1.5, 1.5, 0), (1.5, 1.5 + t, 2.4)),
+             ((1.5, -1.5 - t, 0), (1.6, -0.9, 2.4)), ((1.5, 0.1, 0), (1.6, 1.5 + t, 2.4)),
+             ((1.5, -0.9, 0), (1.6, 0.1, 0.9)), ((1.5, -0.9, 1.9), (1.6, 0.1, 2.4))]
+    tracer = visibility.build(np.concatenate([scenes.box(lo, hi) for lo, hi in slabs]))
+    world = env_mod.Environment(color=(1.0, 1.0, 1.0))
+    g = np.mgrid[-1.45:1.45:0.15, 0.05:2.35:0.15].reshape(2, -1).T
+    P = np.column_stack([g[:, 0], np.full(len(g), 1.5), g[:, 1]])
+    N = np.tile([0.0, -1.0, 0.0], (len(P), 1))
+    ref = env_mod.environment_irradiance(world, P, N, tracer, (4096, 4096, 0.0))[0][:, 0].mean()
+    first = env_mod.environment_irradiance(world, P, N, tracer, direct.ray_counts(1.0))[0]
+    ring = env_mod.environment_irradiance(world, P, N, tracer, (64, 256, 0.0))[0]
+    assert first[:, 0].mean() == pytest.approx(ref, rel=0.015)
+    assert ring[:, 0].mean() == pytest.approx(ref, rel=0.015)
