@@ -25,6 +25,12 @@ INDIRECT_SECONDS = 220e-6
 #: code) and bytes per texel (the maps, the samples, the indirect pass's texels).
 BASE_BYTES = 600 << 20
 BYTES_PER_TEXEL = 1100     # atrium, bake and workers together: 1.1 KB at 1.3M texels, 0.85 KB at 3.9M
+#: Core-seconds per texel of the world's sky rays (4 x the lamps' rays, 64 first; the
+#: window room of tests/blender/test_world.py, 47.5k texels: about 15 s of its direct
+#: pass on 2 cores, 11 s of them sky rays) and wall seconds to render a world that is
+#: not one colour into its map (`world.render_world`: about 4 s on 2 cores).
+WORLD_SECONDS = 600e-6
+WORLD_MAP_SECONDS = 4.0
 #: A bake longer than this (seconds) is asked for (UI) or needs --yes (CLI).
 LONG_BAKE = 3600.0
 
@@ -65,13 +71,42 @@ def _stored_texels(record, texel_size, texel):
     return texels
 
 
+def world_kind(settings):
+    """'MAP' (a world rendered into a map), 'UNIFORM' (one colour) or None (no world
+    light) for the scene that owns ``settings``; judged from its nodes, nothing
+    is rendered."""
+    scene = getattr(settings, "id_data", None)
+    world = getattr(scene, "world", None)
+    if world is None or not getattr(settings, "use_world", True):
+        return None
+    vis = getattr(world, "cycles_visibility", None)
+    if vis is not None and not getattr(vis, "diffuse", True):
+        return None
+    tree = world.node_tree if getattr(world, "use_nodes", True) else None
+    if tree is None:
+        return 'UNIFORM' if any(c > 0 for c in world.color[:3]) else None
+    bg = [n for n in tree.nodes if n.bl_idname == 'ShaderNodeBackground']
+    if bg and all(not n.inputs["Color"].is_linked and not n.inputs["Strength"].is_linked
+                  for n in bg):
+        lit = any(n.inputs["Strength"].default_value > 0
+                  and any(c > 0 for c in n.inputs["Color"].default_value[:3]) for n in bg)
+        return 'UNIFORM' if lit else None
+    return 'MAP'
+
+
 def estimate_seconds(texels, settings, workers=0):
     """Wall seconds of a bake of ``texels`` with ``workers`` processes (0: all cores)."""
     cores = workers or os.cpu_count() or 1
-    per = DIRECT_SECONDS * settings.supersample ** 2 * max(1.0, settings.shadow_quality)
+    quality = max(1.0, settings.shadow_quality)
+    per = DIRECT_SECONDS * settings.supersample ** 2 * quality
     if settings.indirect:
         per += INDIRECT_SECONDS
-    return texels * per / cores
+    fixed = 0.0
+    kind = world_kind(settings)
+    if kind is not None:
+        per += WORLD_SECONDS * settings.supersample ** 2 * quality
+        fixed = WORLD_MAP_SECONDS if kind == 'MAP' else 0.0
+    return fixed + texels * per / cores
 
 
 def estimate_bytes(texels):

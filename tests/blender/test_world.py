@@ -294,3 +294,28 @@ def test_lamps_and_world_bake_the_sum_of_the_two_apart(empty_scene):
     for name in both:
         total = lamp_only[name] + world_only[name]
         np.testing.assert_allclose(both[name], total, rtol=2e-6, atol=1e-7)
+
+
+def test_the_estimate_counts_the_world(empty_scene):
+    """The pre-bake estimate adds the sky rays' time per texel for a world that lights
+    the scene, and the map's rendering for one that is not one colour; nothing for a
+    black world or with World Light off (and nothing is rendered to tell)."""
+    from shadow_maps.addon import estimates
+    scene = open_box_scene(empty_scene)
+    settings = scene.shadow_maps
+    objects = scene_io.target_objects(bpy.context, 'ALL')
+
+    def seconds():
+        return estimates.summary(objects, settings, workers=2)[1]
+    images = len(bpy.data.images)
+    uniform = seconds()
+    settings.use_world = False
+    none = seconds()
+    settings.use_world = True
+    texels = estimates.estimate_texels(objects, settings)
+    assert uniform - none == pytest.approx(texels * estimates.WORLD_SECONDS / 2, rel=1e-6)
+    set_world(scene, (0.0, 0.0, 0.0))
+    assert seconds() == pytest.approx(none)
+    window_room_scene(scene)                     # an Environment Texture: a map
+    assert estimates.world_kind(settings) == 'MAP'
+    assert len(bpy.data.images) == images + 1    # its HDRI, nothing rendered
