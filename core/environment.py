@@ -147,10 +147,14 @@ def pixel_directions(H, W):
     return _dirs(theta[:, None], phi[None, :])
 
 
-def direction_pixels(dirs, H, W):
-    """(row, column) int arrays of the pixels directions ``dirs`` (..., 3) fall in."""
+def direction_pixels(dirs, H, W, unit=False):
+    """(row, column) int arrays of the pixels directions ``dirs`` (..., 3) fall in
+    (``unit``: they are unit vectors already)."""
     d = np.asarray(dirs, np.float64)
-    z = np.clip(d[..., 2] / np.maximum(np.linalg.norm(d, axis=-1), 1e-300), -1.0, 1.0)
+    if unit:
+        z = np.clip(d[..., 2], -1.0, 1.0)
+    else:
+        z = np.clip(d[..., 2] / np.maximum(np.linalg.norm(d, axis=-1), 1e-300), -1.0, 1.0)
     row = np.clip((np.arccos(z) * (H / PI)).astype(np.int64), 0, H - 1)
     u = (PI - np.arctan2(d[..., 1], d[..., 0])) / (2 * PI)
     col = np.clip((u * W).astype(np.int64), 0, W - 1)
@@ -322,18 +326,22 @@ def _fraction(P, N, tracer, gen, n0, nmax, nzero=0):
 
 def _sky_gen(parts, P, N, shifts):
     t, b = tangent_frames(N)
+    frames = np.stack([t, b, N], axis=1)                                  # (n, 3, 3)
+    sky = None if parts.uniform else parts.sky.reshape(-1, 3)
 
     def gen(idx, lo, hi):
         xy = concentric_disk(sobol_2d(lo, hi, shifts[idx]))              # (m, k, 2)
         z = np.sqrt(np.maximum(1.0 - (xy * xy).sum(axis=-1), 0.0))
-        d = (xy[..., :1] * t[idx, None] + xy[..., 1:] * b[idx, None]
-             + z[..., None] * N[idx, None])
-        if parts.uniform:
+        d = np.matmul(np.concatenate([xy, z[..., None]], axis=-1), frames[idx])
+        if sky is None:
             w = np.broadcast_to(parts.sky_color, d.shape)
         else:
-            r, c = direction_pixels(d, parts.H, parts.W)
-            w = parts.sky[r, c].astype(np.float64)
-        return d, np.where(z[..., None] > 0, w, 0.0)
+            r, c = direction_pixels(d, parts.H, parts.W, unit=True)
+            w = sky[r * parts.W + c].astype(np.float64)
+        rim = z <= 0
+        if rim.any():
+            w = np.where(rim[..., None], 0.0, w)
+        return d, w
     return gen
 
 
