@@ -27,7 +27,7 @@ Blender).
 
 import bpy
 
-from . import scene_io
+from . import map_sampler
 
 #: shader nodes a display without live specular may keep (none of them is lit)
 _UNLIT = {'EMISSION', 'MIX_SHADER', 'ADD_SHADER', 'BSDF_TRANSPARENT', 'HOLDOUT'}
@@ -97,15 +97,9 @@ class _Builder:
     def light(self, image, near):
         """The lighting texture's Color output (one per tree)."""
         if self._light is None:
-            uv = self.node("ShaderNodeUVMap", near, -900, -300)
-            uv.uv_map = scene_io.UV_MAP
-            tex = self.node("ShaderNodeTexImage", near, -650, -300)
-            tex.image = image
-            tex.interpolation = 'Linear'
-            tex.extension = 'EXTEND'
-            tex.label = "Shadow Maps lighting"
-            self.tree.links.new(uv.outputs["UV"], tex.inputs["Vector"])
-            self._light = tex.outputs["Color"]
+            self._light = map_sampler.add_bilinear(
+                self.tree, image, (near.location[0] - 650, near.location[1] - 300),
+                label="Shadow Maps lighting")
         return self._light
 
     def feed(self, target, socket, fallback=None):

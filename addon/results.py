@@ -17,7 +17,7 @@ import tempfile
 import bpy
 import numpy as np
 
-from . import scene_io
+from . import map_sampler, scene_io
 from ..core import map_files
 
 HOOK_KEY = "shadow_maps_hook"
@@ -235,24 +235,15 @@ def _hook_material(image):
     material[HOOK_IMAGE_KEY] = image
     tree = material.node_tree
     tree.nodes.clear()
-    uv = tree.nodes.new("ShaderNodeUVMap")
-    uv.uv_map = scene_io.UV_MAP
-    uv.location = (-700, 0)
-    texture = tree.nodes.new("ShaderNodeTexImage")
-    texture.image = image
-    texture.interpolation = 'Linear'
-    texture.extension = 'EXTEND'
-    texture.location = (-450, 0)
+    colour = map_sampler.add_bilinear(tree, image, (-450.0, 0.0))
     emission = tree.nodes.new("ShaderNodeEmission")
     emission.inputs["Strength"].default_value = 1.0
     emission.location = (-150, 0)
     output = tree.nodes.new("ShaderNodeOutputMaterial")
     output.target = 'ALL'
     output.location = (100, 0)
-    tree.links.new(uv.outputs["UV"], texture.inputs["Vector"])
-    tree.links.new(texture.outputs["Color"], emission.inputs["Color"])
+    tree.links.new(colour, emission.inputs["Color"])
     tree.links.new(emission.outputs["Emission"], output.inputs["Surface"])
-    tree.nodes.active = texture
     return material
 
 

@@ -59,23 +59,11 @@ def render_linear(scene, engine, size, samples=None, max_bounces=None, seed=0,
     else:
         scene.eevee.taa_render_samples = samples or 16
         scene.render.filter_size = filter_size
-    system = bpy.context.preferences.system
-    anisotropic = system.anisotropic_filter
-    if engine != 'CYCLES':
-        # Anisotropic filtering (Blender's default 2x) reaches across a chart's margin
-        # into the next chart of the atlas where a face is seen at a grazing angle or
-        # small: the window room's full bake read 14.8 % RMSE with it, 4.6 % without
-        # (a Cycles bake into the same UVs shown the same way: 15.7 %).  The maps are
-        # compared, not the viewport's texture filter.
-        system.anisotropic_filter = 'FILTER_0'
     folder = tempfile.mkdtemp(prefix="sm_render_")
     path = os.path.join(folder, "render.exr")
     scene.render.filepath = path
     t0 = time.perf_counter()
-    try:
-        bpy.ops.render.render(write_still=True)
-    finally:
-        system.anisotropic_filter = anisotropic
+    bpy.ops.render.render(write_still=True)
     seconds = time.perf_counter() - t0
     image = bpy.data.images.load(path, check_existing=False)
     try:

@@ -328,3 +328,84 @@ def test_eevee_shows_exactly_the_baked_radiance_under_strong_light(tmp_path):
         got = out[:, columns][mask]
         # GPU textures and the film are half float: measured max 1.5e-3 relative
         np.testing.assert_allclose(got, expected[mask], rtol=3e-3, atol=1e-4)
+
+
+
+def _grazing_render(tmp_path, name, material, uv0, uv1):
+    """Eevee's view of a 2 × 2 plane under ``material`` whose ShadowMap UVs span
+    [uv0, uv1], 50° off its normal and small (12 px across: about ten map texels a
+    pixel): (H, W, 3) and the mask of the plane's pixels."""
+    scene = bpy.context.scene
+    obj = plane(name)
+    uv = np.empty(len(obj.data.loops) * 2, np.float32)
+    obj.data.uv_layers["UVMap"].data.foreach_get("uv", uv)
+    scene_io.write_uv_map(obj.data, (uv0 + uv.reshape(-1, 2) * (uv1 - uv0)).astype(np.float32))
+    obj.data.materials.clear()
+    obj.data.materials.append(material)
+    camera = bpy.data.cameras.new(name)
+    camera.type, camera.ortho_scale = 'ORTHO', 16.0
+    cam = bpy.data.objects.new(name, camera)
+    angle = np.radians(40.0)                   # 50° off the normal
+    cam.location = (0.0, -20.0 * np.cos(angle), 20.0 * np.sin(angle))
+    cam.rotation_euler = (np.pi / 2 - angle, 0.0, 0.0)
+    scene.collection.objects.link(cam)
+    scene.camera = cam
+    scene.world = None
+    render_engine_eevee(scene)
+    render = scene.render
+    render.resolution_x = render.resolution_y = 96
+    render.resolution_percentage = 100
+    render.filter_size = 0.0
+    scene.eevee.taa_render_samples = 1
+    scene.view_settings.view_transform = 'Standard'
+    scene.view_settings.look = 'None'
+    scene.view_settings.exposure, scene.view_settings.gamma = 0.0, 1.0
+    render.image_settings.file_format = 'OPEN_EXR'
+    render.image_settings.color_depth = '32'
+    render.filepath = str(tmp_path / f"{name}.exr")
+    try:
+        bpy.ops.render.render(write_still=True)
+    finally:
+        bpy.data.objects.remove(obj)
+        bpy.data.objects.remove(cam)
+    out = read_pixels(bpy.data.images.load(str(tmp_path / f"{name}.exr")))[..., :3]
+    return out, out.sum(-1) > 1e-3
+
+
+def test_a_map_seen_small_and_obliquely_shows_no_light_of_the_next_chart(tmp_path):
+    """The map's chart (radiance 1) lies 3 texels from another chart 100 × brighter.
+    Seen small and obliquely, Eevee's *Linear* lookup (mipmaps and
+    Blender's default 2× anisotropic filtering) mixes the bright chart in; the hook
+    material's four-texel bilinear lookup (``addon/map_sampler.py``) never reaches past
+    one texel, which the margin covers: every plane pixel within 0.2 % of 1 (GPU half
+    floats), where the *Linear* lookup of the same map is asserted > 10 % brighter
+    somewhere (the test sees the bleeding it guards against)."""
+    size = 256
+    px = np.ones((size, size, 4), np.float32)
+    px[:, 128:, :3] = 100.0                     # the next chart, from column 128
+    image = results.new_atlas_image("Grazing", [(size, size)], [px])
+    uv0, uv1 = np.array([2.5, 2.5]) / size, np.array([124.5, 253.5]) / size
+
+    linear = bpy.data.materials.new("Linear lookup")
+    if bpy.app.version < (5, 0, 0):
+        linear.use_nodes = True
+    tree = linear.node_tree
+    tree.nodes.clear()
+    uvn = tree.nodes.new("ShaderNodeUVMap")
+    uvn.uv_map = scene_io.UV_MAP
+    tex = tree.nodes.new("ShaderNodeTexImage")
+    tex.image, tex.interpolation, tex.extension = image, 'Linear', 'EXTEND'
+    emission = tree.nodes.new("ShaderNodeEmission")
+    out = tree.nodes.new("ShaderNodeOutputMaterial")
+    tree.links.new(uvn.outputs["UV"], tex.inputs["Vector"])
+    tree.links.new(tex.outputs["Color"], emission.inputs["Color"])
+    tree.links.new(emission.outputs[0], out.inputs["Surface"])
+
+    hook_px, mask = _grazing_render(tmp_path, "Grazing hook", results._hook_material(image),
+                                    uv0, uv1)
+    linear_px, linear_mask = _grazing_render(tmp_path, "Grazing linear", linear, uv0, uv1)
+    assert mask.sum() > 40
+    print(f"hook: {hook_px[mask].min():.4f} .. {hook_px[mask].max():.4f}; "
+          f"Linear: up to {linear_px[linear_mask].max():.3f}")
+    np.testing.assert_allclose(hook_px[mask], 1.0, rtol=2e-3)
+    assert linear_px[linear_mask].max() > 1.1

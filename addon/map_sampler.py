@@ -1,0 +1,113 @@
+"""Shader nodes that read a map bilinearly from its four nearest texels, unfiltered.
+
+Eevee samples a *Linear* image texture through mipmaps with anisotropic
+filtering (Blender's default 2×): where a face is small on screen or seen at a
+grazing angle the footprint reaches across a chart's margin into the next chart
+of the atlas (the wall under a window read +101 % from the sunlit outer face's
+chart beside it).  Four *Closest* lookups at the texel centres around the point,
+blended by the point's fractions, are mip level 0's bilinear filter and never
+reach further than one texel: the margin covers it.  ``docs/bake.md`` (Maps in
+Blender).
+"""
+
+from . import scene_io
+
+#: Pages of different sizes (UDIM tiles) get one size comparison each, up to this
+#: many; an image of more pages falls back to a plain *Linear* lookup.
+MAX_PAGES = 32
+
+
+def _page_sizes(image):
+    """[(tile offset k, width, height)] of the image's pages."""
+    if image.source == 'TILED':
+        return [(t.number - 1001, int(t.size[0]), int(t.size[1])) for t in image.tiles]
+    return [(0, int(image.size[0]), int(image.size[1]))]
+
+
+class _Nodes:
+    def __init__(self, tree, x, y):
+        self.tree, self.x, self.y = tree, x, y
+        self.count = 0
+
+    def new(self, kind, **props):
+        n = self.tree.nodes.new(kind)
+        n.location = (self.x - 40 * (self.count % 12), self.y - 30 * self.count)
+        n.hide = True
+        self.count += 1
+        for key, value in props.items():
+            setattr(n, key, value)
+        return n
+
+    def math(self, op, a, b=None):
+        n = self.new("ShaderNodeMath", operation=op)
+        for k, v in ((0, a), (1, b)):
+            if v is None:
+                continue
+            if isinstance(v, (int, float)):
+                n.inputs[k].default_value = float(v)
+            else:
+                self.tree.links.new(v, n.inputs[k])
+        return n.outputs[0]
+
+    def size(self, tile, pages, axis):
+        """The page size along ``axis`` (0: width) of the tile index ``tile``."""
+        sizes = [p[1 + axis] for p in pages]
+        if len(set(sizes)) == 1 or tile is None:
+            return float(sizes[0])
+        out = None
+        for k, *wh in pages:
+            is_k = self.math('COMPARE', tile, float(k))        # 1 where tile == k
+            is_k.node.inputs[2].default_value = 0.5
+            term = self.math('MULTIPLY', is_k, float(wh[axis]))
+            out = term if out is None else self.math('ADD', out, term)
+        return out
+
+
+def add_bilinear(tree, image, location=(-700.0, 0.0), label="Shadow Maps"):
+    """Add to ``tree`` a bilinear, unfiltered lookup of ``image`` on the
+    ``ShadowMap`` UVs; returns its colour output socket (linear RGB)."""
+    x, y = location
+    b = _Nodes(tree, x, y)
+    uv = b.new("ShaderNodeUVMap", uv_map=scene_io.UV_MAP)
+    pages = _page_sizes(image)
+    if len(pages) > MAX_PAGES or any(w <= 0 or h <= 0 for _, w, h in pages):
+        tex = b.new("ShaderNodeTexImage", image=image, interpolation='Linear',
+                    extension='EXTEND', label=label)
+        tree.links.new(uv.outputs["UV"], tex.inputs["Vector"])
+        tree.nodes.active = tex
+        return tex.outputs["Color"]
+    sep = b.new("ShaderNodeSeparateXYZ")
+    tree.links.new(uv.outputs["UV"], sep.inputs[0])
+    u, v = sep.outputs[0], sep.outputs[1]
+    tile = b.math('FLOOR', u) if len(pages) > 1 else None
+    W, H = b.size(tile, pages, 0), b.size(tile, pages, 1)
+    px = b.math('SUBTRACT', b.math('MULTIPLY', u, W), 0.5)
+    py = b.math('SUBTRACT', b.math('MULTIPLY', v, H), 0.5)
+    x0, y0 = b.math('FLOOR', px), b.math('FLOOR', py)
+    fx, fy = b.math('SUBTRACT', px, x0), b.math('SUBTRACT', py, y0)
+    colours = {}
+    for dx in (0, 1):
+        su = b.math('DIVIDE', b.math('ADD', x0, 0.5 + dx), W)
+        for dy in (0, 1):
+            sv = b.math('DIVIDE', b.math('ADD', y0, 0.5 + dy), H)
+            comb = b.new("ShaderNodeCombineXYZ")
+            tree.links.new(su, comb.inputs[0])
+            tree.links.new(sv, comb.inputs[1])
+            tex = b.new("ShaderNodeTexImage", image=image, interpolation='Closest',
+                        extension='EXTEND', label=label)
+            tree.links.new(comb.outputs[0], tex.inputs["Vector"])
+            colours[dx, dy] = tex.outputs["Color"]
+            if dx == dy == 0:
+                tree.nodes.active = tex          # the node image tools show
+
+    def lerp(a, c, f):
+        mix = b.new("ShaderNodeMix", data_type='VECTOR', factor_mode='UNIFORM')
+        mix.clamp_factor = False
+        tree.links.new(f, mix.inputs["Factor"])
+        tree.links.new(a, mix.inputs[4])
+        tree.links.new(c, mix.inputs[5])
+        return mix.outputs[1]
+
+    bottom = lerp(colours[0, 0], colours[1, 0], fx)
+    top = lerp(colours[0, 1], colours[1, 1], fx)
+    return lerp(bottom, top, fy)
