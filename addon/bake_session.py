@@ -240,7 +240,7 @@ class BakeSession:
         self.phase = 'PREPARE'
         self.phase_started = time.perf_counter()
         settings = self.settings
-        context = core_bake.Context(self.bake_input)
+        context = self._context()
         self.indirect = core_indirect.Indirect(
             self.bake_input, self.run.result(), context.tracer,
             threshold=settings.indirect_threshold, bounces=settings.indirect_bounces,
@@ -267,19 +267,33 @@ class BakeSession:
 
     def _visible_steps(self):
         """Direct light only: find the texels whose map vertex looks out from inside
-        geometry (they show a neighbour's light, as with inter-reflection)."""
+        geometry (they show a neighbour's light, as with inter-reflection).
+
+        With the direct run's tracer and face index when it ran here.  It runs all of
+        ``texels_steps`` but the gap light: the donors depend on the burial rays at
+        the cells' centroids (border cells), on burial and on the visible areas (the
+        tie-break among equally hidden neighbours), so none of it can go without
+        changing which neighbour a texel shows."""
         self.phase = 'VISIBLE'
         self.phase_started = time.perf_counter()
-        tracer = core_bake.Context(self.bake_input).tracer
+        context = self._context()
+        tracer = context.tracer
         if tracer is None:
             return
         yield 0, 1000
-        gen = core_texels.texels_steps(self.bake_input, self.run.result(), tracer)
+        gen = core_texels.texels_steps(self.bake_input, self.run.result(), tracer,
+                                       faces=context.faces)
         try:
             while True:
                 yield int(1000 * next(gen)), 1000
         except StopIteration as stop:
             self.visible = stop.value
+
+    def _context(self):
+        """The direct run's :class:`core.bake.Context` when its tasks ran in this
+        process (its tracer is built already), else a new one."""
+        ctx = getattr(self.run, "context", None)
+        return ctx if ctx is not None else core_bake.Context(self.bake_input)
 
     def _indirect_executor(self):
         """The indirect pass's executor: the farm or the local pool the direct pass

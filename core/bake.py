@@ -110,6 +110,9 @@ class Bake:
         self._tmp = None
         self._pending = set()
         self._release = None
+        #: the :class:`Context` the tasks ran with when they ran in this process
+        #: (its tracer serves the passes after this one); None otherwise
+        self.context = None
 
     @property
     def cancelled(self):
@@ -126,7 +129,7 @@ class Bake:
             submit, wrap, self._release = hook(self)
             return submit, wrap
         if ex.local:
-            ctx = Context(self.input, self.irradiance, self.quality)
+            ctx = self.context = Context(self.input, self.irradiance, self.quality)
             return lambda t: ex.submit(run_task, t, ctx), lambda r: r
         self._tmp = tempfile.mkdtemp(prefix="shadow_maps_bake_")
         plain = self.input.to_plain()

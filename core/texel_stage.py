@@ -253,8 +253,11 @@ def _partly_buried(ind, out):
 
 def _hidden_points(ind, out):
     """Texels whose map vertex looks out from inside geometry take the indirect
-    light of a neighbour that looks out (`texels.hidden_donors`)."""
-    idx, donor = texels_mod.hidden_donors(ind.texels)
+    light of a neighbour that looks out (`texels.hidden_donors`, found once with
+    the texels: ``Texels.donors``)."""
+    if ind.texels.donors is None:
+        return out
+    idx, donor = ind.texels.donors
     if not len(idx):
         return out
     out = out.copy()

@@ -58,6 +58,13 @@ class Texels:
     hidden : (N,) float32
         :func:`hidden_fraction` of each live map vertex (0 elsewhere, and without a
         tracer).
+    donors : tuple
+        ``(idx, donor)`` of :func:`hidden_donors`: map vertices that look out from
+        inside geometry and the neighbour whose light each shows (None without a
+        tracer); the direct and the indirect light both use it.
+    radiance0_shift : tuple
+        ``(idx, radiance0[donor] - radiance0[idx])`` before the substitution: what
+        those texels add to their direct light to show the donor's.
     """
     face: np.ndarray
     i: np.ndarray
@@ -72,6 +79,7 @@ class Texels:
     bary: np.ndarray = None
     open_face: np.ndarray = None
     hidden: np.ndarray = None
+    donors: tuple = None
     radiance0_shift: tuple = None
 
     def __len__(self):
@@ -301,7 +309,7 @@ def texels_steps(bake_input, result, tracer=None, faces=None):
         tx.area = visible_area(bi, tx, tracer, ft, lit, scale, area)
         # a map vertex inside geometry saw no light of its own: its texel reflects
         # (and shoots) what a neighbour that looks out reflects
-        idx, donor = hidden_donors(tx)
+        idx, donor = tx.donors = hidden_donors(tx)
         tx.radiance0_shift = idx, tx.radiance0[donor] - tx.radiance0[idx]
         tx.radiance0[idx] = tx.radiance0[donor]
     return tx
