@@ -282,7 +282,7 @@ class BakeSession:
             return
         yield 0, 1000
         gen = core_texels.texels_steps(self.bake_input, self.run.result(), tracer,
-                                       faces=context.faces)
+                                       faces=context.faces, gap=False)
         try:
             while True:
                 yield int(1000 * next(gen)), 1000

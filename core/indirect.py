@@ -181,6 +181,12 @@ class Indirect:
         self.solver = radiosity.Solver(
             rc, threshold=o["threshold"], bounces=o["bounces"], ambient=o["ambient"],
             patches=(patch_of, poly, area), batch=o["batch"], columns=self._columns)
+        if tx.gap_irradiance is not None and o["bounces"] != 0:
+            # light out of closed gaps (`texels.gap_light`): shown where it lands, through
+            # the elements (its reflection is in radiance0 already, shot by the solve)
+            E = self._mean(tx.gap_irradiance)
+            self.solver.irradiance += E
+            self.solver.B += rc.albedo * E / np.pi
         self.solver_polygons = self.solver.polygons
         yield 1.0
 
