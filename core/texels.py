@@ -58,6 +58,9 @@ class Texels:
     hidden : (N,) float32
         :func:`hidden_fraction` of each live map vertex (0 elsewhere, and without a
         tracer).
+    near : (N,) float32
+        Fraction of the same rays that meet a surface within :data:`COVER_REACH`
+        texels (covered at short range: behind a picture frame; 0 elsewhere).
     donors : tuple
         ``(idx, donor)`` of :func:`hidden_donors`: map vertices that look out from
         inside geometry and the neighbour whose light each shows (None without a
@@ -84,6 +87,7 @@ class Texels:
     bary: np.ndarray = None
     open_face: np.ndarray = None
     hidden: np.ndarray = None
+    near: np.ndarray = None
     donors: tuple = None
     radiance0_shift: tuple = None
     gap_irradiance: np.ndarray = None
@@ -227,14 +231,25 @@ def hidden_fraction(points, normals, tracer, lit, scale, rays=BURIAL_RAYS):
     hit a baked surface from its unlit side (1: :func:`buried`; 0 without a
     tracer).  A point where most do is inside geometry that coincident faces
     keep :func:`buried` from recognising (a floor under a wall of abutting boxes)."""
+    return _burial_rays(points, normals, tracer, lit, scale, rays)[0]
+
+
+def _burial_rays(points, normals, tracer, lit, scale, rays=BURIAL_RAYS, reach=None,
+                 plane=None):
+    """``(hidden, near)``: (n,) :func:`hidden_fraction` and, with ``reach`` ((n,)
+    distances) and ``plane`` ((T,3) unit normals of the scene's triangles), the
+    fraction of the same rays that meet, closer than that, a surface within 60
+    degrees of parallel to the point's (a cover in front of it; not the floor at
+    a wall's foot) (zeros without)."""
     n = len(points)
     if tracer is None or n == 0:
-        return np.zeros(n)
+        return np.zeros(n), np.zeros(n)
     step = max(1, _RECEIVERS * BURIAL_RAYS // max(1, rays))
     if n > step:
-        return np.concatenate([hidden_fraction(points[a:a + step], normals[a:a + step],
-                                               tracer, lit, scale, rays)
-                               for a in range(0, n, step)])
+        parts = [_burial_rays(points[a:a + step], normals[a:a + step], tracer, lit, scale, rays,
+                              None if reach is None else reach[a:a + step], plane)
+                 for a in range(0, n, step)]
+        return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
     from .sample_points import sobol_2d
     uv = sobol_2d(1, 1 + rays)                              # (k, 2), same for all
     # cosine-spread over an annulus (r^2 in [0.05, 0.95]: no ray grazes the surface or
@@ -249,11 +264,18 @@ def hidden_fraction(points, normals, tracer, lit, scale, rays=BURIAL_RAYS):
     b = np.cross(N, a)
     D = frame_directions(local, a, b, N).reshape(-1, 3)
     O = np.repeat(offset_points(points, N, scale, CAST_REL), len(local), axis=0)
-    _, tri, _, _ = tracer.intersect(O, D)
+    t, tri, _, _ = tracer.intersect(O, D)
     hit = tri >= 0
     back = np.zeros(len(tri), bool)
     back[hit] = np.einsum("ij,ij->i", lit[tri[hit]], D[hit]) > 0
-    return back.reshape(n, -1).mean(axis=1)
+    near = np.zeros(n)
+    if reach is not None:
+        par = np.zeros(len(tri), bool)
+        par[hit] = np.abs(np.einsum("ij,ij->i", plane[tri[hit]],
+                                    np.repeat(N, len(local), axis=0)[hit])) > 0.5
+        close = par & (t < np.repeat(np.asarray(reach, np.float64), len(local)))
+        near = close.reshape(n, -1).mean(axis=1)
+    return back.reshape(n, -1).mean(axis=1), near
 
 
 def _scale(bi):
@@ -303,13 +325,19 @@ def texels_steps(bake_input, result, tracer=None, faces=None, gap=True):
     if tracer is not None:
         live = np.flatnonzero(tx.area > 0)
         lit, scale = lit_normals(bi, side), _scale(bi)
-        hf = np.zeros(len(live))
+        hf, nf = np.zeros(len(live)), np.zeros(len(live))
+        reach = COVER_REACH * np.asarray(bi.views.texel_size, np.float64)[tx.face]
+        g = np.cross(V[:, 1] - V[:, 0], V[:, 2] - V[:, 0])
+        plane = g / np.maximum(np.linalg.norm(g, axis=1, keepdims=True), 1e-300)
         for a in range(0, len(live), _RECEIVERS):
             b = live[a:a + _RECEIVERS]
-            hf[a:a + len(b)] = hidden_fraction(tx.points[b], tx.normals[b], tracer, lit, scale)
+            hf[a:a + len(b)], nf[a:a + len(b)] = _burial_rays(
+                tx.points[b], tx.normals[b], tracer, lit, scale, reach=reach[b], plane=plane)
             yield 0.5 + 0.5 * (a + len(b)) / len(live)
         tx.hidden = np.zeros(len(tx), np.float32)
         tx.hidden[live] = hf
+        tx.near = np.zeros(len(tx), np.float32)
+        tx.near[live] = nf
         tx.open_face = _open_faces(tx.face[live], hf, bi.n_faces)
         lost = _covered(hf, tx.face[live], tx.open_face)
         tx.buried[live[lost]] = True
@@ -464,23 +492,48 @@ def _visible_fraction(bi, ft, tx, cand, off, tracer, lit, scale, default):
 HIDDEN_POINT = 0.5
 
 
+#: A live map vertex more than this of whose burial rays meet, within
+#: :data:`COVER_REACH` texels, a surface about parallel to its own is covered at short
+#: range (the wall behind a picture frame 1 cm off it, and the vertex just outside its
+#: edge): its texel shows the light of a neighbour that is covered less.
+NEAR_POINT = 0.25
+COVER_REACH = 2.0
+
+
+def _covers(tx):
+    """(N,) bool: map vertices that look out from inside geometry or are covered at
+    short range (:data:`HIDDEN_POINT`, :data:`NEAR_POINT`)."""
+    out = tx.hidden > HIDDEN_POINT
+    if tx.near is not None:
+        out |= tx.near > NEAR_POINT
+    return out
+
+
 def hidden_donors(tx):
     """``(idx (k,), donor (k,))``: map vertices that look out from inside geometry
-    (:data:`HIDDEN_POINT`; buried ones too) and the 8-neighbour each takes its light from
-    (live, looking out, the least hidden, then the largest area, then the first
-    in row order); vertices without such a neighbour are left out."""
+    (:data:`HIDDEN_POINT`; buried ones too) or are covered at short range
+    (:data:`NEAR_POINT`), and the 8-neighbour each takes its light from (live, not
+    hidden, covered less than itself or not at all; the least hidden, then the least
+    covered, then the largest area, then the first in row order); vertices without
+    such a neighbour are left out."""
     empty = np.zeros(0, np.int64), np.zeros(0, np.int64)
     if tx.hidden is None:
         return empty
     live = (tx.area > 0) & ~tx.buried
-    idx = np.flatnonzero(tx.hidden > HIDDEN_POINT)          # buried ones too
+    cover = _covers(tx)
+    idx = np.flatnonzero(cover)                              # buried ones too
     if not len(idx):
         return empty
     nbr = _neighbours(tx.keys, idx)                              # (k, 8)
     n0 = np.maximum(nbr, 0)
     good = (nbr >= 0) & live[n0] & (tx.hidden[n0] <= HIDDEN_POINT)
+    if tx.near is not None:     # a neighbour covered at short range, but less so, will do
+        good &= (tx.near[n0] <= NEAR_POINT) | (tx.near[n0] < tx.near[idx][:, None])
     hid = np.where(good, tx.hidden[n0].astype(np.float64), np.inf)
     best = good & (hid == hid.min(axis=1)[:, None])
+    if tx.near is not None:
+        nr = np.where(best, tx.near[n0].astype(np.float64), np.inf)
+        best &= nr == nr.min(axis=1)[:, None]
     area = np.where(best, tx.area[n0], -np.inf)
     best &= area == area.max(axis=1)[:, None]
     col = np.argmax(best, axis=1)                  # the first such, in neighbour order
