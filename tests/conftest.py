@@ -24,6 +24,7 @@ alias_checkout()
 #: that take over ~5 s on a shared 2-core machine. Node ids without parameters.
 SLOW = frozenset({
     "tests/blender/test_bake_operator.py",
+    "tests/blender/test_covered_texels.py",
     "tests/blender/test_emitters_vs_cycles.py",
     "tests/blender/test_extension_package.py",
     "tests/blender/test_farm_bake.py",

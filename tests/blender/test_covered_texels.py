@@ -229,3 +229,12 @@ def test_picture_frame_shows_no_ring_against_cycles(lamp_and_frame_renders):
     err = _rings(lamp_and_frame_renders, "frame")
     assert np.all(np.abs(np.delete(err, 1)) < 0.02)
     assert abs(err[1]) < 0.025
+
+
+@pytest.mark.xfail(strict=True, reason="frame ring 2 measured -2.16 %: the frame's 7 mm "
+                   "contact shadow below its bottom edge spread over a 1 cm texel row")
+def test_picture_frame_second_ring_within_the_issues_two_percent(lamp_and_frame_renders):
+    """The issue's 2 % for the frame's ring 2 (1-2 cm out), which the bake misses
+    (see :func:`test_picture_frame_shows_no_ring_against_cycles`)."""
+    err = _rings(lamp_and_frame_renders, "frame")
+    assert abs(err[1]) < 0.02
