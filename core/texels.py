@@ -514,8 +514,9 @@ def hidden_donors(tx):
     (:data:`HIDDEN_POINT`; buried ones too) or are covered at short range
     (:data:`NEAR_POINT`), and the 8-neighbour each takes its light from (live, not
     hidden, covered less than itself or not at all; the least hidden, then the least
-    covered, then the largest area, then the first in row order); vertices without
-    such a neighbour are left out."""
+    covered, then the largest area, then the first in row order; where that one
+    has a donor too, its donor, and so on); vertices without such a neighbour are
+    left out."""
     empty = np.zeros(0, np.int64), np.zeros(0, np.int64)
     if tx.hidden is None:
         return empty
@@ -539,7 +540,17 @@ def hidden_donors(tx):
     col = np.argmax(best, axis=1)                  # the first such, in neighbour order
     rows = np.arange(len(idx))
     ok = best[rows, col]
-    return idx[ok], nbr[rows[ok], col[ok]]
+    idx, donor = idx[ok], nbr[rows[ok], col[ok]]
+    # a donor covered at short range (less) shows its own donor's light: follow the
+    # chain (each step is covered strictly less, so it ends) so a texel shows what
+    # its donor shows
+    of = np.arange(len(tx))
+    of[idx] = donor
+    while True:
+        nxt = of[donor]
+        if np.array_equal(nxt, donor):
+            return idx, donor
+        donor = nxt
 
 
 def within(gen, lo, hi):
