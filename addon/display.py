@@ -28,6 +28,7 @@ Blender).
 import bpy
 
 from . import map_sampler
+from .materials import linked_from
 
 #: shader nodes a display without live specular may keep (none of them is lit)
 _UNLIT = {'EMISSION', 'MIX_SHADER', 'ADD_SHADER', 'BSDF_TRANSPARENT', 'HOLDOUT'}
@@ -45,18 +46,8 @@ class Unsupported(Exception):
 
 def _source(socket):
     """The output socket feeding ``socket`` (through Reroutes), or None."""
-    seen = 0
-    while socket.is_linked and seen < 64:
-        link = socket.links[0]
-        if not link.is_valid or link.is_muted:
-            return None
-        node = link.from_node
-        if node.type == 'REROUTE':
-            socket = node.inputs[0]
-            seen += 1
-            continue
-        return link.from_socket
-    return None
+    found = linked_from(socket)
+    return None if found is None else found[1]
 
 
 def _upstream(socket):

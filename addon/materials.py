@@ -19,7 +19,7 @@ DEFAULT_ALBEDO = (0.8, 0.8, 0.8)
 
 # ---------------------------------------------------------------- node graph walking
 
-def _linked_from(socket):
+def linked_from(socket):
     """The (node, output socket) feeding ``socket``, through Reroutes; None if unlinked."""
     seen = 0
     while socket.is_linked and seen < 64:
@@ -54,7 +54,7 @@ class _Reader:
         socket = node.inputs.get(name)
         if socket is None:
             return default
-        if socket.is_linked and _linked_from(socket) is not None:
+        if socket.is_linked and linked_from(socket) is not None:
             self.warn(node, f"'{name}' is linked; its unlinked value is used")
         return float(socket.default_value)
 
@@ -63,7 +63,7 @@ class _Reader:
         socket = node.inputs.get(name)
         if socket is None:
             return np.zeros(3), None, ''
-        source = _linked_from(socket)
+        source = linked_from(socket)
         if source is None:
             return _value3(socket), None, ''
         from_node, from_socket = source
@@ -97,7 +97,7 @@ class _Reader:
         vector = tex_node.inputs.get("Vector")
         if vector is None:
             return ''
-        source = _linked_from(vector)
+        source = linked_from(vector)
         if source is None:
             return ''
         node, _ = source
@@ -108,7 +108,7 @@ class _Reader:
     def shader(self, socket, depth=0):
         """dict(albedo, image, uv, factor, emission) of the shader feeding ``socket``."""
         none = dict(albedo=np.zeros(3), image=None, uv='', factor=1.0, emission=np.zeros(3))
-        source = _linked_from(socket)
+        source = linked_from(socket)
         if source is None or depth > 32:
             return none
         node, _ = source
@@ -130,7 +130,7 @@ class _Reader:
         if kind in ('MIX_SHADER', 'ADD_SHADER'):
             if kind == 'MIX_SHADER':
                 fac_socket = node.inputs[0]
-                if fac_socket.is_linked and _linked_from(fac_socket) is not None:
+                if fac_socket.is_linked and linked_from(fac_socket) is not None:
                     self.warn(node, "the factor is linked; its unlinked value is used")
                 f = min(max(float(fac_socket.default_value), 0.0), 1.0)
                 weights = (1.0 - f, f)
