@@ -257,6 +257,21 @@ def render_engine_eevee(scene):
         else 'BLENDER_EEVEE'
 
 
+def eevee_exact(scene, width, height, path):
+    """Eevee, one sample, no pixel filter, no view transform, a float32 EXR at ``path``."""
+    render_engine_eevee(scene)
+    render = scene.render
+    render.resolution_x, render.resolution_y, render.resolution_percentage = width, height, 100
+    render.filter_size = 0.0
+    scene.eevee.taa_render_samples = 1
+    scene.view_settings.view_transform = 'Standard'
+    scene.view_settings.look = 'None'
+    scene.view_settings.exposure, scene.view_settings.gamma = 0.0, 1.0
+    render.image_settings.file_format = 'OPEN_EXR'
+    render.image_settings.color_depth = '32'
+    render.filepath = str(path)
+
+
 BLOCKS = np.array([[[0.05, 0.5, 1.7], [6.0, 0.2, 0.01]],
                    [[0.3, 3.0, 0.7], [1.0, 1.0, 1.0]]], np.float32)    # [row, column] rgb
 
@@ -299,17 +314,7 @@ def test_eevee_shows_exactly_the_baked_radiance_under_strong_light(tmp_path):
     scene.collection.objects.link(cam)
     scene.camera = cam
 
-    render_engine_eevee(scene)
-    render = scene.render
-    render.resolution_x, render.resolution_y, render.resolution_percentage = 128, 64, 100
-    render.filter_size = 0.0
-    scene.eevee.taa_render_samples = 1
-    scene.view_settings.view_transform = 'Standard'
-    scene.view_settings.look = 'None'
-    scene.view_settings.exposure, scene.view_settings.gamma = 0.0, 1.0
-    render.image_settings.file_format = 'OPEN_EXR'
-    render.image_settings.color_depth = '32'
-    render.filepath = str(tmp_path / "render.exr")
+    eevee_exact(scene, 128, 64, tmp_path / "render.exr")
     bpy.ops.render.render(write_still=True)
     out = read_pixels(bpy.data.images.load(str(tmp_path / "render.exr")))[..., :3]
 
@@ -351,18 +356,7 @@ def _grazing_render(tmp_path, name, material, uv0, uv1):
     scene.collection.objects.link(cam)
     scene.camera = cam
     scene.world = None
-    render_engine_eevee(scene)
-    render = scene.render
-    render.resolution_x = render.resolution_y = 96
-    render.resolution_percentage = 100
-    render.filter_size = 0.0
-    scene.eevee.taa_render_samples = 1
-    scene.view_settings.view_transform = 'Standard'
-    scene.view_settings.look = 'None'
-    scene.view_settings.exposure, scene.view_settings.gamma = 0.0, 1.0
-    render.image_settings.file_format = 'OPEN_EXR'
-    render.image_settings.color_depth = '32'
-    render.filepath = str(tmp_path / f"{name}.exr")
+    eevee_exact(scene, 96, 96, tmp_path / f"{name}.exr")
     try:
         bpy.ops.render.render(write_still=True)
     finally:
