@@ -12,6 +12,7 @@ import os
 import numpy as np
 
 from . import scene_io
+from . import world as world_mod
 
 #: Map vertices per texel of surface area: the grid's border row and column and
 #: the map vertices just beside a face (measured 1.10-1.20 on the atrium at 3-10 cm).
@@ -72,26 +73,12 @@ def _stored_texels(record, texel_size, texel):
 
 
 def world_kind(settings):
-    """'MAP' (a world rendered into a map), 'UNIFORM' (one colour) or None (no world
-    light) for the scene that owns ``settings``; judged from its nodes, nothing
-    is rendered."""
+    """:func:`world.world_kind` of the scene that owns ``settings`` (None with World
+    Light off); judged from its nodes, nothing is rendered."""
     scene = getattr(settings, "id_data", None)
-    world = getattr(scene, "world", None)
-    if world is None or not getattr(settings, "use_world", True):
+    if not getattr(settings, "use_world", True):
         return None
-    vis = getattr(world, "cycles_visibility", None)
-    if vis is not None and not getattr(vis, "diffuse", True):
-        return None
-    tree = world.node_tree if getattr(world, "use_nodes", True) else None
-    if tree is None:
-        return 'UNIFORM' if any(c > 0 for c in world.color[:3]) else None
-    bg = [n for n in tree.nodes if n.bl_idname == 'ShaderNodeBackground']
-    if bg and all(not n.inputs["Color"].is_linked and not n.inputs["Strength"].is_linked
-                  for n in bg):
-        lit = any(n.inputs["Strength"].default_value > 0
-                  and any(c > 0 for c in n.inputs["Color"].default_value[:3]) for n in bg)
-        return 'UNIFORM' if lit else None
-    return 'MAP'
+    return world_mod.world_kind(getattr(scene, "world", None))
 
 
 def estimate_seconds(texels, settings, workers=0):

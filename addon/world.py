@@ -70,6 +70,38 @@ def _plain_colour(node):
     return np.array(c[:3], np.float64) * float(node.inputs["Strength"].default_value)
 
 
+def _reading(world):
+    """How the bake reads ``world``, nothing rendered: ``(kind, tree, node)``, kind
+    None (no diffuse light), 'UNIFORM' (``node`` a plain Background, or ``tree``
+    None: the world's colour) or 'MAP' (to be rendered; ``node`` feeds its output)."""
+    if world is None:
+        return None, None, None
+    vis = getattr(world, "cycles_visibility", None)
+    if vis is not None and not getattr(vis, "diffuse", True):
+        return None, None, None
+    tree = world.node_tree if getattr(world, "use_nodes", True) else None
+    if tree is None:
+        return 'UNIFORM', None, None
+    out = _output(tree)
+    node = _source(out.inputs["Surface"]) if out is not None else None
+    if node is None:
+        return None, tree, None
+    if (node.bl_idname == 'ShaderNodeBackground' and not node.inputs["Color"].is_linked
+            and not node.inputs["Strength"].is_linked):
+        return 'UNIFORM', tree, node
+    return 'MAP', tree, node
+
+
+def world_kind(world):
+    """'MAP' (rendered into a map), 'UNIFORM' (one colour) or None (no world light)
+    for ``world``, as :func:`world_environment` reads it; nothing is rendered."""
+    kind, tree, node = _reading(world)
+    if kind == 'UNIFORM':
+        colour = world.color[:3] if tree is None else _plain_colour(node)
+        return kind if np.any(np.asarray(colour) > 0) else None
+    return kind
+
+
 def world_environment(scene, warnings=None):
     """``Environment`` of ``scene``'s world, or None (see the module doc).
 
@@ -77,21 +109,12 @@ def world_environment(scene, warnings=None):
     """
     warnings = [] if warnings is None else warnings
     world = scene.world
-    if world is None:
+    kind, tree, node = _reading(world)
+    if kind is None:
         return None
-    vis = getattr(world, "cycles_visibility", None)
-    if vis is not None and not getattr(vis, "diffuse", True):
-        return None
-    tree = world.node_tree if getattr(world, "use_nodes", True) else None
-    if tree is None:
-        return _uniform(np.array(world.color[:3], np.float64), world.name)
-    out = _output(tree)
-    node = _source(out.inputs["Surface"]) if out is not None else None
-    if node is None:
-        return None
-    if (node.bl_idname == 'ShaderNodeBackground' and not node.inputs["Color"].is_linked
-            and not node.inputs["Strength"].is_linked):
-        return _uniform(_plain_colour(node), world.name)
+    if kind == 'UNIFORM':
+        colour = np.array(world.color[:3], np.float64) if tree is None else _plain_colour(node)
+        return _uniform(colour, world.name)
     for n in tree.nodes:
         if n.bl_idname == 'ShaderNodeLightPath' and any(s.is_linked for s in n.outputs):
             warnings.append(f"World '{world.name}': node '{n.name}' (Light Path) makes the "
