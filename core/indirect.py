@@ -21,6 +21,7 @@ from . import packed_keys
 from . import patches as patches_mod
 from . import radiosity
 from . import sampling
+from . import cover
 from . import texels as texels_mod
 from . import texel_stage
 from .element_grid import axis_nodes, nearest_node
@@ -182,7 +183,7 @@ class Indirect:
             rc, threshold=o["threshold"], bounces=o["bounces"], ambient=o["ambient"],
             patches=(patch_of, poly, area), batch=o["batch"], columns=self._columns)
         if tx.gap_irradiance is not None and o["bounces"] != 0:
-            # light out of closed gaps (`texels.gap_light`): shown where it lands, through
+            # light out of closed gaps (`gap_light.gap_light`): shown where it lands, through
             # the elements (its reflection is in radiance0 already, shot by the solve)
             E = self._mean(tx.gap_irradiance)
             self.solver.irradiance += E
@@ -277,14 +278,14 @@ class Indirect:
         self._texel_ok = keep
 
     def _hidden_fraction(self, idx):
-        """(k,) :func:`.texels.hidden_fraction` at texels ``idx`` (0 without a tracer)."""
+        """(k,) :func:`.cover.hidden_fraction` at texels ``idx`` (0 without a tracer)."""
         tx = self.texels
         if self.tracer is None or not len(idx):
             return np.zeros(len(idx))
         if self._lit is None:
-            self._lit = texels_mod.lit_normals(self.input, self.result.side)
-        return texels_mod.hidden_fraction(tx.points[idx], tx.normals[idx], self.tracer,
-                                          self._lit, texels_mod._scale(self.input),
+            self._lit = cover.lit_normals(self.input, self.result.side)
+        return cover.hidden_fraction(tx.points[idx], tx.normals[idx], self.tracer,
+                                     self._lit, cover.scene_scale(self.input),
                                           rays=BURIAL_PROBE)
 
     def _sum(self, x):
@@ -390,7 +391,7 @@ class Indirect:
         start, res, element = self._item_map
         item = self.solver.patch_of
         v = self.input.views
-        return HitItems(self.input.tri_face, texels_mod.lit_normals(self.input, self.result.side),
+        return HitItems(self.input.tri_face, cover.lit_normals(self.input, self.result.side),
                         np.asarray(v.centre, np.float64), np.asarray(v.u_axis, np.float64),
                         np.asarray(v.v_axis, np.float64), np.asarray(v.origin, np.float64),
                         np.asarray(v.texel_size, np.float64), start, res[:, 0].copy(),
@@ -447,7 +448,7 @@ class Indirect:
     def pages(self, gather=True):
         """The direct bake's pages with the indirect radiance added (copies); a
         texel whose map vertex looks out from inside geometry shows the direct
-        light of its neighbour that looks out too (`texels.hidden_donors`)."""
+        light of its neighbour that looks out too (`cover.hidden_donors`)."""
         tx = self.texels
         return add_to_pages(self.input, self.result.pages, tx.keys,
                             self.texel_radiance(gather) + hidden_shift(tx))
@@ -455,7 +456,7 @@ class Indirect:
 
 def hidden_shift(tx):
     """(N,3) what texels whose map vertex looks out from inside geometry add to
-    their direct light to show their neighbour's (`texels.hidden_donors`; zero
+    their direct light to show their neighbour's (`cover.hidden_donors`; zero
     elsewhere)."""
     out = np.zeros((len(tx), 3))
     if tx.radiance0_shift is not None:

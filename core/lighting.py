@@ -18,7 +18,7 @@ How it is baked, with the radiance bake's own passes:
   (`sampling.albedo`), the same albedo the indirect pass reflects with;
 - :func:`pages` adds the indirect irradiance / pi (`Indirect.texel_irradiance`)
   to the white pages, and moves hidden texels' light as the radiance bake does
-  (`texels.hidden_donors`).
+  (``Texels.donors``, `cover.hidden_donors`).
 
 Nothing here imports Blender.
 """
@@ -30,7 +30,6 @@ import math
 import numpy as np
 
 from . import sampling
-from . import texels as texels_mod
 from .bake_assembly import fill_pages
 
 __all__ = ["RADIANCE", "LIGHTING", "MODES", "white_input", "radiance_result", "pages"]
@@ -66,9 +65,9 @@ def _hidden_shift(tx, light):
     """(N,3) what hidden map vertices add to show their donor's light (as
     `indirect.hidden_shift`, for a map of ``light``)."""
     out = np.zeros((len(tx), 3))
-    if tx.radiance0_shift is None:
+    if tx.radiance0_shift is None or tx.donors is None:
         return out
-    idx, donor = texels_mod.hidden_donors(tx)
+    idx, donor = tx.donors
     out[idx] = light[donor] - light[idx]
     return out
 

@@ -15,6 +15,7 @@ import numpy as np
 from . import packed_keys
 from . import radiosity
 from . import sampling
+from . import cover
 from . import texels as texels_mod
 from .element_grid import bracket
 
@@ -235,11 +236,11 @@ def _edge_pairs(ind, idx, w, tot, C, use, Lm, ref):
 
 def _partly_buried(ind, out):
     """Texels partly inside closed geometry get the indirect light of their
-    visible surface (`texels.partly_buried`): the hidden part of the cell does
+    visible surface (`cover.partly_buried`): the hidden part of the cell does
     not count (a render shows no dark line along the foot of a wall)."""
-    idx, visible, donor = texels_mod.partly_buried(ind.input, ind.result.side,
-                                                   ind.texels, ind.tracer,
-                                                   faces=ind.faces)
+    idx, visible, donor = cover.partly_buried(ind.input, ind.result.side,
+                                              ind.texels, ind.tracer,
+                                              faces=ind.faces)
     if not len(idx):
         return out
     have = donor >= 0
@@ -253,7 +254,7 @@ def _partly_buried(ind, out):
 
 def _hidden_points(ind, out):
     """Texels whose map vertex looks out from inside geometry take the indirect
-    light of a neighbour that looks out (`texels.hidden_donors`, found once with
+    light of a neighbour that looks out (`cover.hidden_donors`, found once with
     the texels: ``Texels.donors``)."""
     if ind.texels.donors is None:
         return out

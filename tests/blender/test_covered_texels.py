@@ -63,7 +63,7 @@ def test_mounted_panel_cornell_direct_light_matches_cycles():
 
     The issue asks for at most 2 % relative RMSE.  Measured: 1.11 %, mean
     -0.31 / -0.31 / -0.33 % (R, G, B) over 5376 px (1024 samples: 1.13 %).  The ceiling texels above the panel look out from inside the gap
-    and show their neighbours' light (`texels.hidden_donors`); before that rule
+    and show their neighbours' light (`cover.hidden_donors`); before that rule
     the ceiling beside the panel showed, through the display's interpolation,
     the light the panel's back casts into the gap."""
     scene = mounted_panel_cornell()
@@ -81,7 +81,7 @@ def test_mounted_panel_cornell_full_bake_matches_cycles():
 
     The issue asks for at most 3 % relative RMSE and the mean within 1 % per
     channel.  Measured: 2.91 %, mean -0.26 / -0.16 / -0.11 % over 7379 px.  Before
-    the light out of the panel's gap (`texels.gap_light`) 3.5 %, -1.9 / -1.8 /
+    the light out of the panel's gap (`gap_light.gap_light`) 3.5 %, -1.9 / -1.8 /
     -1.6 %: a Cycles render with only the panel's back emitting gives 1.5 % of the
     full image (0.02 % with no bounce), light our bake had left in the gap.  Cycles'
     own noise at 1024 samples is about 1 % RMSE here, so the 3 % bound has little
@@ -222,7 +222,7 @@ def test_wall_lamp_shows_no_ring_against_cycles(lamp_and_frame_renders):
 def test_picture_frame_shows_no_ring_against_cycles(lamp_and_frame_renders):
     """The rings of wall pixels 1-6 px around the picture frame, 1 cm in front of
     the lit wall.  Before texels covered at short range showed a neighbour's light
-    (`texels.NEAR_POINT`), ring 1 was -12.7 % (the map vertices behind the frame's
+    (`cover.NEAR_POINT`), ring 1 was -12.7 % (the map vertices behind the frame's
     edge, in its shadow, reached the visible wall through the interpolation).
 
     Measured: +2.05 / -1.17 / -0.07 / -0.00 / -0.02 / -0.13 %.  Ring 1 misses the

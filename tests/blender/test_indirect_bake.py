@@ -172,7 +172,7 @@ def test_atrium_furnace_loses_little_light_per_bounce():
     galleries let light go missing where texels inside geometry are not recognised.
     Tolerance 2.5 % area-weighted; measured at 0.5 m texels -1.8 %, and -3.6 % with
     hidden element nodes and covered texels left as they were (indirect.HIDDEN,
-    texels.COVERED off)."""
+    cover.COVERED off)."""
     sys.path.insert(0, str(ROOT / "sample_blends"))
     import build_samples
     from shadow_maps.core import bake as core_bake, indirect as core_indirect, radiosity

@@ -1,8 +1,8 @@
 """Texels covered by nearby geometry (issue 15), without Blender: the light out of a
-closed gap (`texels.gap_light`) and the short-range cover (`texels.NEAR_POINT`)."""
+closed gap (`gap_light.gap_light`) and the short-range cover (`cover.NEAR_POINT`)."""
 import numpy as np
 
-from shadow_maps.core import texels as texels_mod, visibility
+from shadow_maps.core import cover, texels as texels_mod, visibility
 
 import scenes  # noqa: E402  (sample_blends/, on the path from tests/conftest.py)
 from test_indirect import prepare  # noqa: E402  (tests/core helper)
@@ -58,10 +58,10 @@ def test_wall_behind_a_frame_is_covered_at_short_range():
     x, z = tx.points[:, 0], tx.points[:, 2]
     behind = on_wall & (np.abs(x) < 0.03) & (np.abs(z - 0.3) < 0.03)
     far = on_wall & ((np.abs(x) > 0.15) | (np.abs(z - 0.3) > 0.15)) & (z > 0.05)
-    assert behind.sum() >= 4 and np.all(tx.near[behind] > texels_mod.NEAR_POINT)
+    assert behind.sum() >= 4 and np.all(tx.near[behind] > cover.NEAR_POINT)
     assert np.all(tx.near[far] == 0)
     foot = on_wall & (z < 0.015)
-    assert foot.sum() > 10 and np.all(tx.near[foot] <= texels_mod.NEAR_POINT)
+    assert foot.sum() > 10 and np.all(tx.near[foot] <= cover.NEAR_POINT)
     idx, donor = tx.donors
     edge = np.flatnonzero(on_wall & (np.abs(x) > 0.04) & (np.abs(x) < 0.06)
                           & (np.abs(z - 0.3) < 0.03))

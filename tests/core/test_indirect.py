@@ -69,11 +69,11 @@ def test_furnace_converges_to_emission_over_one_minus_albedo(shape):
 
 
 def test_hidden_fraction_and_border_cell_centroids():
-    """``texels.hidden_fraction``: 1 inside a closed box, 0 on an open floor,
+    """``cover.hidden_fraction``: 1 inside a closed box, 0 on an open floor,
     between for a point that sees half of the unlit side of a plane; and the
     texels of cells cut by a face's border sit at the middle of their part on
     the face (a quarter texel inside an edge), not on the edge itself."""
-    from shadow_maps.core import texels as texels_mod
+    from shadow_maps.core import cover, texels as texels_mod
     block = scenes.box((0.3, 0.3, 0.0), (0.7, 0.7, 0.4))
     floor = scenes.quad_grid(np.array([0.0, 0, 0]), np.array([1.0, 0, 0]),
                              np.array([0, 1.0, 0]), 1, 1)
@@ -83,9 +83,9 @@ def test_hidden_fraction_and_border_cell_centroids():
     lit /= np.linalg.norm(lit, axis=1, keepdims=True)             # every face lit outside
     P = np.array([[0.5, 0.5, 0.2], [0.1, 0.1, 0.0], [0.5, 0.5, 0.0]])
     N = np.array([[0.0, 0, 1], [0, 0, 1], [0, 0, 1]])
-    hf = texels_mod.hidden_fraction(P, N, tr, lit, 1.0, rays=64)
+    hf = cover.hidden_fraction(P, N, tr, lit, 1.0, rays=64)
     assert hf[0] == 1.0 and hf[1] == 0.0 and hf[2] == 1.0
-    assert np.array_equal(texels_mod.buried(P, N, tr, lit, 1.0), hf >= 1.0)
+    assert np.array_equal(cover.buried(P, N, tr, lit, 1.0), hf >= 1.0)
     # a 1 m square at 0.1 m texels: map vertices 0..10 on each axis, the outer ring
     # on its edges (cells half on the face), its corners a quarter on it
     sq = scenes.quad_grid(np.array([0.0, 0, 0]), np.array([1.0, 0, 0]),
@@ -108,11 +108,11 @@ def test_floor_under_a_wall_of_abutting_boxes_is_buried():
     """A wall of piers and a lintel (four abutting boxes) on a floor slab: the
     strict burial test (every ray meets an unlit side) misses most of the floor
     under it, because rays there meet the boxes' coincident faces from either
-    side; on a face that mostly looks out, ``texels.COVERED`` of the rays do.
+    side; on a face that mostly looks out, ``cover.COVERED`` of the rays do.
     Measured under the wall (away from its outline): 18 % buried by the strict
     test, 76 % by the rule (the rest see the coincident faces' lit side on more
     than a quarter of their 8 rays); none of the open floor."""
-    from shadow_maps.core import texels as texels_mod
+    from shadow_maps.core import cover, texels as texels_mod
     slab = scenes.box((0, 0, -0.1), (1, 1, 0.0))
     wall = [scenes.box((0.3, 0.1, 0), (0.5, 0.3, 0.4)), scenes.box((0.3, 0.3, 0), (0.5, 0.5, 0.4)),
             scenes.box((0.3, 0.5, 0), (0.5, 0.9, 0.4)), scenes.box((0.3, 0.1, 0.4), (0.5, 0.9, 0.6))]
@@ -126,8 +126,8 @@ def test_floor_under_a_wall_of_abutting_boxes_is_buried():
     under = top & (np.abs(x - 0.4) < 0.07) & (np.abs(y - 0.5) < 0.37)
     open_floor = top & ((x < 0.25) | (x > 0.55))
     assert under.sum() > 100 and open_floor.sum() > 1000
-    lit = texels_mod.lit_normals(bi, res.side)
-    strict = texels_mod.buried(tx.points[under], tx.normals[under], tr, lit, texels_mod._scale(bi))
+    lit = cover.lit_normals(bi, res.side)
+    strict = cover.buried(tx.points[under], tx.normals[under], tr, lit, cover.scene_scale(bi))
     print(f"under the wall: strict {strict.mean():.2f}, buried {tx.buried[under].mean():.2f}")
     assert strict.mean() < 0.4                 # the strict test alone misses most
     assert tx.buried[under].mean() > 0.7 and np.all(tx.area[under & tx.buried] == 0)
@@ -142,7 +142,7 @@ def test_furnace_with_a_wall_of_stacked_boxes():
     sides of every face would leave the side rule a tie); then the radiance
     on the visible surface is c / (1 - rho), area-weighted, within 1 %, and
     the floor's texels under the wall are buried (measured -0.3 %)."""
-    from shadow_maps.core import emitters as em_mod, texels as texels_mod
+    from shadow_maps.core import cover, emitters as em_mod, texels as texels_mod
     rho, c = 0.5, 0.5
     room = scenes.closed_box(n=2).triangles
     wall = [scenes.box((0.38, 0.1, 0.0), (0.42, 0.9, 0.3)),
@@ -163,8 +163,8 @@ def test_furnace_with_a_wall_of_stacked_boxes():
     ind, Ei = solve(bi, res, tr, threshold=1e-4, max_elements=256)
     tx = ind.texels
     total = tx.radiance0[:, 0] + tx.albedo[:, 0] * Ei[:, 0] / np.pi
-    hf = texels_mod.hidden_fraction(tx.points, tx.normals, tr,
-                                    texels_mod.lit_normals(bi, res.side), 1.0, rays=16)
+    hf = cover.hidden_fraction(tx.points, tx.normals, tr,
+                                    cover.lit_normals(bi, res.side), 1.0, rays=16)
     seen = (tx.area > 0) & (hf < 0.5)
     mean = (total[seen] * tx.area[seen]).sum() / tx.area[seen].sum()
     print(f"furnace with a wall of stacked boxes: {mean / (c / (1 - rho)) - 1:+.4f}")
@@ -358,7 +358,7 @@ def room_with_box(texel=0.05):
 
 
 def test_no_light_under_a_resting_box_and_deterministic_whatever_the_executor():
-    from shadow_maps.core import texels as texels_mod
+    from shadow_maps.core import cover, texels as texels_mod
     bi, res = room_with_box()
     tr = visibility.build(bi.triangles)
     ind, Ei = solve(bi, res, tr)
@@ -369,11 +369,11 @@ def test_no_light_under_a_resting_box_and_deterministic_whatever_the_executor():
     assert under.sum() > 20
     assert np.all(tx.area[under] == 0)                   # buried: neither shoots nor receives
     # nor does the box's bottom; only the floor's texels along the box's outline (one
-    # texel in) show the light of the visible floor beside them (texels.hidden_donors)
+    # texel in) show the light of the visible floor beside them (cover.hidden_donors)
     deep = np.maximum(np.abs(tx.points[:, 0] - 0.5), np.abs(tx.points[:, 1] - 0.5)) < 0.14 - 0.05
     assert np.all(Ei[footprint & deep] == 0)
     rim = np.flatnonzero(footprint & ~deep & (Ei.max(axis=1) > 0))
-    idx, donor = texels_mod.hidden_donors(tx)
+    idx, donor = cover.hidden_donors(tx)
     assert np.isin(rim, idx).all()
     np.testing.assert_array_equal(Ei[idx], Ei[donor])
     # the floor right next to the box gets bounce light (no leak, no black seam)
@@ -475,7 +475,7 @@ def test_texels_inside_geometry_show_the_light_of_a_neighbour_that_looks_out():
     looks out shows that neighbour's direct and indirect light (``hidden_donors``),
     so the display's interpolation draws no dark seam where the box enters the
     floor; its reflected light is the neighbour's too (radiance0)."""
-    from shadow_maps.core import texels as texels_mod
+    from shadow_maps.core import cover, texels as texels_mod
     room = scenes.closed_box(n=2).triangles
     slab = scenes.box((0.0, 0.0, -0.1), (1.0, 1.0, 0.0))          # the floor is a slab
     block = scenes.box((0.35, 0.35, -0.03), (0.65, 0.65, 0.3))
@@ -491,11 +491,11 @@ def test_texels_inside_geometry_show_the_light_of_a_neighbour_that_looks_out():
     side = (np.abs(tx.points[:, 0] - 0.35) < 1e-6) & (np.abs(tx.normals[:, 2]) < 0.1)
     below = side & (tx.points[:, 2] < -0.005)
     above = side & (tx.points[:, 2] > 0.005) & (tx.points[:, 2] < 0.04)
-    idx, donor = texels_mod.hidden_donors(tx)
+    idx, donor = cover.hidden_donors(tx)
     seam = np.flatnonzero(below & (tx.points[:, 2] > -0.015))    # the row just under the floor
-    assert len(seam) >= 10 and np.all(tx.hidden[seam] > texels_mod.HIDDEN_POINT)
+    assert len(seam) >= 10 and np.all(tx.hidden[seam] > cover.HIDDEN_POINT)
     assert np.isin(seam, idx).all()
-    assert np.all(tx.hidden[donor] <= texels_mod.HIDDEN_POINT)
+    assert np.all(tx.hidden[donor] <= cover.HIDDEN_POINT)
     assert np.isin(donor[np.isin(idx, seam)], np.flatnonzero(above)).all()
     np.testing.assert_array_equal(tx.radiance0[idx], tx.radiance0[donor])
     shift = indirect.hidden_shift(tx)
