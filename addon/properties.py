@@ -101,8 +101,10 @@ class ShadowMapsSceneSettings(bpy.types.PropertyGroup):
         name="Hemicube Resolution", description="Cells across the hemicube's top face "
         "(3 res² rays per receiver)", default=32, min=8, max=256, step=2)
     indirect_ambient: BoolProperty(
-        name="Ambient Term", description="Add an estimate of the light not yet distributed "
-        "(brighter previews when stopped early; leave off for final bakes)", default=False)
+        name="Ambient Term", description="Spread the light the inter-reflection has not "
+        "shot yet evenly over the scene, as much of it as the shots so far saw land and "
+        "reflect (so the stop at Unshot Light, or Esc, does not leave the bake darker); "
+        "off: only the light shot", default=True)
     cancel_keeps: BoolProperty(
         name="Keep Partial Bake", description="Esc during the indirect pass keeps the maps "
         "as far as they got (direct light and the bounces so far); off restores the scene "

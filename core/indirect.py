@@ -65,7 +65,8 @@ class Indirect:
     bounces : int, optional
         Indirect bounces at most (None: until ``threshold``).
     ambient : bool
-        Add Cohen's ambient term for the light not yet shot (previews).
+        Add the ambient term for the light not yet shot
+        (:meth:`.radiosity.Solver.ambient_irradiance`; the add-on's default).
     max_elements, patch : int
         Element budget and patch size in elements.
     refine : float

@@ -174,7 +174,8 @@ class Solver:
     max_shots : int, optional
         Stop after this many patch shots.
     ambient : bool
-        Add Cohen's ambient term for the light not yet shot to ``radiance``.
+        Add the ambient term for the light not yet shot to ``radiance``
+        (:meth:`ambient_irradiance`).
     progress : callable, optional
         ``progress(shots, unshot_fraction)`` after each step.
     batch : int
@@ -272,13 +273,42 @@ class Solver:
         ratio = np.where(init > 0, self._unshot_power() / np.where(init > 0, init, 1.0), 0.0)
         return float(ratio.max())
 
+    def _landing(self):
+        """(r (3,), rho (3,)): the share of the shots so far that landed on a receiver
+        (received / shot) and the share of that reflected (reflected / received);
+        before any shot 1 and the area-weighted mean albedo (a closed room)."""
+        shot = sum((st.shot for st in self.history), np.zeros(3))
+        received = sum((st.received for st in self.history), np.zeros(3))
+        reflected = sum((st.reflected for st in self.history), np.zeros(3))
+        r = np.where(shot > 0, np.clip(received / np.where(shot > 0, shot, 1.0), 0.0, 1.0), 1.0)
+        rho = np.where(received > 0, reflected / np.where(received > 0, received, 1.0),
+                       self._rho_mean)
+        return r, np.clip(rho, 0.0, 1.0)
+
     def ambient_irradiance(self):
-        """(3,) Cohen's ambient irradiance for the light not yet shot."""
+        """(3,) irradiance [W/m^2] standing for the light not yet shot, spread evenly
+        over the receivers' area (Cohen's ambient term, with the scene's openness).
+
+        Unshot power ``U`` lands in the share ``r`` that the shots so far saw land, is
+        reflected in the share ``rho`` they saw reflected, lands again, ...:
+        ``U r (1 + q + q^2 + ...)``, ``q = rho r``, summed over the bounces each
+        generation has left under the bounce cap.  A closed room (``r`` = 1) gives
+        Cohen's ``U / (A (1 - rho))``.
+        """
         A = self.rc.area.sum()
         if A <= 0:
             return np.zeros(3)
-        return np.pi * (self._unshot_power() / np.pi / A
-                        / np.maximum(1.0 - self._rho_mean, 1e-6))
+        r, rho = self._landing()
+        q = np.minimum(rho * r, 1.0 - 1e-6)
+        t = self._top
+        w = self.unshot[:t] * self.rc.area[None, :, None]
+        U = np.pi * w.sum(axis=1)                          # (t, 3) per generation
+        if self.bounces is None:
+            series = np.ones((t, 1)) / (1.0 - q)[None]
+        else:
+            left = np.maximum(self.bounces - np.arange(t), 0)[:, None]   # landings left
+            series = (1.0 - q[None] ** left) / (1.0 - q)[None]
+        return (U * r[None] * series).sum(axis=0) / A
 
     @property
     def radiance(self):

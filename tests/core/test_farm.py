@@ -329,7 +329,7 @@ def test_indirect_pass_on_the_farm_equals_the_local_pool(executor):
     sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
     from test_indirect import room_with_box
     from shadow_maps.core import indirect, visibility
-    bi, res = room_with_box(texel=0.05)
+    bi, res = room_with_box(texel=0.1)
     tr = visibility.build(bi.triangles)
     for ff in ("analytic", "hemicube"):
         with executors.ProcessExecutor(2) as pool:

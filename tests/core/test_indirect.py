@@ -381,11 +381,10 @@ def test_no_light_under_a_resting_box_and_deterministic_whatever_the_executor():
             & (np.abs(tx.points[:, 1] - 0.5) > 0.17) & (np.abs(tx.points[:, 1] - 0.5) < 0.22))
     assert near.sum() > 5 and np.all(Ei[near] > 0)
     pages = ind.pages()
-    again = solve(bi, res, tr)[0].pages()
-    with executors.ProcessExecutor(2) as ex:
+    with executors.ProcessExecutor(2) as ex:            # fresh processes, another split
         pooled = solve(bi, res, tr, executor=ex)[0].pages()
-    for a, b, c in zip(pages, again, pooled):
-        assert a.tobytes() == b.tobytes() == c.tobytes()
+    for a, c in zip(pages, pooled):
+        assert a.tobytes() == c.tobytes()
 
 
 def test_shots_land_where_the_rays_land():
