@@ -35,6 +35,8 @@ class Texels:
     inside, interior : (N,) bool
     radiance : (N, 3) float32
         Outgoing radiance of the baked side (emission included).
+    direction : (N, 4) float32, optional
+        Directional bakes: the baked side's light vectors (`directional`).
     """
     keys: np.ndarray
     tri: np.ndarray
@@ -42,6 +44,7 @@ class Texels:
     inside: np.ndarray
     interior: np.ndarray
     radiance: np.ndarray
+    direction: np.ndarray = None
 
     def __len__(self):
         return len(self.keys)
@@ -145,7 +148,8 @@ def fill_pages(bi, faces, keys, values, pages=None, add=False):
 
     ``pages`` given: values are written (``add``: added) into copies of them;
     else new float32 RGBA pages with alpha 1 where filled.  ``faces``: the
-    faces whose windows are filled (every face of ``keys``).
+    faces whose windows are filled (every face of ``keys``).  ``values`` (N, 4)
+    fill all four channels (alpha too, 0 where not filled).
     """
     views, atlas = bi.views, bi.atlas
     faces = np.asarray(faces, np.int64)
@@ -164,7 +168,8 @@ def fill_pages(bi, faces, keys, values, pages=None, add=False):
         y0, y1, x0, x1 = ys.min(), ys.max() + 1, xs.min(), xs.max() + 1
         own = np.full((y1 - y0, x1 - x0), -1, np.int64)
         own[ys - y0, xs - x0] = faces[owner[sel]]
-        img = np.zeros((y1 - y0, x1 - x0, 3))
+        C = values.shape[1]
+        img = np.zeros((y1 - y0, x1 - x0, C))
         filled = np.zeros((y1 - y0, x1 - x0), bool)
         t = tpage == p
         img[ty[t] - y0, tx[t] - x0] = values[t]
@@ -172,10 +177,10 @@ def fill_pages(bi, faces, keys, values, pages=None, add=False):
         img, filled = dilate(img, filled, own, atlas.margin)
         sub = out[p][y0:y1, x0:x1]
         if add:
-            sub[..., :3] += np.where(filled[..., None], img, 0.0).astype(np.float32)
+            sub[..., :C] += np.where(filled[..., None], img, 0.0).astype(np.float32)
         else:
-            sub[..., :3] = np.where(filled[..., None], img, sub[..., :3])
-        if new:
+            sub[..., :C] = np.where(filled[..., None], img, sub[..., :C])
+        if new and C == 3:
             sub[..., 3] = np.where(filled, 1.0, sub[..., 3])
     return out
 
@@ -188,12 +193,17 @@ def assemble(bi, results, significant, t_start):
     F = bi.n_faces
     fields = [np.concatenate([getattr(r, name) for r in results]) if results else None
               for name in ("keys", "tri", "bary", "inside", "interior", "radiance", "luma")]
+    directional = bool(results) and all(getattr(r, "direction", None) is not None
+                                        for r in results)
+    dirs = (np.concatenate([r.direction for r in results]) if directional and len(fields[0])
+            else None)
     if not results or not len(fields[0]):
         keys = np.zeros(0, np.int64)
         fields = [keys, keys, np.zeros((0, 3)), np.zeros(0, bool), np.zeros(0, bool),
                   np.zeros((0, 2, 3), np.float32), np.zeros((0, 2))]
     order = np.argsort(fields[0], kind="stable")
     keys, tri, bary, inside, interior, rad, luma = (a[order] for a in fields)
+    dirs = None if dirs is None else dirs[order]
     face = sampling.key_parts(keys)[0]
     cls = np.where(interior, 0, np.where(inside, 1, 2))
     slot = face * 3 + cls
@@ -210,7 +220,9 @@ def assemble(bi, results, significant, t_start):
     two_sided = np.flatnonzero(baked & (hi > 0) & (lo > significant * hi)).tolist()
     mine = rad[np.arange(len(keys)), np.maximum(side[face], 0)]
     pages = fill_pages(bi, np.flatnonzero(baked), keys, mine)
-    texels = Texels(keys, tri, bary, inside, interior, mine.astype(np.float32))
+    texels = Texels(keys, tri, bary, inside, interior, mine.astype(np.float32),
+                    None if dirs is None else
+                    dirs[np.arange(len(keys)), np.maximum(side[face], 0)])
     return BakeResult(pages=pages, side=side, power=pw, two_sided=two_sided,
                       texels=len(keys), seconds=time.perf_counter() - t_start,
                       task_seconds=float(sum(r.seconds for r in results)),

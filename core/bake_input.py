@@ -71,6 +71,10 @@ class BakeInput:
     face_group : (F,) int64, optional
         Group of each face (its object): tasks never mix groups, so the
         tasks of an object are the same whatever else is baked with it.
+    directional : bool
+        Also bake the direct light's light vectors (`directional`; lighting
+        maps only).  Left out of the plain form when off, so the input of a
+        bake without it keeps its content hash.
     """
 
     triangles: np.ndarray
@@ -87,6 +91,7 @@ class BakeInput:
     supersample: int = 1
     edge_samples: int = 3
     face_group: np.ndarray = None
+    directional: bool = False
 
     def __post_init__(self):
         self.triangles = np.ascontiguousarray(self.triangles, np.float64).reshape(-1, 3, 3)
@@ -114,6 +119,7 @@ class BakeInput:
         self.edge_samples = max(1, int(self.edge_samples))
         if self.face_group is not None:
             self.face_group = np.asarray(self.face_group, np.int64).reshape(F)
+        self.directional = bool(self.directional)
 
     @property
     def n_faces(self):
@@ -131,7 +137,8 @@ class BakeInput:
         """Builtins and numpy arrays only (no project classes): see
         :func:`.plain.to_plain`."""
         return plain_mod.to_plain({f.name: getattr(self, f.name)
-                                   for f in dataclasses.fields(self)})
+                                   for f in dataclasses.fields(self)
+                                   if f.name != "directional" or self.directional})
 
     @classmethod
     def from_plain(cls, plain):

@@ -64,6 +64,9 @@ class Context:
         self.quality = float(quality)
         #: the irradiance function takes a penumbra ring (``direct.direct_irradiance``)
         self.ring = _takes(self.irradiance, "ring")
+        #: light vectors too (``bake_input.directional``; `directional`)
+        self.directional = (bool(getattr(bake_input, "directional", False))
+                            and _takes(self.irradiance, "directions"))
         self.faces = sampling.FaceTriangles(bake_input.tri_face, bake_input.n_faces)
         self._tracer = None
         self._lock = threading.Lock()
@@ -106,6 +109,10 @@ class TaskResult:
         and back (``[:, 1]``) side.
     luma : (n, 2) float64
         Luminance of the irradiance on either side (the side rule's power).
+    direction : (n, 2, 4) float32 or None
+        Directional bakes (``BakeInput.directional``): per side the summed light
+        vectors ``V`` (3) and ``Y_d`` (1), W/m^2 (`directional`), averaged as the
+        irradiance is; None otherwise.
     seconds, sample_seconds : float
         Wall time of the task, and of its sampling part (not part of the
         deterministic output).
@@ -118,6 +125,7 @@ class TaskResult:
     interior: np.ndarray
     radiance: np.ndarray
     luma: np.ndarray
+    direction: np.ndarray = None
     seconds: float = 0.0
     sample_seconds: float = 0.0
 
@@ -198,24 +206,29 @@ def _radiance(bi, s, E):
 
 
 def _irradiance(context, s, ring=None, first_stage=False):
-    """Both sides' irradiance (n, 2, 3) of samples ``s`` [and the first stage's]."""
+    """Both sides' irradiance (n, 2, 3) of samples ``s`` [and the first stage's]
+    [and, when ``context.directional``, the light vectors (n, 2, 4), last]."""
     bi = context.input
     kw = {"ring": ring} if (ring is not None and context.ring) else {}
+    if context.directional:
+        kw["directions"] = True
     if first_stage and context.ring:
         kw["first_stage"] = True
-        ef, eb, f1, b1 = context.irradiance(s.points, s.normals, bi.emitters, context.tracer,
-                                            quality=context.quality, **kw)
+        ef, eb, f1, b1, *dirs = context.irradiance(s.points, s.normals, bi.emitters,
+                                                   context.tracer, quality=context.quality,
+                                                   **kw)
         E1 = np.stack([np.asarray(f1, np.float64).reshape(-1, 3),
                        np.asarray(b1, np.float64).reshape(-1, 3)], axis=1)
     else:
-        ef, eb = context.irradiance(s.points, s.normals, bi.emitters, context.tracer,
-                                    quality=context.quality, **kw)
+        ef, eb, *dirs = context.irradiance(s.points, s.normals, bi.emitters, context.tracer,
+                                           quality=context.quality, **kw)
         E1 = None
     E = np.stack([np.asarray(ef, np.float64).reshape(-1, 3),
                   np.asarray(eb, np.float64).reshape(-1, 3)], axis=1)
-    if first_stage:
-        return E, (E if E1 is None else E1)
-    return E
+    out = (E, (E if E1 is None else E1)) if first_stage else (E,)
+    if context.directional:
+        out += (np.stack([np.asarray(d, np.float64).reshape(-1, 4) for d in dirs], axis=1),)
+    return out if len(out) > 1 else E
 
 
 def run_task(task, context):
@@ -243,6 +256,7 @@ def run_task(task, context):
     n = len(s)
     rad = np.zeros((n, 2, 3))
     E = np.zeros((n, 2, 3))
+    D = np.zeros((n, 2, 4)) if context.directional else None
     if n:
         offsets = sampling.subsample_offsets(bi.supersample)
         hits = np.zeros(n)
@@ -252,8 +266,8 @@ def run_task(task, context):
             so = s_all if not offset.any() else sampling.surface(bi, sampling.sample_rows(
                 bi, context.faces, faces, p0, p1, offset=offset))
             ko = so.keys
-            Eo, E1 = _irradiance(context, so, ring=_grid_ring(ko, core_of(so)),
-                                 first_stage=True)
+            Eo, E1, *Do = _irradiance(context, so, ring=_grid_ring(ko, core_of(so)),
+                                      first_stage=True)
             if first is None:
                 first = (ko, so.inside, E1)
             at = sampling.find_keys(keys, ko)
@@ -262,17 +276,24 @@ def run_task(task, context):
                 continue
             rad[at[ok]] += _radiance(bi, so.take(ok), Eo[ok])
             E[at[ok]] += Eo[ok]
+            if D is not None:
+                D[at[ok]] += Do[0][ok]
             hits[at[ok]] += 1.0
         hits = np.maximum(hits, 1.0)
         rad /= hits[:, None, None]
         E /= hits[:, None, None]
+        if D is not None:
+            D /= hits[:, None, None]
         if edge:
             jump = np.flatnonzero(abrupt_texels(keys, *first) & s.inside)
             if len(jump):
-                got, r_edge, E_edge = texel_mean(bi, context, s.take(jump))
+                got, r_edge, E_edge, *D_edge = texel_mean(bi, context, s.take(jump))
                 rad[jump[got]], E[jump[got]] = r_edge, E_edge
+                if D is not None:
+                    D[jump[got]] = D_edge[0]
     return TaskResult(task.index, s.keys, s.tri, s.bary, s.inside, s.interior,
                       rad.astype(np.float32), luminance(E),
+                      None if D is None else D.astype(np.float32),
                       time.perf_counter() - t0, t1 - t0)
 
 
@@ -319,7 +340,8 @@ def texel_mean(bi, context, s):
     irradiance computed on its own, at the bake's quality).
 
     Returns ``got`` (n,) bool (False: no point on the face, keep the point
-    value), radiance and irradiance (k, 2, 3) of the others.
+    value), radiance and irradiance (k, 2, 3) of the others [and, when
+    ``context.directional``, their light vectors (k, 2, 4)].
     """
     off = sampling.subsample_offsets(int(bi.edge_samples))
     n = len(s)
@@ -331,7 +353,8 @@ def texel_mean(bi, context, s):
     sub = sampling.Samples(s.face[owner], s.i[owner], s.j[owner], tri, bary,
                            np.ones(len(tri), bool), np.zeros(len(tri), bool))
     sub = sampling.surface(bi, sub)
-    Eo = _irradiance(context, sub)
+    Eo, *Do = (_irradiance(context, sub),) if not context.directional else _irradiance(
+        context, sub)
     r = _radiance(bi, sub, Eo)
     cnt = np.bincount(owner, minlength=n).astype(np.float64)
     got = cnt > 0
@@ -342,4 +365,8 @@ def texel_mean(bi, context, s):
         Es[:, k] = np.bincount(owner, Eo.reshape(-1, 6)[:, k], minlength=n)
     R = (R[got] / cnt[got, None]).reshape(-1, 2, 3)
     Es = (Es[got] / cnt[got, None]).reshape(-1, 2, 3)
-    return got, R, Es
+    if not context.directional:
+        return got, R, Es
+    Ds = np.stack([np.bincount(owner, Do[0].reshape(-1, 8)[:, k], minlength=n)
+                   for k in range(8)], axis=1)
+    return got, R, Es, (Ds[got] / cnt[got, None]).reshape(-1, 2, 4)

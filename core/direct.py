@@ -29,6 +29,7 @@ import math
 
 import numpy as np
 
+from . import directional as _directional
 from . import environment as _env
 from . import light_irradiance as _li
 from . import packed_keys
@@ -137,7 +138,7 @@ def near_any(points, seeds, radius):
 
 
 def direct_irradiance(points, normals, emitters, tracer=None, quality=1.0, spacing=None,
-                      ring=None, first_stage=False):
+                      ring=None, first_stage=False, directions=False):
     """Direct RGB irradiance on both sides of receiver points.
 
     Parameters
@@ -163,6 +164,9 @@ def direct_irradiance(points, normals, emitters, tracer=None, quality=1.0, spaci
         passes its texel grid).
     first_stage : bool
         Also return the irradiance before the ring's second look.
+    directions : bool
+        Also return each side's summed light vectors (`directional.light_vector`
+        of every emitter with a direction, its final irradiance).
 
     Returns
     -------
@@ -171,6 +175,9 @@ def direct_irradiance(points, normals, emitters, tracer=None, quality=1.0, spaci
         opposite side.  Outgoing diffuse radiance of the side is
         ``albedo * E / pi``.
     E1_front, E1_back : (N, 3) float, only with ``first_stage``
+    D_front, D_back : (N, 4) float, only with ``directions``, last
+        ``V`` (3) and ``Y_d = V . n`` (1) of the side, W/m^2
+        (`directional`).
     """
     P = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
     N = unit(np.ascontiguousarray(normals, dtype=np.float64).reshape(-1, 3))
@@ -181,6 +188,7 @@ def direct_irradiance(points, normals, emitters, tracer=None, quality=1.0, spaci
             return near_any(P, seeds, HALO * float(spacing)) & ~seeds
     counts = ray_counts(quality)
     n0, nmax, tol = counts
+    dirs = [np.zeros((len(P), 4)), np.zeros((len(P), 4))] if directions else None
     if len(P):
         for i, em in enumerate(emitters):
             for side, sgn in enumerate((1.0, -1.0)):
@@ -196,6 +204,11 @@ def direct_irradiance(points, normals, emitters, tracer=None, quality=1.0, spaci
                         E[again] = _one_side(em, P[again], Ns[again], tracer,
                                              (min(4 * n0, nmax), nmax, tol), salt)[0]
                 out[side] += E
+                if dirs is not None:
+                    l = _directional.emitter_directions(em, P)
+                    if l is not None:
+                        dirs[side] += _directional.light_vector(E, l, Ns)
+    extra = tuple(dirs) if dirs is not None else ()
     if first_stage:
-        return out[0], out[1], first[0], first[1]
-    return out[0], out[1]
+        return (out[0], out[1], first[0], first[1]) + extra
+    return (out[0], out[1]) + extra

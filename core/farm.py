@@ -54,8 +54,12 @@ SCENE_FIELDS = ("triangles", "tri_albedo", "tri_emission", "tri_texture", "tri_u
 
 # ---------------------------------------------------------- task parts ---
 def scene_plain(bake_input):
-    """The scene part of a bake input (:data:`SCENE_FIELDS`), plain form."""
-    return plain_mod.to_plain({k: getattr(bake_input, k) for k in SCENE_FIELDS})
+    """The scene part of a bake input (:data:`SCENE_FIELDS`, and ``directional``
+    when it is on: the scene of a bake without it keeps its hash), plain form."""
+    part = {k: getattr(bake_input, k) for k in SCENE_FIELDS}
+    if getattr(bake_input, "directional", False):
+        part["directional"] = True
+    return plain_mod.to_plain(part)
 
 
 def _encode(plain):
@@ -368,6 +372,7 @@ class DaskExecutor(executors_mod.Executor):
         scene_hash = plain_mod.hash_plain(plain)
         irr = plain_mod.to_plain(bake.irradiance)
         quality = float(bake.quality)
+        directional = bool(getattr(bi, "directional", False))
         ft = sampling.FaceTriangles(bi.tri_face, bi.n_faces)
         specs = {}
         held = []
@@ -398,6 +403,10 @@ class DaskExecutor(executors_mod.Executor):
             rows = [(int(a), int(b)) for a, b in zip(t.row0, t.row1)]
             key = task_key(self.env, scene_hash, face_hashes, rows, quality, irr)
             hit = cache.get(key) if cache is not None else None
+            if hit is not None and directional:
+                hit = hit if "direction" in hit else None
+            elif hit is not None:
+                hit["direction"] = None
             if hit is not None and all(n in hit for n in names[:-2]):
                 fut = cf.Future()
                 fut.set_result(relabel(t, [hit[n] for n in names[:-2]]

@@ -207,7 +207,8 @@ def _faces_input(scene, specs):
         views=views_mod.Views(**view), atlas=None, emitters=scene["emitters"],
         tri_texture=sub("tri_texture"), tri_uv=sub("tri_uv"),
         textures=scene["textures"], tri_normals=sub("tri_normals"),
-        supersample=scene["supersample"], edge_samples=scene.get("edge_samples", 1)), allt
+        supersample=scene["supersample"], edge_samples=scene.get("edge_samples", 1),
+        directional=bool(scene.get("directional", False))), allt
 
 
 def face_task(blob, scene_hash, specs, face_hashes, rows, quality, irradiance, env):

@@ -32,6 +32,8 @@ ENV_VAR = "SHADOW_MAPS_CACHE"
 FIELDS = {"keys": np.int64, "tri": np.int64, "bary": np.float64, "inside": np.bool_,
           "interior": np.bool_, "radiance": np.float32, "luma": np.float64,
           "seconds": np.float64}
+#: Stored only by directional bakes: name -> dtype.
+OPTIONAL = {"direction": np.float32}
 _KEY = re.compile(r"[0-9A-Za-z_.\-]{8,200}")
 
 
@@ -64,7 +66,8 @@ def _valid(arrays):
         return (len(n) == 1 and arrays["tri"].shape == n and arrays["bary"].shape == (n[0], 3)
                 and arrays["inside"].shape == n and arrays["interior"].shape == n
                 and arrays["radiance"].shape == (n[0], 2, 3) and arrays["luma"].shape == (n[0], 2)
-                and arrays["seconds"].shape == ())
+                and arrays["seconds"].shape == ()
+                and ("direction" not in arrays or arrays["direction"].shape == (n[0], 2, 4)))
     except (KeyError, AttributeError):
         return False
 
@@ -101,19 +104,21 @@ class TaskCache:
         them (faces and triangles local to the task): ``keys`` (n,) int64,
         ``tri`` (n,) int64, ``bary`` (n, 3) float64, ``inside``, ``interior``
         (n,) bool, ``radiance`` (n, 2, 3) float32, ``luma`` (n, 2) float64, and
-        ``seconds`` () float64 (the task's wall time when it ran).
+        ``seconds`` () float64 (the task's wall time when it ran); directional
+        bakes also ``direction`` (n, 2, 4) float32.
         """
         path = self.path(key)
         try:
             with np.load(path, allow_pickle=False) as z:
-                arrays = {k: z[k] for k in FIELDS if k in z.files}
+                arrays = {k: z[k] for k in (*FIELDS, *OPTIONAL) if k in z.files}
         except FileNotFoundError:
             with self._lock:
                 self.misses += 1
             return None
         except (OSError, ValueError, EOFError):
             arrays = {}
-        if not _valid(arrays) or any(arrays[k].dtype != np.dtype(t) for k, t in FIELDS.items()):
+        if not _valid(arrays) or any(arrays[k].dtype != np.dtype(t) for k, t in
+                                     (*FIELDS.items(), *OPTIONAL.items()) if k in arrays):
             with self._lock:
                 self.corrupt += 1
                 self.misses += 1
@@ -130,6 +135,8 @@ class TaskCache:
         """Store ``arrays`` (the :meth:`get` fields) under ``key``, atomically."""
         path = self.path(key)
         data = {k: np.asarray(arrays[k], t) for k, t in FIELDS.items()}
+        data.update({k: np.asarray(arrays[k], t) for k, t in OPTIONAL.items()
+                     if arrays.get(k) is not None})
         if not _valid(data):
             raise ValueError("task result arrays have the wrong shapes")
         path.parent.mkdir(parents=True, exist_ok=True)

@@ -1,0 +1,154 @@
+"""Directional lighting maps: the direct light's dominant direction per texel.
+
+A lighting map (:mod:`.lighting`) holds ``L = E / pi`` for the surface's own
+normal ``n0``.  A normal map or a bump changes the normal the material shades
+with; the diffuse light for a normal ``n`` is then ``E(n)``, not ``E(n0)``.  A
+directional bake stores, beside the lighting map, an RGBA page per atlas page
+that lets the display evaluate ``E(n)`` in the node tree:
+
+    E(n) / pi = L * ((1 - f) + max(0, r . n))
+
+with ``r`` (RGB, world space, dimensionless) and ``f = r . n0`` (alpha).
+
+How ``r`` is made.  For each emitter ``i`` the direct pass knows the (shadowed)
+irradiance ``E_i`` on the receiver's side and the unit direction ``l_i`` from the
+receiver to the emitter (the light's position, the centre of an area light or a
+polygon, the direction to the sun).  :func:`light_vector` turns it into a vector
+``V_i = Y(E_i) (n0 + t_i / max(n0 . l_i, MIN_COS))`` with ``t_i = l_i - (n0 . l_i) n0``
+the tangential part of ``l_i`` (``Y`` Rec. 709 luminance): where ``n0 . l_i >=
+MIN_COS`` this is ``Y(E_i) l_i / (n0 . l_i)``, so ``V_i . n = Y(E_i) (n . l_i) /
+(n0 . l_i)``, the exact irradiance of a small source for any normal ``n``; always
+``V_i . n0 = Y(E_i)``.  The bake sums ``V = sum_i V_i`` and ``Y_d = V . n0``
+(the direct luminance that has a direction) per map vertex and side, averaged
+over sub-samples and texel means exactly as the irradiance is, and
+:func:`encode` divides by the texel's total luminance ``pi Y(L)`` (direct +
+indirect): ``r = V / (pi Y(L))``, ``f = Y_d / (pi Y(L))``.
+
+What has no direction (an honest L0): the indirect light (inter-reflection),
+the world (sky, HDRI: its shadow rays are drawn elsewhere and not kept) and
+emissive meshes (many triangles, one emitter record) are added as they are, in
+the ``1 - f`` part, and do not respond to the shading normal.  The colour of
+the light does not change with ``n`` (one direction per texel, from luminance).
+Texels without directional data (alpha 0: off the maps, no light) show the plain
+lighting map (``r = 0``, ``f = 0``).
+
+Nothing here imports Blender.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from . import texels as texels_mod
+from .bake_assembly import fill_pages
+from .color import LUMA
+from .vectors import unit
+
+__all__ = ["MIN_COS", "DIRECTIONAL_KINDS", "emitter_directions", "light_vector",
+           "encode", "texel_vectors", "pages", "evaluate"]
+
+#: Floor of ``n0 . l`` in :func:`light_vector`: a light this close to the horizon
+#: (about 84 degrees) keeps at most 10 x its irradiance in the tangent part.
+MIN_COS = 0.1
+#: Emitter kinds whose light gets a direction (the rest is added without one).
+DIRECTIONAL_KINDS = ("POINT", "SPOT", "SUN", "AREA", "POLYGON")
+
+
+def emitter_directions(em, points):
+    """Unit directions (n, 3) from ``points`` (n, 3) [m] to emitter ``em``, or None
+    for an emitter whose light is kept without a direction (world, meshes).
+
+    POINT, SPOT, AREA: towards the light's position (an area light's centre);
+    POLYGON: towards its vertices' mean; SUN: towards the sun (local +Z).
+    """
+    kind = getattr(em, "kind", None)
+    if kind not in DIRECTIONAL_KINDS:
+        return None
+    P = np.asarray(points, np.float64).reshape(-1, 3)
+    if kind == "SUN":
+        return np.broadcast_to(-em.direction, P.shape).copy()
+    centre = (np.asarray(em.polygon, np.float64).mean(axis=0) if kind == "POLYGON"
+              else em.position)
+    return unit(centre[None, :] - P)
+
+
+def light_vector(E, l, N):
+    """Per-emitter light vectors (n, 4): ``V`` (3, luminance W/m^2 along world
+    axes) and ``Y_d = V . N`` (1); module doc.
+
+    Parameters
+    ----------
+    E : (n, 3) float
+        The emitter's irradiance [W/m^2] on the side of normal ``N``.
+    l : (n, 3) float
+        Unit directions to the emitter.
+    N : (n, 3) float
+        Unit normals of the side.
+    """
+    Y = np.asarray(E, np.float64) @ LUMA
+    c = np.einsum("ij,ij->i", l, N)
+    t = l - c[:, None] * N
+    V = Y[:, None] * (N + t / np.maximum(c, MIN_COS)[:, None])
+    return np.concatenate([V, Y[:, None]], axis=1)
+
+
+def encode(vectors, light):
+    """Directional pages' texel values (n, 4): ``r`` and ``f`` (module doc).
+
+    Parameters
+    ----------
+    vectors : (n, 4) float
+        Summed light vectors of the baked side (``V``, ``Y_d``), W/m^2.
+    light : (n, 3) float
+        The lighting map's value (irradiance / pi, direct + indirect), W/(m^2 sr).
+    """
+    D = np.asarray(vectors, np.float64).reshape(-1, 4)
+    total = math.pi * (np.asarray(light, np.float64).reshape(-1, 3) @ LUMA)
+    ok = total > 1e-30 * max(1.0, float(np.max(total, initial=0.0)))
+    out = np.zeros((len(D), 4))
+    out[ok] = D[ok] / total[ok, None]
+    # f is a fraction; a texel whose direct light has no luminance gets none
+    out[:, 3] = np.clip(out[:, 3], 0.0, 1.0)
+    out[out[:, 3] <= 0.0] = 0.0
+    return out
+
+
+def evaluate(light, code, normals):
+    """What the display shows (n, 3): ``light * ((1 - f) + max(0, r . n))`` for
+    shading normals ``normals`` (n, 3) (the node tree's formula, for tests)."""
+    code = np.asarray(code, np.float64).reshape(-1, 4)
+    rn = np.maximum(np.einsum("ij,ij->i", code[:, :3], np.asarray(normals, np.float64)), 0.0)
+    return np.asarray(light, np.float64) * ((1.0 - code[:, 3]) + rn)[:, None]
+
+
+def texel_vectors(white, tx=None):
+    """The baked side's light vectors (N, 4) of every map vertex of the white bake
+    ``white`` (:class:`~.bake_assembly.BakeResult`), hidden map vertices (``tx``:
+    `texels.Texels` with donors) taking their donor's, as their light does."""
+    D = np.asarray(white.baked.direction, np.float64).copy()
+    if tx is not None and tx.radiance0_shift is not None:
+        idx, donor = texels_mod.hidden_donors(tx)
+        D[idx] = D[donor]
+    return D
+
+
+def pages(bi, white, light, tx=None):
+    """Directional pages (list of (H, W, 4) float32, one per atlas page).
+
+    Parameters
+    ----------
+    bi : BakeInput
+    white : BakeResult
+        The white (lighting) bake, with ``baked.direction``.
+    light : (N, 3) float
+        The lighting map's value at the map vertices ``white.baked`` (direct +
+        indirect, hidden texels showing their donor's), irradiance / pi.
+    tx : texels.Texels, optional
+        Its hidden map vertices take their donor's direction.
+    """
+    from . import sampling
+    keys = white.baked.keys
+    code = encode(texel_vectors(white, tx), light)
+    faces = np.unique(sampling.key_parts(keys)[0])
+    return [p.astype(np.float32) for p in fill_pages(bi, faces, keys, code)]

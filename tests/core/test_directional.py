@@ -1,0 +1,117 @@
+"""Directional lighting maps (core/directional.py): light vectors of the direct pass."""
+import hashlib
+import math
+
+import numpy as np
+
+from shadow_maps.core import bake, direct, directional, executors, lighting
+from shadow_maps.core.color import LUMA
+from shadow_maps.core.emitters import Emitter
+
+import test_farm  # noqa: E402  (tests/core on the path)
+
+
+def _point(pos, power=100.0):
+    M = np.eye(4)
+    M[:3, 3] = pos
+    return Emitter("POINT", color=np.full(3, power), matrix=M)
+
+
+def _grid(n=5):
+    x, y = np.meshgrid(np.linspace(-1, 1, n), np.linspace(-1, 1, n))
+    P = np.stack([x.ravel(), y.ravel(), np.zeros(n * n)], 1)
+    return P, np.tile([0.0, 0.0, 1.0], (n * n, 1))
+
+
+def test_one_point_light_points_at_the_light_and_is_exact_for_any_normal():
+    P, N = _grid()
+    light = (0.7, -0.3, 1.5)
+    ef, eb, df, db = direct.direct_irradiance(P, N, [_point(light)], directions=True)
+    l = np.asarray(light) - P
+    l /= np.linalg.norm(l, axis=1, keepdims=True)
+    V = df[:, :3]
+    np.testing.assert_allclose(V / np.linalg.norm(V, axis=1, keepdims=True), l, atol=1e-12)
+    np.testing.assert_allclose(df[:, 3], ef @ LUMA, rtol=1e-12)     # V . n0 = Y(E)
+    np.testing.assert_allclose(np.einsum("ij,ij->i", V, N), df[:, 3], rtol=1e-12)
+    assert not eb.any() and not db.any()                              # nothing below
+    # the display's formula gives the irradiance of a tilted normal exactly
+    tilt = np.array([0.4, 0.2, 1.0]) / np.linalg.norm([0.4, 0.2, 1.0])
+    Nt = np.tile(tilt, (len(P), 1))
+    et = direct.direct_irradiance(P, Nt, [_point(light)])[0]
+    code = directional.encode(df, ef / math.pi)
+    shown = directional.evaluate(ef / math.pi, code, Nt)
+    np.testing.assert_allclose(shown, et / math.pi, rtol=1e-10)
+
+
+def test_two_lights_reproduce_the_irradiance_at_the_surface_normal():
+    P, N = _grid()
+    ems = [_point((0.7, -0.3, 1.5)), _point((-2.0, 0.5, 0.4), 300.0)]
+    ef, _, df, _ = direct.direct_irradiance(P, N, ems, directions=True)
+    np.testing.assert_allclose(df[:, 3], ef @ LUMA, rtol=1e-12)
+    code = directional.encode(df, ef / math.pi)
+    np.testing.assert_allclose(code[:, 3], 1.0, rtol=1e-12)        # all of it directional
+    np.testing.assert_allclose(directional.evaluate(ef / math.pi, code, N), ef / math.pi,
+                               rtol=1e-10)
+    # a light near the horizon keeps V . n0 = Y(E) (the floor of n0 . l)
+    low = [_point((30.0, 0.0, 0.5))]
+    e, _, d, _ = direct.direct_irradiance(P, N, low, directions=True)
+    np.testing.assert_allclose(np.einsum("ij,ij->i", d[:, :3], N), e @ LUMA, rtol=1e-12)
+
+
+def test_sun_and_non_directional_light():
+    P, N = _grid(3)
+    M = np.eye(4)
+    c, s = math.cos(0.6), math.sin(0.6)
+    M[:3, :3] = [[1, 0, 0], [0, c, -s], [0, s, c]]       # local +Z tilted towards -y
+    sun = Emitter("SUN", color=np.full(3, 2.0), matrix=M)
+    ef, _, df, _ = direct.direct_irradiance(P, N, [sun], directions=True)
+    V = df[:, :3] / np.linalg.norm(df[:, :3], axis=1, keepdims=True)
+    np.testing.assert_allclose(V, np.tile(M[:3, 2], (len(P), 1)), atol=1e-12)
+    # light without a direction (here: half of it) goes into 1 - f
+    code = directional.encode(df, 2.0 * ef / math.pi)
+    np.testing.assert_allclose(code[:, 3], 0.5, rtol=1e-12)
+    assert not directional.encode(np.zeros((2, 4)), np.zeros((2, 3))).any()
+
+
+def _hash(res):
+    h = hashlib.sha1()
+    for p in res.pages:
+        h.update(np.ascontiguousarray(p).tobytes())
+    return h.hexdigest()
+
+
+def test_directional_bake_keeps_the_maps_and_is_the_same_in_workers():
+    """The Cornell box (lighting maps' white input): with directions on the maps are
+    bit for bit those without, the input without them keeps its hash, and a process
+    pool gives the serial bake's directions (task split too)."""
+    sc = test_farm.cornell_scene()
+    full = test_farm.selection_input(sc, range(sc[1].max() + 1))
+    white = lighting.white_input(full)
+    on = lighting.white_input(full)
+    on.directional = True
+    assert white.content_hash() != on.content_hash()
+    assert "directional" not in str(white.to_plain())
+    off = bake.bake(white, executors.SerialExecutor())
+    res = bake.bake(on, executors.SerialExecutor())
+    assert off.baked.direction is None
+    assert _hash(res) == _hash(off)
+    D = res.baked.direction
+    assert D.shape == (len(res.baked), 4) and np.isfinite(D).all()
+    # the Cornell box is lit by an emissive mesh only: no direction, f = 0
+    assert not D.any()
+    # a point light gives directions; a pool with small tasks gives the same numbers
+    on.emitters = [_point((0.278, 0.5, 0.28), 1.0)]
+    a = bake.bake(on, executors.SerialExecutor())
+    ex = executors.ProcessExecutor(2)
+    try:
+        b = bake.bake(on, ex, texels_per_task=700)
+    finally:
+        ex.shutdown()
+    assert np.array_equal(a.baked.direction, b.baked.direction)
+    assert np.abs(a.baked.direction[:, 3]).max() > 0
+    light = a.baked.radiance
+    pages = directional.pages(on, a, light)
+    assert len(pages) == len(a.pages) and pages[0].shape == a.pages[0].shape
+    code = directional.encode(a.baked.direction, light)
+    lit = light @ LUMA > 1e-6
+    np.testing.assert_allclose(code[lit, 3], 1.0, rtol=1e-4)     # direct light only
