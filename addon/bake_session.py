@@ -14,6 +14,7 @@ import time
 import bpy
 import numpy as np
 
+from . import directional as addon_directional
 from . import materials, results, scene_io, scene_lights, world
 from ..core import bake as core_bake
 from ..core import cluster as core_cluster
@@ -105,10 +106,13 @@ class BakeSession:
         check_settings(self.settings, self.objects)
         # where the maps go: files beside a saved .blend, else packed (``pack``: always)
         self.blend_filepath = '' if pack else bpy.data.filepath
+        self.directional = (getattr(self.settings, "map_mode", 'RADIANCE') == 'LIGHTING'
+                            and bool(getattr(self.settings, "directional", False)))
+        names = {image_name(self.settings, obj, self.scene) for obj in self.objects}
+        if self.directional:
+            names |= {addon_directional.direction_name(name) for name in names}
         try:
-            results.check_store(self.blend_filepath, self.scene.name,
-                                {image_name(self.settings, obj, self.scene)
-                                 for obj in self.objects})
+            results.check_store(self.blend_filepath, self.scene.name, names)
         except map_files.MapFileError as error:
             raise BakeError(str(error)) from None
         executors.release_freed_memory()          # the bake's arrays: back when freed
@@ -215,6 +219,8 @@ class BakeSession:
         # lighting maps: the direct pass bakes E / pi on white surfaces (core/lighting.py)
         self.direct_input = (core_lighting.white_input(self.bake_input) if self.lighting
                              else self.bake_input)
+        if self.directional:          # the white bake's light vectors (core/directional.py)
+            self.direct_input.directional = True
         self._direct_result = None
         executor = self._executor
         if executor is None:
@@ -452,6 +458,7 @@ class BakeSession:
                    for k in range(len(self.objects))]
         names = [image_name(settings, obj, self.scene) for obj in self.objects]
         images = {}
+        dir_data = addon_directional.session_pages(self, final) if self.directional else None
         try:
             for name, record in zip(names, records):
                 if name in images:
@@ -464,6 +471,11 @@ class BakeSession:
                     name + (" (new)" if final else " (preview)"), sizes,
                     [pages_data[p] for p in pages])
                 images[name][results.IMAGE_MODE_KEY] = self.map_mode
+                if dir_data is not None:     # beside it, stored and renamed with it
+                    dname = addon_directional.direction_name(name)
+                    images[dname] = addon_directional.new_image(
+                        images[name], dname + (" (new)" if final else " (preview)"), sizes,
+                        [dir_data[p] for p in pages], results.IMAGE_MODE_KEY)
             if final:
                 results.store_images(images, self.blend_filepath, self.scene.name)
         except BaseException as error:
@@ -490,7 +502,7 @@ class BakeSession:
             for name, image in images.items():   # the old image of the same name is gone now
                 old = bpy.data.images.get(name)
                 if old is not None and old != image and old.users == 0:
-                    bpy.data.images.remove(old)
+                    addon_directional.remove_image(old)
                 image.name = name
                 results.rename_materials(image)
 

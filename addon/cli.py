@@ -263,6 +263,11 @@ def cmd_bake(args):
             raise CommandError("--live-specular: only with lighting maps (--maps lighting; "
                                f"{args.input} bakes radiance maps)")
         settings.live_specular = True
+    if args.directional:
+        if settings.map_mode != 'LIGHTING':
+            raise CommandError("--directional: only with lighting maps (--maps lighting; "
+                               f"{args.input} bakes radiance maps)")
+        settings.directional = True
     from . import estimates, scene_io
     objects = scene_io.target_objects(bpy.context, 'ALL')
     if not objects:
@@ -375,6 +380,9 @@ def build_parser():
                    "materials' own colours at display time); default: the scene's")
     p.add_argument("--live-specular", action="store_true",
                    help="lighting maps: keep the materials' specular lobes live in Eevee")
+    p.add_argument("--directional", action="store_true",
+                   help="lighting maps: also bake the direct light's direction, so that "
+                   "normal maps and bump respond to it")
     p.add_argument("--out", metavar="FOLDER",
                    help="write the maps as OpenEXR files into this folder (created when "
                    "missing; files it holds that Shadow Maps did not write are never "

@@ -9,7 +9,9 @@ by an Emission of
     x the lighting texture (UV Map ``ShadowMap`` -> Image Texture, Linear, EXTEND),
 
 so the user's textures, UVs and nodes are kept at full resolution and only the light
-comes from the map.  Without live specular a BSDF becomes that emission plus an
+comes from the map.  A directional bake's lighting texture is also multiplied by the
+factor that makes it follow the BSDF's shading normal (its *Normal* input: a Normal
+Map or Bump node), :mod:`.directional`.  Without live specular a BSDF becomes that emission plus an
 Emission of its own emission; with live specular (Principled) it becomes Add Shader
 (that emission x (1 - F0), the BSDF with its diffuse removed): base colour black for
 the dielectric part, and, where Metallic is not 0, a Mix by Metallic with a copy of the
@@ -27,7 +29,7 @@ Blender).
 
 import bpy
 
-from . import map_sampler
+from . import directional, map_sampler
 from .materials import linked_from
 
 #: shader nodes a display without live specular may keep (none of them is lit)
@@ -77,6 +79,7 @@ class _Builder:
     def __init__(self, tree):
         self.tree = tree
         self._light = None
+        self._shading = None
 
     def node(self, kind, near, dx=-250, dy=0, **props):
         n = self.tree.nodes.new(kind)
@@ -92,6 +95,20 @@ class _Builder:
                 self.tree, image, (near.location[0] - 650, near.location[1] - 300),
                 label="Shadow Maps lighting")
         return self._light
+
+    def shaded_light(self, image, bsdf):
+        """The lighting texture, followed by ``bsdf``'s shading normal where the
+        image has a direction image (:mod:`.directional`)."""
+        light = self.light(image, bsdf)
+        dir_image = directional.direction_image(image)
+        if dir_image is None:
+            return light
+        if self._shading is None:
+            self._shading = directional.Shading(
+                self.tree, dir_image, (bsdf.location[0] - 650, bsdf.location[1] - 1100))
+        normal = bsdf.inputs.get("Normal")
+        return self._shading.shade(light, _source(normal) if normal is not None else None,
+                                   bsdf)
 
     def feed(self, target, socket, fallback=None):
         """Link what feeds ``socket`` into ``target`` (or copy its value)."""
@@ -153,7 +170,7 @@ class _Builder:
         """Emission of colour × Π weights × the lighting texture; returns its output."""
         mul = self.node("ShaderNodeVectorMath", bsdf, -250, -200, operation='MULTIPLY')
         self.feed(mul.inputs[0], bsdf.inputs.get(colour_name), (0.8, 0.8, 0.8))
-        self.tree.links.new(self.light(image, bsdf), mul.inputs[1])
+        self.tree.links.new(self.shaded_light(image, bsdf), mul.inputs[1])
         colour = mul.outputs[0]
         weight = None
         for k, w in enumerate(weights):

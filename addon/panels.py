@@ -34,6 +34,7 @@ class RENDER_PT_shadow_maps(bpy.types.Panel):
         sub = col.column()
         sub.active = settings.map_mode == 'LIGHTING'
         sub.prop(settings, "live_specular")
+        sub.prop(settings, "directional")
         obj = context.object
         if obj is not None and obj.type == 'MESH':
             col.prop(obj.shadow_maps, "texel_size", text=f"{obj.name} Texel Size")

@@ -71,6 +71,11 @@ class ShadowMapsSceneSettings(bpy.types.PropertyGroup):
         name="Live Specular", description="Lighting maps: keep the materials' specular, "
         "metallic, coat and sheen lobes live in Eevee (its lights and probes) on top of "
         "the baked diffuse light", default=False)
+    directional: BoolProperty(
+        name="Directional", description="Lighting maps: also bake the direction the direct "
+        "light comes from (an extra image beside each lighting map), so that normal maps "
+        "and bump respond to the baked light; indirect, world and emissive-mesh light "
+        "stay without a direction", default=False)
     use_world: BoolProperty(
         name="World Light", description="Light from the world (background colour, HDRI, "
         "sky) as Cycles renders it, with shadow rays to the sky; on by default, no effect "

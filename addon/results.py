@@ -17,7 +17,7 @@ import tempfile
 import bpy
 import numpy as np
 
-from . import map_sampler, scene_io
+from . import directional, map_sampler, scene_io
 from ..core import map_files
 
 HOOK_KEY = "shadow_maps_hook"
@@ -517,7 +517,7 @@ def drop_if_unused(material):
     if material.users == 0:
         bpy.data.materials.remove(material)
     if image is not None and image.users == 0:
-        bpy.data.images.remove(image)
+        directional.remove_image(image)
 
 
 def _drop_default_settings(obj):
@@ -552,7 +552,7 @@ def clear(obj):
     for material in shown or ():
         drop_if_unused(material)
     if image is not None and _alive_id(image) and image.users == 0:
-        bpy.data.images.remove(image)
+        directional.remove_image(image)
     if _drop_default_settings(obj):
         changed = True
     if obj.type == 'MESH':

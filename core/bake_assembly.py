@@ -148,8 +148,7 @@ def fill_pages(bi, faces, keys, values, pages=None, add=False):
 
     ``pages`` given: values are written (``add``: added) into copies of them;
     else new float32 RGBA pages with alpha 1 where filled.  ``faces``: the
-    faces whose windows are filled (every face of ``keys``).  ``values`` (N, 4)
-    fill all four channels (alpha too, 0 where not filled).
+    faces whose windows are filled (every face of ``keys``).
     """
     views, atlas = bi.views, bi.atlas
     faces = np.asarray(faces, np.int64)
@@ -168,8 +167,7 @@ def fill_pages(bi, faces, keys, values, pages=None, add=False):
         y0, y1, x0, x1 = ys.min(), ys.max() + 1, xs.min(), xs.max() + 1
         own = np.full((y1 - y0, x1 - x0), -1, np.int64)
         own[ys - y0, xs - x0] = faces[owner[sel]]
-        C = values.shape[1]
-        img = np.zeros((y1 - y0, x1 - x0, C))
+        img = np.zeros((y1 - y0, x1 - x0, 3))
         filled = np.zeros((y1 - y0, x1 - x0), bool)
         t = tpage == p
         img[ty[t] - y0, tx[t] - x0] = values[t]
@@ -177,10 +175,10 @@ def fill_pages(bi, faces, keys, values, pages=None, add=False):
         img, filled = dilate(img, filled, own, atlas.margin)
         sub = out[p][y0:y1, x0:x1]
         if add:
-            sub[..., :C] += np.where(filled[..., None], img, 0.0).astype(np.float32)
+            sub[..., :3] += np.where(filled[..., None], img, 0.0).astype(np.float32)
         else:
-            sub[..., :C] = np.where(filled[..., None], img, sub[..., :C])
-        if new and C == 3:
+            sub[..., :3] = np.where(filled[..., None], img, sub[..., :3])
+        if new:
             sub[..., 3] = np.where(filled, 1.0, sub[..., 3])
     return out
 

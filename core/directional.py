@@ -6,9 +6,13 @@ with; the diffuse light for a normal ``n`` is then ``E(n)``, not ``E(n0)``.  A
 directional bake stores, beside the lighting map, an RGBA page per atlas page
 that lets the display evaluate ``E(n)`` in the node tree:
 
-    E(n) / pi = L * ((1 - f) + max(0, r . n))
+    E(n) / pi = L * ((1 - f) + max(0, r . n)),   f = r . n0
 
-with ``r`` (RGB, world space, dimensionless) and ``f = r . n0`` (alpha).
+with ``r`` (RGB, world space, dimensionless; alpha 1 where baked, as the
+lighting map's) and ``f`` the share of the texel's light that has a direction.
+The display computes ``f`` from the normal the surface has without its normal
+map (the Geometry node's), so no alpha channel is needed (Blender would
+un-premultiply the colour of an image with alpha below 1).
 
 How ``r`` is made.  For each emitter ``i`` the direct pass knows the (shadowed)
 irradiance ``E_i`` on the receiver's side and the unit direction ``l_i`` from the
@@ -29,8 +33,8 @@ the world (sky, HDRI: its shadow rays are drawn elsewhere and not kept) and
 emissive meshes (many triangles, one emitter record) are added as they are, in
 the ``1 - f`` part, and do not respond to the shading normal.  The colour of
 the light does not change with ``n`` (one direction per texel, from luminance).
-Texels without directional data (alpha 0: off the maps, no light) show the plain
-lighting map (``r = 0``, ``f = 0``).
+Texels without directional data (no light, no image) show the plain lighting map
+(``r = 0``, so ``f = 0``).
 
 Nothing here imports Blender.
 """
@@ -46,7 +50,7 @@ from .color import LUMA
 from .vectors import unit
 
 __all__ = ["MIN_COS", "DIRECTIONAL_KINDS", "emitter_directions", "light_vector",
-           "encode", "texel_vectors", "pages", "evaluate"]
+           "encode", "texel_vectors", "texel_light", "pages", "evaluate"]
 
 #: Floor of ``n0 . l`` in :func:`light_vector`: a light this close to the horizon
 #: (about 84 degrees) keeps at most 10 x its irradiance in the tangent part.
@@ -94,7 +98,8 @@ def light_vector(E, l, N):
 
 
 def encode(vectors, light):
-    """Directional pages' texel values (n, 4): ``r`` and ``f`` (module doc).
+    """Directional texel values (n, 4): ``r`` (3) and ``f`` (1) (module doc; the
+    pages keep ``r``).
 
     Parameters
     ----------
@@ -133,8 +138,23 @@ def texel_vectors(white, tx=None):
     return D
 
 
+def texel_light(white, tx=None, indirect_irradiance=None):
+    """The lighting map's value (N, 3) at the white bake's map vertices, as
+    `lighting.pages` writes it: the white bake's ``E / pi``, hidden map vertices
+    showing their donor's (``tx``), plus ``indirect_irradiance`` (N, 3) / pi."""
+    from . import lighting
+    light = np.asarray(white.baked.radiance, np.float64)
+    if tx is None:
+        return light.copy()
+    out = light + lighting._hidden_shift(tx, light)
+    if indirect_irradiance is not None:
+        out = out + np.asarray(indirect_irradiance, np.float64) / math.pi
+    return out
+
+
 def pages(bi, white, light, tx=None):
-    """Directional pages (list of (H, W, 4) float32, one per atlas page).
+    """Directional pages (list of (H, W, 4) float32, one per atlas page): RGB =
+    ``r``, alpha 1 where baked.
 
     Parameters
     ----------
@@ -151,4 +171,4 @@ def pages(bi, white, light, tx=None):
     keys = white.baked.keys
     code = encode(texel_vectors(white, tx), light)
     faces = np.unique(sampling.key_parts(keys)[0])
-    return [p.astype(np.float32) for p in fill_pages(bi, faces, keys, code)]
+    return fill_pages(bi, faces, keys, code[:, :3])

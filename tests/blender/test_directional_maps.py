@@ -1,0 +1,151 @@
+"""Directional lighting maps (issue 19, item 3): normal maps respond to the baked light.
+
+A wall with a strong tangent-space normal map, lit from one side by a point light:
+Eevee showing directional lighting maps against Cycles rendering the original
+material; the plain lighting map's figure beside it.  Plus the hook-up: the
+direction image is made, shown, restored and cleared with its lighting map.
+"""
+import bpy
+import numpy as np
+
+from shadow_maps.addon import directional, results
+from render_compare import eevee_engine, relative_rmse, render_linear
+from test_lighting_maps import EEVEE_FILTER, SIZE, bake, node_state, slot_state
+
+#: height-field slope amplitude of the normal map (max tilt atan(SLOPE * sqrt 2) = 32 deg)
+SLOPE = 0.45
+PERIODS = 8
+
+
+def normal_map_image(n=512, periods=PERIODS, slope=SLOPE):
+    """A tangent-space normal map (n x n, Non-Color) of the height field
+    h = a (sin(k u) + sin(k v)) with slopes ``slope`` cos(k u), ``slope`` cos(k v)."""
+    t = (np.arange(n) + 0.5) / n * 2.0 * np.pi * periods
+    gu = slope * np.cos(t)[None, :]                   # d h / d u along x (columns)
+    gv = slope * np.cos(t)[:, None]                   # d h / d v along y (rows, V up)
+    nrm = np.stack(np.broadcast_arrays(-gu, -gv, np.ones((n, n))), axis=-1)
+    nrm /= np.linalg.norm(nrm, axis=-1, keepdims=True)
+    px = np.ones((n, n, 4), np.float32)
+    px[..., :3] = 0.5 * nrm + 0.5
+    image = bpy.data.images.new("Bumps", n, n, float_buffer=True, alpha=False)
+    image.colorspace_settings.name = 'Non-Color'
+    image.pixels.foreach_set(px.ravel())
+    image.update()
+    return image
+
+
+def bumpy_material(image, base=(0.7, 0.7, 0.7)):
+    """Principled (no specular, roughness 1: Lambertian in both renderers) with a
+    Normal Map node (tangent space, UVMap) fed by ``image``."""
+    material = bpy.data.materials.new("Bumpy")
+    if bpy.app.version < (5, 0, 0):
+        material.use_nodes = True
+    tree = material.node_tree
+    bsdf = next(n for n in tree.nodes if n.type == 'BSDF_PRINCIPLED')
+    bsdf.inputs["Base Color"].default_value = (*base, 1.0)
+    bsdf.inputs["Specular IOR Level"].default_value = 0.0
+    bsdf.inputs["Roughness"].default_value = 1.0
+    uv = tree.nodes.new("ShaderNodeUVMap")
+    uv.uv_map = "UVMap"
+    tex = tree.nodes.new("ShaderNodeTexImage")
+    tex.image = image
+    tex.interpolation = 'Linear'
+    normal_map = tree.nodes.new("ShaderNodeNormalMap")
+    normal_map.space = 'TANGENT'
+    normal_map.uv_map = "UVMap"
+    normal_map.inputs["Strength"].default_value = 1.0
+    tree.links.new(uv.outputs["UV"], tex.inputs["Vector"])
+    tree.links.new(tex.outputs["Color"], normal_map.inputs["Color"])
+    tree.links.new(normal_map.outputs["Normal"], bsdf.inputs["Normal"])
+    return material
+
+
+def wall_scene(material, texel=0.05, light=(-1.8, 0.3, 1.1)):
+    """A 2 m wall (the plane z = 0) lit from its -x side by a small point light,
+    seen square on by an orthographic camera that frames it; black world."""
+    scene = bpy.context.scene
+    scene.world = None
+    bpy.ops.mesh.primitive_plane_add(size=2.0)
+    wall = bpy.context.active_object
+    wall.name = "wall"
+    wall.data.materials.append(material)
+    light_data = bpy.data.lights.new("light", 'POINT')
+    light_data.energy = 400.0
+    light_data.shadow_soft_size = 0.05
+    lamp = bpy.data.objects.new("light", light_data)
+    lamp.location = light
+    scene.collection.objects.link(lamp)
+    cam_data = bpy.data.cameras.new("camera")
+    cam_data.type = 'ORTHO'
+    cam_data.ortho_scale = 2.0
+    camera = bpy.data.objects.new("camera", cam_data)
+    camera.location = (0.0, 0.0, 3.0)
+    scene.collection.objects.link(camera)
+    scene.camera = camera
+    settings = scene.shadow_maps
+    settings.objects = 'ALL'
+    settings.texel_size = texel
+    settings.indirect = False            # a lone wall: no light comes back to it
+    return scene, wall
+
+
+def figure(scene, reference):
+    ours, _ = render_linear(scene, eevee_engine(), SIZE, samples=16, filter_size=EEVEE_FILTER)
+    mask = np.ones((SIZE, SIZE), bool)
+    mask[:1], mask[-1:], mask[:, :1], mask[:, -1:] = False, False, False, False
+    rmse, mean, _ = relative_rmse(ours, reference, mask)
+    return rmse, mean
+
+
+def test_directional_maps_follow_a_normal_map_within_five_percent_of_cycles():
+    """A 2 m wall with a 512² normal map (8 periods of bumps tilting up to 32°), baked
+    at 5 cm texels, lit from one side by a point light 33° above the wall's plane at
+    its centre, 128 px: directional lighting maps within 5 % relative RMSE of Cycles
+    (the issue's bound); the plain lighting map shows the wall flat (printed; must be
+    over twice the directional figure and above 10 %)."""
+    image = normal_map_image()
+    material = bumpy_material(image)
+    scene, wall = wall_scene(material)
+    cycles, _ = render_linear(scene, 'CYCLES', SIZE, samples=128, max_bounces=0)
+    scene.shadow_maps.directional = True
+    bake(scene, 'LIGHTING')
+    lit = results.baked_image(wall)
+    direction = directional.direction_image(lit)
+    assert direction is not None and direction.name == "ShadowMap wall_dir"
+    assert direction[results.IMAGE_MODE_KEY] == directional.MODE
+    shown = wall.material_slots[0].material
+    assert any(n.type == 'TEX_IMAGE' and n.image == direction for n in shown.node_tree.nodes)
+    with_dirs = figure(scene, cycles)
+    bpy.ops.shadow_maps.live_lighting()
+    scene.shadow_maps.directional = False
+    bake(scene, 'LIGHTING')
+    assert directional.direction_image(results.baked_image(wall)) is None
+    assert "ShadowMap wall_dir" not in bpy.data.images
+    plain = figure(scene, cycles)
+    print(f"\nnormal-mapped wall vs Cycles: directional lighting maps RMSE "
+          f"{100 * with_dirs[0]:.2f} % (mean {np.round(100 * with_dirs[1], 2)} %), plain "
+          f"lighting map RMSE {100 * plain[0]:.2f} % (mean {np.round(100 * plain[1], 2)} %)")
+    assert with_dirs[0] < 0.05
+    assert plain[0] > max(0.10, 2 * with_dirs[0])
+
+
+def test_directional_bake_live_baked_and_clear_restore_everything():
+    """Directional bake, Live, Baked, Clear: the user's material (its nodes), the
+    slots and the images are as before; the direction image goes with its map."""
+    from test_bake_operator import snapshot
+    image = normal_map_image(64, 2)
+    material = bumpy_material(image)
+    scene, wall = wall_scene(material, texel=0.2)
+    before, before_nodes, before_slots = snapshot(), node_state(material), slot_state(wall)
+    scene.shadow_maps.directional = True
+    bake(scene, 'LIGHTING')
+    assert "ShadowMap wall_dir" in bpy.data.images
+    assert bpy.ops.shadow_maps.live_lighting() == {'FINISHED'}
+    assert slot_state(wall) == before_slots and node_state(material) == before_nodes
+    assert bpy.ops.shadow_maps.baked_lighting() == {'FINISHED'}
+    shown = wall.material_slots[0].material
+    assert any(n.type == 'TEX_IMAGE' and n.image.name == "ShadowMap wall_dir"
+               for n in shown.node_tree.nodes)
+    assert bpy.ops.shadow_maps.clear() == {'FINISHED'}
+    assert snapshot() == before and node_state(material) == before_nodes
+    assert "ShadowMap wall_dir" not in bpy.data.images
