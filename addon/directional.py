@@ -92,52 +92,73 @@ class Shading:
     def __init__(self, tree, image, location):
         self.tree = tree
         self.image = image
-        self.location = location
+        self.x, self.y = location
+        self.count = 0
         self._r = None
-        self._f = None
+
+    def _new(self, kind, **props):
+        n = _node(self.tree, kind, self.x + 40 * (self.count % 10), self.y - 30 * self.count,
+                  **props)
+        self.count += 1
+        return n
+
+    def _op(self, kind, op, *args, out=0):
+        n = self._new(kind, operation=op)
+        for k, v in enumerate(args):
+            if isinstance(v, (int, float)):
+                n.inputs[k].default_value = float(v)
+            else:
+                self.tree.links.new(v, n.inputs[k])
+        return n.outputs[out]
+
+    def math(self, op, *args):
+        return self._op("ShaderNodeMath", op, *args)
+
+    def dot(self, a, b):
+        return self._op("ShaderNodeVectorMath", 'DOT_PRODUCT', a, b, out="Value")
 
     def _vector(self):
+        """(r, n0, f = r . n0, cos of the light at n0) sockets, made once."""
         if self._r is None:
-            x, y = self.location
-            self._r = map_sampler.add_bilinear(self.tree, self.image, (x, y),
+            self._r = map_sampler.add_bilinear(self.tree, self.image, (self.x - 300, self.y),
                                                label="Shadow Maps direction")
-            geometry = _node(self.tree, "ShaderNodeNewGeometry", x + 250, y - 60)
-            dot = _node(self.tree, "ShaderNodeVectorMath", x + 400, y - 60,
-                        operation='DOT_PRODUCT')
-            self.tree.links.new(self._r, dot.inputs[0])
-            self.tree.links.new(geometry.outputs["Normal"], dot.inputs[1])
-            self._f = dot.outputs["Value"]
-        return self._r, self._f
+            self._n0 = self._new("ShaderNodeNewGeometry").outputs["Normal"]
+            self._f = self.dot(self._r, self._n0)
+            d = self._op("ShaderNodeVectorMath", 'NORMALIZE', self._r)
+            self._cos_i = self.math('MAXIMUM', self.dot(d, self._n0), 1e-3)
+        return self._r, self._n0, self._f, self._cos_i
 
-    def factor(self, normal, near):
-        """The factor's output socket for the normal socket ``normal`` (None: the
-        geometry's normal, factor 1 but for rounding)."""
-        r, f = self._vector()
-        x, y = near.location[0] - 450, near.location[1] - 800
+    def _terminator(self, normal):
+        """Cycles' bump shadowing term of a diffuse closure (Conty Estevez et al. 2019,
+        "A Microfacet-Based Shadowing Function to Solve the Bump Terminator Problem"):
+        ``2 / (1 + sqrt(1 + a2 tan2_i))``, ``a2 = min(tan2_d / 8, 1)``, ``tan2_d`` of the
+        angle between ``normal`` and ``n0``, ``tan2_i`` of the light's at ``n0``."""
+        _, n0, _, cos_i = self._vector()
+        ci2 = self.math('MULTIPLY', cos_i, cos_i)
+        tan2_i = self.math('DIVIDE', self.math('SUBTRACT', 1.0, ci2), ci2)
+        cd = self.math('MAXIMUM', self.math('ABSOLUTE', self.dot(normal, n0)), 1e-3)
+        cd2 = self.math('MINIMUM', self.math('MULTIPLY', cd, cd), 1.0)
+        tan2_d = self.math('DIVIDE', self.math('SUBTRACT', 1.0, cd2), cd2)
+        a2 = self.math('MINIMUM', self.math('MULTIPLY', tan2_d, 0.125), 1.0)
+        root = self.math('SQRT', self.math('ADD', 1.0, self.math('MULTIPLY', a2, tan2_i)))
+        return self.math('DIVIDE', 2.0, self.math('ADD', 1.0, root))
+
+    def factor(self, normal):
+        """``(1 - f) + max(0, r . n) G``: the factor's output socket for the normal
+        socket ``normal`` (None: the geometry's normal, factor 1 but for rounding)."""
+        r, n0, f, _ = self._vector()
         if normal is None:
-            geometry = _node(self.tree, "ShaderNodeNewGeometry", x - 150, y)
-            normal = geometry.outputs["Normal"]
-        dot = _node(self.tree, "ShaderNodeVectorMath", x, y, operation='DOT_PRODUCT')
-        self.tree.links.new(r, dot.inputs[0])
-        self.tree.links.new(normal, dot.inputs[1])
-        lit = _node(self.tree, "ShaderNodeMath", x + 100, y, operation='MAXIMUM')
-        self.tree.links.new(dot.outputs["Value"], lit.inputs[0])
-        lit.inputs[1].default_value = 0.0
-        diff = _node(self.tree, "ShaderNodeMath", x + 200, y, operation='SUBTRACT')
-        self.tree.links.new(lit.outputs[0], diff.inputs[0])
-        self.tree.links.new(f, diff.inputs[1])
-        out = _node(self.tree, "ShaderNodeMath", x + 300, y, operation='ADD')
-        self.tree.links.new(diff.outputs[0], out.inputs[0])
-        out.inputs[1].default_value = 1.0
-        clamp = _node(self.tree, "ShaderNodeMath", x + 400, y, operation='MAXIMUM')
-        self.tree.links.new(out.outputs[0], clamp.inputs[0])
-        clamp.inputs[1].default_value = 0.0
-        return clamp.outputs[0]
+            normal = n0
+        lit = self.math('MAXIMUM', self.dot(r, normal), 0.0)
+        if normal is not n0:
+            lit = self.math('MULTIPLY', lit, self._terminator(normal))
+        out = self.math('ADD', self.math('SUBTRACT', lit, f), 1.0)
+        return self.math('MAXIMUM', out, 0.0)
 
     def shade(self, light, normal, near):
         """``light`` (a colour socket) times :meth:`factor`."""
         scale = _node(self.tree, "ShaderNodeVectorMath", near.location[0] - 350,
                       near.location[1] - 250, operation='SCALE')
         self.tree.links.new(light, scale.inputs[0])
-        self.tree.links.new(self.factor(normal, near), scale.inputs["Scale"])
+        self.tree.links.new(self.factor(normal), scale.inputs["Scale"])
         return scale.outputs[0]
