@@ -149,3 +149,54 @@ def test_directional_bake_live_baked_and_clear_restore_everything():
     assert bpy.ops.shadow_maps.clear() == {'FINISHED'}
     assert snapshot() == before and node_state(material) == before_nodes
     assert "ShadowMap wall_dir" not in bpy.data.images
+
+
+def test_hook_up_with_a_direction_image_restores_and_clears_exactly():
+    """A lighting image with a direction image on a plane of several slots (the
+    lighting maps' hook-up scene): every converted BSDF reads the direction image;
+    restore gives back the slots and the user's materials exactly; clear removes
+    both images."""
+    from test_lighting_maps import data_state, lighting_image, user_scene
+    obj = user_scene()
+    before_slots, before_data = slot_state(obj), data_state()
+    image = lighting_image()
+    direction = directional.new_image(image, "Bake P_dir", [(2, 2)],
+                                      [np.ones((2, 2, 4), np.float32)],
+                                      results.IMAGE_MODE_KEY)
+    results.hook_up(obj, image)
+    shown = [s.material for s in obj.material_slots]
+    reads = [any(n.type == 'TEX_IMAGE' and n.image == direction for n in m.node_tree.nodes)
+             for m in shown]
+    assert reads == [True, True, False]           # the mean-colour fallback stays plain
+    assert {k: v for k, v in data_state()["materials"].items()
+            if not k.startswith(results.HOOK_PREFIX)} == before_data["materials"]
+    assert results.restore(obj) and slot_state(obj) == before_slots
+    assert data_state() == dict(before_data, images=sorted(before_data["images"]
+                                                           + ["Bake P", "Bake P_dir"]))
+    assert results.reapply(obj) and results.clear(obj)
+    assert slot_state(obj) == before_slots and data_state() == before_data
+
+
+def test_cli_directional_option(tmp_path):
+    """``--maps lighting --directional --save`` writes ``<map>_dir.exr`` beside the
+    lighting map and the saved scene shows it; ``--directional`` with radiance maps is
+    one error line naming the option, and nothing is written."""
+    from test_cli import TEXEL, build_cube, ok, one_error, run_cli, tree
+    blend = build_cube(tmp_path / "scene" / "cube.blend")
+    before = tree(blend.parent)
+    one_error(run_cli("bake", blend, "--maps", "radiance", "--directional", "--save"),
+              "--directional")
+    assert tree(blend.parent) == before
+    ok(run_cli("bake", blend, "--texel-size", TEXEL, "--direct-only", "--maps", "lighting",
+               "--directional", "--save"))
+    folder = blend.parent / "shadow_maps" / "Scene"
+    assert (folder / "ShadowMap Cube.exr").is_file()
+    assert (folder / "ShadowMap Cube_dir.exr").is_file()
+    bpy.ops.wm.open_mainfile(filepath=str(blend))
+    cube = bpy.data.objects["Cube"]
+    direction = directional.direction_image(results.baked_image(cube))
+    assert direction is not None and direction.name == "ShadowMap Cube_dir"
+    assert bpy.path.abspath(direction.filepath_raw).endswith("ShadowMap Cube_dir.exr")
+    px = np.array(direction.pixels[:]).reshape(-1, 4)
+    on = px[:, 3] > 0
+    assert on.sum() > 50 and np.isfinite(px).all() and np.abs(px[on, :3]).max() > 0.1

@@ -357,3 +357,32 @@ def test_lighting_maps_bake_on_the_farm_as_locally(executor, full, local_maps):
     lit = alb.min(axis=1) > 0
     np.testing.assert_allclose(res.baked.radiance[lit] * alb[lit],
                                local_maps.baked.radiance[lit] - emi[lit], rtol=1e-5, atol=1e-7)
+
+
+def test_directional_lighting_maps_on_the_farm_as_locally(cluster_, full, tmp_path):
+    """A directional white bake (core/directional.py) on the farm: the maps and the
+    light vectors bit for bit the local bake's, from the workers and again from the
+    disk cache; its tasks are not the plain white bake's (their keys differ)."""
+    from shadow_maps.core import lighting
+    white = lighting.white_input(full)
+    white.emitters = list(white.emitters) + [emitters.Emitter(
+        "POINT", color=np.full(3, 0.5), matrix=np.array(
+            [[1, 0, 0, 0.278], [0, 1, 0, 0.4], [0, 0, 1, 0.28], [0, 0, 0, 1.0]]))]
+    on = lighting.white_input(full)
+    on.emitters, on.directional = white.emitters, True
+    local = bake.bake(on, executors.SerialExecutor(), irradiance=IRR)
+    cache = task_cache.TaskCache(tmp_path / "cache")
+    ex = farm.DaskExecutor(cluster_.address, cache=cache)
+    try:
+        assert set(submit_keys(ex, on)).isdisjoint(submit_keys(ex, white))
+        first = bake.bake(on, ex, irradiance=IRR)
+        again = bake.bake(on, ex, irradiance=IRR)
+        assert ex.stats["cached"] == again.n_tasks
+        plain = bake.bake(white, ex, irradiance=IRR)      # not served the directional tasks
+    finally:
+        ex.shutdown()
+    for res in (first, again):
+        assert same_maps(res, local)
+        assert np.array_equal(res.baked.direction, local.baked.direction)
+    assert np.abs(local.baked.direction).max() > 0
+    assert plain.baked.direction is None and same_maps(plain, local)
