@@ -475,7 +475,7 @@ class BakeSession:
                     dname = addon_directional.direction_name(name)
                     images[dname] = addon_directional.new_image(
                         images[name], dname + (" (new)" if final else " (preview)"), sizes,
-                        [dir_data[p] for p in pages], results.IMAGE_MODE_KEY)
+                        [dir_data[p] for p in pages])
             if final:
                 results.store_images(images, self.blend_filepath, self.scene.name)
         except BaseException as error:

@@ -283,9 +283,11 @@ def cmd_bake(args):
                            "raise --texel-size, or pass --yes to bake anyway")
     if args.save and not bpy.data.filepath:
         raise CommandError("--save needs a .blend input")
-    from . import bake_session, results
+    from . import bake_session, directional, results
     from ..core import map_files
     names = {bake_session.image_name(settings, obj, bpy.context.scene) for obj in objects}
+    if settings.map_mode == 'LIGHTING' and settings.directional:
+        names |= {directional.direction_name(name) for name in names}
     out_folder = None
     if args.out:
         out_folder = map_files.MapFolder(args.out, blend=os.path.basename(bpy.data.filepath))
@@ -312,6 +314,8 @@ def cmd_bake(args):
     if out_folder is not None:
         images = {bake_session.image_name(settings, obj, bpy.context.scene):
                   results.baked_image(obj) for obj in objects}
+        images.update({directional.direction_name(n): directional.direction_image(i)
+                       for n, i in list(images.items())})
         try:      # the names planned before the bake (an image's own name may be cut short)
             results.write_images(out_folder,
                                  {n: i for n, i in images.items() if i is not None})

@@ -5,14 +5,17 @@ A directional bake (*Directional*, ``--directional``; lighting maps only) writes
 beside each lighting image ``<name>``, an image ``<name>_dir`` whose RGB is the
 world-space vector ``r`` of ``core/directional.py`` (alpha 1 where baked).  The
 lighting image points to it (:data:`DIRECTION_KEY`); the direction image carries
-``IMAGE_MODE_KEY = 'DIRECTION'``.  The display (:func:`shade`) multiplies the
-lighting texture of each converted BSDF by
+``IMAGE_MODE_KEY = 'DIRECTION'``.  The display (:meth:`Shading.shade`) multiplies
+the lighting texture of each converted BSDF by
 
-    (1 - r . n0) + max(0, r . n)
+    (1 - r . n0) + max(0, r . n) G
 
 with ``n`` the normal the BSDF shades with (what feeds its *Normal* input: a Normal
-Map or Bump node; unlinked: the Geometry node's normal) and ``n0`` the Geometry
-node's normal.  A lighting image without a direction image is shown as it is.
+Map or Bump node; unlinked: the Geometry node's normal, and the factor is 1),
+``n0`` the Geometry node's normal and ``G`` Cycles' bump shadowing term of a
+diffuse closure (:meth:`Shading._terminator`; it darkens a bumped surface lit at a
+grazing angle: 1.96 % of the mean on the test's wall lit 31 degrees above its plane).
+A lighting image without a direction image is shown as it is.
 """
 
 import bpy
@@ -39,12 +42,12 @@ def direction_image(image):
     return found if isinstance(found, bpy.types.Image) else None
 
 
-def new_image(lighting, name, sizes, pages, mode_key):
+def new_image(lighting, name, sizes, pages):
     """A direction image of ``pages`` (list of (H, W, 4) float32) attached to the
     ``lighting`` image (packed, as :func:`results.new_atlas_image` makes it)."""
     from . import results
     image = results.new_atlas_image(name, sizes, pages)
-    image[mode_key] = MODE
+    image[results.IMAGE_MODE_KEY] = MODE
     lighting[DIRECTION_KEY] = image
     return image
 

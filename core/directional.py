@@ -28,6 +28,10 @@ over sub-samples and texel means exactly as the irradiance is, and
 :func:`encode` divides by the texel's total luminance ``pi Y(L)`` (direct +
 indirect): ``r = V / (pi Y(L))``, ``f = Y_d / (pi Y(L))``.
 
+The display (``addon/directional.py``) also multiplies the directional part by
+Cycles' bump shadowing term of diffuse closures (a bumped surface lit at a grazing
+angle is darker in Cycles than ``max(0, n . l)`` says).
+
 What has no direction (an honest L0): the indirect light (inter-reflection),
 the world (sky, HDRI: its shadow rays are drawn elsewhere and not kept) and
 emissive meshes (many triangles, one emitter record) are added as they are, in
@@ -50,7 +54,7 @@ from .color import LUMA
 from .vectors import unit
 
 __all__ = ["MIN_COS", "DIRECTIONAL_KINDS", "emitter_directions", "light_vector",
-           "encode", "texel_vectors", "texel_light", "pages", "evaluate"]
+           "encode", "texel_vectors", "texel_light", "pages"]
 
 #: Floor of ``n0 . l`` in :func:`light_vector`: a light this close to the horizon
 #: (about 84 degrees) keeps at most 10 x its irradiance in the tangent part.
@@ -117,14 +121,6 @@ def encode(vectors, light):
     out[:, 3] = np.clip(out[:, 3], 0.0, 1.0)
     out[out[:, 3] <= 0.0] = 0.0
     return out
-
-
-def evaluate(light, code, normals):
-    """What the display shows (n, 3): ``light * ((1 - f) + max(0, r . n))`` for
-    shading normals ``normals`` (n, 3) (the node tree's formula, for tests)."""
-    code = np.asarray(code, np.float64).reshape(-1, 4)
-    rn = np.maximum(np.einsum("ij,ij->i", code[:, :3], np.asarray(normals, np.float64)), 0.0)
-    return np.asarray(light, np.float64) * ((1.0 - code[:, 3]) + rn)[:, None]
 
 
 def texel_vectors(white, tx=None):

@@ -161,8 +161,7 @@ def test_hook_up_with_a_direction_image_restores_and_clears_exactly():
     before_slots, before_data = slot_state(obj), data_state()
     image = lighting_image()
     direction = directional.new_image(image, "Bake P_dir", [(2, 2)],
-                                      [np.ones((2, 2, 4), np.float32)],
-                                      results.IMAGE_MODE_KEY)
+                                      [np.ones((2, 2, 4), np.float32)])
     results.hook_up(obj, image)
     shown = [s.material for s in obj.material_slots]
     reads = [any(n.type == 'TEX_IMAGE' and n.image == direction for n in m.node_tree.nodes)
@@ -178,8 +177,8 @@ def test_hook_up_with_a_direction_image_restores_and_clears_exactly():
 
 
 def test_cli_directional_option(tmp_path):
-    """``--maps lighting --directional --save`` writes ``<map>_dir.exr`` beside the
-    lighting map and the saved scene shows it; ``--directional`` with radiance maps is
+    """``--maps lighting --directional --save --out`` writes ``<map>_dir.exr`` beside
+    the lighting map (and into the ``--out`` folder) and the saved scene shows it; ``--directional`` with radiance maps is
     one error line naming the option, and nothing is written."""
     from test_cli import TEXEL, build_cube, ok, one_error, run_cli, tree
     blend = build_cube(tmp_path / "scene" / "cube.blend")
@@ -188,7 +187,9 @@ def test_cli_directional_option(tmp_path):
               "--directional")
     assert tree(blend.parent) == before
     ok(run_cli("bake", blend, "--texel-size", TEXEL, "--direct-only", "--maps", "lighting",
-               "--directional", "--save"))
+               "--directional", "--save", "--out", tmp_path / "out"))
+    assert sorted(p.name for p in (tmp_path / "out").glob("*.exr")) == [
+        "ShadowMap Cube.exr", "ShadowMap Cube_dir.exr"]
     folder = blend.parent / "shadow_maps" / "Scene"
     assert (folder / "ShadowMap Cube.exr").is_file()
     assert (folder / "ShadowMap Cube_dir.exr").is_file()

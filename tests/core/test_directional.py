@@ -11,6 +11,14 @@ from shadow_maps.core.emitters import Emitter
 import test_farm  # noqa: E402  (tests/core on the path)
 
 
+def evaluate(light, code, normals):
+    """The display's formula without its bump shadowing term (n, 3):
+    ``light * ((1 - f) + max(0, r . n))`` for shading normals ``normals`` (n, 3)."""
+    code = np.asarray(code, np.float64).reshape(-1, 4)
+    rn = np.maximum(np.einsum("ij,ij->i", code[:, :3], np.asarray(normals, np.float64)), 0.0)
+    return np.asarray(light, np.float64) * ((1.0 - code[:, 3]) + rn)[:, None]
+
+
 def _point(pos, power=100.0):
     M = np.eye(4)
     M[:3, 3] = pos
@@ -39,7 +47,7 @@ def test_one_point_light_points_at_the_light_and_is_exact_for_any_normal():
     Nt = np.tile(tilt, (len(P), 1))
     et = direct.direct_irradiance(P, Nt, [_point(light)])[0]
     code = directional.encode(df, ef / math.pi)
-    shown = directional.evaluate(ef / math.pi, code, Nt)
+    shown = evaluate(ef / math.pi, code, Nt)
     np.testing.assert_allclose(shown, et / math.pi, rtol=1e-10)
 
 
@@ -50,7 +58,7 @@ def test_two_lights_reproduce_the_irradiance_at_the_surface_normal():
     np.testing.assert_allclose(df[:, 3], ef @ LUMA, rtol=1e-12)
     code = directional.encode(df, ef / math.pi)
     np.testing.assert_allclose(code[:, 3], 1.0, rtol=1e-12)        # all of it directional
-    np.testing.assert_allclose(directional.evaluate(ef / math.pi, code, N), ef / math.pi,
+    np.testing.assert_allclose(evaluate(ef / math.pi, code, N), ef / math.pi,
                                rtol=1e-10)
     # a light near the horizon keeps V . n0 = Y(E) (the floor of n0 . l)
     low = [_point((30.0, 0.0, 0.5))]
