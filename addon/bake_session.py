@@ -106,11 +106,9 @@ class BakeSession:
         check_settings(self.settings, self.objects)
         # where the maps go: files beside a saved .blend, else packed (``pack``: always)
         self.blend_filepath = '' if pack else bpy.data.filepath
-        self.directional = (getattr(self.settings, "map_mode", 'RADIANCE') == 'LIGHTING'
-                            and bool(getattr(self.settings, "directional", False)))
-        names = {image_name(self.settings, obj, self.scene) for obj in self.objects}
-        if self.directional:
-            names |= {addon_directional.direction_name(name) for name in names}
+        self.directional = addon_directional.wanted(self.settings)
+        names = addon_directional.with_directions(self.directional, {
+            image_name(self.settings, obj, self.scene) for obj in self.objects})
         try:
             results.check_store(self.blend_filepath, self.scene.name, names)
         except map_files.MapFileError as error:
@@ -472,10 +470,7 @@ class BakeSession:
                     [pages_data[p] for p in pages])
                 images[name][results.IMAGE_MODE_KEY] = self.map_mode
                 if dir_data is not None:     # beside it, stored and renamed with it
-                    dname = addon_directional.direction_name(name)
-                    images[dname] = addon_directional.new_image(
-                        images[name], dname + (" (new)" if final else " (preview)"), sizes,
-                        [dir_data[p] for p in pages])
+                    addon_directional.add_image(images, name, sizes, dir_data, pages, final)
             if final:
                 results.store_images(images, self.blend_filepath, self.scene.name)
         except BaseException as error:

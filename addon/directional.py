@@ -34,6 +34,27 @@ def direction_name(name):
     return name + SUFFIX
 
 
+def wanted(settings):
+    """True when a bake with ``settings`` (the scene's) makes direction images."""
+    return (getattr(settings, "map_mode", 'RADIANCE') == 'LIGHTING'
+            and bool(getattr(settings, "directional", False)))
+
+
+def with_directions(directional, names):
+    """The set of image ``names`` and, when ``directional``, their direction images'."""
+    names = set(names)
+    return names | {direction_name(n) for n in names} if directional else names
+
+
+def add_image(images, name, sizes, data, pages, final):
+    """Add to {name: image} the direction image of ``images[name]``, made of the
+    direction pages ``data`` (all of the atlas) numbered ``pages`` (as its lighting
+    image's, ``sizes``); a name that says new or preview as the bake's do."""
+    dname = direction_name(name)
+    images[dname] = new_image(images[name], dname + (" (new)" if final else " (preview)"),
+                              sizes, [data[p] for p in pages])
+
+
 def direction_image(image):
     """The direction image of a lighting ``image``, or None."""
     if image is None:
