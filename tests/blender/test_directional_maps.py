@@ -201,3 +201,30 @@ def test_cli_directional_option(tmp_path):
     px = np.array(direction.pixels[:]).reshape(-1, 4)
     on = px[:, 3] > 0
     assert on.sum() > 50 and np.isfinite(px).all() and np.abs(px[on, :3]).max() > 0.1
+
+
+def test_directional_bake_with_bounces_keeps_the_lighting_map():
+    """Two walls and bounced light: the directional bake's lighting map is bit for bit
+    the plain bake's, and its direction image says which share of each texel's light
+    has a direction (``f = r . n0``, at most 1; below 1 where the bounce from the other
+    wall adds to the lamp's light)."""
+    material = bumpy_material(normal_map_image(64, 2))
+    scene, wall = wall_scene(material, texel=0.2)
+    bpy.ops.mesh.primitive_plane_add(size=2.0, location=(1.0, 0.0, 1.0),
+                                     rotation=(0.0, 1.5707963, 0.0))
+    bpy.context.active_object.name = "side"
+    scene.shadow_maps.indirect = True
+    pixels = {}
+    for on in (False, True):
+        scene.shadow_maps.directional = on
+        bake(scene, 'LIGHTING')
+        image = results.baked_image(wall)
+        pixels[on] = np.array(image.pixels[:], np.float32)
+        if on:
+            r = np.array(directional.direction_image(image).pixels[:]).reshape(-1, 4)
+        bpy.ops.shadow_maps.live_lighting()
+    assert np.array_equal(pixels[False], pixels[True])
+    baked = r[:, 3] > 0
+    f = r[baked, 2]                       # r . n0 on the wall (n0 = +z)
+    assert baked.sum() > 50 and np.all(f <= 1.0 + 1e-4) and f.min() >= 0.0
+    assert 0.5 < np.median(f) < 0.9999   # the bounce is part of the light, not all of it
