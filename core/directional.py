@@ -16,8 +16,8 @@ un-premultiply the colour of an image with alpha below 1).
 
 How ``r`` is made.  For each emitter ``i`` the direct pass knows the (shadowed)
 irradiance ``E_i`` on the receiver's side and the unit direction ``l_i`` from the
-receiver to the emitter (the light's position, the centre of an area light or a
-polygon, the direction to the sun).  :func:`light_vector` turns it into a vector
+receiver to the emitter (the light's position, the direction to the sun, the vector
+irradiance of an area light or a polygon: :func:`polygon_vector`).  :func:`light_vector` turns it into a vector
 ``V_i = Y(E_i) (n0 + t_i / max(n0 . l_i, MIN_COS))`` with ``t_i = l_i - (n0 . l_i) n0``
 the tangential part of ``l_i`` (``Y`` Rec. 709 luminance): where ``n0 . l_i >=
 MIN_COS`` this is ``Y(E_i) l_i / (n0 . l_i)``, so ``V_i . n = Y(E_i) (n . l_i) /
@@ -63,12 +63,36 @@ MIN_COS = 0.1
 DIRECTIONAL_KINDS = ("POINT", "SPOT", "SUN", "AREA", "POLYGON")
 
 
+#: Sides of the polygon a round (disk, ellipse) area light's direction is taken from.
+ROUND_SIDES = 16
+
+
+def polygon_vector(polygon, points):
+    """Unit vector irradiance directions (n, 3) of a uniform polygon (K, 3) seen from
+    ``points`` (n, 3): the direction of ``sum_k gamma_k c_k / |c_k|`` (Lambert's edge
+    sum; ``c_k = a_k x a_k+1`` of the edge's end points relative to the point,
+    ``gamma_k`` the angle between them), oriented towards the polygon.  For a normal
+    ``n`` with the whole polygon above its horizon the polygon's form factor is
+    proportional to ``n`` dotted with it: the exact direction of a large light."""
+    Q = np.asarray(polygon, np.float64).reshape(-1, 3)
+    P = np.asarray(points, np.float64).reshape(-1, 3)
+    A = Q[None, :, :] - P[:, None, :]                        # (n, K, 3)
+    B = np.roll(A, -1, axis=1)
+    C = np.cross(A, B)
+    norm = np.linalg.norm(C, axis=2)
+    gamma = np.arctan2(norm, np.einsum("nki,nki->nk", A, B))
+    v = np.einsum("nk,nki->ni", gamma / np.maximum(norm, 1e-300), C)
+    towards = np.einsum("ni,ni->n", v, Q.mean(axis=0)[None, :] - P)
+    return unit(np.where(towards[:, None] < 0, -v, v))
+
+
 def emitter_directions(em, points):
     """Unit directions (n, 3) from ``points`` (n, 3) [m] to emitter ``em``, or None
     for an emitter whose light is kept without a direction (world, meshes).
 
-    POINT, SPOT, AREA: towards the light's position (an area light's centre);
-    POLYGON: towards its vertices' mean; SUN: towards the sun (local +Z).
+    POINT, SPOT: towards the light's position; SUN: towards the sun (local +Z);
+    AREA, POLYGON: the polygon's vector irradiance (:func:`polygon_vector`; a disk
+    or ellipse as a polygon of :data:`ROUND_SIDES` sides).
     """
     kind = getattr(em, "kind", None)
     if kind not in DIRECTIONAL_KINDS:
@@ -76,9 +100,12 @@ def emitter_directions(em, points):
     P = np.asarray(points, np.float64).reshape(-1, 3)
     if kind == "SUN":
         return np.broadcast_to(-em.direction, P.shape).copy()
-    centre = (np.asarray(em.polygon, np.float64).mean(axis=0) if kind == "POLYGON"
-              else em.position)
-    return unit(centre[None, :] - P)
+    if kind == "POLYGON":
+        return polygon_vector(em.polygon, P)
+    if kind == "AREA":
+        round_ = em.shape not in ("SQUARE", "RECTANGLE")
+        return polygon_vector(em.area_polygon(ROUND_SIDES if round_ else None), P)
+    return unit(em.position[None, :] - P)
 
 
 def light_vector(E, l, N):

@@ -123,3 +123,29 @@ def test_directional_bake_keeps_the_maps_and_is_the_same_in_workers():
     code = directional.encode(a.baked.direction, light)
     lit = light @ LUMA > 1e-6
     np.testing.assert_allclose(code[lit, 3], 1.0, rtol=1e-4)     # direct light only
+
+
+def test_a_large_area_light_is_exact_for_normals_that_see_all_of_it():
+    """A 1.6 x 1 m area light about 1 m from the receivers, off to one side: its direction
+    is the polygon's vector irradiance, so the encoding gives the irradiance of any
+    normal that keeps the whole light above its horizon exactly (the direction to the
+    light's centre is up to 3.8 % off for these normals)."""
+    M = np.eye(4)
+    c, s = math.cos(0.6), math.sin(0.6)
+    M[:3, :3] = [[c, 0, -s], [0, 1, 0], [s, 0, c]]       # faces down and towards +x
+    M[:3, 3] = (-0.8, 0.1, 1.0)
+    area = Emitter("AREA", color=np.full(3, 5.0), matrix=M, shape="RECTANGLE",
+                   size=1.6, size_y=1.0)
+    P, N = _grid(4)
+    P = P * 0.3
+    ef, _, df, _ = direct.direct_irradiance(P, N, [area], directions=True)
+    assert (ef > 0).all()
+    code = directional.encode(df, ef / math.pi)
+    corners = area.area_polygon()
+    for tilt in ([0.2, 0.0, 1.0], [-0.3, 0.2, 1.0], [0.0, -0.25, 1.0]):
+        nt = np.asarray(tilt) / np.linalg.norm(tilt)
+        assert ((corners[None] - P[:, None]) @ nt > 0).all()       # all of it in view
+        Nt = np.tile(nt, (len(P), 1))
+        et = direct.direct_irradiance(P, Nt, [area])[0]
+        np.testing.assert_allclose(evaluate(ef / math.pi, code, Nt), et / math.pi,
+                                   rtol=1e-9)
