@@ -129,6 +129,50 @@ def test_directional_maps_follow_a_normal_map_within_five_percent_of_cycles():
     assert plain[0] > max(0.10, 2 * with_dirs[0])
 
 
+def height_image(n=512, periods=PERIODS):
+    """A height field image (n x n, Non-Color): 0.5 + (sin(k u) + sin(k v)) / 4."""
+    t = (np.arange(n) + 0.5) / n * 2.0 * np.pi * periods
+    h = 0.5 + 0.25 * (np.sin(t)[None, :] + np.sin(t)[:, None])
+    px = np.ones((n, n, 4), np.float32)
+    px[..., :3] = h[..., None]
+    image = bpy.data.images.new("Height", n, n, float_buffer=True, alpha=False)
+    image.colorspace_settings.name = 'Non-Color'
+    image.pixels.foreach_set(px.ravel())
+    image.update()
+    return image
+
+
+def test_directional_maps_follow_a_bump_node():
+    """The same wall with a Bump node (distance 0.1 m on that height field: tilts up to
+    about 32 degrees) instead of the normal map: directional maps 0.83 % relative RMSE
+    against Cycles, the plain lighting map 44.8 % (measured; Eevee's own live render of
+    the material: 2.8 %, it has no bump shadowing term)."""
+    material = bumpy_material(height_image())
+    tree = material.node_tree
+    bsdf = next(n for n in tree.nodes if n.type == 'BSDF_PRINCIPLED')
+    tex = next(n for n in tree.nodes if n.type == 'TEX_IMAGE')
+    tex.interpolation = 'Cubic'
+    for node in [n for n in tree.nodes if n.type == 'NORMAL_MAP']:
+        tree.nodes.remove(node)
+    bump = tree.nodes.new("ShaderNodeBump")
+    bump.inputs["Distance"].default_value = 0.1
+    tree.links.new(tex.outputs["Color"], bump.inputs["Height"])
+    tree.links.new(bump.outputs["Normal"], bsdf.inputs["Normal"])
+    scene, wall = wall_scene(material)
+    cycles, _ = render_linear(scene, 'CYCLES', SIZE, samples=128, max_bounces=0)
+    scene.shadow_maps.directional = True
+    bake(scene, 'LIGHTING')
+    with_dirs = figure(scene, cycles)
+    bpy.ops.shadow_maps.live_lighting()
+    scene.shadow_maps.directional = False
+    bake(scene, 'LIGHTING')
+    plain = figure(scene, cycles)
+    print(f"\nbumped wall vs Cycles: directional lighting maps RMSE {100 * with_dirs[0]:.2f} "
+          f"%, plain lighting map RMSE {100 * plain[0]:.2f} %")
+    assert with_dirs[0] < 0.05
+    assert plain[0] > max(0.10, 2 * with_dirs[0])
+
+
 def test_directional_bake_live_baked_and_clear_restore_everything():
     """Directional bake, Live, Baked, Clear: the user's material (its nodes), the
     slots and the images are as before; the direction image goes with its map."""
