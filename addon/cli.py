@@ -263,6 +263,11 @@ def cmd_bake(args):
             raise CommandError("--live-specular: only with lighting maps (--maps lighting; "
                                f"{args.input} bakes radiance maps)")
         settings.live_specular = True
+    if args.directional:
+        if settings.map_mode != 'LIGHTING':
+            raise CommandError("--directional: only with lighting maps (--maps lighting; "
+                               f"{args.input} bakes radiance maps)")
+        settings.directional = True
     from . import estimates, scene_io
     objects = scene_io.target_objects(bpy.context, 'ALL')
     if not objects:
@@ -278,9 +283,11 @@ def cmd_bake(args):
                            "raise --texel-size, or pass --yes to bake anyway")
     if args.save and not bpy.data.filepath:
         raise CommandError("--save needs a .blend input")
-    from . import bake_session, results
+    from . import bake_session, directional, results
     from ..core import map_files
     names = {bake_session.image_name(settings, obj, bpy.context.scene) for obj in objects}
+    if settings.map_mode == 'LIGHTING' and settings.directional:
+        names |= {directional.direction_name(name) for name in names}
     out_folder = None
     if args.out:
         out_folder = map_files.MapFolder(args.out, blend=os.path.basename(bpy.data.filepath))
@@ -307,6 +314,8 @@ def cmd_bake(args):
     if out_folder is not None:
         images = {bake_session.image_name(settings, obj, bpy.context.scene):
                   results.baked_image(obj) for obj in objects}
+        images.update({directional.direction_name(n): directional.direction_image(i)
+                       for n, i in list(images.items())})
         try:      # the names planned before the bake (an image's own name may be cut short)
             results.write_images(out_folder,
                                  {n: i for n, i in images.items() if i is not None})
@@ -375,6 +384,9 @@ def build_parser():
                    "materials' own colours at display time); default: the scene's")
     p.add_argument("--live-specular", action="store_true",
                    help="lighting maps: keep the materials' specular lobes live in Eevee")
+    p.add_argument("--directional", action="store_true",
+                   help="lighting maps: also bake the direct light's direction, so that "
+                   "normal maps and bump respond to it")
     p.add_argument("--out", metavar="FOLDER",
                    help="write the maps as OpenEXR files into this folder (created when "
                    "missing; files it holds that Shadow Maps did not write are never "

@@ -35,6 +35,8 @@ class Texels:
     inside, interior : (N,) bool
     radiance : (N, 3) float32
         Outgoing radiance of the baked side (emission included).
+    direction : (N, 4) float32, optional
+        Directional bakes: the baked side's light vectors (`directional`).
     """
     keys: np.ndarray
     tri: np.ndarray
@@ -42,6 +44,7 @@ class Texels:
     inside: np.ndarray
     interior: np.ndarray
     radiance: np.ndarray
+    direction: np.ndarray = None
 
     def __len__(self):
         return len(self.keys)
@@ -188,12 +191,17 @@ def assemble(bi, results, significant, t_start):
     F = bi.n_faces
     fields = [np.concatenate([getattr(r, name) for r in results]) if results else None
               for name in ("keys", "tri", "bary", "inside", "interior", "radiance", "luma")]
+    directional = bool(results) and all(getattr(r, "direction", None) is not None
+                                        for r in results)
+    dirs = (np.concatenate([r.direction for r in results]) if directional and len(fields[0])
+            else None)
     if not results or not len(fields[0]):
         keys = np.zeros(0, np.int64)
         fields = [keys, keys, np.zeros((0, 3)), np.zeros(0, bool), np.zeros(0, bool),
                   np.zeros((0, 2, 3), np.float32), np.zeros((0, 2))]
     order = np.argsort(fields[0], kind="stable")
     keys, tri, bary, inside, interior, rad, luma = (a[order] for a in fields)
+    dirs = None if dirs is None else dirs[order]
     face = sampling.key_parts(keys)[0]
     cls = np.where(interior, 0, np.where(inside, 1, 2))
     slot = face * 3 + cls
@@ -210,7 +218,9 @@ def assemble(bi, results, significant, t_start):
     two_sided = np.flatnonzero(baked & (hi > 0) & (lo > significant * hi)).tolist()
     mine = rad[np.arange(len(keys)), np.maximum(side[face], 0)]
     pages = fill_pages(bi, np.flatnonzero(baked), keys, mine)
-    texels = Texels(keys, tri, bary, inside, interior, mine.astype(np.float32))
+    texels = Texels(keys, tri, bary, inside, interior, mine.astype(np.float32),
+                    None if dirs is None else
+                    dirs[np.arange(len(keys)), np.maximum(side[face], 0)])
     return BakeResult(pages=pages, side=side, power=pw, two_sided=two_sided,
                       texels=len(keys), seconds=time.perf_counter() - t_start,
                       task_seconds=float(sum(r.seconds for r in results)),
