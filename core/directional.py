@@ -48,7 +48,6 @@ import math
 
 import numpy as np
 
-from . import texels as texels_mod
 from .bake_assembly import fill_pages
 from .color import LUMA
 from .vectors import unit
@@ -155,8 +154,8 @@ def texel_vectors(white, tx=None):
     ``white`` (:class:`~.bake_assembly.BakeResult`), hidden map vertices (``tx``:
     `texels.Texels` with donors) taking their donor's, as their light does."""
     D = np.asarray(white.baked.direction, np.float64).copy()
-    if tx is not None and tx.radiance0_shift is not None:
-        idx, donor = texels_mod.hidden_donors(tx)
+    if tx is not None and tx.radiance0_shift is not None and tx.donors is not None:
+        idx, donor = tx.donors
         D[idx] = D[donor]
     return D
 
