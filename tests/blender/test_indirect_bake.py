@@ -142,24 +142,33 @@ def test_stopped_indirect_pass_restores_the_scene_exactly(cornell):
 
 def test_stopped_indirect_pass_keeps_the_light_so_far(cornell):
     """'Keep Partial Bake': finishing a stopped indirect pass writes direct light plus
-    the bounces shot so far -- between the direct-only and the converged maps."""
+    the bounces shot so far -- between the direct-only and the converged maps without
+    the ambient term; with it (the default), the light not yet shot is estimated, and
+    the stopped bake's total is closer to the converged one than the plain one is."""
     floor = bpy.data.objects["floor"]
 
-    def floor_sum(session):
+    def light(session):
         pages = session.pages(final=True)
         return sum(float(p[..., :3].sum()) for p in pages)
 
+    sums = {}
     with executors.SerialExecutor() as ex:
-        full = _session(bpy.context, ex)
-        for _ in full.steps():
-            pass
-        converged = floor_sum(full)
-        part = _session(bpy.context, ex)
-        _run_until(part, 'INDIRECT', extra=1)
-        partial = floor_sum(part)
-        direct = sum(float(p[..., :3].sum()) for p in part.run.result().pages)
-        part.finish()
+        for ambient in (False, True):
+            cornell.shadow_maps.indirect_ambient = ambient
+            full = _session(bpy.context, ex)
+            for _ in full.steps():
+                pass
+            part = _session(bpy.context, ex)
+            _run_until(part, 'INDIRECT', extra=1)
+            sums[ambient] = light(full), light(part)
+            direct = sum(float(p[..., :3].sum()) for p in part.run.result().pages)
+            part.finish()
+            full.cancel()
+    converged, partial = sums[False]
     assert direct < partial < converged
+    converged_amb, partial_amb = sums[True]
+    assert abs(converged_amb / converged - 1) < 0.01     # little is left when it stops
+    assert abs(partial_amb - converged_amb) < 0.5 * abs(partial - converged)
     assert results.baked_image(floor) is not None
 
 
