@@ -61,8 +61,9 @@ def _compare(scene, samples, max_bounces):
 def test_mounted_panel_cornell_direct_light_matches_cycles():
     """Direct light only (Cycles: no bounce, 512 samples).
 
-    The issue asks for at most 2 % relative RMSE.  Measured: 1.11 %, mean
-    -0.31 / -0.31 / -0.33 % (R, G, B) over 5376 px (1024 samples: 1.13 %).  The ceiling texels above the panel look out from inside the gap
+    The issue asks for at most 2 % relative RMSE.  Measured: 0.67 %, mean
+    -0.16 / -0.16 / -0.18 % (R, G, B) over 5376 px (1.11 % before the four-texel lookup
+    of the maps).  The ceiling texels above the panel look out from inside the gap
     and show their neighbours' light (`cover.hidden_donors`); before that rule
     the ceiling beside the panel showed, through the display's interpolation,
     the light the panel's back casts into the gap."""
@@ -80,7 +81,7 @@ def test_mounted_panel_cornell_full_bake_matches_cycles():
     """Direct + inter-reflection (Cycles: 16 bounces, 1024 samples).
 
     The issue asks for at most 3 % relative RMSE and the mean within 1 % per
-    channel.  Measured: 2.91 %, mean -0.26 / -0.16 / -0.11 % over 7379 px.  Before
+    channel.  Measured: 2.83 %, mean -0.10 / -0.05 / -0.01 % over 7379 px.  Before
     the light out of the panel's gap (`gap_light.gap_light`) 3.5 %, -1.9 / -1.8 /
     -1.6 %: a Cycles render with only the panel's back emitting gives 1.5 % of the
     full image (0.02 % with no bounce), light our bake had left in the gap.  Cycles'

@@ -199,7 +199,7 @@ def _compare(scene, label, indirect, samples, size=64):
 
 def test_open_box_under_a_uniform_world_matches_cycles(empty_scene):
     """(a) Direct and full bakes within the issue's 3 % relative RMSE and 1 % per channel
-    of Cycles path tracing (measured: direct 1.29 %, +0.06 %; full 1.84 %, -0.75 %).  Closed form: the irradiance the bake's own input gives at
+    of Cycles path tracing (measured: direct 1.29 %, +0.06 %; full 1.82 %, -0.72 %).  Closed form: the irradiance the bake's own input gives at
     the floor centre (emitters and triangles as the session read them) is
     pi L 4 B3(1, 1, 1) (Howell), the sky seen through the opening, within 0.3 % over
     64 points (mean; shadow-ray noise 0.5 % RMS per point, see the core test)."""
