@@ -283,7 +283,7 @@ def cmd_bake(args):
                            "raise --texel-size, or pass --yes to bake anyway")
     if args.save and not bpy.data.filepath:
         raise CommandError("--save needs a .blend input")
-    from . import bake_session, directional, results
+    from . import bake_session, directional, map_images, results
     from ..core import map_files
     names = {bake_session.image_name(settings, obj, bpy.context.scene) for obj in objects}
     if settings.map_mode == 'LIGHTING' and settings.directional:
@@ -317,7 +317,7 @@ def cmd_bake(args):
         images.update({directional.direction_name(n): directional.direction_image(i)
                        for n, i in list(images.items())})
         try:      # the names planned before the bake (an image's own name may be cut short)
-            results.write_images(out_folder,
+            map_images.write_images(out_folder,
                                  {n: i for n, i in images.items() if i is not None})
         except map_files.MapFileError as error:
             raise CommandError(f"--out: {error}") from None

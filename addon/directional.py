@@ -20,7 +20,7 @@ A lighting image without a direction image is shown as it is.
 
 import bpy
 
-from . import map_sampler
+from . import map_images, map_sampler
 
 #: on a lighting image: its direction image (absent: not directional)
 DIRECTION_KEY = "shadow_maps_direction"
@@ -65,9 +65,9 @@ def direction_image(image):
 
 def new_image(lighting, name, sizes, pages):
     """A direction image of ``pages`` (list of (H, W, 4) float32) attached to the
-    ``lighting`` image (packed, as :func:`results.new_atlas_image` makes it)."""
+    ``lighting`` image (packed, as :func:`map_images.new_atlas_image` makes it)."""
     from . import results
-    image = results.new_atlas_image(name, sizes, pages)
+    image = map_images.new_atlas_image(name, sizes, pages)
     image[results.IMAGE_MODE_KEY] = MODE
     lighting[DIRECTION_KEY] = image
     return image

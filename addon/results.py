@@ -1,225 +1,26 @@
-"""Baked results back into Blender: atlas images, storage, and a non-destructive hook-up.
+"""Baked results shown in Blender: a non-destructive hook-up of the maps' images
+(made and stored by ``addon/map_images.py``).
 
-:func:`new_atlas_image` makes a packed float32 RGBA image of the OpenEXR pages
-(several pages: UDIM tiles 1001 + k); :func:`store_images` writes them beside a
-saved .blend (``//shadow_maps/<scene>/``, through :class:`core.map_files.MapFolder`)
-or leaves them packed; :func:`hook_up` shows them through one Emission material
+:func:`hook_up` shows them through one Emission material
 per image put on object-level slots (the user's materials untouched, what each
 slot held recorded in ``obj["shadow_maps_hook"]``); :func:`restore`,
 :func:`reapply` and :func:`clear` undo it.  Details and what still changes
 Eevee's picture: ``docs/bake.md`` (Maps in Blender).
 """
 
-import os
-import shutil
-import tempfile
-
 import bpy
-import numpy as np
 
 from . import directional, map_sampler, scene_io
-from ..core import map_files
 
 HOOK_KEY = "shadow_maps_hook"
 HOOK_IMAGE_KEY = "shadow_maps_image"      # on a hook material: its image
 HOOK_PREFIX = "ShadowMaps "
-FIRST_TILE = 1001
 IMAGE_MODE_KEY = "shadow_maps_mode"       # on a baked image: 'RADIANCE' or 'LIGHTING'
 #: on a lighting-mode display material: the user's material it shows (absent: none)
 DISPLAY_SOURCE_KEY = "shadow_maps_source"
 DISPLAY_KIND_KEY = "shadow_maps_display"  # 'COPY' (the user's nodes) or 'MEAN' (fallback)
 DISPLAY_SPECULAR_KEY = "shadow_maps_specular"
 MODES = ('RADIANCE', 'LIGHTING')
-
-
-# ---------------------------------------------------------------- images
-
-def _check_page(k, size, pixels):
-    width, height = (int(v) for v in size)
-    array = np.asarray(pixels, np.float32)
-    if array.shape != (height, width, 4):
-        raise ValueError(f"page {k}: pixels of shape {array.shape}, expected "
-                         f"({height}, {width}, 4) for a {width}×{height} page")
-    return width, height, array
-
-
-def _write_exr(width, height, array, path):
-    """Write one page as a linear float32 RGBA OpenEXR (ZIP) file.
-
-    ``Image.save()`` of a generated float image writes sRGB-encoded values into the
-    EXR (and flips the image to 'sRGB'), so ``save_render`` with a scratch scene's
-    image settings is used instead: it writes scene-linear float32.
-    """
-    page = bpy.data.images.new("shadow_maps scratch page", width, height, alpha=True,
-                               float_buffer=True)
-    scratch = bpy.data.scenes.new("shadow_maps scratch scene")
-    try:
-        settings = scratch.render.image_settings
-        settings.file_format = 'OPEN_EXR'
-        settings.color_mode = 'RGBA'
-        settings.color_depth = '32'
-        settings.exr_codec = 'ZIP'
-        page.pixels.foreach_set(array.ravel())
-        page.save_render(path, scene=scratch)
-    finally:
-        bpy.data.scenes.remove(scratch)
-        bpy.data.images.remove(page)
-
-
-write_exr = _write_exr  # public: one page to a float32 linear EXR file
-
-
-def new_atlas_image(name, pages, pixels):
-    """A float RGBA image of the atlas pages (packed); a UDIM image when there are several.
-
-    Parameters
-    ----------
-    name : str
-    pages : list of (W, H)
-    pixels : list of (H, W, 4) float32, row 0 at the bottom, linear radiance
-
-    Returns
-    -------
-    bpy.types.Image, source 'FILE' (one page) or 'TILED' (tiles 1001 + k), packed
-    float32 linear EXR data; ``store_image`` decides where it lives.
-    """
-    if not pages or len(pages) != len(pixels):
-        raise ValueError("one pixel array per page is needed, and at least one page")
-    checked = [_check_page(k, size, px) for k, (size, px) in enumerate(zip(pages, pixels))]
-    tiled = len(checked) > 1
-    folder = tempfile.mkdtemp(prefix="shadow_maps_")
-    stem = map_files.safe_filename(name)
-    try:
-        for k, (width, height, array) in enumerate(checked):
-            filename = f"{stem}.{FIRST_TILE + k}.exr" if tiled else f"{stem}.exr"
-            _write_exr(width, height, array, os.path.join(folder, filename))
-        first = f"{stem}.{FIRST_TILE}.exr" if tiled else f"{stem}.exr"
-        image = bpy.data.images.load(os.path.join(folder, first), check_existing=False)
-        try:
-            if tiled:
-                image.source = 'TILED'
-                image.filepath = os.path.join(folder, f"{stem}.<UDIM>.exr")
-                numbers = sorted(tile.number for tile in image.tiles)
-                if numbers != list(range(FIRST_TILE, FIRST_TILE + len(checked))):
-                    raise RuntimeError(f"'{name}': Blender found tiles {numbers}")
-            image.name = name
-            image.pack()
-        except Exception:
-            bpy.data.images.remove(image)
-            raise
-        return image
-    finally:
-        shutil.rmtree(folder, ignore_errors=True)
-
-
-def _is_packed(image):
-    return image.packed_file is not None or len(image.packed_files) > 0
-
-
-# ---------------------------------------------------------------- files on disk
-
-def _tile_filename(stem, tile):
-    """``<stem>.exr``, or ``<stem>.<tile>.exr`` for a UDIM tile number."""
-    return f"{stem}.exr" if tile is None else f"{stem}.{tile}.exr"
-
-
-def _loaded_files(image):
-    """[(tile number or None, absolute path)] of the files an unpacked image loads."""
-    source = bpy.path.abspath(image.filepath_raw)
-    if image.source != 'TILED':
-        return [(None, source)]
-    return [(t.number, source.replace("<UDIM>", str(t.number))) for t in image.tiles]
-
-
-def image_files(image, stem):
-    """[(file name, EXR bytes)] of a baked image (packed data, or its files)."""
-    if _is_packed(image):
-        tiled = image.source == 'TILED'
-        return [(_tile_filename(stem, packed.tile_number if tiled else None),
-                 bytes(packed.packed_file.data)) for packed in image.packed_files]
-    out = []
-    for tile, path in _loaded_files(image):
-        with open(path, "rb") as handle:
-            out.append((_tile_filename(stem, tile), handle.read()))
-    return out
-
-
-def _file_pattern(image, stem):
-    """An image's file path pattern: ``<stem>.<UDIM>.exr`` (tiles) or ``<stem>.exr``."""
-    return f"{stem}.<UDIM>.exr" if image.source == 'TILED' else f"{stem}.exr"
-
-
-def write_images(folder, images):
-    """Write {name: image} into a :class:`~..core.map_files.MapFolder` (names as
-    planned); returns {name: (stem, paths)}."""
-    return folder.write_maps(images, lambda name, stem: image_files(images[name], stem))
-
-
-def own_map_files():
-    """Absolute paths of the files the open .blend's baked images are loaded from
-    (UDIM tiles each): maps this .blend's earlier bakes wrote."""
-    paths = set()
-    for obj in bpy.data.objects:
-        image = baked_image(obj)
-        if image is None or _is_packed(image) or not image.filepath_raw:
-            continue
-        paths.update(path for _, path in _loaded_files(image))
-    return paths
-
-
-def maps_folder(blend_filepath, scene_name):
-    """The :class:`~..core.map_files.MapFolder` of a saved .blend's scene
-    (``//shadow_maps/<scene>``), adopting the files this .blend's bakes load."""
-    return map_files.MapFolder(map_files.scene_folder(blend_filepath, scene_name),
-                               blend=os.path.basename(blend_filepath),
-                               root=os.path.dirname(os.path.abspath(blend_filepath)),
-                               adopt=own_map_files())
-
-
-def check_store(blend_filepath, scene_name, names):
-    """Refuse (MapFileError) before a bake when its maps could not be stored."""
-    if not blend_filepath:
-        return
-    maps_folder(blend_filepath, scene_name).check_names(names)
-
-
-def store_images(images, blend_filepath, scene_name):
-    """Keep {name: image} with the .blend: EXR files next to a saved one, else packed.
-
-    The packed EXR data (from ``new_atlas_image``) is written out byte for byte, so
-    the files are exactly the float32 linear pages; all files are written (or none,
-    MapFileError / OSError) before any image changes.
-
-    Returns {name: the image's (relative) file path, or '' when packed}.
-    """
-    for image in images.values():
-        if not _is_packed(image):
-            image.pack()
-    if not blend_filepath:
-        out = {}
-        for name, image in images.items():
-            # stays packed; the path is where "Unpack > Use Original" will write it
-            filename = _file_pattern(image, map_files.map_stem(name))
-            image.filepath_raw = (f"//shadow_maps/{map_files.safe_filename(scene_name)}/"
-                                  f"{filename}")
-            out[name] = ''
-        return out
-    folder = maps_folder(blend_filepath, scene_name)
-    written = write_images(folder, images)
-    out = {}
-    for name, image in images.items():
-        path = os.path.join(folder.folder, _file_pattern(image, written[name][0]))
-        relative = bpy.path.relpath(path) if bpy.data.filepath else path
-        image.filepath_raw = relative
-        image.unpack(method='REMOVE')
-        image.reload()
-        out[name] = relative
-    return out
-
-
-def store_image(image, blend_filepath, scene_name, name):
-    """:func:`store_images` of one image. Returns its (relative) path, or '' when packed."""
-    return store_images({name: image}, blend_filepath, scene_name)[name]
 
 
 # ---------------------------------------------------------------- hook material
@@ -354,7 +155,7 @@ def _user_material(obj, record, k):
     return mesh_materials[k] if k < len(mesh_materials) else None
 
 
-def _shown_materials(record):
+def shown_materials(record):
     """The hook and display materials a record refers to."""
     if record is None:
         return []
@@ -388,7 +189,7 @@ def hook_up(obj, image, mode=None, specular=False, warnings=None):
     if mode not in MODES:
         raise ValueError(f"map mode must be one of {MODES}, not {mode!r}")
     record = _record(obj)
-    old = _shown_materials(record)
+    old = shown_materials(record)
     if not is_baked(obj):
         added = 0
         if not obj.material_slots:
@@ -500,7 +301,10 @@ def user_slot_materials(obj):
     return out
 
 
-def _alive_id(block):
+def alive(block):
+    """True for an ID that still exists (None or a removed one: False)."""
+    if block is None:
+        return False
     try:
         block.name
     except ReferenceError:
@@ -511,7 +315,7 @@ def _alive_id(block):
 def drop_if_unused(material):
     """Remove a hook (or display) material and then its image when nothing else
     uses them."""
-    if material is None or not _alive_id(material) or not is_hook_material(material):
+    if material is None or not alive(material) or not is_hook_material(material):
         return
     image = material.get(HOOK_IMAGE_KEY)
     if material.users == 0:
@@ -546,12 +350,12 @@ def clear(obj):
     record = _record(obj)
     shown = image = None
     if record is not None:
-        shown, image = _shown_materials(record), record.get("image")
+        shown, image = shown_materials(record), record.get("image")
         del obj[HOOK_KEY]
         changed = True
     for material in shown or ():
         drop_if_unused(material)
-    if image is not None and _alive_id(image) and image.users == 0:
+    if image is not None and alive(image) and image.users == 0:
         directional.remove_image(image)
     if _drop_default_settings(obj):
         changed = True
@@ -594,15 +398,3 @@ def baked_image(obj):
     """The image ``obj`` shows (or last showed) as its bake, or None."""
     record = _record(obj)
     return record.get("image") if record is not None else None
-
-
-def export_image_files(image, folder, blend=""):
-    """Copy a baked image's EXR file(s) into ``folder``; returns the paths written.
-
-    Packed images are written from their packed data, saved ones copied from disk,
-    byte for byte in both cases (UDIM tiles as ``<name>.<tile>.exr``); the folder's
-    rules are :class:`~..core.map_files.MapFolder`'s (no links, no file Shadow Maps
-    did not write).
-    """
-    written = write_images(map_files.MapFolder(folder, blend=blend), {image.name: image})
-    return written[image.name][1]

@@ -9,7 +9,7 @@ import bpy
 import numpy as np
 import pytest
 
-from shadow_maps.addon import results, scene_io
+from shadow_maps.addon import map_images, results, scene_io
 from render_compare import eevee_engine, relative_rmse, render_linear
 
 SIZE = 128
@@ -212,7 +212,7 @@ def user_scene():
 
 def lighting_image(name="Bake P"):
     px = np.ones((2, 2, 4), np.float32)
-    image = results.new_atlas_image(name, [(2, 2)], [px])
+    image = map_images.new_atlas_image(name, [(2, 2)], [px])
     image[results.IMAGE_MODE_KEY] = 'LIGHTING'
     return image
 
@@ -261,7 +261,7 @@ def test_lighting_hook_up_restore_reapply_switch_and_clear_are_exact(specular):
     assert results.reapply(obj) and obj.material_slots[1].material.get(
         results.DISPLAY_SOURCE_KEY) == users[1]
 
-    radiance = results.new_atlas_image("Bake P radiance", [(2, 2)], [np.ones((2, 2, 4),
+    radiance = map_images.new_atlas_image("Bake P radiance", [(2, 2)], [np.ones((2, 2, 4),
                                                                              np.float32)])
     hook = results.hook_up(obj, radiance)          # switch: no display material left
     assert [s.material for s in obj.material_slots] == [hook] * 3

@@ -3,7 +3,7 @@ import bpy
 import numpy as np
 import pytest
 
-from shadow_maps.addon import images, materials, results
+from shadow_maps.addon import images, map_images, materials, results
 
 import material_table  # noqa: E402  (tests/blender helper)
 
@@ -190,7 +190,7 @@ def test_material_table_reads_users_materials_while_baked():
     a.data.materials.append(red)
     a.data.materials.append(blue)
     b.data.materials.append(blue)
-    image = results.new_atlas_image("bake", [(2, 2)], [np.ones((2, 2, 4), np.float32)])
+    image = map_images.new_atlas_image("bake", [(2, 2)], [np.ones((2, 2, 4), np.float32)])
     results.hook_up(a, image)
     table, slots = material_table.material_table([a, b])
     assert table == [red, blue]

@@ -5,7 +5,7 @@ import bpy
 import numpy as np
 import pytest
 
-from shadow_maps.addon import materials, results, scene_io
+from shadow_maps.addon import map_images, materials, results, scene_io
 from shadow_maps.core import map_files
 from shadow_maps.operators import clear as clear_ops
 from shadow_maps.operators import live as live_ops
@@ -83,25 +83,25 @@ def snapshot(*objects):
 def test_single_page_image_keeps_float32_pixels():
     px = gradient(5, 3)
     px[0, 0, 0] = 123.456
-    image = results.new_atlas_image("A", [(5, 3)], [px])
+    image = map_images.new_atlas_image("A", [(5, 3)], [px])
     assert image.is_float and image.source == 'FILE' and tuple(image.size) == (5, 3)
     assert image.packed_file is not None and image.colorspace_settings.name == 'Linear Rec.709'
     np.testing.assert_array_equal(read_pixels(image), px)
     with pytest.raises(ValueError):
-        results.new_atlas_image("bad", [(5, 3)], [np.zeros((5, 3, 4), np.float32)])
+        map_images.new_atlas_image("bad", [(5, 3)], [np.zeros((5, 3, 4), np.float32)])
 
 
 def test_pages_become_udim_tiles_saved_next_to_the_blend(tmp_path):
     bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "scene.blend"))
     pages = [(8, 4), (4, 6), (2, 2)]
     pixels = [gradient(w, h, offset=k) for k, (w, h) in enumerate(pages)]
-    image = results.new_atlas_image("Tiled", pages, pixels)
+    image = map_images.new_atlas_image("Tiled", pages, pixels)
     assert image.source == 'TILED'
     assert [(t.number, tuple(t.size)) for t in image.tiles] == [
         (1001, (8, 4)), (1002, (4, 6)), (1003, (2, 2))]
     assert len(image.packed_files) == 3                       # self-contained until stored
 
-    path = results.store_image(image, bpy.data.filepath, bpy.context.scene.name, "Tiled")
+    path = map_images.store_image(image, bpy.data.filepath, bpy.context.scene.name, "Tiled")
     assert path == "//shadow_maps/Scene/Tiled.<UDIM>.exr" == image.filepath
     assert len(image.packed_files) == 0
     folder = tmp_path / "shadow_maps" / "Scene"
@@ -116,8 +116,8 @@ def test_saved_blend_writes_relative_exr(tmp_path):
     bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "scene.blend"))
     bpy.context.scene.name = "Living Room"
     px = gradient(6, 4)
-    image = results.new_atlas_image("Cube", [(6, 4)], [px])
-    path = results.store_image(image, bpy.data.filepath, "Living Room", "Cube")
+    image = map_images.new_atlas_image("Cube", [(6, 4)], [px])
+    path = map_images.store_image(image, bpy.data.filepath, "Living Room", "Cube")
     assert path == image.filepath == "//shadow_maps/Living Room/Cube.exr"
     assert (tmp_path / "shadow_maps" / "Living Room" / "Cube.exr").is_file()
     assert image.packed_file is None
@@ -127,11 +127,11 @@ def test_saved_blend_writes_relative_exr(tmp_path):
 
 def test_unsaved_blend_packs_and_survives_save_and_reload(tmp_path):
     assert bpy.data.filepath == ''
-    single = results.new_atlas_image("Single", [(4, 4)], [gradient(4, 4)])
-    tiled = results.new_atlas_image("Pages", [(4, 2), (2, 4)],
+    single = map_images.new_atlas_image("Single", [(4, 4)], [gradient(4, 4)])
+    tiled = map_images.new_atlas_image("Pages", [(4, 2), (2, 4)],
                                     [gradient(4, 2), gradient(2, 4, 1.0)])
     for image in (single, tiled):
-        assert results.store_image(image, '', "Scene", image.name) == ''
+        assert map_images.store_image(image, '', "Scene", image.name) == ''
     assert single.packed_file is not None and len(tiled.packed_files) == 2
     a, b = plane("A"), plane("B", location=(3, 0, 0), uv_offset=(1, 0))
     results.hook_up(a, single)
@@ -162,7 +162,7 @@ def test_hook_up_restore_reapply_are_exact():
     obj.material_slots[2].link = 'OBJECT'            # object link, empty
     before = snapshot(obj)
 
-    image = results.new_atlas_image("Bake P", [(2, 2)], [gradient(2, 2)])
+    image = map_images.new_atlas_image("Bake P", [(2, 2)], [gradient(2, 2)])
     hook = results.hook_up(obj, image)
     assert hook.name == "ShadowMaps Bake P"
     assert [(s.link, s.material) for s in obj.material_slots] == [('OBJECT', hook)] * 3
@@ -193,7 +193,7 @@ def test_object_without_slots_gets_one_and_loses_it_again():
     obj = bpy.context.active_object
     before = snapshot(obj)
     scene_io.write_uv_map(obj.data, np.zeros((4, 2)))
-    image = results.new_atlas_image("Bare", [(2, 2)], [gradient(2, 2)])
+    image = map_images.new_atlas_image("Bare", [(2, 2)], [gradient(2, 2)])
     results.hook_up(obj, image)
     assert len(obj.data.materials) == 1 and obj.material_slots[0].link == 'OBJECT'
     results.restore(obj)
@@ -204,7 +204,7 @@ def test_object_without_slots_gets_one_and_loses_it_again():
 
 def test_shared_atlas_survives_clearing_one_of_its_objects():
     a, b = plane("A"), plane("B", location=(3, 0, 0))
-    image = results.new_atlas_image("Scene atlas", [(2, 2)], [gradient(2, 2)])
+    image = map_images.new_atlas_image("Scene atlas", [(2, 2)], [gradient(2, 2)])
     hook = results.hook_up(a, image)
     assert results.hook_up(b, image) == hook           # one hook material per image
     assert results.clear(a)
@@ -233,9 +233,9 @@ def test_operators_toggle_and_clear_to_the_state_before_any_operator():
     assert bpy.ops.shadow_maps.cluster(show=True) == {'FINISHED'}
     assert bpy.ops.shadow_maps.views() == {'FINISHED'}
     assert scene_io.LAYOUT_KEY in cube.data.keys()
-    image = results.new_atlas_image("Cube", [(8, 8), (4, 4)],
+    image = map_images.new_atlas_image("Cube", [(8, 8), (4, 4)],
                                     [gradient(8, 8), gradient(4, 4)])
-    results.store_image(image, bpy.data.filepath, "Scene", "Cube")
+    map_images.store_image(image, bpy.data.filepath, "Scene", "Cube")
     results.hook_up(cube, image)
 
     assert bpy.ops.shadow_maps.live_lighting() == {'FINISHED'}
@@ -295,8 +295,8 @@ def test_eevee_shows_exactly_the_baked_radiance_under_strong_light(tmp_path):
         user = bpy.data.materials.new(f"User {obj.name}")
         obj.data.materials.append(user)
     junk = np.full((4, 4, 4), 7.0, np.float32)
-    results.hook_up(left, results.new_atlas_image("L", [(8, 8)], [blocks(8, 8)]))
-    results.hook_up(right, results.new_atlas_image("R", [(4, 4), (12, 8)],
+    results.hook_up(left, map_images.new_atlas_image("L", [(8, 8)], [blocks(8, 8)]))
+    results.hook_up(right, map_images.new_atlas_image("R", [(4, 4), (12, 8)],
                                                    [junk, blocks(12, 8, 0.5)]))
 
     sun = bpy.data.lights.new("Sun", 'SUN')
@@ -377,7 +377,7 @@ def test_a_map_seen_small_and_obliquely_shows_no_light_of_the_next_chart(tmp_pat
     size = 256
     px = np.ones((size, size, 4), np.float32)
     px[:, 128:, :3] = 100.0                     # the next chart, from column 128
-    image = results.new_atlas_image("Grazing", [(size, size)], [px])
+    image = map_images.new_atlas_image("Grazing", [(size, size)], [px])
     uv0, uv1 = np.array([2.5, 2.5]) / size, np.array([124.5, 253.5]) / size
 
     linear = bpy.data.materials.new("Linear lookup")

@@ -1,0 +1,105 @@
+"""What a bake's preview changes on its objects, recorded to put back exactly
+(:class:`Snapshot`: the rollback of ``BakeSession.preview``)."""
+
+import bpy
+import numpy as np
+
+from . import results, scene_io
+
+
+class Snapshot:
+    """What a bake's preview changes on its objects, to put back exactly.
+
+    Kept: the face attribute, the ``ShadowMap`` UV map (and the active UV map), the
+    layout record, the hook record (image, material, shown or not); the previous
+    bake's material and image get a fake user meanwhile so that previews cannot
+    drop them.
+    """
+
+    def __init__(self, objects):
+        self.objects = list(objects)
+        self.entries = []
+        self.fake = []
+        for obj in self.objects:
+            mesh = obj.data
+            attribute = mesh.attributes.get(scene_io.FACE_ATTRIBUTE)
+            face = None
+            if attribute is not None:
+                face = np.empty(len(attribute.data), np.int32)
+                attribute.data.foreach_get("value", face)
+            layer = mesh.uv_layers.get(scene_io.UV_MAP)
+            uv = None
+            if layer is not None:
+                uv = np.empty(len(layer.data) * 2, np.float32)
+                layer.data.foreach_get("uv", uv)
+            record = obj.get(results.HOOK_KEY)
+            hook = None
+            if record is not None:
+                hook = (record.get("image"), record.get("material"), int(record.get("baked", 0)),
+                        record.get("mode"), bool(record.get("specular", 0)))
+                for block in [hook[0]] + results.shown_materials(record):
+                    if block is not None:
+                        self.fake.append((block, block.use_fake_user))
+                        block.use_fake_user = True
+            self.entries.append(dict(face=face, uv=uv, uv_active=mesh.uv_layers.active_index,
+                                     layout=mesh.get(scene_io.LAYOUT_KEY), hook=hook))
+
+    def release(self):
+        """The bake is final: previous images/materials lose their fake users and go
+        when unused."""
+        for block, flag in self.fake:
+            if results.alive(block):
+                block.use_fake_user = flag
+        for block, _ in self.fake:
+            if results.alive(block) and isinstance(block, bpy.types.Material):
+                results.drop_if_unused(block)
+        self.fake = []
+
+    def restore(self):
+        for obj, entry in zip(self.objects, self.entries):
+            mesh = obj.data
+            hook = entry["hook"]
+            current = obj.get(results.HOOK_KEY)
+            preview_materials = results.shown_materials(current)
+            if hook is None:
+                results.restore(obj)
+                if current is not None:
+                    del obj[results.HOOK_KEY]
+            elif hook[2]:
+                results.hook_up(obj, hook[0], mode=hook[3], specular=hook[4])
+            else:
+                results.restore(obj)
+                current = obj[results.HOOK_KEY]
+                current["image"] = hook[0]
+                if hook[1] is not None:
+                    current["material"] = hook[1]
+                elif "material" in current:
+                    del current["material"]
+                if hook[3] is not None:
+                    current["mode"], current["specular"] = hook[3], int(hook[4])
+            for material in preview_materials:    # hook_up may have dropped them already
+                if results.alive(material):
+                    results.drop_if_unused(material)
+            attribute = mesh.attributes.get(scene_io.FACE_ATTRIBUTE)
+            if entry["face"] is None:
+                if attribute is not None:
+                    mesh.attributes.remove(attribute)
+            else:
+                scene_io.write_face_attribute(mesh, entry["face"])
+            layer = mesh.uv_layers.get(scene_io.UV_MAP)
+            if entry["uv"] is None:
+                if layer is not None:
+                    mesh.uv_layers.remove(layer)
+            else:
+                scene_io.write_uv_map(mesh, entry["uv"].reshape(-1, 2))
+            if 0 <= entry["uv_active"] < len(mesh.uv_layers):
+                mesh.uv_layers.active_index = entry["uv_active"]
+            if entry["layout"] is None:
+                mesh.pop(scene_io.LAYOUT_KEY, None)
+            else:
+                mesh[scene_io.LAYOUT_KEY] = entry["layout"]
+            mesh.update()
+        for block, flag in self.fake:
+            if results.alive(block):
+                block.use_fake_user = flag
+        self.fake = []

@@ -1,0 +1,209 @@
+"""Baked maps as Blender images and files: packed float atlas images of the pages,
+and where they are stored.
+
+:func:`new_atlas_image` makes a packed float32 RGBA image of the OpenEXR pages
+(several pages: UDIM tiles 1001 + k); :func:`store_images` writes them beside a
+saved .blend (``//shadow_maps/<scene>/``, through :class:`core.map_files.MapFolder`)
+or leaves them packed; :func:`write_images` writes them into a folder (the CLI's
+``--out``).
+"""
+
+import os
+import shutil
+import tempfile
+
+import bpy
+import numpy as np
+
+from ..core import map_files
+
+FIRST_TILE = 1001
+
+
+def _check_page(k, size, pixels):
+    width, height = (int(v) for v in size)
+    array = np.asarray(pixels, np.float32)
+    if array.shape != (height, width, 4):
+        raise ValueError(f"page {k}: pixels of shape {array.shape}, expected "
+                         f"({height}, {width}, 4) for a {width}×{height} page")
+    return width, height, array
+
+
+def _write_exr(width, height, array, path):
+    """Write one page as a linear float32 RGBA OpenEXR (ZIP) file.
+
+    ``Image.save()`` of a generated float image writes sRGB-encoded values into the
+    EXR (and flips the image to 'sRGB'), so ``save_render`` with a scratch scene's
+    image settings is used instead: it writes scene-linear float32.
+    """
+    page = bpy.data.images.new("shadow_maps scratch page", width, height, alpha=True,
+                               float_buffer=True)
+    scratch = bpy.data.scenes.new("shadow_maps scratch scene")
+    try:
+        settings = scratch.render.image_settings
+        settings.file_format = 'OPEN_EXR'
+        settings.color_mode = 'RGBA'
+        settings.color_depth = '32'
+        settings.exr_codec = 'ZIP'
+        page.pixels.foreach_set(array.ravel())
+        page.save_render(path, scene=scratch)
+    finally:
+        bpy.data.scenes.remove(scratch)
+        bpy.data.images.remove(page)
+
+
+write_exr = _write_exr  # public: one page to a float32 linear EXR file
+
+
+def new_atlas_image(name, pages, pixels):
+    """A float RGBA image of the atlas pages (packed); a UDIM image when there are several.
+
+    Parameters
+    ----------
+    name : str
+    pages : list of (W, H)
+    pixels : list of (H, W, 4) float32, row 0 at the bottom, linear radiance
+
+    Returns
+    -------
+    bpy.types.Image, source 'FILE' (one page) or 'TILED' (tiles 1001 + k), packed
+    float32 linear EXR data; ``store_image`` decides where it lives.
+    """
+    if not pages or len(pages) != len(pixels):
+        raise ValueError("one pixel array per page is needed, and at least one page")
+    checked = [_check_page(k, size, px) for k, (size, px) in enumerate(zip(pages, pixels))]
+    tiled = len(checked) > 1
+    folder = tempfile.mkdtemp(prefix="shadow_maps_")
+    stem = map_files.safe_filename(name)
+    try:
+        for k, (width, height, array) in enumerate(checked):
+            filename = f"{stem}.{FIRST_TILE + k}.exr" if tiled else f"{stem}.exr"
+            _write_exr(width, height, array, os.path.join(folder, filename))
+        first = f"{stem}.{FIRST_TILE}.exr" if tiled else f"{stem}.exr"
+        image = bpy.data.images.load(os.path.join(folder, first), check_existing=False)
+        try:
+            if tiled:
+                image.source = 'TILED'
+                image.filepath = os.path.join(folder, f"{stem}.<UDIM>.exr")
+                numbers = sorted(tile.number for tile in image.tiles)
+                if numbers != list(range(FIRST_TILE, FIRST_TILE + len(checked))):
+                    raise RuntimeError(f"'{name}': Blender found tiles {numbers}")
+            image.name = name
+            image.pack()
+        except Exception:
+            bpy.data.images.remove(image)
+            raise
+        return image
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+def _is_packed(image):
+    return image.packed_file is not None or len(image.packed_files) > 0
+
+
+# ---------------------------------------------------------------- files on disk
+
+def _tile_filename(stem, tile):
+    """``<stem>.exr``, or ``<stem>.<tile>.exr`` for a UDIM tile number."""
+    return f"{stem}.exr" if tile is None else f"{stem}.{tile}.exr"
+
+
+def _loaded_files(image):
+    """[(tile number or None, absolute path)] of the files an unpacked image loads."""
+    source = bpy.path.abspath(image.filepath_raw)
+    if image.source != 'TILED':
+        return [(None, source)]
+    return [(t.number, source.replace("<UDIM>", str(t.number))) for t in image.tiles]
+
+
+def image_files(image, stem):
+    """[(file name, EXR bytes)] of a baked image (packed data, or its files)."""
+    if _is_packed(image):
+        tiled = image.source == 'TILED'
+        return [(_tile_filename(stem, packed.tile_number if tiled else None),
+                 bytes(packed.packed_file.data)) for packed in image.packed_files]
+    out = []
+    for tile, path in _loaded_files(image):
+        with open(path, "rb") as handle:
+            out.append((_tile_filename(stem, tile), handle.read()))
+    return out
+
+
+def _file_pattern(image, stem):
+    """An image's file path pattern: ``<stem>.<UDIM>.exr`` (tiles) or ``<stem>.exr``."""
+    return f"{stem}.<UDIM>.exr" if image.source == 'TILED' else f"{stem}.exr"
+
+
+def write_images(folder, images):
+    """Write {name: image} into a :class:`~..core.map_files.MapFolder` (names as
+    planned); returns {name: (stem, paths)}."""
+    return folder.write_maps(images, lambda name, stem: image_files(images[name], stem))
+
+
+def own_map_files():
+    """Absolute paths of the files the open .blend's baked images are loaded from
+    (UDIM tiles each): maps this .blend's earlier bakes wrote."""
+    from .results import baked_image      # results -> directional -> map_images
+    paths = set()
+    for obj in bpy.data.objects:
+        image = baked_image(obj)
+        if image is None or _is_packed(image) or not image.filepath_raw:
+            continue
+        paths.update(path for _, path in _loaded_files(image))
+    return paths
+
+
+def maps_folder(blend_filepath, scene_name):
+    """The :class:`~..core.map_files.MapFolder` of a saved .blend's scene
+    (``//shadow_maps/<scene>``), adopting the files this .blend's bakes load."""
+    return map_files.MapFolder(map_files.scene_folder(blend_filepath, scene_name),
+                               blend=os.path.basename(blend_filepath),
+                               root=os.path.dirname(os.path.abspath(blend_filepath)),
+                               adopt=own_map_files())
+
+
+def check_store(blend_filepath, scene_name, names):
+    """Refuse (MapFileError) before a bake when its maps could not be stored."""
+    if not blend_filepath:
+        return
+    maps_folder(blend_filepath, scene_name).check_names(names)
+
+
+def store_images(images, blend_filepath, scene_name):
+    """Keep {name: image} with the .blend: EXR files next to a saved one, else packed.
+
+    The packed EXR data (from ``new_atlas_image``) is written out byte for byte, so
+    the files are exactly the float32 linear pages; all files are written (or none,
+    MapFileError / OSError) before any image changes.
+
+    Returns {name: the image's (relative) file path, or '' when packed}.
+    """
+    for image in images.values():
+        if not _is_packed(image):
+            image.pack()
+    if not blend_filepath:
+        out = {}
+        for name, image in images.items():
+            # stays packed; the path is where "Unpack > Use Original" will write it
+            filename = _file_pattern(image, map_files.map_stem(name))
+            image.filepath_raw = (f"//shadow_maps/{map_files.safe_filename(scene_name)}/"
+                                  f"{filename}")
+            out[name] = ''
+        return out
+    folder = maps_folder(blend_filepath, scene_name)
+    written = write_images(folder, images)
+    out = {}
+    for name, image in images.items():
+        path = os.path.join(folder.folder, _file_pattern(image, written[name][0]))
+        relative = bpy.path.relpath(path) if bpy.data.filepath else path
+        image.filepath_raw = relative
+        image.unpack(method='REMOVE')
+        image.reload()
+        out[name] = relative
+    return out
+
+
+def store_image(image, blend_filepath, scene_name, name):
+    """:func:`store_images` of one image. Returns its (relative) path, or '' when packed."""
+    return store_images({name: image}, blend_filepath, scene_name)[name]
