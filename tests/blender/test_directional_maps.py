@@ -10,7 +10,7 @@ import numpy as np
 
 from shadow_maps.addon import directional, results
 from render_compare import eevee_engine, relative_rmse, render_linear
-from test_lighting_maps import EEVEE_FILTER, SIZE, bake, node_state, slot_state
+from test_lighting_maps import EEVEE_FILTER, SIZE, bake, lit_plane, node_state, slot_state
 
 #: height-field slope amplitude of the normal map (max tilt atan(SLOPE * sqrt 2) = 32 deg)
 SLOPE = 0.45
@@ -61,32 +61,14 @@ def bumpy_material(image, base=(0.7, 0.7, 0.7)):
 
 
 def wall_scene(material, texel=0.05, light=(-1.8, 0.3, 1.1)):
-    """A 2 m wall (the plane z = 0) lit from its -x side by a small point light,
-    seen square on by an orthographic camera that frames it; black world."""
-    scene = bpy.context.scene
-    scene.world = None
-    bpy.ops.mesh.primitive_plane_add(size=2.0)
-    wall = bpy.context.active_object
-    wall.name = "wall"
-    wall.data.materials.append(material)
+    """A 2 m wall (the plane z = 0) lit from its -x side by a small point light
+    (:func:`test_lighting_maps.lit_plane`)."""
     light_data = bpy.data.lights.new("light", 'POINT')
     light_data.energy = 400.0
     light_data.shadow_soft_size = 0.05
     lamp = bpy.data.objects.new("light", light_data)
     lamp.location = light
-    scene.collection.objects.link(lamp)
-    cam_data = bpy.data.cameras.new("camera")
-    cam_data.type = 'ORTHO'
-    cam_data.ortho_scale = 2.0
-    camera = bpy.data.objects.new("camera", cam_data)
-    camera.location = (0.0, 0.0, 3.0)
-    scene.collection.objects.link(camera)
-    scene.camera = camera
-    settings = scene.shadow_maps
-    settings.objects = 'ALL'
-    settings.texel_size = texel
-    settings.indirect = False            # a lone wall: no light comes back to it
-    return scene, wall
+    return lit_plane(material, "wall", lamp, texel)
 
 
 def figure(scene, reference):

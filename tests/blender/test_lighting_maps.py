@@ -52,21 +52,17 @@ def principled_material(name, base=(0.8, 0.8, 0.8), image=None, specular=0.5,
     return material
 
 
-def floor_scene(material, texel=0.05):
-    """A 2 m floor under a 0.6 m square area light, seen from straight above by an
-    orthographic camera that frames the floor exactly; no world (black)."""
+def lit_plane(material, name, light, texel):
+    """A 2 m plane (z = 0) named ``name`` with ``material``, lit by ``light`` (a light
+    object, linked here), seen from straight above by an orthographic camera that
+    frames it exactly; no world (black), direct light only (a lone plane: no light
+    comes back to it)."""
     scene = bpy.context.scene
     scene.world = None
     bpy.ops.mesh.primitive_plane_add(size=2.0)
-    floor = bpy.context.active_object
-    floor.name = "floor"
-    floor.data.materials.append(material)
-    light_data = bpy.data.lights.new("light", 'AREA')
-    light_data.size = 0.6
-    light_data.energy = 150.0
-    light = bpy.data.objects.new("light", light_data)
-    light.location = (0.3, -0.2, 1.2)
-    light.visible_camera = False
+    plane = bpy.context.active_object
+    plane.name = name
+    plane.data.materials.append(material)
     scene.collection.objects.link(light)
     cam_data = bpy.data.cameras.new("camera")
     cam_data.type = 'ORTHO'
@@ -78,8 +74,19 @@ def floor_scene(material, texel=0.05):
     settings = scene.shadow_maps
     settings.objects = 'ALL'
     settings.texel_size = texel
-    settings.indirect = False            # a lone floor: no light comes back to it
-    return scene, floor
+    settings.indirect = False
+    return scene, plane
+
+
+def floor_scene(material, texel=0.05):
+    """A 2 m floor under a 0.6 m square area light (:func:`lit_plane`)."""
+    light_data = bpy.data.lights.new("light", 'AREA')
+    light_data.size = 0.6
+    light_data.energy = 150.0
+    light = bpy.data.objects.new("light", light_data)
+    light.location = (0.3, -0.2, 1.2)
+    light.visible_camera = False
+    return lit_plane(material, "floor", light, texel)
 
 
 def bake(scene, mode, specular=False):
