@@ -194,20 +194,37 @@ def direct_irradiance(points, normals, emitters, tracer=None, quality=1.0, spaci
             for side, sgn in enumerate((1.0, -1.0)):
                 salt = 2 * i + side + 1
                 Ns = sgn * N
-                E, vis = _one_side(em, P, Ns, tracer, counts, salt)
+                # the world's sun keeps its direction (directional maps): its part apart
+                sun = (dirs is not None and em.kind == _env.KIND
+                       and _env.sun_direction(em) is not None)
+                if sun:
+                    E, vis, E_dir = _env.environment_irradiance(em, P, Ns, tracer, counts,
+                                                                salt, split=True)
+                else:
+                    E, vis = _one_side(em, P, Ns, tracer, counts, salt)
                 first[side] += E
                 if ring is not None and tracer is not None:
                     seeds = (vis > 0.0) & (vis < 1.0)
                     again = np.flatnonzero(ring(seeds) & ~seeds) if seeds.any() else []
                     if len(again):
                         E = E.copy()
-                        E[again] = _one_side(em, P[again], Ns[again], tracer,
-                                             (min(4 * n0, nmax), nmax, tol), salt)[0]
+                        more = (min(4 * n0, nmax), nmax, tol)
+                        if sun:
+                            E_dir = E_dir.copy()
+                            E[again], _, E_dir[again] = _env.environment_irradiance(
+                                em, P[again], Ns[again], tracer, more, salt, split=True)
+                        else:
+                            E[again] = _one_side(em, P[again], Ns[again], tracer, more,
+                                                 salt)[0]
                 out[side] += E
                 if dirs is not None:
-                    l = _directional.emitter_directions(em, P)
-                    if l is not None:
-                        dirs[side] += _directional.light_vector(E, l, Ns)
+                    if sun:
+                        l = np.broadcast_to(_env.sun_direction(em), P.shape)
+                        dirs[side] += _directional.light_vector(E_dir, l, Ns)
+                    else:
+                        l = _directional.emitter_directions(em, P)
+                        if l is not None:
+                            dirs[side] += _directional.light_vector(E, l, Ns)
     extra = tuple(dirs) if dirs is not None else ()
     if first_stage:
         return (out[0], out[1], first[0], first[1]) + extra

@@ -32,8 +32,12 @@ The display (``addon/directional.py``) also multiplies the directional part by
 Cycles' bump shadowing term of diffuse closures (a bumped surface lit at a grazing
 angle is darker in Cycles than ``max(0, n . l)`` says).
 
+The world's sun (an HDRI's or the sky's bright pixels, `environment.sun_direction`:
+their power-weighted mean direction) is a light with a direction too; its part of the
+world's light comes apart from the sky's (``environment_irradiance(split=True)``).
+
 What has no direction (an honest L0): the indirect light (inter-reflection),
-the world (sky, HDRI: its shadow rays are drawn elsewhere and not kept) and
+the world's sky (its rays are drawn over the hemisphere and not kept) and
 emissive meshes (many triangles, one emitter record) are added as they are, in
 the ``1 - f`` part, and do not respond to the shading normal.  The colour of
 the light does not change with ``n`` (one direction per texel, from luminance).
@@ -87,7 +91,8 @@ def polygon_vector(polygon, points):
 
 def emitter_directions(em, points):
     """Unit directions (n, 3) from ``points`` (n, 3) [m] to emitter ``em``, or None
-    for an emitter whose light is kept without a direction (world, meshes).
+    for an emitter whose light is kept without a direction (meshes; the world, whose
+    sun `direct.direct_irradiance` takes apart).
 
     POINT, SPOT: towards the light's position; SUN: towards the sun (local +Z);
     AREA, POLYGON: the polygon's vector irradiance (:func:`polygon_vector`; a disk

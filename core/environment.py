@@ -49,7 +49,7 @@ from .formfactor import tangent_frames
 from .sample_points import concentric_disk, receiver_shifts, sobol_2d
 from .visibility import shadow_segments
 
-__all__ = ["Environment", "KIND", "environment_irradiance", "unoccluded_irradiance",
+__all__ = ["Environment", "KIND", "environment_irradiance", "unoccluded_irradiance", "sun_direction",
            "pixel_directions", "pixel_solid_angles", "direction_pixels", "world_share",
            "SUN_CONTRAST", "SUN_PIXELS", "SKY_FIRST", "SKY_RAYS"]
 
@@ -362,9 +362,22 @@ def _sun_gen(parts, N, shifts):
     return gen
 
 
-def environment_irradiance(env, points, normals, tracer=None, counts=(16, 256, 0.0), salt=0):
+def sun_direction(env):
+    """Unit world direction (3,) towards the environment's sun (its pixels' power-
+    weighted mean direction), or None where it has none (uniform, no bright pixels)."""
+    s = _parts(env).sun
+    if s is None:
+        return None
+    d = (s["prob"][:, None] * s["dirs"]).sum(axis=0)
+    n = float(np.linalg.norm(d))
+    return d / n if n > 0 else None
+
+
+def environment_irradiance(env, points, normals, tracer=None, counts=(16, 256, 0.0), salt=0,
+                           split=False):
     """RGB irradiance (n, 3) on one side of receivers, and their visible fraction (n,)
-    (luminance-weighted; 1 unshadowed), for ``direct.direct_irradiance``.
+    (luminance-weighted; 1 unshadowed), for ``direct.direct_irradiance``; ``split``:
+    also the sun's part of the irradiance (n, 3) (zeros without a sun).
 
     ``counts`` are the lamps' (first-stage rays, rays at most, tolerance):
     the sun part takes them as they are, the sky part `SKY_RAYS` times as many
@@ -382,8 +395,11 @@ def environment_irradiance(env, points, normals, tracer=None, counts=(16, 256, 0
     sun = _sun_e0(parts, N) if parts.sun is not None else None
     E0 = sky if sun is None else sky + sun
     if tracer is None or not env.cast_shadow or not len(P):
+        if split:
+            return E0, np.ones(len(P)), (np.zeros_like(E0) if sun is None else sun)
         return E0, np.ones(len(P))
     E = np.zeros((len(P), 3))
+    E_sun = np.zeros((len(P), 3))
     on = np.flatnonzero((sky > 0).any(axis=1))
     if on.size:
         shifts = receiver_shifts(P[on], N[on], salt)
@@ -396,9 +412,12 @@ def environment_irradiance(env, points, normals, tracer=None, counts=(16, 256, 0
         if on.size:
             shifts = receiver_shifts(P[on], N[on], (int(salt) << 1) ^ 0x5EED)
             f = _fraction(P[on], N[on], tracer, _sun_gen(parts, N[on], shifts), n0, nmax)
-            E[on] += sun[on] * f
+            E_sun[on] = sun[on] * f
+            E[on] += E_sun[on]
     y0 = E0 @ _LUMA
     vis = np.divide(E @ _LUMA, y0, out=np.ones(len(P)), where=y0 > 0)
+    if split:
+        return E, np.clip(vis, 0.0, 1.0), E_sun
     return E, np.clip(vis, 0.0, 1.0)
 
 

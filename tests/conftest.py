@@ -32,6 +32,7 @@ SLOW = frozenset({
     "tests/blender/test_lighting_maps.py::test_lighting_maps_keep_a_texture_finer_than_the_texels",
     "tests/blender/test_directional_maps.py::test_directional_maps_follow_a_normal_map_within_five_percent_of_cycles",
     "tests/blender/test_directional_maps.py::test_directional_maps_follow_a_bump_node",
+    "tests/blender/test_directional_maps.py::test_directional_maps_follow_the_sun_of_an_hdri_world",
     "tests/blender/test_lighting_maps.py::test_live_specular_brings_the_mean_within_two_percent_of_cycles",
     "tests/blender/test_lighting_maps.py::test_a_lighting_preview_rolled_back_restores_a_radiance_or_lighting_bake",
     "tests/blender/test_lighting_maps.py::test_cli_maps_option_bakes_lighting_maps_and_refuses_bad_values",

@@ -113,6 +113,35 @@ def test_directional_maps_follow_a_normal_map_within_five_percent_of_cycles():
     assert plain[0] > max(0.10, 2 * with_dirs[0])
 
 
+def test_directional_maps_follow_the_sun_of_an_hdri_world():
+    """The normal-mapped wall lit by an equirectangular world instead of a lamp: a dim
+    sky and a small sun about 51 degrees from the wall's normal (``test_world.hdri_image``).
+    The sun's part keeps its direction (its pixels' mean), the sky's goes in as
+    plain light."""
+    from test_world import hdri_image, set_world
+    material = bumpy_material(normal_map_image())
+    scene, wall = wall_scene(material)
+    bpy.data.objects.remove(bpy.data.objects["light"])
+    world = set_world(scene)
+    tex = world.node_tree.nodes.new("ShaderNodeTexEnvironment")
+    tex.image = hdri_image()
+    world.node_tree.links.new(tex.outputs["Color"],
+                              world.node_tree.nodes["Background"].inputs["Color"])
+    cycles, _ = render_linear(scene, 'CYCLES', SIZE, samples=128, max_bounces=0)
+    scene.shadow_maps.directional = True
+    bake(scene, 'LIGHTING')
+    with_dirs = figure(scene, cycles)
+    bpy.ops.shadow_maps.live_lighting()
+    scene.shadow_maps.directional = False
+    bake(scene, 'LIGHTING')
+    plain = figure(scene, cycles)
+    print(f"\nnormal-mapped wall under an HDRI sun vs Cycles: directional RMSE "
+          f"{100 * with_dirs[0]:.2f} % (mean {np.round(100 * with_dirs[1], 2)} %), plain "
+          f"{100 * plain[0]:.2f} % (mean {np.round(100 * plain[1], 2)} %)")
+    assert with_dirs[0] < 0.05
+    assert plain[0] > max(0.10, 2 * with_dirs[0])
+
+
 def height_image(n=512, periods=PERIODS):
     """A height field image (n x n, Non-Color): 0.5 + (sin(k u) + sin(k v)) / 4."""
     t = (np.arange(n) + 0.5) / n * 2.0 * np.pi * periods

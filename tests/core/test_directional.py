@@ -81,6 +81,38 @@ def test_sun_and_non_directional_light():
     assert not directional.encode(np.zeros((2, 4)), np.zeros((2, 3))).any()
 
 
+def test_the_worlds_sun_keeps_its_direction_and_the_sky_does_not():
+    """An equirectangular world: a dim sky and a 2 x 2-pixel sun.  With directions the
+    irradiance is unchanged; the light vector points at the sun (its pixels' mean
+    direction), holds the sun's share (V . n0 = Y(E_sun)), and the sky goes into 1 - f."""
+    from shadow_maps.core import environment as env_mod, visibility
+    H, W = 32, 64
+    L = np.full((H, W, 3), 0.2, np.float32)
+    L[9:11, 40:42] = 3000.0
+    world = env_mod.Environment(radiance=L)
+    P, N = _grid(3)
+    tracer = visibility.build(np.array([[[5.0, 5.0, -1.0], [6.0, 5.0, -1.0], [5.0, 6.0, -1.0]]]))
+    e0, _ = direct.direct_irradiance(P, N, [world], tracer)
+    ef, _, df, _ = direct.direct_irradiance(P, N, [world], tracer, directions=True)
+    np.testing.assert_array_equal(ef, e0)
+    d = env_mod.sun_direction(world)
+    assert d is not None and d[2] > 0.3                  # above the horizon: it lights
+    V = df[:, :3] / np.linalg.norm(df[:, :3], axis=1, keepdims=True)
+    c = N @ d
+    want = d[None] - c[:, None] * N                      # V = Y (n0 + t / (n0 . l))
+    want = N + want / c[:, None]
+    np.testing.assert_allclose(V, want / np.linalg.norm(want, axis=1, keepdims=True),
+                               atol=1e-12)
+    e_sun = env_mod.environment_irradiance(world, P, N, tracer, split=True)[2]
+    np.testing.assert_allclose(df[:, 3], e_sun @ LUMA, rtol=1e-12)
+    f = directional.encode(df, ef / math.pi)[:, 3]
+    assert np.all((f > 0.5) & (f < 1.0))                # the sun most, the sky the rest
+    # a uniform world has no sun: nothing directional
+    ef, _, df, _ = direct.direct_irradiance(P, N, [env_mod.Environment(color=(1, 1, 1))],
+                                            tracer, directions=True)
+    assert ef.any() and not df.any()
+
+
 def _hash(res):
     h = hashlib.sha1()
     for p in res.pages:
