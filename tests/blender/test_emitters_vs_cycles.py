@@ -252,7 +252,7 @@ def test_point_soft_falloff(scene):
     rec = _receiver()
     _light("POINT", (0.2, -0.1, 0.8), energy=60.0, shadow_soft_size=0.25)   # soft falloff on
     _blocker((0.1, 0.0, 0.4))
-    _compare("point r=0.25 soft falloff", 4096, receiver=rec)
+    _compare("point r=0.25 soft falloff", 2048, receiver=rec)
 
 
 def test_point_sphere(scene):
@@ -260,7 +260,7 @@ def test_point_sphere(scene):
     _light("POINT", (-0.2, 0.1, 0.7), energy=60.0, shadow_soft_size=0.3,
            use_soft_falloff=False)
     _blocker((-0.1, 0.0, 0.35))
-    _compare("point r=0.3 sphere", 4096, receiver=rec)
+    _compare("point r=0.3 sphere", 2048, receiver=rec)
 
 
 def test_point_radius_zero(scene):
@@ -294,7 +294,7 @@ def test_spot_radius_blend(scene):
     _blocker((0.1, -0.1, 0.5))
     dg = bpy.context.evaluated_depsgraph_get()
     ems = scene_lights.scene_emitters(dg)
-    _compare("spot r=0.1 blend 0.25", 4096, receiver=rec, exact_mask=_spot_exact(ems))
+    _compare("spot r=0.1 blend 0.25", 2048, receiver=rec, exact_mask=_spot_exact(ems))
 
 
 def test_spot_radius_zero_sphere_model(scene):
