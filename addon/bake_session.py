@@ -265,6 +265,7 @@ class BakeSession:
             self.bake_input, self.direct_result(), context.tracer,
             threshold=settings.indirect_threshold, bounces=settings.indirect_bounces,
             ambient=settings.indirect_ambient, executor=self._indirect_executor(),
+            quality=settings.shadow_quality,
             form_factors=settings.form_factors.lower(),
             hemicube_res=2 * (settings.hemicube_resolution // 2), lazy=True)
         yield 0, 1000
@@ -302,7 +303,8 @@ class BakeSession:
             return
         yield 0, 1000
         gen = core_texels.texels_steps(self.direct_input, self.run.result(), tracer,
-                                       faces=context.faces, gap=False)
+                                       faces=context.faces, gap=False,
+                                       quality=self.settings.shadow_quality)
         try:
             while True:
                 yield int(1000 * next(gen)), 1000

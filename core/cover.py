@@ -20,7 +20,7 @@ from .vectors import frame_directions
 from .visibility import CAST_REL, offset_points
 
 __all__ = ["lit_normals", "scene_scale", "buried", "hidden_fraction", "burial_rays",
-           "visible_area", "hidden_donors", "partly_buried", "cell_offsets", "open_faces",
+           "visible_area", "hidden_donors", "visible_light", "partly_buried", "cell_offsets", "open_faces",
            "covered", "BURIAL_RAYS", "HIDDEN_POINT", "NEAR_POINT", "COVER_REACH", "COVERED",
            "OPEN_FACE", "RECEIVERS"]
 
@@ -313,6 +313,57 @@ def hidden_donors(tx):
         if np.array_equal(nxt, donor):
             return idx, donor
         donor = nxt
+
+
+#: Points per axis over the cell of a texel covered at short range whose visible ones
+#: give its direct light (:func:`visible_light`).
+VISIBLE_LIGHT_SUB = 4
+
+
+def visible_light(bi, tx, idx, tracer, ft, lit, scale, plane, quality=1.0):
+    """The direct light of the part of their cells that can be seen, for map vertices
+    ``idx`` covered at short range (behind a picture frame's edge): ``(rows (k,),
+    E (k, 3))``, the rows of ``idx`` whose cell has visible points and the mean direct
+    irradiance [W/m^2] on the baked side over them.
+
+    The cell is sampled at :data:`VISIBLE_LIGHT_SUB` squared points on the face; a
+    point counts where its own burial rays find it, as a map vertex shown as it is,
+    neither inside geometry (:data:`HIDDEN_POINT`) nor covered (:data:`NEAR_POINT`).
+    A donor's light is that of the wall a texel or two out; the visible part of the
+    cell lies nearer the cover, in the edge of its contact shadow.  (The mean over
+    every point outside the cover's footprint, down to its edge, is darker still:
+    ring 1 around the test frame read -3.3 % against Cycles, +2.3 % with the donor's
+    light, -0.5 % with this.)  ``plane`` (T, 3): unit normals of the scene's
+    triangles.
+    """
+    from . import direct                      # imported here: direct is the bake's side
+    idx = np.asarray(idx, np.int64)
+    none = np.zeros(0, np.int64), np.zeros((0, 3))
+    if tracer is None or not len(idx):
+        return none
+    off = cell_offsets(VISIBLE_LIGHT_SUB)
+    K = len(off)
+    q = (np.stack([tx.i[idx], tx.j[idx]], 1).astype(np.float64)[:, None] + off[None])
+    owner = np.repeat(np.arange(len(idx)), K)
+    tri, bary = sampling.locate(bi, ft, np.repeat(tx.face[idx], K), q.reshape(-1, 2))
+    ok = tri >= 0
+    owner, tri, bary = owner[ok], tri[ok], bary[ok]
+    if not len(tri):
+        return none
+    P, Ng = sampling.geometry(bi, tri, bary)
+    N = Ng * np.where(np.einsum("ij,ij->i", Ng, tx.normals[idx][owner]) < 0, -1.0, 1.0)[:, None]
+    h = np.asarray(bi.views.texel_size, np.float64)[tx.face[idx]][owner]
+    hf, nf = burial_rays(P, N, tracer, lit, scale, reach=COVER_REACH * h, plane=plane)
+    seen = (hf <= HIDDEN_POINT) & (nf <= NEAR_POINT)
+    if not seen.any():
+        return none
+    E = np.asarray(direct.direct_irradiance(P[seen], N[seen], bi.emitters, tracer,
+                                            quality=quality)[0], np.float64)
+    who = owner[seen]
+    cnt = np.bincount(who, minlength=len(idx)).astype(np.float64)
+    mean = np.stack([np.bincount(who, E[:, c], minlength=len(idx)) for c in range(3)], 1)
+    got = cnt > 0
+    return np.flatnonzero(got), mean[got] / cnt[got, None]
 
 
 def partly_buried(bake_input, side, tx, tracer, faces=None):

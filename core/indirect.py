@@ -67,6 +67,9 @@ class Indirect:
     ambient : bool
         Add the ambient term for the light not yet shot
         (:meth:`.radiosity.Solver.ambient_irradiance`; the add-on's default).
+    quality : float
+        The direct bake's shadow quality (`direct.ray_counts`), for the light of
+        texels covered at short range (`cover.visible_light`).
     max_elements, patch : int
         Element budget and patch size in elements.
     refine : float
@@ -114,7 +117,8 @@ class Indirect:
     def __init__(self, bake_input, result, tracer=None, threshold=0.01, bounces=None,
                  ambient=False, max_elements=4096, patch=1, near=2.0, refine=0.5,
                  min_samples=4, max_samples=16, batch=16, executor=None,
-                 form_factors="auto", hemicube_res=32, reach_rays=1024, lazy=False):
+                 form_factors="auto", hemicube_res=32, reach_rays=1024, lazy=False,
+                 quality=1.0):
         if form_factors not in ("auto", "analytic", "hemicube"):
             raise ValueError(f"form_factors must be 'auto', 'analytic' or 'hemicube', "
                              f"not {form_factors!r}")
@@ -136,7 +140,8 @@ class Indirect:
         self.min_samples, self.max_samples = int(min_samples), int(max_samples)
         self.faces = sampling.FaceTriangles(bake_input.tri_face, bake_input.n_faces)
         self._options = dict(max_elements=max_elements, threshold=threshold, bounces=bounces,
-                             ambient=ambient, batch=batch, executor=executor)
+                             ambient=ambient, batch=batch, executor=executor,
+                             quality=float(quality))
         self._q = int(patch)
         self.refined = 0
         self.final_irradiance = None
@@ -154,8 +159,8 @@ class Indirect:
         if hasattr(self, "solver"):
             return
         bi, o = self.input, self._options
-        tx = yield from texels_mod.within(texels_mod.texels_steps(bi, self.result, self.tracer,
-                                                         faces=self.faces), 0.0, 0.7)
+        tx = yield from texels_mod.within(texels_mod.texels_steps(
+            bi, self.result, self.tracer, faces=self.faces, quality=o["quality"]), 0.0, 0.7)
         self.texels = tx
         self.stride = choose_stride(len(tx), o["max_elements"])
         self._build_elements()

@@ -69,6 +69,9 @@ def _hidden_shift(tx, light):
         return out
     idx, donor = tx.donors
     out[idx] = light[donor] - light[idx]
+    if tx.visible_light is not None:       # covered at short range: the visible part's
+        rows, E = tx.visible_light
+        out[rows] = E / math.pi - light[rows]
     return out
 
 

@@ -19,8 +19,9 @@ import numpy as np
 from . import sampling
 from . import uv_raster
 from . import views as views_mod
-from .cover import (COVER_REACH, RECEIVERS, burial_rays, cell_offsets, covered, hidden_donors,
-                    lit_normals, open_faces, scene_scale, visible_area)
+from .cover import (COVER_REACH, HIDDEN_POINT, NEAR_POINT, RECEIVERS, burial_rays, cell_offsets,
+                    covered, hidden_donors, lit_normals, open_faces, scene_scale, visible_area,
+                    visible_light)
 from .gap_light import gap_light
 
 __all__ = ["Texels", "texels", "texels_steps", "cell_coverage", "cell_centroids", "within"]
@@ -64,7 +65,12 @@ class Texels:
         tracer); the direct and the indirect light both use it.
     radiance0_shift : tuple
         ``(idx, radiance0[donor] - radiance0[idx])`` before the substitution: what
-        those texels add to their direct light to show the donor's.
+        those texels add to their direct light to show the donor's (or their visible
+        part's, ``visible_light``).
+    visible_light : tuple
+        ``(rows (k,), E (k, 3))``: texels covered at short range whose cell has a
+        visible part, and its mean direct irradiance [W/m^2]
+        (:func:`.cover.visible_light`); they show that instead of a donor's light.
     gap_irradiance : (N,3) float64
         Irradiance of the light out of closed gaps (:func:`gap_light`); its
         reflection is in ``radiance0``, the indirect pass shows it (None without).
@@ -87,6 +93,7 @@ class Texels:
     near: np.ndarray = None
     donors: tuple = None
     radiance0_shift: tuple = None
+    visible_light: tuple = None
     gap_irradiance: np.ndarray = None
     gap_power: np.ndarray = None
 
@@ -191,18 +198,19 @@ def _coverage_steps(bi, ft, face, i, j):
     return out
 
 
-def texels(bake_input, result, tracer=None, faces=None):
+def texels(bake_input, result, tracer=None, faces=None, quality=1.0):
     """The baked map vertices of a direct bake as :class:`Texels` (``tracer``:
     texels inside closed geometry get no area, see :func:`.cover.buried`).
 
     ``faces`` (`sampling.FaceTriangles`, optional) saves rebuilding the index.
     """
-    return _run(texels_steps(bake_input, result, tracer, faces))
+    return _run(texels_steps(bake_input, result, tracer, faces, quality=quality))
 
 
-def texels_steps(bake_input, result, tracer=None, faces=None, gap=True):
+def texels_steps(bake_input, result, tracer=None, faces=None, gap=True, quality=1.0):
     """:func:`texels` as a generator of progress fractions (returns the Texels);
-    ``gap``: add :func:`gap_light` to the reflected light (with a tracer)."""
+    ``gap``: add :func:`gap_light` to the reflected light (with a tracer);
+    ``quality``: the direct bake's (shadow rays of `cover.visible_light`)."""
     bi = bake_input
     baked = result.baked
     if baked is None or not len(baked):
@@ -255,8 +263,16 @@ def texels_steps(bake_input, result, tracer=None, faces=None, gap=True):
         # a map vertex inside geometry saw no light of its own: its texel reflects
         # (and shoots) what a neighbour that looks out reflects
         idx, donor = tx.donors = hidden_donors(tx)
-        tx.radiance0_shift = idx, tx.radiance0[donor] - tx.radiance0[idx]
-        tx.radiance0[idx] = tx.radiance0[donor]
+        shown = tx.radiance0[donor]
+        # one covered at short range shows the visible part of its cell instead
+        short = np.flatnonzero((tx.near[idx] > NEAR_POINT) & (tx.hidden[idx] <= HIDDEN_POINT)
+                               & ~tx.buried[idx])
+        rows, E = visible_light(bi, tx, idx[short], tracer, ft, lit, scale, plane, quality)
+        at = short[rows]
+        tx.visible_light = idx[at], E
+        shown[at] = tx.albedo[idx[at]] * E / np.pi
+        tx.radiance0_shift = idx, shown - tx.radiance0[idx]
+        tx.radiance0[idx] = shown
         if gap:
             # light emitted into closed gaps reaches the room through their openings
             near, tx.gap_irradiance, tx.gap_power = gap_light(bi, tx, tracer, ft, lit, scale,

@@ -214,7 +214,7 @@ def test_wall_lamp_shows_no_ring_against_cycles(lamp_and_frame_renders):
 
     The issue asks that no ring be brighter or darker than the surrounding wall by
     more than 2 %, compared with Cycles: per ring, our mean within 2 % of Cycles'.
-    Measured: -0.43 / -0.83 / -0.77 / +0.03 / +0.24 / +0.15 %.  Cycles' noise on a
+    Measured: +0.77 / -0.61 / -0.53 / +0.01 / +0.01 / -0.06 %.  Cycles' noise on a
     ring's mean (36-88 px, 1024 samples) is about 0.2 %."""
     err = _rings(lamp_and_frame_renders, "lamp")
     assert np.all(np.abs(err) < 0.02)
@@ -222,24 +222,15 @@ def test_wall_lamp_shows_no_ring_against_cycles(lamp_and_frame_renders):
 
 def test_picture_frame_shows_no_ring_against_cycles(lamp_and_frame_renders):
     """The rings of wall pixels 1-6 px around the picture frame, 1 cm in front of
-    the lit wall.  Before texels covered at short range showed a neighbour's light
-    (`cover.NEAR_POINT`), ring 1 was -12.7 % (the map vertices behind the frame's
-    edge, in its shadow, reached the visible wall through the interpolation).
+    the lit wall: per ring, our mean within the issue's 2 % of Cycles'.
 
-    Measured: +2.05 / -1.17 / -0.07 / -0.00 / -0.02 / -0.13 %.  Ring 1 misses the
-    issue's 2 % (see the strict xfail below): the vertices behind the frame's edge
-    now show the fully lit wall one or two texels out, while the first centimetre
-    outside the frame lies in its contact shadow (about 7 mm wide below its bottom
-    edge); without following donor chains ring 1 read +0.28 % and ring 2 -2.16 %.
-    Held here to 2.5 %; Cycles' noise on a ring's mean is about 0.2 %."""
-    err = _rings(lamp_and_frame_renders, "frame")
-    assert np.all(np.abs(err) < 0.025)
-
-
-@pytest.mark.xfail(strict=True, reason="frame ring 1 measured +2.05 %: the frame's contact "
-                   "shadow (about 7 mm) is finer than the 1 cm texels")
-def test_picture_frame_rings_within_the_issues_two_percent(lamp_and_frame_renders):
-    """The issue's 2 % for every ring around the frame, which the bake misses on
-    ring 1 (see :func:`test_picture_frame_shows_no_ring_against_cycles`)."""
+    Measured: -0.47 / -0.99 / +0.16 / +0.04 / +0.02 / -0.00 %.  The map vertices
+    behind the frame's edge show the light of the visible part of their cells
+    (`cover.visible_light`: the first few millimetres outside the frame, in its
+    contact shadow).  Before, they showed a donor's light, the fully lit wall one or
+    two texels out: ring 1 +2.34 %; and before texels covered at short range were
+    told apart (`cover.NEAR_POINT`), -12.7 % (the vertices in the frame's shadow
+    reached the visible wall through the interpolation).  Cycles' noise on a ring's
+    mean is about 0.2 %."""
     err = _rings(lamp_and_frame_renders, "frame")
     assert np.all(np.abs(err) < 0.02)

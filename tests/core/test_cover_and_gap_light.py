@@ -69,3 +69,34 @@ def test_wall_behind_a_frame_is_covered_at_short_range():
     assert shown.any()
     d = donor[np.searchsorted(idx, edge[shown])]
     assert np.all(tx.near[d] < tx.near[edge[shown]])
+
+
+def test_a_covered_texel_shows_the_visible_part_of_its_cell():
+    """The frame's edges at x = +-4.5 cm, 2 cm texels: the wall map vertices at
+    x = +-4 cm lie behind it, their cells reach 5 mm past its edge.  Where some of a
+    cell's points look out as openly as a vertex shown as it is (at the frame's
+    corners), the vertex shows their mean direct light (`cover.visible_light`): less
+    than the donor farther out gets (the frame shades the wall beside it), more
+    than nothing; a vertex whose cell is wholly behind the frame keeps its donor's."""
+    wall = scenes.quad_grid((-0.3, 0.0, 0.0), (0, 0, 0.6), (0.6, 0, 0))      # facing -y
+    frame = scenes.box((-0.045, -0.02, 0.25), (0.045, -0.01, 0.35))
+    light = scenes.quad_grid((-0.2, -0.6, 0.1), (0, 0, 0.5), (0.4, 0, 0))   # facing +y
+    tris = np.concatenate([wall, frame, light])
+    emission = np.zeros((len(tris), 3))
+    emission[len(wall) + len(frame):] = 5.0
+    bi, res = prepare(tris, 0.02, 0.7, emission=emission)
+    tx = texels_mod.texels(bi, res, visibility.build(tris))
+    idx, donor = tx.donors
+    vis, E = tx.visible_light
+    on_wall = np.abs(tx.points[:, 1]) < 1e-6
+    x, z = tx.points[:, 0], tx.points[:, 2]
+    rim = on_wall & (np.abs(np.abs(x) - 0.04) < 1e-3) & (np.abs(z - 0.3) < 0.05)
+    assert len(vis) >= 4 and rim[vis].all()
+    np.testing.assert_array_equal(tx.radiance0[vis], tx.albedo[vis] * E / np.pi)
+    luma = np.array([0.2126, 0.7152, 0.0722])
+    at = np.searchsorted(idx, vis)
+    donors_E = np.pi * (tx.radiance0[donor[at]] / tx.albedo[vis]) @ luma
+    ratio = (E @ luma) / donors_E
+    assert np.all((ratio > 0.2) & (ratio < 1.0)), ratio
+    inner = on_wall & (np.abs(x) < 0.025) & (np.abs(z - 0.3) < 0.025)
+    assert inner.any() and not np.isin(np.flatnonzero(inner), vis).any()

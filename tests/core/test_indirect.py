@@ -496,7 +496,13 @@ def test_texels_inside_geometry_show_the_light_of_a_neighbour_that_looks_out():
     assert np.isin(seam, idx).all()
     assert np.all(tx.hidden[donor] <= cover.HIDDEN_POINT)
     assert np.isin(donor[np.isin(idx, seam)], np.flatnonzero(above)).all()
-    np.testing.assert_array_equal(tx.radiance0[idx], tx.radiance0[donor])
+    # those covered at short range show the visible part of their cell instead
+    # (cover.visible_light); none of the seam's: they look out from inside the slab
+    vis, E = tx.visible_light
+    assert not np.isin(seam, vis).any()
+    np.testing.assert_array_equal(tx.radiance0[vis], tx.albedo[vis] * E / np.pi)
+    plain = ~np.isin(idx, vis)
+    np.testing.assert_array_equal(tx.radiance0[idx[plain]], tx.radiance0[donor[plain]])
     shift = indirect.hidden_shift(tx)
     assert np.all(shift[np.setdiff1d(np.arange(len(tx)), idx)] == 0) and np.any(shift[seam] > 0)
     row = np.flatnonzero(side & (np.abs(tx.points[:, 2] - 0.01) < 1e-3))
