@@ -22,6 +22,7 @@ from . import patches as patches_mod
 from . import radiosity
 from . import sampling
 from . import cover
+from . import source_split
 from . import texels as texels_mod
 from . import texel_stage
 from .element_grid import axis_nodes, nearest_node
@@ -106,6 +107,10 @@ class Indirect:
         light in all); the texels' interpolation integrates a shot better
         than the elements' sum, so the maps keep the factors' own light.
         0: off.
+    split : bool
+        Shoot the first bounce of patches whose texels' light is not uniform
+        (a sun patch's edge across them) from their quadrants to the elements
+        near them (:func:`.source_split.split_correction`).
     lazy : bool
         Leave the set-up to :meth:`setup_steps` (a caller that shows progress);
         default: done by the constructor.
@@ -114,7 +119,8 @@ class Indirect:
     def __init__(self, bake_input, result, tracer=None, threshold=0.01, bounces=None,
                  ambient=False, max_elements=4096, patch=1, near=2.0, refine=0.5,
                  min_samples=4, max_samples=16, batch=16, executor=None,
-                 form_factors="auto", hemicube_res=32, reach_rays=1024, lazy=False):
+                 form_factors="auto", hemicube_res=32, reach_rays=1024, split=True,
+                 lazy=False):
         if form_factors not in ("auto", "analytic", "hemicube"):
             raise ValueError(f"form_factors must be 'auto', 'analytic' or 'hemicube', "
                              f"not {form_factors!r}")
@@ -126,6 +132,7 @@ class Indirect:
             raise ValueError("hemicube_res must be an even integer >= 2")
         self._hc_columns = None
         self.reach_rays = int(reach_rays)
+        self.split = bool(split)
         self._reach_all = None                  # (M,) patch_reach of every patch, once
         self.input = bake_input
         self.result = result
@@ -183,13 +190,13 @@ class Indirect:
         self.solver = radiosity.Solver(
             rc, threshold=o["threshold"], bounces=o["bounces"], ambient=o["ambient"],
             patches=(patch_of, poly, area), batch=o["batch"], columns=self._columns)
+        self.solver_polygons = self.solver.polygons
         if tx.gap_irradiance is not None and o["bounces"] != 0:
             # light out of closed gaps (`gap_light.gap_light`): shown where it lands, through
             # the elements (its reflection is in radiance0 already, shot by the solve)
             E = self._mean(tx.gap_irradiance)
             self.solver.irradiance += E
             self.solver.B += rc.albedo * E / np.pi
-        self.solver_polygons = self.solver.polygons
         yield 1.0
 
     def factor_steps(self):
@@ -214,6 +221,13 @@ class Indirect:
             sv.set_matrix(rows)
         elif self.reach_rays > 0 and self.tracer is not None:
             self._reach(np.zeros(0, np.int64))
+            yield 1.0
+        if self.split and self._options["bounces"] != 0:
+            # first bounce of patches across sun / shadow edges from their quadrants
+            # (`source_split`): shown and reflected, not shot again
+            E = source_split.split_correction(self)
+            sv.irradiance += E
+            sv.B += rc.albedo * E / np.pi
             yield 1.0
 
     # -- levels ---------------------------------------------------------------

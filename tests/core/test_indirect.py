@@ -234,6 +234,7 @@ def _lit_where(pred):
 # stand-in irradiance functions (module level: workers import them by name)
 lit_below_half = _lit_where(lambda p: p[:, 2] < 0.5)
 lit_floor = _lit_where(lambda p: p[:, 2] < 1e-6)
+lit_strip = _lit_where(lambda p: (p[:, 2] < 1e-6) & (p[:, 0] < 0.37))
 
 
 @pytest.mark.parametrize("texel", [0.1, 0.05])
@@ -258,6 +259,28 @@ def test_first_bounce_matches_closed_form_factors(texel):
     up = (tx.points[:, 2] > 1e-6) & (tx.area > 0)
     mean = (Ei[up, 0] * tx.area[up]).sum() / tx.area[up].sum()
     assert mean == pytest.approx(np.pi * F_perpendicular(1, 1, 1), rel=5e-3)
+
+
+def test_first_bounce_of_a_lit_strip_whose_edge_cuts_a_patch():
+    """A floor lit (radiance 1) along a wall, the lit strip's edge across a
+    patch: the wall's mean irradiance is ``pi a F`` (Howell C-14, the strip as
+    the map's texels hold it, 0.375 m).  One radiance per patch spreads the lit
+    part over the whole patch (-1.3 %); shooting such a patch's first bounce
+    from its quadrants (`source_split`) gives -0.56 %.  Tolerance 0.8 %."""
+    wall = np.array([[[0, 0, 0], [0, 1, 0], [0, 1, 1]], [[0, 0, 0], [0, 1, 1], [0, 0, 1]]], float)
+    tris = np.concatenate([_unit_square(0.0, True), wall])
+    bi, res = prepare(tris, 0.05, 1.0, irradiance=lit_strip)
+    want = np.pi * 0.375 * F_perpendicular(1.0, 0.375, 1.0)
+    got = {}
+    for split in (False, True):
+        ind, Ei = solve(bi, res, visibility.build(tris), threshold=1e-9, bounces=1,
+                        max_elements=64, split=split)
+        tx = ind.texels
+        up = (tx.points[:, 2] > 1e-6) & (tx.area > 0)
+        got[split] = (Ei[up, 0] * tx.area[up]).sum() / tx.area[up].sum() / want - 1
+    assert ind.split_stats["patches"] > 0
+    assert abs(got[False]) > 0.01                 # the edge does cut patches
+    assert abs(got[True]) < 0.008
 
 
 def test_hemicube_form_factors_pass_the_furnace_and_the_closed_forms():

@@ -1,0 +1,198 @@
+"""First bounce from patches whose reflected light is not uniform (sun and shadow edges).
+
+The solve shoots each patch with one radiance, the mean of its texels'.  Where a
+sun patch's edge (or a shadow's) crosses a patch, that spreads the lit part's light
+over the whole patch: the lit area grows by up to half a patch on every side, and a
+surface beside it (a wall at the foot of a sunlit floor, an arcade facing it) sees
+its light from the wrong place -- on a vertical face 0.5 m beside a sunlit floor,
+0.5 m patches put its elements 5 % below an exact gather of the same maps, while the
+factors themselves were exact to 0.2 % (``docs/bake.md``, "Inter-reflection").
+
+:func:`split_correction` shoots such a patch's first bounce (``radiance0``) again
+from its four quadrants, each with its texels' share of the patch's power, to the
+elements near it, and returns the difference from the uniform shot.  It is a
+redistribution: it moves light, summed over all receivers it adds little.
+
+Nothing here imports Blender.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from . import radiosity, visibility
+from .formfactor import polygon_form_factors
+from . import cover
+from .patches import clip_polygons, newell, _area2_many
+
+__all__ = ["split_correction", "SPREAD", "REACH"]
+
+#: A patch is split where a quadrant's radiance differs from the patch's mean by
+#: more than this (relative, Rec. 709 luminance).
+SPREAD = 0.1
+#: Receivers within this many patch diagonals of a split patch's centre get the
+#: correction (farther away the quadrants' light is the patch's, to second order).
+REACH = 4.0
+_BIG = 1e12
+#: Visible fractions (the solve's factor over the unoccluded one) between these are
+#: a partly hidden patch: occluded factors for its quadrants.
+VISIBLE = (0.05, 0.95)
+
+
+def split_correction(ind, spread=SPREAD, reach=REACH, chunk=64):
+    """(Ne, 3) irradiance (W/m^2) to add to the elements' first bounce.
+
+    Parameters
+    ----------
+    ind : indirect.Indirect
+        Set up (texels, elements, patches, solver and factor pool built).
+    spread : float
+        Relative luminance spread of a quadrant that splits a patch.
+    reach : float
+        Receivers within ``reach`` patch diagonals of the patch's centre.
+    chunk : int
+        Patches whose receivers are found at once (memory: ``chunk`` x elements).
+
+    Returns
+    -------
+    (Ne, 3) float64
+        ``pi Lbar (sum_q c_q F_q - F)`` summed over the split patches, ``F`` the
+        occluded analytic factor from an element to the patch's polygon, ``F_q``
+        to its quadrant q, ``c_q`` the quadrant's power share over its area share
+        (per channel); zero where nothing is split.
+    """
+    tx, rc, sv = ind.texels, ind.elements, ind.solver
+    Ne, M = len(rc), sv.n_patches
+    out = np.zeros((Ne, 3))
+    ok = ind._texel_ok & (tx.area > 0)
+    idx = np.flatnonzero(ok)
+    if not len(idx) or not np.any(tx.radiance0[idx] > 0):
+        return out
+    p = sv.patch_of[ind.element_of_texel[idx]]
+    i, j = tx.i[idx].astype(np.float64), tx.j[idx].astype(np.float64)
+    big = np.inf
+    lo_i, hi_i = np.full(M, big), np.full(M, -big)
+    lo_j, hi_j = np.full(M, big), np.full(M, -big)
+    np.minimum.at(lo_i, p, i); np.maximum.at(hi_i, p, i)
+    np.minimum.at(lo_j, p, j); np.maximum.at(hi_j, p, j)
+    seen = np.isfinite(lo_i)
+    mid_i = np.where(seen, 0.5 * (np.where(seen, lo_i, 0) + np.where(seen, hi_i, 0)), 0.0)
+    mid_j = np.where(seen, 0.5 * (np.where(seen, lo_j, 0) + np.where(seen, hi_j, 0)), 0.0)
+    # quadrant weights of each texel (a texel on a split line: half to each side)
+    wa = np.where(i < mid_i[p], 1.0, np.where(i > mid_i[p], 0.0, 0.5))
+    wb = np.where(j < mid_j[p], 1.0, np.where(j > mid_j[p], 0.0, 0.5))
+    wq = np.stack([wa * wb, (1 - wa) * wb, (1 - wa) * (1 - wb), wa * (1 - wb)], 1)  # (n,4)
+    a = tx.area[idx]
+    P = tx.radiance0[idx] * a[:, None]                           # (n,3) power / pi
+    key = (p[:, None] * 4 + np.arange(4)[None]).ravel()
+    Pq = np.stack([np.bincount(key, (wq * P[:, c:c + 1]).ravel(), minlength=4 * M)
+                   for c in range(3)], 1).reshape(M, 4, 3)
+    Aq = np.bincount(key, (wq * a[:, None]).ravel(), minlength=4 * M).reshape(M, 4)
+    Pm, Am = Pq.sum(1), Aq.sum(1)
+    luma = radiosity.LUMA
+    lum_m = (Pm @ luma) / np.maximum(Am, 1e-300)
+    lum_q = (Pq @ luma) / np.maximum(Aq, 1e-300)
+    dev = np.where(Aq > 0, np.abs(lum_q / np.maximum(lum_m, 1e-300)[:, None] - 1.0), 0.0)
+    full = np.array([len(c) == 1 for c in ind.patch_contours], bool)
+    sel = np.flatnonzero((lum_m > 0) & (dev.max(1) > spread) & full
+                         & seen & (hi_i > lo_i) & (hi_j > lo_j))
+    if not len(sel):
+        return out
+    # the quadrants of each split patch's polygon, in its face's texel units
+    poly = np.asarray(ind.solver_polygons, np.float64)[sel]       # (k,K,3)
+    f = _patch_face(ind, sel)
+    origin, u, v, h = ind.frames
+    rel = poly - origin[f][:, None]
+    s = np.einsum("kvd,kd->kv", rel, u[f]) / h[f][:, None]
+    t = np.einsum("kvd,kd->kv", rel, v[f]) / h[f][:, None]
+    st = np.stack([s, t], -1)                                    # (k,K,2)
+    k, K = len(sel), poly.shape[1]
+    s0 = np.stack([np.full(k, -_BIG), mid_i[sel], mid_i[sel], np.full(k, -_BIG)], 1)
+    s1 = np.stack([mid_i[sel], np.full(k, _BIG), np.full(k, _BIG), mid_i[sel]], 1)
+    t0 = np.stack([np.full(k, -_BIG), np.full(k, -_BIG), mid_j[sel], mid_j[sel]], 1)
+    t1 = np.stack([mid_j[sel], mid_j[sel], np.full(k, _BIG), np.full(k, _BIG)], 1)
+    clip = np.stack([np.stack([s0, t0], -1), np.stack([s1, t0], -1),
+                     np.stack([s1, t1], -1), np.stack([s0, t1], -1)], 2)   # (k,4,4,2) ccw
+    Q, cnt = clip_polygons(np.repeat(st, 4, axis=0), np.full(4 * k, K),
+                           clip.reshape(4 * k, 4, 2))
+    Qa = _area2_many(Q, cnt).reshape(k, 4)
+    Pa = Qa.sum(1)                                               # the polygon's area
+    # power share over area share of each quadrant; a quadrant without polygon
+    # area gives its power to the others
+    share = Pq[sel] / np.maximum(Pm[sel], 1e-300)[:, None]       # (k,4,3)
+    has = (Qa > 1e-9 * Pa[:, None]) & (cnt.reshape(k, 4) >= 3)
+    share = np.where(has[..., None], share, 0.0)
+    share /= np.maximum(share.sum(1, keepdims=True), 1e-300)
+    c = share * (Pa[:, None] / np.maximum(Qa, 1e-300))[..., None]  # (k,4,3)
+    # quadrants back to world space, padded with their last vertex
+    W = Q.shape[1]
+    last = np.maximum(cnt - 1, 0)
+    pad = np.arange(W)[None] >= cnt[:, None]
+    Q = np.where(pad[..., None], Q[np.arange(4 * k), last][:, None], Q)
+    fo = np.repeat(f, 4)
+    base = np.repeat(poly[:, 0], 4, axis=0)
+    ds = Q[..., 0] - np.repeat(st[:, 0, 0], 4)[:, None]
+    dt = Q[..., 1] - np.repeat(st[:, 0, 1], 4)[:, None]
+    Qw = base[:, None] + h[fo][:, None, None] * (ds[..., None] * u[fo][:, None]
+                                                 + dt[..., None] * v[fo][:, None])
+    Wk = max(W, K)
+    polys = np.empty((5 * k, Wk, 3))
+    polys[:4 * k, :W] = Qw
+    polys[:4 * k, W:] = Qw[:, -1:]
+    polys[4 * k:, :K] = poly
+    polys[4 * k:, K:] = poly[:, -1:]
+    # every element off the patch's face: occluded factors near the patch; farther
+    # off the unoccluded difference times the visible fraction of the patch that
+    # the solve's own factors give (F / unoccluded F), where it is about 0 or 1;
+    # occluded factors where the patch is partly hidden (which part a receiver
+    # sees matters there)
+    centre = poly.mean(1)
+    diag = np.linalg.norm(poly.max(1) - poly.min(1), axis=1)
+    rf = rc.face
+    Lbar = Pm[sel] / np.maximum(sv.patch_area[sel], 1e-300)[:, None]   # (k,3) radiance
+    n_pool = [0]
+    for a0 in range(0, k, chunk):
+        b0 = min(k, a0 + chunk)
+        rows = np.arange(a0, b0)
+        nc = b0 - a0
+        cq = c[a0:b0] * has[a0:b0, :, None]                            # (c,4,3)
+        four = polys[(4 * rows[:, None] + np.arange(4)).ravel()]
+        Fq = polygon_form_factors(rc.points, rc.normals, four).reshape(Ne, nc, 4)
+        Fu = Fq.sum(2)                                                 # the whole patch
+        Fs = np.asarray(sv._factors(sel[a0:b0]), np.float64)           # (Ne,c) the solve's
+        vis = np.where(Fu > 0, np.clip(Fs / np.where(Fu > 0, Fu, 1.0), 0.0, 1.0), 0.0)
+        dF = np.einsum("erq,rqc->erc", Fq, cq - 1.0) * vis[..., None]  # (Ne,c,3)
+        other = rf[:, None] != f[None, a0:b0]
+        d2 = ((rc.points[:, None] - centre[None, a0:b0]) ** 2).sum(-1)
+        near = other & (d2 <= (reach * diag[None, a0:b0]) ** 2)
+        near |= other & (vis > VISIBLE[0]) & (vis < VISIBLE[1])
+        dF[~other] = 0.0
+        jobs, recv = [], []
+        for r in range(nc):
+            e = np.flatnonzero(near[:, r])
+            if not len(e):
+                continue
+            recv.append((r, e))
+            jobs.extend([(4 * (a0 + r) + q, e) for q in range(4) if has[a0 + r, q]])
+            jobs.append((4 * k + a0 + r, e))
+        F = ind.pool.factors(rc.points, rc.normals, polys, jobs) if jobs else []
+        n_pool[0] += sum(len(e) for _, e in recv)
+        at = 0
+        for r, e in recv:
+            acc = np.zeros((len(e), 3))
+            for q in range(4):
+                if has[a0 + r, q]:
+                    acc += F[at][:, None] * c[a0 + r, q][None]
+                    at += 1
+            dF[e, r] = acc - F[at][:, None]
+            at += 1
+        out += np.pi * np.einsum("erc,rc->ec", dF, Lbar[a0:b0])
+    ind.split_stats = dict(patches=int(k), pool_pairs=int(n_pool[0]))
+    return out
+
+
+def _patch_face(ind, ms):
+    """(k,) face of patches ``ms`` (the face of one of their elements)."""
+    sv = ind.solver
+    first = np.full(sv.n_patches, len(sv.patch_of), np.int64)
+    np.minimum.at(first, sv.patch_of, np.arange(len(sv.patch_of)))
+    return ind.elements.face[first[np.asarray(ms, np.int64)]]
