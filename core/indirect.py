@@ -109,8 +109,9 @@ class Indirect:
         0: off.
     split : bool
         Shoot the first bounce of patches whose texels' light is not uniform
-        (a sun patch's edge across them) from their quadrants to the elements
-        near them (:func:`.source_split.split_correction`).
+        (a sun patch's edge across them) again from their quadrants, to every
+        element off their face (:func:`.source_split.split_correction`; run
+        by :meth:`factor_steps`).
     lazy : bool
         Leave the set-up to :meth:`setup_steps` (a caller that shows progress);
         default: done by the constructor.
@@ -133,6 +134,9 @@ class Indirect:
         self._hc_columns = None
         self.reach_rays = int(reach_rays)
         self.split = bool(split)
+        #: counts of :func:`.source_split.split_correction` (patches split, element x
+        #: patch pairs given occluded factors); None before it ran
+        self.split_stats = None
         self._reach_all = None                  # (M,) patch_reach of every patch, once
         self.input = bake_input
         self.result = result

@@ -9,9 +9,10 @@ its light from the wrong place -- on a vertical face 0.5 m beside a sunlit floor
 factors themselves were exact to 0.2 % (``docs/bake.md``, "Inter-reflection").
 
 :func:`split_correction` shoots such a patch's first bounce (``radiance0``) again
-from its four quadrants, each with its texels' share of the patch's power, to the
-elements near it, and returns the difference from the uniform shot.  It is a
-redistribution: it moves light, summed over all receivers it adds little.
+from its four quadrants (``parts`` x ``parts`` pieces), each with its texels' share of
+the patch's power, to every element off its face, and returns the difference from
+the uniform shot.  It is a redistribution: it moves light, summed over all
+receivers it adds little (+0.07 % of the first bounce in the room above).
 
 Nothing here imports Blender.
 """
@@ -26,19 +27,22 @@ from .patches import clip_polygons, newell, _area2_many
 
 __all__ = ["split_correction", "SPREAD", "REACH"]
 
-#: A patch is split where a quadrant's radiance differs from the patch's mean by
+#: A patch is split where a piece's radiance differs from the patch's mean by
 #: more than this (relative, Rec. 709 luminance).
 SPREAD = 0.1
-#: Receivers within this many patch diagonals of a split patch's centre get the
-#: correction (farther away the quadrants' light is the patch's, to second order).
+#: Receivers within this many patch diagonals of a split patch's centre get
+#: occluded factors (farther off: unoccluded ones times the solve's visible fraction).
 REACH = 4.0
 _BIG = 1e12
 #: Visible fractions (the solve's factor over the unoccluded one) between these are
 #: a partly hidden patch: occluded factors for its quadrants.
 VISIBLE = (0.05, 0.95)
+#: A split patch is cut into this many parts along each axis (4 on the atrium:
+#: RMSE 5.37 -> 5.47 %, mean +0.03 %, 1.4 x the time: not kept).
+PARTS = 2
 
 
-def split_correction(ind, spread=SPREAD, reach=REACH, chunk=64):
+def split_correction(ind, spread=SPREAD, reach=REACH, parts=PARTS, chunk=32):
     """(Ne, 3) irradiance (W/m^2) to add to the elements' first bounce.
 
     Parameters
@@ -46,19 +50,23 @@ def split_correction(ind, spread=SPREAD, reach=REACH, chunk=64):
     ind : indirect.Indirect
         Set up (texels, elements, patches, solver and factor pool built).
     spread : float
-        Relative luminance spread of a quadrant that splits a patch.
+        Relative luminance spread of a piece that splits a patch.
     reach : float
-        Receivers within ``reach`` patch diagonals of the patch's centre.
+        Receivers within ``reach`` patch diagonals of the patch's centre get
+        occluded factors (so do those that see the patch partly hidden).
+    parts : int
+        Pieces along each axis of a split patch (2: quadrants).
     chunk : int
         Patches whose receivers are found at once (memory: ``chunk`` x elements).
 
     Returns
     -------
     (Ne, 3) float64
-        ``pi Lbar (sum_q c_q F_q - F)`` summed over the split patches, ``F`` the
-        occluded analytic factor from an element to the patch's polygon, ``F_q``
-        to its quadrant q, ``c_q`` the quadrant's power share over its area share
-        (per channel); zero where nothing is split.
+        ``pi Lbar (sum_q c_q F_q - F)`` summed over the split patches, ``Lbar``
+        the patch's mean radiance (W/m^2/sr), ``F`` the occluded analytic factor
+        from an element to the patch's polygon, ``F_q`` to its piece q, ``c_q``
+        the piece's power share over its area share (per channel); zero where
+        nothing is split.
     """
     tx, rc, sv = ind.texels, ind.elements, ind.solver
     Ne, M = len(rc), sv.n_patches
@@ -75,18 +83,29 @@ def split_correction(ind, spread=SPREAD, reach=REACH, chunk=64):
     np.minimum.at(lo_i, p, i); np.maximum.at(hi_i, p, i)
     np.minimum.at(lo_j, p, j); np.maximum.at(hi_j, p, j)
     seen = np.isfinite(lo_i)
-    mid_i = np.where(seen, 0.5 * (np.where(seen, lo_i, 0) + np.where(seen, hi_i, 0)), 0.0)
-    mid_j = np.where(seen, 0.5 * (np.where(seen, lo_j, 0) + np.where(seen, hi_j, 0)), 0.0)
-    # quadrant weights of each texel (a texel on a split line: half to each side)
-    wa = np.where(i < mid_i[p], 1.0, np.where(i > mid_i[p], 0.0, 0.5))
-    wb = np.where(j < mid_j[p], 1.0, np.where(j > mid_j[p], 0.0, 0.5))
-    wq = np.stack([wa * wb, (1 - wa) * wb, (1 - wa) * (1 - wb), wa * (1 - wb)], 1)  # (n,4)
+    n = int(parts)
+    nq = n * n
+    # split lines: n equal parts of the texels' cells, the outer ones unbounded
+    # (the polygon beyond the cells belongs to them)
+    lo_i, hi_i = np.where(seen, lo_i, 0.0), np.where(seen, hi_i, 0.0)
+    lo_j, hi_j = np.where(seen, lo_j, 0.0), np.where(seen, hi_j, 0.0)
+    frac = np.arange(n + 1) / n
+    cut_i = lo_i[:, None] - 0.5 + (hi_i - lo_i + 1)[:, None] * frac[None]    # (M,n+1)
+    cut_j = lo_j[:, None] - 0.5 + (hi_j - lo_j + 1)[:, None] * frac[None]
+    cut_i[:, 0] = cut_j[:, 0] = -_BIG
+    cut_i[:, -1] = cut_j[:, -1] = _BIG
+    # each texel's share of its cell in each part (a cell across a line: split)
+    wa = np.clip(np.minimum(i[:, None] + 0.5, cut_i[p, 1:])
+                 - np.maximum(i[:, None] - 0.5, cut_i[p, :-1]), 0.0, 1.0)    # (n_tex,n)
+    wb = np.clip(np.minimum(j[:, None] + 0.5, cut_j[p, 1:])
+                 - np.maximum(j[:, None] - 0.5, cut_j[p, :-1]), 0.0, 1.0)
+    wq = (wb[:, :, None] * wa[:, None, :]).reshape(len(idx), nq)    # part kb * n + ka
     a = tx.area[idx]
     P = tx.radiance0[idx] * a[:, None]                           # (n,3) power / pi
-    key = (p[:, None] * 4 + np.arange(4)[None]).ravel()
-    Pq = np.stack([np.bincount(key, (wq * P[:, c:c + 1]).ravel(), minlength=4 * M)
-                   for c in range(3)], 1).reshape(M, 4, 3)
-    Aq = np.bincount(key, (wq * a[:, None]).ravel(), minlength=4 * M).reshape(M, 4)
+    key = (p[:, None] * nq + np.arange(nq)[None]).ravel()
+    Pq = np.stack([np.bincount(key, (wq * P[:, c:c + 1]).ravel(), minlength=nq * M)
+                   for c in range(3)], 1).reshape(M, nq, 3)
+    Aq = np.bincount(key, (wq * a[:, None]).ravel(), minlength=nq * M).reshape(M, nq)
     Pm, Am = Pq.sum(1), Aq.sum(1)
     luma = radiosity.LUMA
     lum_m = (Pm @ luma) / np.maximum(Am, 1e-300)
@@ -106,40 +125,39 @@ def split_correction(ind, spread=SPREAD, reach=REACH, chunk=64):
     t = np.einsum("kvd,kd->kv", rel, v[f]) / h[f][:, None]
     st = np.stack([s, t], -1)                                    # (k,K,2)
     k, K = len(sel), poly.shape[1]
-    s0 = np.stack([np.full(k, -_BIG), mid_i[sel], mid_i[sel], np.full(k, -_BIG)], 1)
-    s1 = np.stack([mid_i[sel], np.full(k, _BIG), np.full(k, _BIG), mid_i[sel]], 1)
-    t0 = np.stack([np.full(k, -_BIG), np.full(k, -_BIG), mid_j[sel], mid_j[sel]], 1)
-    t1 = np.stack([mid_j[sel], mid_j[sel], np.full(k, _BIG), np.full(k, _BIG)], 1)
+    ka, kb = np.tile(np.arange(n), n), np.repeat(np.arange(n), n)        # (nq,)
+    s0, s1 = cut_i[sel][:, ka], cut_i[sel][:, ka + 1]                     # (k,nq)
+    t0, t1 = cut_j[sel][:, kb], cut_j[sel][:, kb + 1]
     clip = np.stack([np.stack([s0, t0], -1), np.stack([s1, t0], -1),
-                     np.stack([s1, t1], -1), np.stack([s0, t1], -1)], 2)   # (k,4,4,2) ccw
-    Q, cnt = clip_polygons(np.repeat(st, 4, axis=0), np.full(4 * k, K),
-                           clip.reshape(4 * k, 4, 2))
-    Qa = _area2_many(Q, cnt).reshape(k, 4)
+                     np.stack([s1, t1], -1), np.stack([s0, t1], -1)], 2)   # (k,nq,4,2) ccw
+    Q, cnt = clip_polygons(np.repeat(st, nq, axis=0), np.full(nq * k, K),
+                           clip.reshape(nq * k, 4, 2))
+    Qa = _area2_many(Q, cnt).reshape(k, nq)
     Pa = Qa.sum(1)                                               # the polygon's area
     # power share over area share of each quadrant; a quadrant without polygon
     # area gives its power to the others
-    share = Pq[sel] / np.maximum(Pm[sel], 1e-300)[:, None]       # (k,4,3)
-    has = (Qa > 1e-9 * Pa[:, None]) & (cnt.reshape(k, 4) >= 3)
+    share = Pq[sel] / np.maximum(Pm[sel], 1e-300)[:, None]       # (k,nq,3)
+    has = (Qa > 1e-9 * Pa[:, None]) & (cnt.reshape(k, nq) >= 3)
     share = np.where(has[..., None], share, 0.0)
     share /= np.maximum(share.sum(1, keepdims=True), 1e-300)
-    c = share * (Pa[:, None] / np.maximum(Qa, 1e-300))[..., None]  # (k,4,3)
+    c = share * (Pa[:, None] / np.maximum(Qa, 1e-300))[..., None]  # (k,nq,3)
     # quadrants back to world space, padded with their last vertex
     W = Q.shape[1]
     last = np.maximum(cnt - 1, 0)
     pad = np.arange(W)[None] >= cnt[:, None]
-    Q = np.where(pad[..., None], Q[np.arange(4 * k), last][:, None], Q)
-    fo = np.repeat(f, 4)
-    base = np.repeat(poly[:, 0], 4, axis=0)
-    ds = Q[..., 0] - np.repeat(st[:, 0, 0], 4)[:, None]
-    dt = Q[..., 1] - np.repeat(st[:, 0, 1], 4)[:, None]
+    Q = np.where(pad[..., None], Q[np.arange(nq * k), last][:, None], Q)
+    fo = np.repeat(f, nq)
+    base = np.repeat(poly[:, 0], nq, axis=0)
+    ds = Q[..., 0] - np.repeat(st[:, 0, 0], nq)[:, None]
+    dt = Q[..., 1] - np.repeat(st[:, 0, 1], nq)[:, None]
     Qw = base[:, None] + h[fo][:, None, None] * (ds[..., None] * u[fo][:, None]
                                                  + dt[..., None] * v[fo][:, None])
     Wk = max(W, K)
-    polys = np.empty((5 * k, Wk, 3))
-    polys[:4 * k, :W] = Qw
-    polys[:4 * k, W:] = Qw[:, -1:]
-    polys[4 * k:, :K] = poly
-    polys[4 * k:, K:] = poly[:, -1:]
+    polys = np.empty(((nq + 1) * k, Wk, 3))
+    polys[:nq * k, :W] = Qw
+    polys[:nq * k, W:] = Qw[:, -1:]
+    polys[nq * k:, :K] = poly
+    polys[nq * k:, K:] = poly[:, -1:]
     # every element off the patch's face: occluded factors near the patch; farther
     # off the unoccluded difference times the visible fraction of the patch that
     # the solve's own factors give (F / unoccluded F), where it is about 0 or 1;
@@ -154,9 +172,9 @@ def split_correction(ind, spread=SPREAD, reach=REACH, chunk=64):
         b0 = min(k, a0 + chunk)
         rows = np.arange(a0, b0)
         nc = b0 - a0
-        cq = c[a0:b0] * has[a0:b0, :, None]                            # (c,4,3)
-        four = polys[(4 * rows[:, None] + np.arange(4)).ravel()]
-        Fq = polygon_form_factors(rc.points, rc.normals, four).reshape(Ne, nc, 4)
+        cq = c[a0:b0] * has[a0:b0, :, None]                            # (c,nq,3)
+        parts_ = polys[(nq * rows[:, None] + np.arange(nq)).ravel()]
+        Fq = polygon_form_factors(rc.points, rc.normals, parts_).reshape(Ne, nc, nq)
         Fu = Fq.sum(2)                                                 # the whole patch
         Fs = np.asarray(sv._factors(sel[a0:b0]), np.float64)           # (Ne,c) the solve's
         vis = np.where(Fu > 0, np.clip(Fs / np.where(Fu > 0, Fu, 1.0), 0.0, 1.0), 0.0)
@@ -172,14 +190,14 @@ def split_correction(ind, spread=SPREAD, reach=REACH, chunk=64):
             if not len(e):
                 continue
             recv.append((r, e))
-            jobs.extend([(4 * (a0 + r) + q, e) for q in range(4) if has[a0 + r, q]])
-            jobs.append((4 * k + a0 + r, e))
+            jobs.extend([(nq * (a0 + r) + q, e) for q in range(nq) if has[a0 + r, q]])
+            jobs.append((nq * k + a0 + r, e))
         F = ind.pool.factors(rc.points, rc.normals, polys, jobs) if jobs else []
         n_pool[0] += sum(len(e) for _, e in recv)
         at = 0
         for r, e in recv:
             acc = np.zeros((len(e), 3))
-            for q in range(4):
+            for q in range(nq):
                 if has[a0 + r, q]:
                     acc += F[at][:, None] * c[a0 + r, q][None]
                     at += 1
