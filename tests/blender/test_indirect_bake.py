@@ -21,7 +21,8 @@ def test_eevee_render_of_baked_cornell_box_matches_cycles_path_traced(cornell):
 
     The issue asks for 4 % relative RMSE over the lit surfaces (emitters, the
     pixels next to them and edge pixels left out) and the mean within 1 % per
-    channel.  Measured: RMSE 1.85 %, mean -0.32 / -0.28 / -0.24 % (R, G, B; -0.42 /
+    channel.  Measured: RMSE 1.84 %, mean -0.31 / -0.27 / -0.22 % (R, G, B; 1.85 %,
+    -0.32 / -0.28 / -0.24 % before patches across edges were split, -0.42 /
     -0.32 / -0.25 % without the ambient term);
     2.01 %, -0.50 / -0.41 / -0.34 % with Eevee's Linear lookup of the maps, -1.02 /
     -1.15 / -0.79 % with 3 x 3-element patches.  Cycles' own
@@ -231,7 +232,9 @@ def test_atrium_render_matches_path_tracing():
     0.23 m texels with 16 bounces, rendered by Eevee from its maps, against a Cycles
     path-traced render (512 spp, 16 bounces, 100 px), over pixels showing one flat face.
 
-    Measured: relative RMSE 5.4 %, mean -1.94 / -1.81 / -1.71 % (R, G, B; 6.1 %, -2.2 /
+    Measured: relative RMSE 5.37 %, mean -1.75 / -1.63 / -1.53 % (R, G, B; 5.40 %,
+    -1.94 / -1.81 / -1.71 % before patches across sun and shadow edges shot their first
+    bounce from their quadrants; 6.1 %, -2.2 /
     -2.0 / -2.0 % with Eevee's Linear lookup of the maps); the issue's
     target is 6 % and within 2 % (docs/bake.md, Known limits: Cycles' own bake into
     the same UVs, shown the same way, is -1.0 %).  Tolerances: RMSE 7.5 % (the
