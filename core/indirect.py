@@ -216,6 +216,8 @@ class Indirect:
             return
         self._prepared = True
         rc, sv = self.elements, self.solver
+        split = self.split and self._options["bounces"] != 0
+        part = 0.8 if split else 1.0          # of the progress: factors, then the split
         if self.form_factors == "hemicube":
             items = self._hit_items()
             rows = np.zeros((len(rc), sv.n_patches), np.float32, order="F")
@@ -224,16 +226,16 @@ class Indirect:
                 b = min(len(rc), a + step)
                 rows[a:b] = self.pool.rows(rc.points[a:b], rc.normals[a:b], items,
                                            sv.n_patches, self.hemicube_res)
-                yield b / len(rc)
+                yield part * b / len(rc)
             self._hc_columns = rows
             sv.set_matrix(rows)
         elif self.reach_rays > 0 and self.tracer is not None:
             self._reach(np.zeros(0, np.int64))
-            yield 1.0
-        if self.split and self._options["bounces"] != 0:
+            yield part
+        if split:
             # first bounce of patches across sun / shadow edges from their quadrants
             # (`source_split`): shown and reflected, not shot again
-            E = source_split.split_correction(self)
+            E = yield from texels_mod.within(source_split.split_steps(self), part, 1.0)
             sv.irradiance += E
             sv.B += rc.albedo * E / np.pi
             yield 1.0

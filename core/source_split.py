@@ -25,7 +25,7 @@ from .formfactor import polygon_form_factors
 from . import cover
 from .patches import clip_polygons, newell, _area2_many
 
-__all__ = ["split_correction", "SPREAD", "REACH"]
+__all__ = ["split_correction", "split_steps", "SPREAD", "REACH"]
 
 #: A patch is split where a piece's radiance differs from the patch's mean by
 #: more than this (relative, Rec. 709 luminance).
@@ -43,7 +43,20 @@ PARTS = 2
 
 
 def split_correction(ind, spread=SPREAD, reach=REACH, parts=PARTS, chunk=32):
-    """(Ne, 3) irradiance (W/m^2) to add to the elements' first bounce.
+    """(Ne, 3) irradiance (W/m^2) to add to the elements' first bounce
+    (:func:`split_steps` run to the end)."""
+    gen = split_steps(ind, spread, reach, parts, chunk)
+    try:
+        while True:
+            next(gen)
+    except StopIteration as stop:
+        return stop.value
+
+
+def split_steps(ind, spread=SPREAD, reach=REACH, parts=PARTS, chunk=32):
+    """Generator of :func:`split_correction`: yields the fraction done after each
+    ``chunk`` of split patches, returns the (Ne, 3) irradiance (W/m^2) to add to the
+    elements' first bounce.
 
     Parameters
     ----------
@@ -204,6 +217,7 @@ def split_correction(ind, spread=SPREAD, reach=REACH, parts=PARTS, chunk=32):
             dF[e, r] = acc - F[at][:, None]
             at += 1
         out += np.pi * np.einsum("erc,rc->ec", dF, Lbar[a0:b0])
+        yield b0 / k
     ind.split_stats = dict(patches=int(k), pool_pairs=int(n_pool[0]))
     return out
 
