@@ -79,6 +79,22 @@ def figure(scene, reference):
     return rmse, mean
 
 
+def with_and_without_directions(scene, cycles, label):
+    """Bake lighting maps with and then without *Directional* and compare each Eevee
+    render with ``cycles``: ``(with, without)``, each (RMSE, mean (3,)), printed."""
+    scene.shadow_maps.directional = True
+    bake(scene, 'LIGHTING')
+    with_dirs = figure(scene, cycles)
+    bpy.ops.shadow_maps.live_lighting()
+    scene.shadow_maps.directional = False
+    bake(scene, 'LIGHTING')
+    plain = figure(scene, cycles)
+    print(f"\n{label} vs Cycles: directional RMSE {100 * with_dirs[0]:.2f} % (mean "
+          f"{np.round(100 * with_dirs[1], 2)} %), plain lighting map RMSE "
+          f"{100 * plain[0]:.2f} % (mean {np.round(100 * plain[1], 2)} %)")
+    return with_dirs, plain
+
+
 def test_directional_maps_follow_a_normal_map_within_five_percent_of_cycles():
     """A 2 m wall with a 512² normal map (8 periods of bumps tilting up to 32°), baked
     at 5 cm texels, lit from one side by a point light 33° above the wall's plane at
@@ -128,16 +144,8 @@ def test_directional_maps_follow_the_sun_of_an_hdri_world():
     world.node_tree.links.new(tex.outputs["Color"],
                               world.node_tree.nodes["Background"].inputs["Color"])
     cycles, _ = render_linear(scene, 'CYCLES', SIZE, samples=128, max_bounces=0)
-    scene.shadow_maps.directional = True
-    bake(scene, 'LIGHTING')
-    with_dirs = figure(scene, cycles)
-    bpy.ops.shadow_maps.live_lighting()
-    scene.shadow_maps.directional = False
-    bake(scene, 'LIGHTING')
-    plain = figure(scene, cycles)
-    print(f"\nnormal-mapped wall under an HDRI sun vs Cycles: directional RMSE "
-          f"{100 * with_dirs[0]:.2f} % (mean {np.round(100 * with_dirs[1], 2)} %), plain "
-          f"{100 * plain[0]:.2f} % (mean {np.round(100 * plain[1], 2)} %)")
+    with_dirs, plain = with_and_without_directions(scene, cycles,
+                                                   "normal-mapped wall under an HDRI sun")
     assert with_dirs[0] < 0.05
     assert plain[0] > max(0.10, 2 * with_dirs[0])
 
@@ -173,15 +181,7 @@ def test_directional_maps_follow_a_bump_node():
     tree.links.new(bump.outputs["Normal"], bsdf.inputs["Normal"])
     scene, wall = wall_scene(material)
     cycles, _ = render_linear(scene, 'CYCLES', SIZE, samples=128, max_bounces=0)
-    scene.shadow_maps.directional = True
-    bake(scene, 'LIGHTING')
-    with_dirs = figure(scene, cycles)
-    bpy.ops.shadow_maps.live_lighting()
-    scene.shadow_maps.directional = False
-    bake(scene, 'LIGHTING')
-    plain = figure(scene, cycles)
-    print(f"\nbumped wall vs Cycles: directional lighting maps RMSE {100 * with_dirs[0]:.2f} "
-          f"%, plain lighting map RMSE {100 * plain[0]:.2f} %")
+    with_dirs, plain = with_and_without_directions(scene, cycles, "bumped wall")
     assert with_dirs[0] < 0.05
     assert plain[0] > max(0.10, 2 * with_dirs[0])
 

@@ -232,7 +232,7 @@ def test_atrium_render_matches_path_tracing():
     0.23 m texels with 16 bounces, rendered by Eevee from its maps, against a Cycles
     path-traced render (512 spp, 16 bounces, 100 px), over pixels showing one flat face.
 
-    Measured: relative RMSE 5.37 %, mean -1.75 / -1.63 / -1.53 % (R, G, B; 5.40 %,
+    Measured: relative RMSE 5.37 %, mean -1.76 / -1.64 / -1.55 % (R, G, B; 5.40 %,
     -1.94 / -1.81 / -1.71 % before patches across sun and shadow edges shot their first
     bounce from their quadrants; 6.1 %, -2.2 /
     -2.0 / -2.0 % with Eevee's Linear lookup of the maps); the issue's
