@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import direct
 from . import sampling
 from .vectors import frame_directions
 from .visibility import CAST_REL, offset_points
@@ -336,7 +337,6 @@ def visible_light(bi, tx, idx, tracer, ft, lit, scale, plane, quality=1.0):
     light, -0.5 % with this.)  ``plane`` (T, 3): unit normals of the scene's
     triangles.
     """
-    from . import direct                      # imported here: direct is the bake's side
     idx = np.asarray(idx, np.int64)
     none = np.zeros(0, np.int64), np.zeros((0, 3))
     if tracer is None or not len(idx):

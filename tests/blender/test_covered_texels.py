@@ -214,7 +214,7 @@ def test_wall_lamp_shows_no_ring_against_cycles(lamp_and_frame_renders):
 
     The issue asks that no ring be brighter or darker than the surrounding wall by
     more than 2 %, compared with Cycles: per ring, our mean within 2 % of Cycles'.
-    Measured: +0.77 / -0.61 / -0.53 / +0.01 / +0.01 / -0.06 %.  Cycles' noise on a
+    Measured: +0.77 / -0.61 / -0.54 / -0.00 / -0.00 / -0.07 %.  Cycles' noise on a
     ring's mean (36-88 px, 1024 samples) is about 0.2 %."""
     err = _rings(lamp_and_frame_renders, "lamp")
     assert np.all(np.abs(err) < 0.02)
@@ -224,11 +224,12 @@ def test_picture_frame_shows_no_ring_against_cycles(lamp_and_frame_renders):
     """The rings of wall pixels 1-6 px around the picture frame, 1 cm in front of
     the lit wall: per ring, our mean within the issue's 2 % of Cycles'.
 
-    Measured: -0.47 / -0.99 / +0.16 / +0.04 / +0.02 / -0.00 %.  The map vertices
+    Measured: -0.36 / -0.83 / +0.24 / +0.08 / +0.04 / +0.00 %.  The map vertices
     behind the frame's edge show the light of the visible part of their cells
     (`cover.visible_light`: the first few millimetres outside the frame, in its
     contact shadow).  Before, they showed a donor's light, the fully lit wall one or
-    two texels out: ring 1 +2.34 %; and before texels covered at short range were
+    two texels out: ring 1 +2.34 % (-0.47 % with this, before the quadrant split of
+    `source_split`); and before texels covered at short range were
     told apart (`cover.NEAR_POINT`), -12.7 % (the vertices in the frame's shadow
     reached the visible wall through the interpolation).  Cycles' noise on a ring's
     mean is about 0.2 %."""
