@@ -22,7 +22,7 @@ from .visibility import CAST_REL, offset_points
 
 __all__ = ["lit_normals", "scene_scale", "buried", "hidden_fraction", "burial_rays",
            "visible_area", "hidden_donors", "visible_light", "partly_buried", "cell_offsets", "open_faces",
-           "covered", "BURIAL_RAYS", "HIDDEN_POINT", "NEAR_POINT", "COVER_REACH", "COVERED",
+           "covered", "receiving_points", "NUDGE", "BURIAL_RAYS", "HIDDEN_POINT", "NEAR_POINT", "COVER_REACH", "COVERED",
            "OPEN_FACE", "RECEIVERS"]
 
 #: Receivers of the burial test traced at once.
@@ -270,6 +270,39 @@ def _covers(tx):
     if tx.near is not None:
         out |= tx.near > NEAR_POINT
     return out
+
+
+#: How far towards its neighbour that looks out best (a fraction of the way) a map
+#: vertex that sees some unlit side of surfaces receives its indirect light
+#: (:func:`receiving_points`).
+NUDGE = 0.25
+
+
+def receiving_points(tx, rows):
+    """(k,3) where texels ``rows`` receive indirect light: the map vertex, or, where
+    some of its burial rays meet the unlit side of surfaces (``tx.hidden`` > 0: a
+    vertex on a junction's line, as a floor's row along the foot of a wall, casts
+    half its rays into the wall and would receive half the light the floor beside
+    it does), :data:`NUDGE` of the way towards its live 8-neighbour that sees the
+    least of it, when that one sees less."""
+    rows = np.asarray(rows, np.int64)
+    P = tx.points[rows].copy()
+    if tx.hidden is None:
+        return P
+    sel = np.flatnonzero(tx.hidden[rows] > 0)
+    if not len(sel):
+        return P
+    r = rows[sel]
+    nbr = _neighbours(tx.keys, r)                                   # (k, 8)
+    n0 = np.maximum(nbr, 0)
+    good = (nbr >= 0) & (tx.area[n0] > 0) & ~tx.buried[n0]
+    hid = np.where(good, tx.hidden[n0].astype(np.float64), np.inf)
+    col = np.argmin(hid, axis=1)                    # the first least hidden, in order
+    k = np.arange(len(r))
+    better = hid[k, col] < tx.hidden[r]
+    to = n0[k, col][better]
+    P[sel[better]] += NUDGE * (tx.points[to] - P[sel[better]])
+    return P
 
 
 def hidden_donors(tx):

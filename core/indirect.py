@@ -43,6 +43,15 @@ ANALYTIC_PAIRS = 10_000_000
 HIDDEN = 0.5
 #: Test rays per node (and per candidate texel) of that check.
 BURIAL_PROBE = 16
+#: The hemicube's patches that carry the first :data:`EXACT_SHARE` of the first
+#: bounce's power (at most :data:`EXACT_PATCHES` of them) get analytic factors
+#: (`Indirect._exact_columns`).
+EXACT_SHARE = 0.9
+EXACT_PATCHES = 256
+#: ... from receivers farther than this many patch radii (nearer ones, beside a
+#: junction, keep the hemicube's: it resolves a near patch well, and point
+#: factors there miss light that goes into the corner).
+EXACT_NEAR = 4.0
 
 
 def choose_stride(n_texels, max_elements):
@@ -140,6 +149,8 @@ class Indirect:
         #: counts of :func:`.source_split.split_correction` (patches split, element x
         #: patch pairs given occluded factors); None before it ran
         self.split_stats = None
+        #: patches given analytic factors among the hemicube's (`_exact_columns`)
+        self.exact_patches = 0
         self._reach_all = None                  # (M,) patch_reach of every patch, once
         self.input = bake_input
         self.result = result
@@ -180,7 +191,8 @@ class Indirect:
         #: (F,) faces that lie in their view plane (a patch there lights none of them)
         self.planar = patches_mod.planar_faces(bi, self.faces, self.frames)
         rc = radiosity.Receivers(
-            points=tx.points[self.element_texel], normals=tx.normals[self.element_texel],
+            points=cover.receiving_points(tx, self.element_texel),
+            normals=tx.normals[self.element_texel],
             albedo=self._mean(tx.albedo), area=self._sum(tx.area),
             face=tx.face[self.element_texel],
             ij=np.stack([tx.i, tx.j], 1)[self.element_texel], face_origin=origin,
@@ -227,6 +239,7 @@ class Indirect:
                 rows[a:b] = self.pool.rows(rc.points[a:b], rc.normals[a:b], items,
                                            sv.n_patches, self.hemicube_res)
                 yield part * b / len(rc)
+            self._exact_columns(rows)
             self._hc_columns = rows
             sv.set_matrix(rows)
         elif self.reach_rays > 0 and self.tracer is not None:
@@ -239,6 +252,48 @@ class Indirect:
             sv.irradiance += E
             sv.B += rc.albedo * E / np.pi
             yield 1.0
+
+    def _exact_columns(self, rows):
+        """Give the brightest patches of the first bounce occluded analytic columns in
+        the hemicube's ``rows`` (Ne, M), in place: the first :data:`EXACT_SHARE` of
+        its power that lands on a receiver, :data:`EXACT_PATCHES` patches at most.  A hemicube aliases a small
+        bright source (a sun patch seen from a wall): at 32 pixels, walls of a room lit
+        through a window came out 2-3 % off a gather of the same maps, either way."""
+        sv, rc = self.solver, self.elements
+        power = (np.bincount(sv.patch_of, (rc.radiance0 @ radiosity.LUMA) * rc.area,
+                             minlength=sv.n_patches))
+        power *= (rc.area @ rows) / sv.patch_area           # the share that lands
+        total = power.sum()
+        if total <= 0 or EXACT_PATCHES <= 0:
+            return
+        order = np.lexsort((np.arange(sv.n_patches), -power))
+        order = order[power[order] > 0]
+        upto = np.searchsorted(np.cumsum(power[order]), EXACT_SHARE * total) + 1
+        ms = np.sort(order[:min(upto, EXACT_PATCHES)])
+        poly = self.solver_polygons[ms]
+        centre = poly.mean(axis=1)
+        radius = np.linalg.norm(poly - centre[:, None], axis=2).max(axis=1)
+        jobs = []
+        for k, m in enumerate(ms.tolist()):
+            far = np.linalg.norm(rc.points - centre[k], axis=1) > EXACT_NEAR * radius[k]
+            jobs.append((m, np.flatnonzero(far)))
+        cols = self.pool.factors(rc.points, rc.normals, self.solver_polygons, jobs,
+                                 self.patch_contours)
+        # each row keeps the hemicube's sum (the solid angle it sees, exact in a closed
+        # room): the rest of the row takes up the difference
+        total = rows.sum(axis=1, dtype=np.float64)
+        old = np.zeros(len(rc))
+        new = np.zeros(len(rc))
+        for (m, far), c in zip(jobs, cols):
+            old[far] += rows[far, m]
+            new[far] += c
+        rest = total - old
+        scale = np.where(rest > 1e-6, (total - new) / np.where(rest > 1e-6, rest, 1.0), 1.0)
+        scale = np.clip(scale, 0.0, 2.0)
+        rows *= scale.astype(rows.dtype)[:, None]
+        for (m, far), c in zip(jobs, cols):
+            rows[far, m] = c
+        self.exact_patches = len(ms)
 
     # -- levels ---------------------------------------------------------------
     def _build_elements(self):

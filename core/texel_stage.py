@@ -149,11 +149,12 @@ def texel_steps(ind, chunk=64):
     ends = np.r_[starts[1:], len(pm)]
     ms = pm[starts]
     own = np.maximum(ind.element_of_texel, 0)
+    points = cover.receiving_points(tx, np.arange(len(tx)))
     yield 0.25
     for c0 in range(0, len(ms), chunk):
         sl = range(c0, min(len(ms), c0 + chunk))
         jobs = [(int(ms[k]), pt[starts[k]:ends[k]]) for k in sl]
-        factors = ind.pool.factors(tx.points, tx.normals, sv.polygons, jobs,
+        factors = ind.pool.factors(points, tx.normals, sv.polygons, jobs,
                                     ind.patch_contours)
         for (m, t), F in zip(jobs, factors):
             c = col[m]

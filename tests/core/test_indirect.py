@@ -174,6 +174,50 @@ def test_furnace_with_a_wall_of_stacked_boxes():
     assert under.sum() >= 10 and np.all(tx.area[under] == 0)
 
 
+def test_furnace_of_a_room_built_of_abutting_slabs():
+    """A closed 3 x 3 x 2.4 m room of 0.1 m slabs as modellers build one (walls
+    standing on the floor, the ceiling on the walls: coincident faces at every
+    junction), every baked texel starting at radiance c, albedo 0.75 (a light room:
+    a loss per bounce comes out about three times over): the radiance on its inner
+    surface is c / (1 - rho), area-weighted, within 1 %.  The elements and texels on a
+    junction's line receive a quarter texel off it (`cover.receiving_points`):
+    measured -0.34 % at 0.1 m texels (-3.4 % when they received on the line, where
+    half their hemicube looks into the wall)."""
+    from shadow_maps.core import emitters as em_mod
+    rho, c, t = 0.75, 0.5, 0.1
+    slabs = [((-1.5 - t, -1.5 - t, -t), (1.5 + t, 1.5 + t, 0.0)),
+             ((-1.5 - t, -1.5 - t, 2.4), (1.5 + t, 1.5 + t, 2.4 + t)),
+             ((-1.5 - t, -1.5 - t, 0.0), (-1.5, 1.5 + t, 2.4)),
+             ((1.5, -1.5 - t, 0.0), (1.5 + t, 1.5 + t, 2.4)),
+             ((-1.5, -1.5 - t, 0.0), (1.5, -1.5, 2.4)),
+             ((-1.5, 1.5, 0.0), (1.5, 1.5 + t, 2.4))]
+    tris = np.concatenate([scenes.box(lo, hi) for lo, hi in slabs])
+    pts, off, idx = scenes.soup_polygons(tris)
+    face = cluster.cluster_polygons(pts, off, idx, 5.0, 1e-9).face
+    lay = layout.build_layout(pts, off, idx, face, 0.1, margin=2)
+    M = np.eye(4)
+    M[:3, 3] = (0.2, 0.3, 1.2)                  # chooses the lit sides: the room's inside
+    lamp = em_mod.from_blender_light("POINT", M, energy=10.0, radius=0.01)
+    bi = bake.BakeInput(tris, face, np.full((len(tris), 3), rho), np.zeros((len(tris), 3)),
+                        lay.views, lay.atlas, emitters=[lamp])
+    with executors.SerialExecutor() as ex:
+        res = bake.bake(bi, ex)
+    res.baked.radiance[:] = c
+    ind, Ei = solve(bi, res, visibility.build(tris), threshold=1e-4)
+    tx = ind.texels
+    P = tx.points
+    inside = ((np.abs(P[:, 0]) <= 1.5 + 1e-6) & (np.abs(P[:, 1]) <= 1.5 + 1e-6)
+              & (P[:, 2] >= -1e-6) & (P[:, 2] <= 2.4 + 1e-6)
+              & (np.einsum("ij,ij->i", np.array([0.0, 0.0, 1.2]) - P, tx.normals) > 0))
+    seen = inside & (tx.area > 0)
+    total = c + tx.albedo[:, 0] * Ei[:, 0] / np.pi
+    mean = (total[seen] * tx.area[seen]).sum() / tx.area[seen].sum()
+    print(f"furnace of a room of slabs: {mean / (c / (1 - rho)) - 1:+.4f} "
+          f"({ind.form_factors}, {len(ind.elements)} elements)")
+    assert seen.sum() > 4000
+    assert mean == pytest.approx(c / (1 - rho), rel=0.01)
+
+
 @pytest.mark.parametrize("bounces", [1, 2, 4])
 def test_furnace_after_n_bounces(bounces):
     """After n indirect bounces (n + 1 reflections in all): E (1 - rho^(n+2)) / (1 - rho)."""
