@@ -276,11 +276,15 @@ def _covers(tx):
 #: vertex that sees some unlit side of surfaces receives its indirect light
 #: (:func:`receiving_points`).
 NUDGE = 0.25
+#: ... when at least this fraction of its burial rays meet the unlit side (a vertex on
+#: a junction's line: half of them).
+NUDGE_FROM = 0.25
 
 
 def receiving_points(tx, rows):
     """(k,3) where texels ``rows`` receive indirect light: the map vertex, or, where
-    some of its burial rays meet the unlit side of surfaces (``tx.hidden`` > 0: a
+    some of its burial rays meet the unlit side of surfaces (``tx.hidden`` at least
+    :data:`NUDGE_FROM`: a
     vertex on a junction's line, as a floor's row along the foot of a wall, casts
     half its rays into the wall and would receive half the light the floor beside
     it does), :data:`NUDGE` of the way towards its live 8-neighbour that sees the
@@ -289,7 +293,7 @@ def receiving_points(tx, rows):
     P = tx.points[rows].copy()
     if tx.hidden is None:
         return P
-    sel = np.flatnonzero(tx.hidden[rows] > 0)
+    sel = np.flatnonzero(tx.hidden[rows] >= NUDGE_FROM)
     if not len(sel):
         return P
     r = rows[sel]
