@@ -181,7 +181,7 @@ def test_atrium_furnace_loses_little_light_per_bounce():
 
     Walls of abutting boxes (piers, sills, arches, lintels), columns on plinths and
     galleries let light go missing where texels inside geometry are not recognised.
-    Tolerance 2.5 % area-weighted; measured at 0.5 m texels -1.8 %, and -3.6 % with
+    Tolerance 2.5 % area-weighted; measured at 0.5 m texels -1.77 %, and -3.6 % with
     hidden element nodes and covered texels left as they were (indirect.HIDDEN,
     cover.COVERED off)."""
     sys.path.insert(0, str(ROOT / "sample_blends"))
@@ -232,7 +232,9 @@ def test_atrium_render_matches_path_tracing():
     0.23 m texels with 16 bounces, rendered by Eevee from its maps, against a Cycles
     path-traced render (512 spp, 16 bounces, 100 px), over pixels showing one flat face.
 
-    Measured: relative RMSE 5.37 %, mean -1.76 / -1.64 / -1.55 % (R, G, B; 5.40 %,
+    Measured: relative RMSE 5.41 %, mean -1.90 / -1.74 / -1.61 % (R, G, B; 5.37 %,
+    -1.76 / -1.64 / -1.55 % before receiving points off junction lines and analytic
+    factors for the hemicube's bright patches; 5.40 %,
     -1.94 / -1.81 / -1.71 % before patches across sun and shadow edges shot their first
     bounce from their quadrants; 6.1 %, -2.2 /
     -2.0 / -2.0 % with Eevee's Linear lookup of the maps); the issue's
