@@ -191,12 +191,13 @@ def direct_irradiance(points, normals, emitters, tracer=None, quality=1.0, spaci
     dirs = [np.zeros((len(P), 4)), np.zeros((len(P), 4))] if directions else None
     if len(P):
         for i, em in enumerate(emitters):
+            # the world's sun keeps its direction (directional maps): its part apart
+            sun_dir = (_env.sun_direction(em) if dirs is not None and em.kind == _env.KIND
+                       else None)
+            sun = sun_dir is not None
             for side, sgn in enumerate((1.0, -1.0)):
                 salt = 2 * i + side + 1
                 Ns = sgn * N
-                # the world's sun keeps its direction (directional maps): its part apart
-                sun = (dirs is not None and em.kind == _env.KIND
-                       and _env.sun_direction(em) is not None)
                 if sun:
                     E, vis, E_dir = _env.environment_irradiance(em, P, Ns, tracer, counts,
                                                                 salt, split=True)
@@ -219,7 +220,7 @@ def direct_irradiance(points, normals, emitters, tracer=None, quality=1.0, spaci
                 out[side] += E
                 if dirs is not None:
                     if sun:
-                        l = np.broadcast_to(_env.sun_direction(em), P.shape)
+                        l = np.broadcast_to(sun_dir, P.shape)
                         dirs[side] += _directional.light_vector(E_dir, l, Ns)
                     else:
                         l = _directional.emitter_directions(em, P)
