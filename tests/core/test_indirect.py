@@ -134,6 +134,26 @@ def test_floor_under_a_wall_of_abutting_boxes_is_buried():
     assert not tx.buried[open_floor].any()
 
 
+def furnace_bake(tris, texel, rho, c, lamp_at):
+    """(BakeInput, BakeResult) of a furnace: ``tris`` laid out at ``texel``, albedo
+    ``rho``, every baked texel at radiance ``c``; a point light at ``lamp_at`` chooses
+    the lit sides (a furnace lit on both sides of every face would leave the side
+    rule a tie)."""
+    from shadow_maps.core import emitters as em_mod
+    pts, off, idx = scenes.soup_polygons(tris)
+    face = cluster.cluster_polygons(pts, off, idx, 5.0, 1e-9).face
+    lay = layout.build_layout(pts, off, idx, face, texel, margin=2)
+    M = np.eye(4)
+    M[:3, 3] = lamp_at
+    lamp = em_mod.from_blender_light("POINT", M, energy=10.0, radius=0.01)
+    bi = bake.BakeInput(tris, face, np.full((len(tris), 3), rho), np.zeros((len(tris), 3)),
+                        lay.views, lay.atlas, emitters=[lamp])
+    with executors.SerialExecutor() as ex:
+        res = bake.bake(bi, ex)
+    res.baked.radiance[:] = c
+    return bi, res
+
+
 def test_furnace_with_a_wall_of_stacked_boxes():
     """A furnace (every baked texel starts at radiance c, albedo rho, a closed
     room) holding a thin wall of two stacked boxes standing on the floor, as
@@ -142,23 +162,13 @@ def test_furnace_with_a_wall_of_stacked_boxes():
     sides of every face would leave the side rule a tie); then the radiance
     on the visible surface is c / (1 - rho), area-weighted, within 1 %, and
     the floor's texels under the wall are buried (measured -0.3 %)."""
-    from shadow_maps.core import cover, emitters as em_mod, texels as texels_mod
+    from shadow_maps.core import cover
     rho, c = 0.5, 0.5
     room = scenes.closed_box(n=2).triangles
     wall = [scenes.box((0.38, 0.1, 0.0), (0.42, 0.9, 0.3)),
             scenes.box((0.38, 0.1, 0.3), (0.42, 0.9, 0.6))]
     tris = np.concatenate([room] + wall)
-    pts, off, idx = scenes.soup_polygons(tris)
-    face = cluster.cluster_polygons(pts, off, idx, 5.0, 1e-9).face
-    lay = layout.build_layout(pts, off, idx, face, 0.05, margin=2)
-    M = np.eye(4)
-    M[:3, 3] = (0.2, 0.5, 0.8)
-    lamp = em_mod.from_blender_light("POINT", M, energy=10.0, radius=0.01)
-    bi = bake.BakeInput(tris, face, np.full((len(tris), 3), rho), np.zeros((len(tris), 3)),
-                        lay.views, lay.atlas, emitters=[lamp])
-    with executors.SerialExecutor() as ex:
-        res = bake.bake(bi, ex)
-    res.baked.radiance[:] = c
+    bi, res = furnace_bake(tris, 0.05, rho, c, (0.2, 0.5, 0.8))
     tr = visibility.build(tris)
     ind, Ei = solve(bi, res, tr, threshold=1e-4, max_elements=256)
     tx = ind.texels
@@ -183,7 +193,6 @@ def test_furnace_of_a_room_built_of_abutting_slabs():
     junction's line receive a quarter texel off it (`cover.receiving_points`):
     measured -0.34 % at 0.1 m texels (-3.4 % when they received on the line, where
     half their hemicube looks into the wall)."""
-    from shadow_maps.core import emitters as em_mod
     rho, c, t = 0.75, 0.5, 0.1
     slabs = [((-1.5 - t, -1.5 - t, -t), (1.5 + t, 1.5 + t, 0.0)),
              ((-1.5 - t, -1.5 - t, 2.4), (1.5 + t, 1.5 + t, 2.4 + t)),
@@ -192,17 +201,7 @@ def test_furnace_of_a_room_built_of_abutting_slabs():
              ((-1.5, -1.5 - t, 0.0), (1.5, -1.5, 2.4)),
              ((-1.5, 1.5, 0.0), (1.5, 1.5 + t, 2.4))]
     tris = np.concatenate([scenes.box(lo, hi) for lo, hi in slabs])
-    pts, off, idx = scenes.soup_polygons(tris)
-    face = cluster.cluster_polygons(pts, off, idx, 5.0, 1e-9).face
-    lay = layout.build_layout(pts, off, idx, face, 0.1, margin=2)
-    M = np.eye(4)
-    M[:3, 3] = (0.2, 0.3, 1.2)                  # chooses the lit sides: the room's inside
-    lamp = em_mod.from_blender_light("POINT", M, energy=10.0, radius=0.01)
-    bi = bake.BakeInput(tris, face, np.full((len(tris), 3), rho), np.zeros((len(tris), 3)),
-                        lay.views, lay.atlas, emitters=[lamp])
-    with executors.SerialExecutor() as ex:
-        res = bake.bake(bi, ex)
-    res.baked.radiance[:] = c
+    bi, res = furnace_bake(tris, 0.1, rho, c, (0.2, 0.3, 1.2))
     ind, Ei = solve(bi, res, visibility.build(tris), threshold=1e-4)
     tx = ind.texels
     P = tx.points
