@@ -21,9 +21,9 @@ from .vectors import frame_directions
 from .visibility import CAST_REL, offset_points
 
 __all__ = ["lit_normals", "scene_scale", "buried", "hidden_fraction", "burial_rays",
-           "visible_area", "hidden_donors", "visible_light", "partly_buried", "cell_offsets", "open_faces",
-           "covered", "receiving_points", "NUDGE", "BURIAL_RAYS", "HIDDEN_POINT", "NEAR_POINT", "COVER_REACH", "COVERED",
-           "OPEN_FACE", "RECEIVERS"]
+           "visible_area", "hidden_donors", "visible_light", "partly_buried", "cell_offsets",
+           "open_faces", "covered", "receiving_points", "NUDGE", "NUDGE_FROM", "BURIAL_RAYS",
+           "HIDDEN_POINT", "NEAR_POINT", "COVER_REACH", "COVERED", "OPEN_FACE", "RECEIVERS"]
 
 #: Receivers of the burial test traced at once.
 RECEIVERS = 1 << 15
@@ -273,8 +273,8 @@ def _covers(tx):
 
 
 #: How far towards its neighbour that looks out best (a fraction of the way) a map
-#: vertex that sees some unlit side of surfaces receives its indirect light
-#: (:func:`receiving_points`).
+#: vertex that sees the unlit side of surfaces receives its indirect light
+#: (:func:`receiving_points`) ...
 NUDGE = 0.25
 #: ... when at least this fraction of its burial rays meet the unlit side (a vertex on
 #: a junction's line: half of them).
@@ -283,12 +283,11 @@ NUDGE_FROM = 0.25
 
 def receiving_points(tx, rows):
     """(k,3) where texels ``rows`` receive indirect light: the map vertex, or, where
-    some of its burial rays meet the unlit side of surfaces (``tx.hidden`` at least
-    :data:`NUDGE_FROM`: a
-    vertex on a junction's line, as a floor's row along the foot of a wall, casts
-    half its rays into the wall and would receive half the light the floor beside
-    it does), :data:`NUDGE` of the way towards its live 8-neighbour that sees the
-    least of it, when that one sees less."""
+    at least :data:`NUDGE_FROM` of its burial rays meet the unlit side of surfaces
+    (``tx.hidden``: a vertex on a junction's line, as a floor's row along the foot of
+    a wall, casts half its rays into the wall and would receive half the light of
+    the floor beside it), :data:`NUDGE` of the way towards its live 8-neighbour that
+    sees the least of it, when that one sees less."""
     rows = np.asarray(rows, np.int64)
     P = tx.points[rows].copy()
     if tx.hidden is None:

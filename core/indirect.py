@@ -45,7 +45,7 @@ HIDDEN = 0.5
 BURIAL_PROBE = 16
 #: The hemicube's patches that carry the first :data:`EXACT_SHARE` of the first
 #: bounce's power (at most :data:`EXACT_PATCHES` of them) get analytic factors
-#: (`Indirect._exact_columns`).
+#: (`Indirect._exact_steps`).
 EXACT_SHARE = 0.9
 EXACT_PATCHES = 256
 #: ... from receivers farther than this many patch radii (nearer ones, beside a
@@ -149,7 +149,7 @@ class Indirect:
         #: counts of :func:`.source_split.split_correction` (patches split, element x
         #: patch pairs given occluded factors); None before it ran
         self.split_stats = None
-        #: patches given analytic factors among the hemicube's (`_exact_columns`)
+        #: patches given analytic factors among the hemicube's (`_exact_steps`)
         self.exact_patches = 0
         self._reach_all = None                  # (M,) patch_reach of every patch, once
         self.input = bake_input
@@ -238,8 +238,8 @@ class Indirect:
                 b = min(len(rc), a + step)
                 rows[a:b] = self.pool.rows(rc.points[a:b], rc.normals[a:b], items,
                                            sv.n_patches, self.hemicube_res)
-                yield part * b / len(rc)
-            self._exact_columns(rows)
+                yield 0.9 * part * b / len(rc)
+            yield from texels_mod.within(self._exact_steps(rows), 0.9 * part, part)
             self._hc_columns = rows
             sv.set_matrix(rows)
         elif self.reach_rays > 0 and self.tracer is not None:
@@ -253,34 +253,38 @@ class Indirect:
             sv.B += rc.albedo * E / np.pi
             yield 1.0
 
-    def _exact_columns(self, rows):
-        """Give the brightest patches of the first bounce occluded analytic columns in
-        the hemicube's ``rows`` (Ne, M), in place: the first :data:`EXACT_SHARE` of
-        its power that lands on a receiver, :data:`EXACT_PATCHES` patches at most.  A hemicube aliases a small
-        bright source (a sun patch seen from a wall): at 32 pixels, walls of a room lit
-        through a window came out 2-3 % off a gather of the same maps, either way."""
+    def _exact_steps(self, rows, chunk=32):
+        """Generator (yields the fraction done) giving the first bounce's brightest
+        patches occluded analytic columns in the hemicube's ``rows`` (Ne, M), in place:
+        those carrying the first :data:`EXACT_SHARE` of its power that lands on a
+        receiver (:data:`EXACT_PATCHES` at most), from receivers beyond
+        :data:`EXACT_NEAR` patch radii.  Each row keeps the hemicube's sum (the solid
+        angle it sees, exact in a closed room): the rest of the row takes up the
+        difference.  A 32-pixel hemicube aliases a small bright source seen from afar
+        (a sun patch seen from a wall): a room lit through a window had its walls
+        2-3 % off a gather of the same maps, either way (``docs/bake.md``)."""
         sv, rc = self.solver, self.elements
-        power = (np.bincount(sv.patch_of, (rc.radiance0 @ radiosity.LUMA) * rc.area,
-                             minlength=sv.n_patches))
+        power = np.bincount(sv.patch_of, (rc.radiance0 @ radiosity.LUMA) * rc.area,
+                            minlength=sv.n_patches)
         power *= (rc.area @ rows) / sv.patch_area           # the share that lands
-        total = power.sum()
-        if total <= 0 or EXACT_PATCHES <= 0:
+        if power.sum() <= 0 or EXACT_PATCHES <= 0:
             return
         order = np.lexsort((np.arange(sv.n_patches), -power))
         order = order[power[order] > 0]
-        upto = np.searchsorted(np.cumsum(power[order]), EXACT_SHARE * total) + 1
+        upto = np.searchsorted(np.cumsum(power[order]), EXACT_SHARE * power.sum()) + 1
         ms = np.sort(order[:min(upto, EXACT_PATCHES)])
         poly = self.solver_polygons[ms]
         centre = poly.mean(axis=1)
         radius = np.linalg.norm(poly - centre[:, None], axis=2).max(axis=1)
-        jobs = []
-        for k, m in enumerate(ms.tolist()):
-            far = np.linalg.norm(rc.points - centre[k], axis=1) > EXACT_NEAR * radius[k]
-            jobs.append((m, np.flatnonzero(far)))
-        cols = self.pool.factors(rc.points, rc.normals, self.solver_polygons, jobs,
-                                 self.patch_contours)
-        # each row keeps the hemicube's sum (the solid angle it sees, exact in a closed
-        # room): the rest of the row takes up the difference
+        jobs, cols = [], []
+        for a in range(0, len(ms), chunk):
+            part = [(int(m), np.flatnonzero(np.linalg.norm(rc.points - centre[a + k], axis=1)
+                                            > EXACT_NEAR * radius[a + k]))
+                    for k, m in enumerate(ms[a:a + chunk].tolist())]
+            cols += self.pool.factors(rc.points, rc.normals, self.solver_polygons, part,
+                                      self.patch_contours)
+            jobs += part
+            yield min(1.0, (a + chunk) / len(ms))
         total = rows.sum(axis=1, dtype=np.float64)
         old = np.zeros(len(rc))
         new = np.zeros(len(rc))
@@ -289,8 +293,7 @@ class Indirect:
             new[far] += c
         rest = total - old
         scale = np.where(rest > 1e-6, (total - new) / np.where(rest > 1e-6, rest, 1.0), 1.0)
-        scale = np.clip(scale, 0.0, 2.0)
-        rows *= scale.astype(rows.dtype)[:, None]
+        rows *= np.clip(scale, 0.0, 2.0).astype(rows.dtype)[:, None]
         for (m, far), c in zip(jobs, cols):
             rows[far, m] = c
         self.exact_patches = len(ms)
