@@ -251,8 +251,9 @@ def test_window_room_lit_by_an_hdri_matches_cycles(empty_scene):
 
 def test_ground_under_the_sky_texture_matches_cycles(empty_scene):
     """(c) A ground with two boxes under the Nishita sky and its sun disc: direct and full
-    within 3 % RMSE and 1 % per channel of Cycles (measured: direct 1.73 %, mean -0.04 /
-    -0.08 / -0.11 %; full 1.83 %, -0.02 / -0.07 / -0.11 %; before the comparison's
+    within 3 % RMSE and 1 % per channel of Cycles (measured: direct 1.24 %, mean -0.04 /
+    -0.06 / -0.07 %; full 1.34 %, +0.01 / -0.03 / -0.06 %; earlier 1.73 % and 1.83 %;
+    before the comparison's
     mask was traced through the render's own square frame and Eevee showed the maps
     without anisotropic filtering, 3.4 % and 2.99 %)."""
     scene = sky_scene(empty_scene)
