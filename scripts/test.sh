@@ -3,7 +3,7 @@
 #   scripts/test.sh [pytest args]          the whole suite (CI: .ci/run)
 #   scripts/test.sh --fast [pytest args]   without the tests marked slow
 #                                          (tests/conftest.py SLOW): core and
-#                                          quick Blender tests, about 3 minutes
+#                                          quick Blender tests, about 2 minutes
 # The tests run on SHADOW_MAPS_TEST_WORKERS pytest-xdist workers (default 2, the
 # machine's cores; 0: in this process, one after another). Tests that share a
 # module- or session-scoped fixture run on one worker (--dist loadgroup, the
