@@ -24,6 +24,7 @@ from . import radiosity, visibility
 from .formfactor import polygon_form_factors
 from . import cover
 from .patches import clip_polygons, newell, _area2_many
+from .texels import run_steps
 
 __all__ = ["split_correction", "split_steps", "SPREAD", "REACH"]
 
@@ -45,12 +46,7 @@ PARTS = 2
 def split_correction(ind, spread=SPREAD, reach=REACH, parts=PARTS, chunk=32):
     """(Ne, 3) irradiance (W/m^2) to add to the elements' first bounce
     (:func:`split_steps` run to the end)."""
-    gen = split_steps(ind, spread, reach, parts, chunk)
-    try:
-        while True:
-            next(gen)
-    except StopIteration as stop:
-        return stop.value
+    return run_steps(split_steps(ind, spread, reach, parts, chunk))
 
 
 def split_steps(ind, spread=SPREAD, reach=REACH, parts=PARTS, chunk=32):

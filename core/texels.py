@@ -24,7 +24,7 @@ from .cover import (COVER_REACH, HIDDEN_POINT, NEAR_POINT, RECEIVERS, burial_ray
                     visible_light)
 from .gap_light import gap_light
 
-__all__ = ["Texels", "texels", "texels_steps", "cell_coverage", "cell_centroids", "within"]
+__all__ = ["Texels", "texels", "texels_steps", "cell_coverage", "cell_centroids", "within", "run_steps"]
 
 _SUB = 4                # coverage samples per cell and axis (at least)
 _SUB_FACE = 1 << 16     # small faces get up to 16 x 16 per cell, this many in all
@@ -109,7 +109,7 @@ def cell_coverage(bi, ft, face, i, j):
     """(n,) fraction of each map vertex's cell covered by its face (0..1), the
     faces rasterized at ``k`` x ``k`` points per cell, many faces at once (in
     chunks of about :data:`_CHUNK` points)."""
-    return _run(_coverage_steps(bi, ft, face, i, j))
+    return run_steps(_coverage_steps(bi, ft, face, i, j))
 
 
 #: Points per axis over a cell whose mean places a border texel (:func:`cell_centroids`).
@@ -152,7 +152,7 @@ def cell_centroids(bi, ft, face, i, j, points, normals):
     return P, N
 
 
-def _run(gen):
+def run_steps(gen):
     """The return value of a generator of progress fractions."""
     try:
         while True:
@@ -204,7 +204,7 @@ def texels(bake_input, result, tracer=None, faces=None, quality=1.0):
 
     ``faces`` (`sampling.FaceTriangles`, optional) saves rebuilding the index.
     """
-    return _run(texels_steps(bake_input, result, tracer, faces, quality=quality))
+    return run_steps(texels_steps(bake_input, result, tracer, faces, quality=quality))
 
 
 def texels_steps(bake_input, result, tracer=None, faces=None, gap=True, quality=1.0):
