@@ -85,7 +85,8 @@ class ShadowMapsSceneSettings(bpy.types.PropertyGroup):
         "refinement radiosity on the maps); off bakes direct light only", default=True)
     indirect_threshold: FloatProperty(
         name="Unshot Light", description="Stop bouncing light when the light not yet "
-        "distributed is below this fraction of the first bounce's", default=0.01,
+        "distributed, counted where it will land, is below this fraction of the first "
+        "bounce's (light that leaves into the sky does not count)", default=0.01,
         min=1e-5, max=0.5, soft_min=1e-4, precision=4, subtype='FACTOR')
     indirect_bounces: IntProperty(
         name="Max Bounces", description="Indirect bounces at most (as Cycles' Diffuse "

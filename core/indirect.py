@@ -242,8 +242,9 @@ class Indirect:
             yield from texels_mod.within(self._exact_steps(rows), 0.9 * part, part)
             self._hc_columns = rows
             sv.set_matrix(rows)
+            sv.set_landing((rc.area @ rows) / sv.patch_area)
         elif self.reach_rays > 0 and self.tracer is not None:
-            self._reach(np.zeros(0, np.int64))
+            sv.set_landing(self._reach(np.arange(sv.n_patches)))
             yield part
         if split:
             # first bounce of patches across sun / shadow edges from their quadrants

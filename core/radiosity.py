@@ -169,8 +169,9 @@ class Solver:
         The shooters: patch of each receiver, its polygon (front towards the
         baked side) and area (m^2).
     threshold : float
-        Stop when the unshot power is below this fraction of the initial power
-        in every RGB channel.
+        Stop when the unshot power that will land on a receiver (each patch's
+        weighted by its ``landing`` share) is below this fraction of the initial
+        power's, in every RGB channel.
     max_shots : int, optional
         Stop after this many patch shots.
     ambient : bool
@@ -243,6 +244,12 @@ class Solver:
         self.history = []
         self.initial = np.pi * (rc.radiance0 * rc.area[:, None]).sum(axis=0)
         self.initial_luma = float(self.initial @ LUMA)
+        #: (M,) share of each patch's shot that lands on a receiver (1 until
+        #: :meth:`set_landing`): the stop test and the ambient term count unshot light
+        #: where it will land, so a scene's outer faces, whose light mostly leaves into
+        #: the sky, do not end the solve while the light inside a room is unshot
+        self.landing = np.ones(self.n_patches)
+        self._initial_landing = self.initial.copy()
         A = rc.area.sum()
         self._rho_mean = (rc.albedo * rc.area[:, None]).sum(0) / A if A > 0 else np.zeros(3)
         self.converged = self.initial_luma <= 0 or self.bounces == 0
@@ -263,15 +270,36 @@ class Solver:
     def _unshot_power(self):
         return np.pi * np.einsum("gnc,n->c", self.unshot[:self._top], self.rc.area)
 
-    @property
-    def unshot_fraction(self):
-        """Unshot power / initial power, the largest over the RGB channels (a
-        luminance ratio would let a strongly coloured bounce lag)."""
+    def set_landing(self, share):
+        """Set :attr:`landing` ((M,) share of each patch's shot that lands on a
+        receiver, clipped to [0, 1]: from the factor matrix's columns, or rays)."""
+        share = np.clip(np.nan_to_num(np.asarray(share, np.float64).reshape(self.n_patches)),
+                        0.0, 1.0)
+        self.landing = share
+        rc = self.rc
+        P0 = np.stack([np.bincount(self.patch_of, rc.radiance0[:, c] * rc.area,
+                                   minlength=self.n_patches) for c in range(3)], 1)
+        self._initial_landing = np.pi * (P0 * share[:, None]).sum(axis=0)
+
+    def _unshot_landing(self, power=None):
+        """(3,) unshot power that will land (each patch's times its landing share;
+        ``power``: :meth:`_patch_power` when the caller has it)."""
+        power = self._patch_power() if power is None else power
+        return np.einsum("tmc,m->c", power, self.landing)
+
+    def _unshot_ratio(self, power=None):
         if self.initial_luma <= 0:
             return 0.0
-        init = self.initial
-        ratio = np.where(init > 0, self._unshot_power() / np.where(init > 0, init, 1.0), 0.0)
+        init = self._initial_landing
+        ratio = np.where(init > 0, self._unshot_landing(power) / np.where(init > 0, init, 1.0),
+                         0.0)
         return float(ratio.max())
+
+    @property
+    def unshot_fraction(self):
+        """Unshot power that will land / the initial power's, the largest over the
+        RGB channels (a luminance ratio would let a strongly coloured bounce lag)."""
+        return self._unshot_ratio()
 
     def _landing(self):
         """(r (3,), rho (3,)): the share of the shots so far that landed on a receiver
@@ -289,16 +317,22 @@ class Solver:
         """(3,) irradiance [W/m^2] standing for the light not yet shot, spread evenly
         over the receivers' area (Cohen's ambient term, with the scene's openness).
 
-        Unshot power ``U`` lands in the share ``r`` that the shots so far saw land, is
-        reflected in the share ``rho`` they saw reflected, lands again, ...:
-        ``U r (1 + q + q^2 + ...)``, ``q = rho r``, summed over the bounces each
-        generation has left under the bounce cap.  A closed room (``r`` = 1) gives
-        Cohen's ``U / (A (1 - rho))``.
+        Unshot power ``U`` lands in the share ``r`` given by its patches' landing
+        shares (:attr:`landing`; before :meth:`set_landing`, the share the shots so
+        far saw land), is reflected in the share ``rho`` they saw reflected, lands
+        again, ...: ``U r (1 + q + q^2 + ...)``, ``q = rho r``, summed over the
+        bounces each generation has left under the bounce cap.  A closed room
+        (``r`` = 1) gives Cohen's ``U / (A (1 - rho))``.  The light left inside a
+        room lit through a window lands again there, that of its sunlit outer walls
+        goes into the sky: one share from all shots understated the first.
         """
         A = self.rc.area.sum()
         if A <= 0:
             return np.zeros(3)
         r, rho = self._landing()
+        if not np.all(self.landing == 1.0):
+            U = np.einsum("tmc->c", self._patch_power())
+            r = np.where(U > 0, self._unshot_landing() / np.where(U > 0, U, 1.0), r)
         q = np.minimum(rho * r, 1.0 - 1e-6)
         t = self._top
         w = self.unshot[:t] * self.rc.area[None, :, None]
@@ -380,8 +414,9 @@ class Solver:
             if self.max_shots is not None and self.shots >= self.max_shots:
                 break
             power = self._patch_power()                         # (G,M,3)
-            luma = power.sum(axis=0) @ LUMA
-            unshot = self.unshot_fraction
+            raw = power.sum(axis=0) @ LUMA
+            luma = raw * self.landing                           # what will land
+            unshot = self._unshot_ratio(power)
             free = unshot < self.threshold       # done; go on only while it costs nothing
             if free and unshot < self.threshold * self.free_factor:
                 self.converged = True
@@ -389,11 +424,12 @@ class Solver:
             cached = self.have
             if free:                              # only patches whose factors are cached
                 luma = np.where(cached, luma, 0.0)
-                if luma.sum() <= self.threshold * self.free_factor * self.initial_luma:
+                if luma.sum() <= (self.threshold * self.free_factor
+                                  * float(self._initial_landing @ LUMA)):
                     self.converged = True         # the rest lies with never-shot patches
                     break
             order = np.lexsort((np.arange(self.n_patches), -luma))
-            order = order[luma[order] > 0]
+            order = order[raw[order] > 0]
             sel = order[:self.batch]
             if sel.size and cached[sel].all():    # a sweep: every cached lit patch at once
                 sel = order[cached[order]]

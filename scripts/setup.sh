@@ -26,7 +26,11 @@ make_env() {  # make_env <dir> <requirements file>
     echo "setup: reusing $dir"
     return
   fi
-  [ -x "$dir/bin/python" ] || "$python311" -m venv "$dir"
+  # an environment whose creation was interrupted has a python but no pip: make it again
+  if ! { [ -x "$dir/bin/python" ] && "$dir/bin/python" -m pip --version >/dev/null 2>&1; }; then
+    rm -rf "$dir"
+    "$python311" -m venv "$dir"
+  fi
   "$dir/bin/python" -m pip install -q --disable-pip-version-check -r "$req"
   echo "$want" > "$stamp"
   echo "setup: $dir ready"

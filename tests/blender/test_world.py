@@ -226,16 +226,17 @@ def test_open_box_under_a_uniform_world_matches_cycles(empty_scene):
 
 
 @KNOWN_LIMIT
-@pytest.mark.xfail(strict=True, reason="not yet within the issue's bounds: full 4.17 % "
-                   "RMSE, mean -2.61 % (direct 2.39 %, -0.92 %: within): at one bounce a "
-                   "gather of our own direct maps is 1.75 % below Cycles' first bounce "
-                   "on the walls, not explained yet, and 1024 samples leave 3.5 % RMSE "
-                   "of noise in the reference (docs/bake.md)")
+@pytest.mark.xfail(strict=True, reason="not yet within the issue's bounds: full 4.01 % "
+                   "RMSE, mean -1.51 % (direct 2.39 %, -0.92 %: within): the first bounce "
+                   "reads -1.3 % against Cycles' (the sunlit floor's direct light -1.0 %, "
+                   "not explained yet), and 1024 samples leave 3.5 % RMSE of noise in "
+                   "the reference (docs/bake.md)")
 def test_window_room_lit_by_an_hdri_matches_cycles(empty_scene):
     """(b) A room lit only through a window by an equirectangular HDRI made here (a small
     bright sun on a dim sky, rotated by a Mapping node): direct and full within 3 % RMSE
     and 1 % per channel of Cycles.  Measured: direct 2.39 %, mean -0.92 / -0.91 /
-    -0.88 %; full 4.17 %, -2.61 % (14.9 %, -5.7 % before the mask and filtering fixes
+    -0.88 %; full 4.01 %, -1.51 % (4.17 %, -2.61 % before the solver's stop test
+    counted landing light; 14.9 %, -5.7 % before the mask and filtering fixes
     of render_compare.py, 4.36 %, -3.39 % before the measured ambient term, 4.35 %,
     -3.37 % before receiving points off junction lines and analytic factors for the
     hemicube's bright patches).  Two Cycles references of 1024 samples differ by 4.9 %

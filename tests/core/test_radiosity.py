@@ -267,3 +267,44 @@ def test_progress_callback_and_face_frames():
     I, J = np.meshgrid(np.arange(ru), np.arange(rv))         # (rv, ru)
     mine = o[0] + h[0] * (I[..., None] * u[0] + J[..., None] * vv[0])
     assert grid.shape == mine.shape and np.abs(grid - mine).max() < 1e-12
+
+
+def _room_beside_a_bright_open_face(k=12, rho=0.5, outside=100.0):
+    """A solver over a closed 'room' of ``k`` receivers (each its own patch, uniform
+    factors 1 / (k - 1) between them: rows sum to 1) and ``k`` 'outer' receivers whose
+    shots all leave into the sky (zero columns) with ``outside`` times the room's first
+    radiance, as the sunlit outer walls of a room lit through a window."""
+    n = 2 * k
+    F = np.zeros((n, n))
+    F[:k, :k] = (1.0 - np.eye(k)) / (k - 1)
+    radiance0 = np.where(np.arange(n) < k, 1.0, outside)[:, None] * np.ones(3)
+    rc = rad.Receivers(points=np.zeros((n, 3)), normals=np.tile([0.0, 0.0, 1.0], (n, 1)),
+                       albedo=rho, area=1.0, face=np.zeros(n, np.int64),
+                       ij=np.zeros((n, 2), np.int64), face_origin=np.zeros((1, 3)),
+                       face_u=[[1.0, 0, 0]], face_v=[[0, 1.0, 0]], face_texel=1.0,
+                       radiance0=radiance0)
+    return rc, F
+
+
+@pytest.mark.parametrize("ambient", [False, True])
+def test_light_trapped_in_a_room_is_shot_though_bright_outer_faces_dominate(ambient):
+    """The stop test counts unshot light where it will land: the outer faces' power
+    (100 times the room's, all of it leaving) must not end the solve while the room's
+    light is unshot.  Exact room radiance: rho / (1 - rho) (a furnace); counting all
+    power against all initial power stopped after about four bounces, 6 % low (and the
+    ambient term, with the whole scene's landing share, made up little of it)."""
+    rho, k = 0.5, 12
+    rc, F = _room_beside_a_bright_open_face(k, rho)
+    n = len(rc)
+    s = rad.Solver(rc, patches=(np.arange(n), np.zeros((n, 4, 3)), np.ones(n)),
+                   columns=None, threshold=0.01, ambient=ambient)
+    s.set_matrix(F)
+    s.set_landing(rc.area @ F / 1.0)
+    assert s.landing[:k] == pytest.approx(1.0) and np.all(s.landing[k:] == 0.0)
+    sol = s.run()
+    room = sol.radiance[:k] / (rho / (1 - rho))
+    # the stop: 1 % of the landing power, then on to 0.1 % while shots are cached:
+    # what is left is below 0.1 % x (1 + rho + ...) = 0.2 % of the room's light
+    # (the ambient term spreads what is left over the outer faces too: 0.05 % low)
+    assert np.abs(room - 1.0).max() < (1e-3 if ambient else 3e-3)
+    assert sol.unshot_fraction < 0.01 * s.free_factor + 1e-12
