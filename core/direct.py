@@ -71,10 +71,11 @@ def _polygon(em, P, N, tracer, counts, salt):
     return F, vis
 
 
-def _one_side(em, P, N, tracer, counts, salt):
-    """RGB irradiance (n, 3) and visible fraction (n,) (1: unshadowed)."""
+def _one_side(em, P, N, tracer, counts, salt, part=None):
+    """RGB irradiance (n, 3) and visible fraction (n,) (1: unshadowed); ``part``: the
+    world's 'sky' or 'sun' alone (`environment.environment_irradiance`)."""
     if em.kind == _env.KIND:                 # the world, at infinity
-        return _env.environment_irradiance(em, P, N, tracer, counts, salt)
+        return _env.environment_irradiance(em, P, N, tracer, counts, salt, part=part)
     if em.kind == "MESH":
         return mesh_irradiance(em, P, N, tracer, counts, salt)
     if em.kind in ("POINT", "SPOT"):
@@ -191,41 +192,41 @@ def direct_irradiance(points, normals, emitters, tracer=None, quality=1.0, spaci
     dirs = [np.zeros((len(P), 4)), np.zeros((len(P), 4))] if directions else None
     if len(P):
         for i, em in enumerate(emitters):
-            # the world's sun keeps its direction (directional maps): its part apart
-            sun_dir = (_env.sun_direction(em) if dirs is not None and em.kind == _env.KIND
-                       else None)
-            sun = sun_dir is not None
+            world = em.kind == _env.KIND
+            # the world's sun keeps its direction (directional maps)
+            sun_dir = _env.sun_direction(em) if dirs is not None and world else None
+            # the world's sky and sun apart, each with its own penumbrae and second look:
+            # one visible fraction for both made every receiver that saw the sky through
+            # a window a penumbra seed, so the sun's rim beside it was never looked at again
+            parts = ("sky", "sun") if world and _env.has_sun(em) else (None,)
             for side, sgn in enumerate((1.0, -1.0)):
                 salt = 2 * i + side + 1
                 Ns = sgn * N
-                if sun:
-                    E, vis, E_dir = _env.environment_irradiance(em, P, Ns, tracer, counts,
-                                                                salt, split=True)
-                else:
-                    E, vis = _one_side(em, P, Ns, tracer, counts, salt)
-                first[side] += E
-                if ring is not None and tracer is not None:
-                    seeds = (vis > 0.0) & (vis < 1.0)
-                    again = np.flatnonzero(ring(seeds) & ~seeds) if seeds.any() else []
-                    if len(again):
-                        E = E.copy()
-                        more = (min(4 * n0, nmax), nmax, tol)
-                        if sun:
-                            E_dir = E_dir.copy()
-                            E[again], _, E_dir[again] = _env.environment_irradiance(
-                                em, P[again], Ns[again], tracer, more, salt, split=True)
-                        else:
-                            E[again] = _one_side(em, P[again], Ns[again], tracer, more,
-                                                 salt)[0]
-                out[side] += E
-                if dirs is not None:
-                    if sun:
-                        l = np.broadcast_to(sun_dir, P.shape)
-                        dirs[side] += _directional.light_vector(E_dir, l, Ns)
+                got, got_first = 0.0, 0.0     # the emitter's whole light, then added
+                for part in parts:            # (lamps + world = the two apart, exactly)
+                    E, vis = _one_side(em, P, Ns, tracer, counts, salt, part)
+                    got_first = got_first + E
+                    if ring is not None and tracer is not None:
+                        seeds = (vis > 0.0) & (vis < 1.0)
+                        again = np.flatnonzero(ring(seeds) & ~seeds) if seeds.any() else []
+                        if len(again):
+                            E = E.copy()
+                            more = (min(4 * n0, nmax), nmax, tol)
+                            E[again] = _one_side(em, P[again], Ns[again], tracer, more, salt,
+                                                 part)[0]
+                    got = got + E
+                    if dirs is None:
+                        continue
+                    if world:
+                        if part == "sun" and sun_dir is not None:
+                            l = np.broadcast_to(sun_dir, P.shape)
+                            dirs[side] += _directional.light_vector(E, l, Ns)
                     else:
                         l = _directional.emitter_directions(em, P)
                         if l is not None:
                             dirs[side] += _directional.light_vector(E, l, Ns)
+                first[side] += got_first
+                out[side] += got
     extra = tuple(dirs) if dirs is not None else ()
     if first_stage:
         return (out[0], out[1], first[0], first[1]) + extra

@@ -49,7 +49,7 @@ from .formfactor import tangent_frames
 from .sample_points import concentric_disk, receiver_shifts, sobol_2d
 from .visibility import shadow_segments
 
-__all__ = ["Environment", "KIND", "environment_irradiance", "unoccluded_irradiance", "sun_direction",
+__all__ = ["Environment", "KIND", "environment_irradiance", "has_sun", "unoccluded_irradiance", "sun_direction",
            "pixel_directions", "pixel_solid_angles", "direction_pixels", "world_share",
            "SUN_CONTRAST", "SUN_PIXELS", "SKY_FIRST", "SKY_RAYS"]
 
@@ -373,11 +373,17 @@ def sun_direction(env):
     return d / n if n > 0 else None
 
 
+def has_sun(env):
+    """Whether the environment has sun pixels (a part of its own, `SUN_CONTRAST`)."""
+    return _parts(env).sun is not None
+
+
 def environment_irradiance(env, points, normals, tracer=None, counts=(16, 256, 0.0), salt=0,
-                           split=False):
+                           split=False, part=None):
     """RGB irradiance (n, 3) on one side of receivers, and their visible fraction (n,)
     (luminance-weighted; 1 unshadowed), for ``direct.direct_irradiance``; ``split``:
-    also the sun's part of the irradiance (n, 3) (zeros without a sun).
+    also the sun's part of the irradiance (n, 3) (zeros without a sun).  ``part``:
+    'sky' or 'sun' for that part alone (its own visible fraction), None for both.
 
     ``counts`` are the lamps' (first-stage rays, rays at most, tolerance):
     the sun part takes them as they are, the sky part `SKY_RAYS` times as many
@@ -389,10 +395,12 @@ def environment_irradiance(env, points, normals, tracer=None, counts=(16, 256, 0
     P = np.asarray(points, np.float64).reshape(-1, 3)
     N = np.asarray(normals, np.float64).reshape(-1, 3)
     parts = _parts(env)
+    if part not in (None, "sky", "sun"):
+        raise ValueError(f"part must be None, 'sky' or 'sun', not {part!r}")
     n0, nmax = int(counts[0]), int(counts[1])
     salt = _SALT + (int(salt) - 1) % 2
-    sky = _sky_e0(parts, N)
-    sun = _sun_e0(parts, N) if parts.sun is not None else None
+    sky = _sky_e0(parts, N) if part != "sun" else np.zeros((len(N), 3))
+    sun = _sun_e0(parts, N) if parts.sun is not None and part != "sky" else None
     E0 = sky if sun is None else sky + sun
     if tracer is None or not env.cast_shadow or not len(P):
         if split:
