@@ -226,25 +226,24 @@ def test_open_box_under_a_uniform_world_matches_cycles(empty_scene):
 
 
 @KNOWN_LIMIT
-@pytest.mark.xfail(strict=True, reason="not yet within the issue's bounds: full 4.01 % "
-                   "RMSE, mean -1.51 % (direct 2.39 %, -0.92 %: within): the first bounce "
-                   "reads -1.3 % against Cycles' (the sunlit floor's direct light -1.0 %, "
-                   "not explained yet), and 1024 samples leave 3.5 % RMSE of noise in "
-                   "the reference (docs/bake.md)")
+@pytest.mark.xfail(strict=True, reason="not yet within the issue's bounds: the full "
+                   "bake's mean reads -1.00 / -0.99 / -0.98 % (RMSE 2.45 %: within), the "
+                   "indirect light 2-5 % low within a few texels of the room's junctions "
+                   "(docs/bake.md)")
 def test_window_room_lit_by_an_hdri_matches_cycles(empty_scene):
     """(b) A room lit only through a window by an equirectangular HDRI made here (a small
     bright sun on a dim sky, rotated by a Mapping node): direct and full within 3 % RMSE
-    and 1 % per channel of Cycles.  Measured: direct 2.39 %, mean -0.92 / -0.91 /
-    -0.88 %; full 4.01 %, -1.51 % (4.17 %, -2.61 % before the solver's stop test
-    counted landing light; 14.9 %, -5.7 % before the mask and filtering fixes
-    of render_compare.py, 4.36 %, -3.39 % before the measured ambient term, 4.35 %,
-    -3.37 % before receiving points off junction lines and analytic factors for the
-    hemicube's bright patches).  Two Cycles references of 1024 samples differ by 4.9 %
-    RMSE here (full), 3.5 % each: the full comparison's RMSE cannot reach 3 % at this
-    size and sample count, whatever the maps."""
+    and 1 % per channel of Cycles.  The full comparison renders 32 px at 4096 samples
+    (the same Cycles time as 64 px at 1024): there two references of different seeds
+    differ by 2.4 % RMSE, 1.7 % each, where at 64 px and 1024 samples they differed by
+    4.9 %, 3.5 % each, above the bound whatever the maps.  Measured: direct 1.79 %, mean
+    -0.48 / -0.45 / -0.43 %; full 2.45 %, -1.00 / -0.99 / -0.98 % (64 px, 1024
+    samples: 3.71 %, -1.06 %; before the sun's own penumbra pass 4.01 %, -1.51 %;
+    before the solver's stop test counted landing light 4.17 %, -2.61 %; 14.9 %, -5.7 %
+    before the mask and filtering fixes of render_compare.py)."""
     scene = window_room_scene(empty_scene)
     direct = _compare(scene, "window room", False, samples=512)
-    full = _compare(scene, "window room", True, samples=1024)
+    full = _compare(scene, "window room", True, samples=4096, size=32)
     for rmse, mean, count in (direct, full):
         assert count > 300
         assert rmse < 0.03 and np.all(np.abs(mean) < 0.01)
