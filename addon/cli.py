@@ -374,8 +374,8 @@ def build_parser():
     p.add_argument("--bounces", type=_number(int, 0, 1000),
                    help="indirect bounces at most, 0 to 1000 (0 = direct only)")
     p.add_argument("--unshot", type=_number(float, 1e-5, 0.5), help="stop bouncing when "
-                   "the light not yet distributed is below this fraction of the first "
-                   "bounce, 0.00001 to 0.5 (default 0.01)")
+                   "the light not yet distributed that will land on a surface is below "
+                   "this fraction of the first bounce's, 0.00001 to 0.5 (default 0.01)")
     p.add_argument("--form-factors", choices=("auto", "analytic", "hemicube"),
                    help="how bounced light finds its receivers (default: the scene's)")
     p.add_argument("--maps", choices=("radiance", "lighting"),
