@@ -1,8 +1,9 @@
 """Element nodes on the faces' map grids (the indirect pass's elements).
 
 On each face, along each axis, the map vertices ``0, stride, 2 stride, ...,
-res - 1`` (an axis shorter than ``stride``: its middle vertex), held as CSR arrays
-over faces; a texel's nearest node and the two nodes around it.
+res - 1`` (an axis shorter than ``stride``: its middle vertex), and on an axis at
+least ``2 stride`` long also ``1`` and ``res - 2`` (`EDGE_NODES`), held as CSR
+arrays over faces; a texel's nearest node and the two nodes around it.
 """
 from __future__ import annotations
 
@@ -12,6 +13,12 @@ __all__ = ["axis_nodes", "nearest_node", "bracket"]
 
 #: Bits of a node position in the (face, position) sort keys.
 _BITS = 21
+#: Also a node one map vertex in from each end of an axis at least ``2 stride`` long:
+#: indirect light changes fastest beside a junction (a floor beside a lit wall), where
+#: the elements' interpolation over ``stride`` texels read the window room's floor
+#: 5.4 % low within a texel of the walls, its full mean -1.06 % (with these nodes
+#: +0.1 % and -0.77 %; every 2 texels instead of 4: -0.90 %, 3 x the bake time).
+EDGE_NODES = True
 
 
 def axis_nodes(res, stride):
@@ -28,6 +35,14 @@ def axis_nodes(res, stride):
     owner = np.repeat(np.arange(len(res)), count)
     k = np.arange(offsets[-1]) - offsets[owner]
     pos = np.where(long[owner], np.minimum(k * stride, res[owner] - 1), (res[owner] - 1) // 2)
+    edged = np.flatnonzero(res - 1 >= 2 * stride) if EDGE_NODES and stride > 1 else []
+    if len(edged):
+        f = np.concatenate([owner, edged, edged])
+        p = np.concatenate([pos, np.ones(len(edged), np.int64), res[edged] - 2])
+        key = np.unique((f << _BITS) + p)                  # sorted, without repeats
+        f, pos = key >> _BITS, key & ((1 << _BITS) - 1)
+        offsets = np.concatenate([[0], np.cumsum(np.bincount(f, minlength=len(res)))])
+        offsets = offsets.astype(np.int64)
     return offsets, pos
 
 

@@ -57,6 +57,7 @@ SLOW = frozenset({
 #: without parameters, or a whole file.
 FIRST = (
     "tests/blender/test_indirect_bake.py::test_atrium_render_matches_path_tracing",
+    "tests/blender/test_world.py::test_window_room_lit_by_an_hdri_matches_cycles",
     "tests/blender/test_world.py::test_ground_under_the_sky_texture_matches_cycles",
     "tests/blender/test_indirect_bake.py::test_atrium_furnace_loses_little_light_per_bounce",
     "tests/blender/test_indirect_bake.py::"

@@ -308,8 +308,10 @@ def test_first_bounce_of_a_lit_strip_whose_edge_cuts_a_patch():
     """A floor lit (radiance 1) along a wall, the lit strip's edge across a
     patch: the wall's mean irradiance is ``pi a F`` (Howell C-14, the strip as
     the map's texels hold it, 0.375 m).  One radiance per patch spreads the lit
-    part over the whole patch (-1.3 %); shooting such a patch's first bounce
-    from its quadrants (`source_split`) gives -0.56 %.  Tolerance 0.8 %."""
+    part over the whole patch (-1.3 %; -0.78 % with the elements one texel in from
+    the faces' borders, `element_grid.EDGE_NODES`); shooting such a patch's first
+    bounce from its quadrants (`source_split`) gives -0.56 % (-0.05 %).  Tolerance
+    0.8 %, and at most half the unsplit error."""
     wall = np.array([[[0, 0, 0], [0, 1, 0], [0, 1, 1]], [[0, 0, 0], [0, 1, 1], [0, 0, 1]]], float)
     tris = np.concatenate([_unit_square(0.0, True), wall])
     bi, res = prepare(tris, 0.05, 1.0, irradiance=lit_strip)
@@ -322,8 +324,8 @@ def test_first_bounce_of_a_lit_strip_whose_edge_cuts_a_patch():
         up = (tx.points[:, 2] > 1e-6) & (tx.area > 0)
         got[split] = (Ei[up, 0] * tx.area[up]).sum() / tx.area[up].sum() / want - 1
     assert ind.split_stats["patches"] > 0
-    assert abs(got[False]) > 0.01                 # the edge does cut patches
-    assert abs(got[True]) < 0.008
+    assert abs(got[False]) > 0.005                # the edge does cut patches
+    assert abs(got[True]) < min(0.008, abs(got[False]) / 2)
 
 
 def test_hemicube_form_factors_pass_the_furnace_and_the_closed_forms():
