@@ -55,7 +55,8 @@ EXACT_NEAR = 4.0
 
 
 def choose_stride(n_texels, max_elements):
-    """Element stride (>= 1) giving about ``max_elements`` elements."""
+    """Element stride (>= 1) giving about ``max_elements`` elements (before the nodes
+    beside face borders, `element_grid.EDGE_NODES`, and faces' single nodes)."""
     return max(1, int(np.ceil(np.sqrt(n_texels / max(1, int(max_elements))))))
 
 
