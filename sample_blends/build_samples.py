@@ -241,6 +241,43 @@ def build_atrium(detail=1.0):
     return scene
 
 
+def build_furnace(name, rho):
+    """A closed furnace for the energy tests and ``bench/bench_furnace.py``: the atrium
+    (``name='atrium'``) inside an enclosing box, or ``scenes.stacked_room``
+    (``'stack'``, closed already), every material of albedo ``rho``, one point light
+    (it only chooses the lit sides: the caller replaces the first radiance)."""
+    if name == "atrium":
+        scene = build_atrium()
+        for ob in list(scene.objects):
+            if ob.type == 'LIGHT':
+                bpy.data.objects.remove(ob)
+        X, Y, Z0, Z1 = 22.0, 16.0, -3.0, 27.0
+        box = np.array([[-X, -Y, Z0], [X, Y, Z1]])
+        lamp = (0.0, 0.0, 5.0)
+        mat = diffuse_material("Enclosure", (rho, rho, rho))
+        tris = _core_scenes().box(box[0], box[1], inward=True)
+        mesh_object("Enclosure", tris, mat, scene.collection)
+    elif name == "stack":
+        scene = reset()
+        sc = _core_scenes().stacked_room()
+        mat = diffuse_material("Stacked", (rho, rho, rho))
+        for g, part in enumerate(sc.names):
+            mesh_object(part, sc.triangles[sc.groups == g], mat, scene.collection)
+        lamp = (2.0, 1.0, 2.0)
+    else:
+        raise ValueError(f"no furnace scene {name!r}")
+    for mat in bpy.data.materials:
+        if mat.node_tree and "Principled BSDF" in mat.node_tree.nodes:
+            mat.node_tree.nodes["Principled BSDF"].inputs["Base Color"].default_value = \
+                (rho, rho, rho, 1.0)
+    data = bpy.data.lights.new("Lamp", 'POINT')
+    data.energy = 100.0
+    obj = bpy.data.objects.new("Lamp", data)
+    obj.location = lamp
+    scene.collection.objects.link(obj)
+    return scene
+
+
 BUILDERS = {"cornell_box": build_cornell_box, "sun_room": build_sun_room,
             "light_types": build_light_types, "atrium": build_atrium}
 

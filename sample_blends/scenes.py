@@ -21,6 +21,11 @@ Scenes
     sofa, a lamp and balls, built from boxes, cylinders and spheres; at
     ``detail=1`` it has a little over 100,000 triangles.  A 1.2 x 0.6 m
     ceiling panel 1 cm below the ceiling is the light.
+``stacked_room``
+    A closed 4 x 3 x 2.5 m room (metres, z up) of things as modellers stack them:
+    boxes on boxes (coincident faces), a table of a thin top on legs, books with
+    1 cm gaps on a shelf board, a crate 2 mm above the floor, a panel 1 cm off a
+    wall, a heap of 4 cm cubes and a sphere on a plinth (small and curved faces).
 ``closed_box``
     An axis-aligned box of zero-thickness walls (each face an n x n grid of
     quads, shared vertices bit-identical), facing inward by default.
@@ -30,7 +35,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ["ProceduralScene", "cornell_box", "furnished_room", "closed_box",
+__all__ = ["ProceduralScene", "cornell_box", "furnished_room", "closed_box", "stacked_room",
            "cube_quads", "soup_polygons",
            "quad_grid", "box", "cylinder", "sphere", "triangle_normals",
            "sample_surface_points"]
@@ -213,6 +218,41 @@ def closed_box(lo=(0.0, 0.0, 0.0), hi=(1.0, 1.0, 1.0), n=4, inward=True):
     """Closed box of zero-thickness walls, 12 n^2 triangles, group ``wall``."""
     B = _Builder()
     B.add("wall", box(lo, hi, n=n, inward=inward))
+    return B.done({})
+
+
+def stacked_room():
+    """A closed room of stacked objects, thin gaps and small faces (metres, z up).
+
+    Returns
+    -------
+    ProceduralScene
+        Groups: room (the six walls, facing in), stack, table, shelf, books,
+        crate, panel, cubes, ball.  No lights: the caller places its own.
+    """
+    B = _Builder()
+    B.add("room", box((0.0, 0.0, 0.0), (4.0, 3.0, 2.5), n=2, inward=True))
+    B.add("stack", np.concatenate([box((0.3, 0.3, 0.0), (1.1, 0.9, 0.5)),
+                                   box((0.4, 0.35, 0.5), (1.0, 0.85, 0.9)),
+                                   box((0.5, 0.45, 0.9), (0.9, 0.75, 1.2))]))
+    legs = [box((x, y, 0.0), (x + 0.05, y + 0.05, 0.72))
+            for x in (1.6, 2.75) for y in (1.2, 1.95)]
+    B.add("table", np.concatenate([box((1.55, 1.15, 0.72), (2.85, 2.05, 0.75))] + legs))
+    B.add("shelf", np.concatenate([box((3.0, 2.7, 0.0), (3.9, 2.98, 0.03)),
+                                   box((3.0, 2.7, 1.0), (3.9, 2.98, 1.03)),
+                                   box((3.0, 2.7, 0.03), (3.02, 2.98, 1.0)),
+                                   box((3.88, 2.7, 0.03), (3.9, 2.98, 1.0))]))
+    B.add("books", np.concatenate([box((3.05 + 0.07 * k, 2.72, 1.03),
+                                       (3.11 + 0.07 * k, 2.95, 1.25 + 0.02 * (k % 3)))
+                                   for k in range(11)]))
+    B.add("crate", box((2.2, 0.2, 0.002), (2.8, 0.7, 0.4)))
+    B.add("panel", box((0.01, 1.2, 0.8), (0.03, 2.2, 1.8)))
+    cubes = [box((1.8 + 0.045 * i, 2.5 + 0.045 * j, 0.04 * k),
+                 (1.84 + 0.045 * i, 2.54 + 0.045 * j, 0.04 * (k + 1)))
+             for i in range(4) for j in range(3) for k in range(2) if (i + j + k) % 3]
+    B.add("cubes", np.concatenate(cubes))
+    B.add("ball", np.concatenate([box((3.2, 0.5, 0.0), (3.6, 0.9, 0.6)),
+                                  sphere((3.4, 0.7, 0.8), 0.2, 24, 12)]))
     return B.done({})
 
 
