@@ -24,6 +24,7 @@ ROOT = os.path.dirname(HERE)
 sys.path.insert(0, HERE)
 sys.path.insert(0, os.path.join(ROOT, "sample_blends"))
 sys.path.insert(0, os.path.join(ROOT, "tests", "blender"))
+sys.path.insert(0, os.path.join(ROOT, "tests", "core"))      # furnace: the harness
 
 for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_v, "1")
@@ -39,9 +40,9 @@ def furnace_scene(name, rho):
 
 def run(name, texel, rho, threshold, c=0.5):
     import bpy
-    import numpy as np
     from shadow_maps.addon import bake_session, scene_io
-    from shadow_maps.core import bake as core_bake, indirect as core_indirect, radiosity
+    from shadow_maps.core import bake as core_bake
+    from furnace import element_mean, furnace_indirect, texel_mean
     scene = furnace_scene(name, rho)
     s = scene.shadow_maps
     s.objects, s.texel_size, s.indirect = 'ALL', texel, False
@@ -50,26 +51,20 @@ def run(name, texel, rho, threshold, c=0.5):
     for _ in session.steps():
         pass
     res = session.run.result()
-    res.baked.radiance[:] = c
     bi = session.bake_input
     t1 = time.perf_counter()
-    ind = core_indirect.Indirect(bi, res, core_bake.Context(bi).tracer, threshold=threshold)
+    ind = furnace_indirect(bi, res, core_bake.Context(bi).tracer, c, threshold=threshold)
     for _ in ind.steps():
         pass
-    E = ind.texel_irradiance() @ radiosity.LUMA / np.pi
+    got = texel_mean(ind)
     t2 = time.perf_counter()
     session.cancel()
-    tx = ind.texels
-    seen = tx.area > 0
     want = c / (1 - rho)
-    got = (E[seen] * tx.area[seen]).sum() / tx.area[seen].sum()
     sv = ind.solver
-    Ee = (sv.irradiance @ radiosity.LUMA) / np.pi
-    el = (Ee * ind.elements.area).sum() / ind.elements.area.sum()
-    led = sv.ledger()
     ind.close()
-    return dict(texels=int(seen.sum()), elements=len(ind.elements), shots=sv.shots,
-                texel_err=got / want - 1, element_err=el / want - 1, ledger=led,
+    return dict(texels=int((ind.texels.area > 0).sum()), elements=len(ind.elements),
+                shots=sv.shots, texel_err=got / want - 1,
+                element_err=element_mean(ind) / want - 1, ledger=sv.ledger(),
                 direct_s=t1 - t0, indirect_s=t2 - t1)
 
 
@@ -84,7 +79,7 @@ def main():
     import shadow_maps
     shadow_maps.register()
     print(f"{'scene':>7} {'texel':>6} {'rho':>5} {'texels':>8} {'elem':>6} {'shots':>7} "
-          f"{'texel err':>9} {'elem err':>9} {'received':>9} {'world':>7} {'lost':>7} "
+          f"{'texel err':>9} {'elem err':>9} {'received':>9} {'world':>7} {'other':>7} {'lost':>7} "
           f"{'set-up s':>8} {'indir s':>8}")
     for name in a.scene.split(","):
         for texel in (float(x) for x in a.texels.split(",")):
@@ -93,7 +88,7 @@ def main():
                 led = r["ledger"]
                 print(f"{name:>7} {texel:6.3f} {rho:5.2f} {r['texels']:8d} {r['elements']:6d} "
                       f"{r['shots']:7d} {100 * r['texel_err']:+8.2f}% {100 * r['element_err']:+8.2f}% "
-                      f"{100 * led['received']:8.2f}% {100 * led['world']:6.2f}% "
+                      f"{100 * led['received']:8.2f}% {100 * led['world']:6.2f}% {100 * led['other']:6.2f}% "
                       f"{100 * led['lost']:6.2f}% {r['direct_s']:8.1f} {r['indirect_s']:8.1f}",
                       flush=True)
 

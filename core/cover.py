@@ -20,7 +20,7 @@ from . import sampling
 from .vectors import frame_directions
 from .visibility import CAST_REL, offset_points
 
-__all__ = ["lit_normals", "scene_scale", "buried", "hidden_fraction", "burial_rays",
+__all__ = ["lit_normals", "scene_scale", "buried", "flush", "FLUSH_TOL", "hidden_fraction", "burial_rays",
            "visible_area", "hidden_donors", "visible_light", "partly_buried", "cell_offsets",
            "open_faces", "covered", "receiving_points", "NUDGE", "NUDGE_FROM", "BURIAL_RAYS",
            "HIDDEN_POINT", "NEAR_POINT", "COVER_REACH", "COVERED", "OPEN_FACE", "RECEIVERS"]
@@ -113,6 +113,74 @@ def burial_rays(points, normals, tracer, lit, scale, rays=BURIAL_RAYS, reach=Non
         close = par & (t < np.repeat(np.asarray(reach, np.float64), len(local)))
         near = close.reshape(n, -1).mean(axis=1)
     return back.reshape(n, -1).mean(axis=1), near
+
+
+#: Two triangles lie in one plane when their offsets differ by less than this
+#: fraction of the scene's size (:func:`flush`), their normals within about 0.1 degree.
+FLUSH_TOL = 1e-5
+FLUSH_NORMAL = 1 << 10
+
+
+def flush(bi, lit, tri, points, normals, scale, chunk=1 << 20):
+    """(n,) bool: points (on triangles ``tri``, facing ``normals``) that lie on a
+    baked triangle facing the other way in the same plane: the bottom of a box
+    resting on a single-sided floor, the touching faces of two abutting boxes.
+    Nothing can see such a side (it is pressed against the other surface), yet
+    rays cannot tell it: both surfaces lie at the same distance along any ray, and
+    from a floor of zero thickness the box bottom's burial rays only meet the void
+    below.  A plane test instead: triangles keyed by their plane (normal towards
+    the baked side, offset; :data:`FLUSH_TOL`), each point tested against the
+    triangles of its own plane's opposite (edges included)."""
+    tri = np.asarray(tri, np.int64)
+    out = np.zeros(len(tri), bool)
+    T = bi.triangles
+    ok = (bi.tri_face >= 0) & np.any(lit != 0, axis=1)
+    if not len(tri) or not ok.any():
+        return out
+    g = np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0])
+    g /= np.maximum(np.linalg.norm(g, axis=1, keepdims=True), 1e-300)
+    g *= np.where(np.einsum("ij,ij->i", g, lit) < 0, -1.0, 1.0)[:, None]
+    tol = FLUSH_TOL * scale
+
+    def key(n, p):
+        q = np.rint(n * FLUSH_NORMAL).astype(np.int64)
+        d = np.rint(np.einsum("ij,ij->i", n, p) / tol).astype(np.int64)
+        return np.concatenate([q, d[:, None]], 1)
+    bt = np.flatnonzero(ok)
+    tk = key(g[bt], T[bt, 0])
+    pn = g[tri] * np.where(np.einsum("ij,ij->i", g[tri], normals) < 0, -1.0, 1.0)[:, None]
+    pk = -key(pn, points)                           # the opposite plane's key
+    rows, inv = np.unique(np.concatenate([tk, pk]), axis=0, return_inverse=True)
+    inv = inv.reshape(-1)
+    gt, gp = inv[:len(bt)], inv[len(bt):]
+    order = np.argsort(gt, kind="stable")
+    start = np.searchsorted(gt[order], np.arange(len(rows) + 1))
+    cnt = start[gp + 1] - start[gp]                 # candidate triangles per point
+    pts = np.flatnonzero(cnt > 0)
+    if not len(pts):
+        return out
+    c = cnt[pts]
+    bounds = np.concatenate([[0], np.cumsum(c)])
+    for a0 in range(0, len(pts), max(1, chunk // max(1, int(c.max())))):
+        sl = slice(a0, a0 + max(1, chunk // max(1, int(c.max()))))
+        pp, cc = pts[sl], c[sl]
+        owner = np.repeat(np.arange(len(pp)), cc)
+        rank = np.arange(len(owner)) - np.repeat(bounds[sl.start:sl.start + len(pp)]
+                                                 - bounds[sl.start], cc)
+        cand = bt[order[start[gp[pp]][owner] + rank]]
+        p, ng = points[pp[owner]], g[cand]
+        pos = np.ones(len(owner), bool)
+        neg = pos.copy()
+        for u, v in ((0, 1), (1, 2), (2, 0)):           # either winding
+            e = T[cand, v] - T[cand, u]
+            sgn = np.einsum("ij,ij->i", np.cross(e, p - T[cand, u]), ng)
+            slack = tol * np.linalg.norm(e, axis=1)
+            pos &= sgn >= -slack
+            neg &= sgn <= slack
+        inside = np.zeros(len(pp), bool)
+        np.logical_or.at(inside, owner, pos | neg)
+        out[pp] |= inside
+    return out
 
 
 def scene_scale(bi):

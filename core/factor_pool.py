@@ -83,11 +83,11 @@ class HitItems:
         return out
 
 
-def _hemicube_worker(ref, points, normals, items, n_items, res):
+def _hemicube_worker(ref, points, normals, items, n_items, res, shares=False):
     from .hemicube import receiver_rows
     tracer = _tracer_for(ref)
     return receiver_rows(points, normals, tracer, HitItems(**items), n_items, res,
-                         offset=visibility.CAST_REL * tracer.scale)
+                         offset=visibility.CAST_REL * tracer.scale, shares=shares)
 
 
 # -- factor batches, here or in worker processes ---------------------------------
@@ -270,18 +270,23 @@ class FactorPool:
         cuts = np.linspace(0, count, n + 1).astype(int)
         futures = [self.executor.submit(executors.portable(worker), self.ref, *job(a, b))
                    for a, b in zip(cuts[:-1], cuts[1:])]
-        return np.concatenate([f.result() for f in futures])
+        parts = [f.result() for f in futures]
+        if isinstance(parts[0], tuple):
+            return tuple(np.concatenate(p) for p in zip(*parts))
+        return np.concatenate(parts)
 
-    def rows(self, points, normals, items, n_items, res):
-        """(R, n_items) hemicube factors (:func:`.hemicube.receiver_rows`),
-        receivers split over the executor's workers."""
+    def rows(self, points, normals, items, n_items, res, shares=False):
+        """(R, n_items) hemicube factors (:func:`.hemicube.receiver_rows`, with
+        ``shares`` also where the rest went), receivers split over the executor's
+        workers."""
         if self.ref is None or len(points) < 64:
             from .hemicube import receiver_rows
             return receiver_rows(points, normals, self.tracer, items, n_items, res,
-                                 offset=visibility.CAST_REL * self.tracer.scale)
+                                 offset=visibility.CAST_REL * self.tracer.scale,
+                                 shares=shares)
         plain = vars(items)
         return self._spread(_hemicube_worker, len(points), lambda a, b: (
-            points[a:b], normals[a:b], plain, n_items, res))
+            points[a:b], normals[a:b], plain, n_items, res, shares))
 
     def reach(self, polygons, ms, items, rays):
         """:func:`patch_reach` for patches ``ms``, split over the executor's workers."""

@@ -182,7 +182,7 @@ def hemicube_form_factors(point, normal, cast_fn, res, n_items=None, offset=0.0,
 
 
 def receiver_rows(points, normals, tracer, items, n_items, res=32, exact=True,
-                  offset=1e-6, rays_per_batch=1 << 18):
+                  offset=1e-6, rays_per_batch=1 << 18, shares=False):
     """Hemicube form factors from many receivers to every item, by ray casting.
 
     Each receiver's hemicube (``3 res^2`` cells, its frame from
@@ -206,18 +206,26 @@ def receiver_rows(points, normals, tracer, items, n_items, res=32, exact=True,
         sums to 1 when everything around it is an item.
     offset : float
         Ray origins are moved this far along the normal (scene units).
+    shares : bool
+        Also return where the rest of each hemicube went.
 
     Returns
     -------
     ndarray of float64, (R, n_items)
+        With ``shares``: ``(rows, shares)``, ``shares`` (R, 3) the factor of the
+        cells whose ray met nothing (*world*), a surface that is no item and not
+        baked (``items.tri_face`` < 0, *other*), and a baked surface that is no
+        item (its back, a map vertex without element: *lost*).
     """
     P = np.asarray(points, np.float64).reshape(-1, 3)
     N = np.asarray(normals, np.float64).reshape(-1, 3)
     N = N / np.linalg.norm(N, axis=1, keepdims=True)
     R, M = len(P), int(n_items)
     out = np.zeros((R, M))
+    where = np.zeros((R, 3))
     if not R or not M:
-        return out
+        return (out, where) if shares else out
+    tri_face = getattr(items, "tri_face", None)
     loc = _local_points(int(res))
     loc /= np.linalg.norm(loc, axis=1, keepdims=True)         # (C, 3)
     w = cell_weights(int(res), exact)
@@ -235,6 +243,14 @@ def receiver_rows(points, normals, tracer, items, n_items, res=32, exact=True,
             ids[hit] = np.asarray(items(O[hit], D[hit], t[hit], tri[hit]), np.int64)
         ok = ids >= 0
         row = np.repeat(np.arange(r1 - r0), C)
-        out[r0:r1] = np.bincount(row[ok] * M + ids[ok], weights=np.tile(w, r1 - r0)[ok],
+        ww = np.tile(w, r1 - r0)
+        out[r0:r1] = np.bincount(row[ok] * M + ids[ok], weights=ww[ok],
                                  minlength=(r1 - r0) * M).reshape(r1 - r0, M)
-    return out
+        if shares:
+            kind = np.where(hit, 2, 0)                   # 0 world, 1 other, 2 lost
+            if tri_face is not None:
+                kind[hit & (tri_face[np.maximum(tri, 0)] < 0)] = 1
+            rest = ~ok
+            where[r0:r1] = np.bincount(row[rest] * 3 + kind[rest], weights=ww[rest],
+                                       minlength=(r1 - r0) * 3).reshape(r1 - r0, 3)
+    return (out, where) if shares else out

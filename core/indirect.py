@@ -28,7 +28,8 @@ from . import texel_stage
 from .element_grid import axis_nodes, nearest_node
 from .factor_pool import FactorPool, HitItems
 
-__all__ = ["Indirect", "add_to_pages", "hidden_shift", "choose_stride", "REACH_CLIP"]
+__all__ = ["Indirect", "add_to_pages", "hidden_shift", "choose_stride", "balance_rows",
+           "REACH_CLIP", "BALANCE_GAIN"]
 
 #: Largest gain on what elements pass on of a shot (its measured reach over the
 #: factors' sum; a shot is never passed on above what lands, however small the sum).
@@ -52,6 +53,10 @@ EXACT_PATCHES = 256
 #: junction, keep the hemicube's: it resolves a near patch well, and point
 #: factors there miss light that goes into the corner).
 EXACT_NEAR = 4.0
+#: Largest gain (and 1 / the largest loss) :func:`balance_rows` gives a row.
+BALANCE_GAIN = 4.0
+#: Hemicube resolution of the shares analytic rows are balanced to.
+BALANCE_RES = 16
 
 
 def choose_stride(n_texels, max_elements):
@@ -120,6 +125,10 @@ class Indirect:
         light in all); the texels' interpolation integrates a shot better
         than the elements' sum, so the maps keep the factors' own light.
         0: off.
+    balance : bool
+        Balance every element's row of factors to the share of its hemisphere
+        that meets baked surfaces (:func:`balance_rows`): light the factors drop
+        at junctions and cracks is not lost.
     split : bool
         Shoot the first bounce of patches whose texels' light is not uniform
         (a sun patch's edge across them) again from their quadrants, to every
@@ -134,7 +143,7 @@ class Indirect:
                  ambient=False, max_elements=4096, patch=1, near=2.0, refine=0.5,
                  min_samples=4, max_samples=16, batch=16, executor=None,
                  form_factors="auto", hemicube_res=32, reach_rays=1024, split=True,
-                 lazy=False, quality=1.0):
+                 lazy=False, quality=1.0, balance=True):
         if form_factors not in ("auto", "analytic", "hemicube"):
             raise ValueError(f"form_factors must be 'auto', 'analytic' or 'hemicube', "
                              f"not {form_factors!r}")
@@ -147,6 +156,11 @@ class Indirect:
         self._hc_columns = None
         self.reach_rays = int(reach_rays)
         self.split = bool(split)
+        self.balance = bool(balance)
+        #: (Ne, 3) elements' hemicube shares (world, other, lost) and (Ne,) the
+        #: gains :func:`balance_rows` gave their rows; None before the factors
+        self.row_shares = None
+        self.row_gain = None
         #: counts of :func:`.source_split.split_correction` (patches split, element x
         #: patch pairs given occluded factors); None before it ran
         self.split_stats = None
@@ -234,18 +248,29 @@ class Indirect:
         if self.form_factors == "hemicube":
             items = self._hit_items()
             rows = np.zeros((len(rc), sv.n_patches), np.float32, order="F")
+            shares = np.zeros((len(rc), 3))
             step = max(64, (len(rc) + 19) // 20)
             for a in range(0, len(rc), step):
                 b = min(len(rc), a + step)
-                rows[a:b] = self.pool.rows(rc.points[a:b], rc.normals[a:b], items,
-                                           sv.n_patches, self.hemicube_res)
+                rows[a:b], shares[a:b] = self.pool.rows(
+                    rc.points[a:b], rc.normals[a:b], items, sv.n_patches,
+                    self.hemicube_res, shares=True)
                 yield 0.9 * part * b / len(rc)
+            self._set_shares(shares)
+            if self.balance:
+                self.row_gain = balance_rows(rows, shares, dead=self._dead_patches())
             yield from texels_mod.within(self._exact_steps(rows), 0.9 * part, part)
             self._hc_columns = rows
             sv.set_matrix(rows)
             sv.set_landing((rc.area @ rows) / sv.patch_area)
-        elif self.reach_rays > 0 and self.tracer is not None:
-            sv.set_landing(self._reach(np.arange(sv.n_patches)))
+        elif self.tracer is not None:
+            if self.balance and sv.matrix is not None:
+                # every column now (the solve would shoot nearly every patch), rows
+                # balanced to what a hemicube at each element sees of the surfaces
+                yield from texels_mod.within(self._analytic_steps(), 0.0, part)
+                sv.set_landing((rc.area @ sv.matrix) / sv.patch_area)
+            elif self.reach_rays > 0:
+                sv.set_landing(self._reach(np.arange(sv.n_patches)))
             yield part
         if split:
             # first bounce of patches across sun / shadow edges from their quadrants
@@ -254,6 +279,44 @@ class Indirect:
             sv.irradiance += E
             sv.B += rc.albedo * E / np.pi
             yield 1.0
+
+    def _set_shares(self, shares):
+        """Keep the elements' hemicube shares (world, other, lost; (Ne, 3)) and give
+        the solver each patch's world and other shares (its elements' area-weighted
+        means: a patch's light leaves as its elements' hemispheres see), for the
+        ledger."""
+        rc, sv = self.elements, self.solver
+        self.row_shares = shares
+        A = np.bincount(sv.patch_of, rc.area, minlength=sv.n_patches)
+        for k, name in enumerate(("escape", "absorb")):
+            num = np.bincount(sv.patch_of, rc.area * shares[:, k], minlength=sv.n_patches)
+            setattr(sv, name, np.where(A > 0, num / np.where(A > 0, A, 1.0), 0.0))
+
+    def _dead_patches(self):
+        """(M,) bool: patches whose elements hold no area (they never shoot)."""
+        sv = self.solver
+        return np.bincount(sv.patch_of, self.elements.area, minlength=sv.n_patches) <= 0
+
+    def _analytic_steps(self, chunk=64):
+        """Generator (yields the fraction done): every patch's analytic column into
+        the solver's matrix, then the rows balanced (:func:`balance_rows`) to the
+        shares a coarse hemicube (:data:`BALANCE_RES`) at each element sees."""
+        rc, sv = self.elements, self.solver
+        items = self._hit_items()
+        shares = np.zeros((len(rc), 3))
+        step = max(64, (len(rc) + 9) // 10)
+        for a in range(0, len(rc), step):
+            b = min(len(rc), a + step)
+            shares[a:b] = self.pool.rows(rc.points[a:b], rc.normals[a:b], items,
+                                         sv.n_patches, BALANCE_RES, shares=True)[1]
+            yield 0.2 * b / len(rc)
+        self._set_shares(shares)
+        every = np.arange(sv.n_patches)
+        for a in range(0, len(every), chunk):
+            sv._factors(every[a:a + chunk])
+            yield 0.2 + 0.8 * min(1.0, (a + chunk) / len(every))
+        self.row_gain = balance_rows(sv.matrix, shares, dead=self._dead_patches())
+        sv.transfer[:] = 1.0        # balanced rows: what lands is what they receive
 
     def _exact_steps(self, rows, chunk=32):
         """Generator (yields the fraction done) giving the first bounce's brightest
@@ -500,8 +563,8 @@ class Indirect:
         every = np.arange(len(rc))
         cols = self.pool.factors(rc.points, rc.normals, self.solver_polygons,
                                  [(m, every) for m in ms], self.patch_contours)
-        if self.reach_rays <= 0 or self.tracer is None:
-            return cols
+        if self.reach_rays <= 0 or self.tracer is None or self.row_gain is not None:
+            return cols             # balanced rows: what lands is what they receive
         # what the elements receive of a shot, against the share of its light
         # that really lands on a receiving surface (rays)
         ms = np.asarray(ms, np.int64)
@@ -537,6 +600,28 @@ class Indirect:
         tx = self.texels
         return add_to_pages(self.input, self.result.pages, tx.keys,
                             self.texel_radiance(gather) + hidden_shift(tx))
+
+
+def balance_rows(matrix, shares, gain=None, dead=None):
+    """Scale each receiver's row of ``matrix`` (Ne, M), in place, so that it sums to
+    the share of its hemisphere that meets baked surfaces: ``1 - world - other``
+    of its hemicube ``shares`` (Ne, 3).  The hemicube's *lost* cells (the back of a
+    surface, a map vertex without an element: a receiving point at a junction, a
+    crack between abutting boxes) then stand for the light of the rest of the row,
+    not for black; a closed furnace is exact at the elements.  The gain is clipped
+    to [1 / ``gain``, ``gain``] (:data:`BALANCE_GAIN`); rows summing to 0 stay.
+    ``dead`` (M,) bool: patches that hold no area (every texel of theirs buried):
+    what a row gives them is lost too, their columns are emptied.
+    Returns the (Ne,) gains applied."""
+    gain = BALANCE_GAIN if gain is None else float(gain)
+    if dead is not None and np.any(dead):
+        matrix[:, np.flatnonzero(dead)] = 0
+    total = np.asarray(matrix.sum(axis=1, dtype=np.float64)).reshape(-1)
+    want = np.clip(1.0 - shares[:, 0] - shares[:, 1], 0.0, 1.0)
+    g = np.where(total > 1e-9, want / np.where(total > 1e-9, total, 1.0), 1.0)
+    g = np.clip(g, 1.0 / gain, gain)
+    matrix *= g.astype(matrix.dtype)[:, None]
+    return g
 
 
 def hidden_shift(tx):

@@ -106,7 +106,7 @@ class Step:
     unshot: np.ndarray           # shootable unshot power left after the step
     shots: int                   # patch shots so far
     dropped: np.ndarray = None   # reflected light beyond the bounce cap (not shot)
-    world: np.ndarray = None     # shot power that left into the world (Solver.escape)
+    world: np.ndarray = None     # (2, 3) shot power into the world, onto other surfaces
 
 
 @dataclass
@@ -253,6 +253,8 @@ class Solver:
         #: (M,) share of each patch's light that leaves into the world (rays that
         #: meet nothing; 0 until the caller measures it): the ledger's ``world``
         self.escape = np.zeros(self.n_patches)
+        #: (M,) share that meets surfaces that are not baked (a black occluder)
+        self.absorb = np.zeros(self.n_patches)
         self._initial_landing = self.initial.copy()
         A = rc.area.sum()
         self._rho_mean = (rc.albedo * rc.area[:, None]).sum(0) / A if A > 0 else np.zeros(3)
@@ -321,20 +323,22 @@ class Solver:
         """Where the power shot so far went, luminance shares of it (dict of float).
 
         ``received``: landed on elements (what they show); ``world``: left into the
-        world (each shot's power times its patch's :attr:`escape` share, measured by
-        rays); ``lost``: the rest, light the transport dropped (the figure to drive
-        down; negative where the elements received more than was shot);
-        ``shot`` (W, luminance) the power itself.
+        world (each shot's power times its patch's :attr:`escape` share); ``other``:
+        met surfaces that are not baked (:attr:`absorb`); ``lost``: the rest, light
+        the transport dropped (the figure to drive down; negative where the
+        elements received more than was shot); ``shot`` (W, luminance) the power.
         """
-        shot = received = world = 0.0
+        shot = received = world = other = 0.0
         for st in self.history:
             shot += float(st.shot @ LUMA)
             received += float(st.received @ LUMA)
-            world += float(st.world @ LUMA) if st.world is not None else 0.0
+            if st.world is not None:
+                world += float(st.world[0] @ LUMA)
+                other += float(st.world[1] @ LUMA)
         if shot <= 0:
-            return dict(shot=0.0, received=0.0, world=0.0, lost=0.0)
+            return dict(shot=0.0, received=0.0, world=0.0, other=0.0, lost=0.0)
         return dict(shot=shot, received=received / shot, world=world / shot,
-                    lost=1.0 - (received + world) / shot)
+                    other=other / shot, lost=1.0 - (received + world + other) / shot)
 
     def ambient_irradiance(self):
         """(3,) irradiance [W/m^2] standing for the light not yet shot, spread evenly
@@ -500,7 +504,9 @@ class Solver:
             received = Ea.sum(0)
             reflected = (rc.albedo * Ea).sum(0)
             shot_t = shot.sum(axis=(0, 1))
-            world = (shot.sum(axis=0) * self.escape[sel][:, None]).sum(axis=0)
+            out = shot.sum(axis=0)
+            world = np.stack([(out * self.escape[sel][:, None]).sum(axis=0),
+                              (out * self.absorb[sel][:, None]).sum(axis=0)])
             self.shots += int(sel.size)
             st = Step(patches=sel, shot=shot_t, received=received,
                       absorbed=received - reflected, reflected=reflected,

@@ -19,7 +19,7 @@ import numpy as np
 from . import sampling
 from . import uv_raster
 from . import views as views_mod
-from .cover import (COVER_REACH, HIDDEN_POINT, NEAR_POINT, RECEIVERS, burial_rays, cell_offsets,
+from .cover import (COVER_REACH, HIDDEN_POINT, NEAR_POINT, RECEIVERS, burial_rays, cell_offsets, flush,
                     covered, hidden_donors, lit_normals, open_faces, scene_scale, visible_area,
                     visible_light)
 from .gap_light import gap_light
@@ -257,6 +257,7 @@ def texels_steps(bake_input, result, tracer=None, faces=None, gap=True, quality=
         tx.near[live] = nf
         tx.open_face = open_faces(tx.face[live], hf, bi.n_faces)
         lost = covered(hf, tx.face[live], tx.open_face)
+        lost |= flush(bi, lit, tx.tri[live], tx.points[live], tx.normals[live], scale)
         tx.buried[live[lost]] = True
         tx.area = np.where(tx.buried, 0.0, tx.area)
         tx.area = visible_area(bi, tx, tracer, ft, lit, scale, area)
