@@ -36,11 +36,24 @@ def unregister_modules(modules):
             bpy.utils.unregister_class(cls)
 
 
+@bpy.app.handlers.persistent
+def _forget_stale(*args):
+    """Geometry or transform updates (and file loads) drop the panel's cached
+    staleness of the maps (``scene_io.is_stale``)."""
+    from . import scene_io
+    scene_io.forget_stale(None, args[1] if len(args) > 1 else None)
+
+
 def register():
     register_modules(_modules)
     cli.register()
+    bpy.app.handlers.depsgraph_update_post.append(_forget_stale)
+    bpy.app.handlers.load_post.append(_forget_stale)
 
 
 def unregister():
+    for handlers in (bpy.app.handlers.depsgraph_update_post, bpy.app.handlers.load_post):
+        if _forget_stale in handlers:
+            handlers.remove(_forget_stale)
     cli.unregister()
     unregister_modules(_modules)

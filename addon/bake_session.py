@@ -15,7 +15,8 @@ import bpy
 import numpy as np
 
 from . import directional as addon_directional
-from . import bake_snapshot, map_images, materials, results, scene_io, scene_lights, world
+from . import bake_snapshot, display_mesh, map_images, materials, results, scene_io
+from . import scene_lights, world
 from ..core import bake as core_bake
 from ..core import cluster as core_cluster
 from ..core import environment as core_environment
@@ -129,6 +130,10 @@ class BakeSession:
             raise BakeError("the scene has geometry with coordinates that are not finite "
                             "numbers (NaN or infinite): fix or hide it")
         self.warnings += data["warnings"]
+        # objects whose modifiers change the topology: their evaluated mesh's arrays,
+        # for the display helper that carries their UVs (addon/display_mesh.py)
+        self._evaluated = [m["evaluated"] for m in data["receiver_mesh"]]
+        self._helpers, self._old_helpers = {}, None
         emitters = scene_lights.scene_emitters(depsgraph)
         emissive = np.any(data["tri_emission"] > 0.0, axis=1)
         if emissive.any():
@@ -485,9 +490,11 @@ class BakeSession:
                 raise BakeError(f"the maps could not be written: {error}") from None
             raise
         hook_warnings = self.warnings if final else []
+        if self._old_helpers is None:          # the helpers before this bake
+            self._old_helpers = [display_mesh.helper_of(obj) for obj in self.objects]
         for k, obj in enumerate(self.objects):
             start, stop = inputs["loop_ranges"][k]
-            mesh = obj.data
+            mesh = self._layout_mesh(k, obj)
             scene_io.write_face_attribute(mesh, self.faces[k])
             scene_io.write_uv_map(mesh, layout.loop_uv[start:stop])
             mesh[scene_io.LAYOUT_KEY] = json.dumps(records[k])
@@ -496,9 +503,31 @@ class BakeSession:
                             specular=self.live_specular, warnings=hook_warnings)
             mesh.update()
         if final:
+            for obj, old in zip(self.objects, self._old_helpers):
+                if old is not None and old != display_mesh.helper_of(obj):
+                    display_mesh.remove_helper(old)
+            display_mesh.drop_group_if_unused()
             for name, image in images.items():   # the old image of the same name is gone now
                 old = bpy.data.images.get(name)
                 if old is not None and old != image and old.users == 0:
                     addon_directional.remove_image(old)
                 image.name = name
                 results.rename_materials(image)
+
+    def _layout_mesh(self, k, obj):
+        """The mesh that gets object ``k``'s faces, UVs and layout record: a display
+        helper made (once per session) of its evaluated mesh when its modifiers change
+        the topology, else its own mesh (an earlier bake's helper is detached; it goes
+        when the bake is final)."""
+        raw = self._evaluated[k]
+        if raw is None:
+            if display_mesh.helper_of(obj) is not None or display_mesh.modifiers_of(obj):
+                display_mesh.detach(obj)
+                obj.pop(display_mesh.DISPLAY_KEY, None)
+            return obj.data
+        helper = self._helpers.get(k)
+        if helper is None:
+            helper = self._helpers[k] = display_mesh.make_helper(obj, *raw)
+        obj[display_mesh.DISPLAY_KEY] = helper
+        scene_io.remove_layout_data(obj.data)   # an earlier bake's, on the original corners
+        return helper.data

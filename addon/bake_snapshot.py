@@ -4,16 +4,17 @@
 import bpy
 import numpy as np
 
-from . import results, scene_io
+from . import display_mesh, results, scene_io
 
 
 class Snapshot:
     """What a bake's preview changes on its objects, to put back exactly.
 
     Kept: the face attribute, the ``ShadowMap`` UV map (and the active UV map), the
-    layout record, the hook record (image, material, shown or not); the previous
-    bake's material and image get a fake user meanwhile so that previews cannot
-    drop them.
+    layout record, the hook record (image, material, shown or not), the display
+    helper (objects whose modifiers change the topology; the preview makes a new
+    one, removed again); the previous bake's material, image and helper get a fake
+    user meanwhile so that previews cannot drop them.
     """
 
     def __init__(self, objects):
@@ -41,8 +42,13 @@ class Snapshot:
                     if block is not None:
                         self.fake.append((block, block.use_fake_user))
                         block.use_fake_user = True
+            helper = display_mesh.helper_of(obj)
+            if helper is not None:
+                self.fake.append((helper, helper.use_fake_user))
+                helper.use_fake_user = True
             self.entries.append(dict(face=face, uv=uv, uv_active=mesh.uv_layers.active_index,
-                                     layout=mesh.get(scene_io.LAYOUT_KEY), hook=hook))
+                                     layout=mesh.get(scene_io.LAYOUT_KEY), hook=hook,
+                                     helper=helper))
 
     def release(self):
         """The bake is final: previous images/materials lose their fake users and go
@@ -58,6 +64,15 @@ class Snapshot:
     def restore(self):
         for obj, entry in zip(self.objects, self.entries):
             mesh = obj.data
+            current, helper = display_mesh.helper_of(obj), entry["helper"]
+            if current is not None and current != helper:     # the preview's own
+                display_mesh.detach(obj)
+                display_mesh.remove_helper(current)
+            if helper is None:
+                display_mesh.detach(obj)
+                obj.pop(display_mesh.DISPLAY_KEY, None)
+            else:
+                obj[display_mesh.DISPLAY_KEY] = helper
             hook = entry["hook"]
             current = obj.get(results.HOOK_KEY)
             preview_materials = results.shown_materials(current)
@@ -103,3 +118,4 @@ class Snapshot:
             if results.alive(block):
                 block.use_fake_user = flag
         self.fake = []
+        display_mesh.drop_group_if_unused()

@@ -36,20 +36,30 @@ WORLD_MAP_SECONDS = 4.0
 LONG_BAKE = 3600.0
 
 
-def estimate_texels(objects, settings):
+def estimate_texels(objects, settings, depsgraph=None, cached=False):
     """Texels the objects will need: the stored layout when it was made with the
-    current texel size, else the surface area over the texel size squared."""
+    current texel size for the geometry as it is now, else the surface area of the
+    evaluated mesh (modifiers applied) over the texel size squared.
+
+    ``depsgraph``: the evaluated view layer (default the context's); ``cached``: the
+    staleness test may reuse its answer (the panel, :func:`scene_io.is_stale`)."""
+    if depsgraph is None:
+        import bpy
+        depsgraph = bpy.context.evaluated_depsgraph_get()
     total = 0
     for obj in objects:
         texel = scene_io.object_texel_size(obj) or settings.texel_size
         if not (math.isfinite(texel) and texel > 0):
             continue        # the bake refuses it, naming the setting
-        stored = _stored_texels(obj.data.get(scene_io.LAYOUT_KEY), settings.texel_size, texel)
-        if stored is not None:
+        stored = _stored_texels(scene_io.layout_mesh(obj).get(scene_io.LAYOUT_KEY),
+                                settings.texel_size, texel)
+        if stored is not None and not scene_io.is_stale(obj, depsgraph, cached):
             total += stored
             continue
-        areas = np.empty(len(obj.data.polygons), dtype=np.float32)
-        obj.data.polygons.foreach_get("area", areas)
+        evaluated = obj.evaluated_get(depsgraph)
+        mesh = evaluated.data if evaluated.type == 'MESH' else obj.data
+        areas = np.empty(len(mesh.polygons), dtype=np.float32)
+        mesh.polygons.foreach_get("area", areas)
         scale = abs(np.linalg.det(np.array(obj.matrix_world)[:3, :3])) ** (2.0 / 3.0)
         texels = GRID_OVERHEAD * float(areas.sum()) * scale / (texel * texel)
         if math.isfinite(texels):    # NaN coordinates: the bake refuses, naming the object
@@ -124,9 +134,10 @@ def human_seconds(s):
     return f"{s / 3600:.1f} h"
 
 
-def summary(objects, settings, workers=0):
-    """(texels, seconds, bytes, one line of text)."""
-    texels = estimate_texels(objects, settings)
+def summary(objects, settings, workers=0, depsgraph=None, cached=False):
+    """(texels, seconds, bytes, one line of text); ``depsgraph``, ``cached`` as in
+    :func:`estimate_texels`."""
+    texels = estimate_texels(objects, settings, depsgraph, cached)
     seconds = estimate_seconds(texels, settings, workers)
     nbytes = estimate_bytes(texels)
     return texels, seconds, nbytes, (f"≈ {texels:,} texels, ≈ {human_seconds(seconds)}, "

@@ -41,10 +41,17 @@ class RENDER_PT_shadow_maps(bpy.types.Panel):
         col.operator("shadow_maps.views", icon='UV')
 
         objects = scene_io.target_objects(context, settings.objects)
-        _, seconds, nbytes, text = estimates.summary(objects, settings)
+        depsgraph = context.evaluated_depsgraph_get()
+        _, seconds, nbytes, text = estimates.summary(objects, settings, depsgraph=depsgraph,
+                                                     cached=True)
         box = layout.box()
         box.label(text=f"{len(objects)} object(s): {text}",
                   icon='ERROR' if estimates.warning(seconds, nbytes) else 'INFO')
+        stale = stale_objects(context, depsgraph)
+        if stale:
+            names = ", ".join(o.name for o in stale[:3]) + (", ..." if len(stale) > 3 else "")
+            box.label(text=f"Maps out of date (mesh, modifiers or transform changed since "
+                      f"the bake): {names}", icon='ERROR')
 
         col = layout.column(heading="Bake")
         col.prop(settings, "shadow_quality")
@@ -100,6 +107,13 @@ class RENDER_PT_shadow_maps(bpy.types.Panel):
         row = col.row(align=True)
         row.operator("import_scene.htf", text="Import HTF/HPF", icon='IMPORT')
         row.operator("export_scene.htf", text="Export", icon='EXPORT')
+
+
+def stale_objects(context, depsgraph):
+    """The scene's baked mesh objects whose maps no longer fit their evaluated mesh."""
+    from . import results
+    return [o for o in context.scene.objects if o.type == 'MESH' and results.has_bake(o)
+            and scene_io.is_stale(o, depsgraph, cached=True)]
 
 
 classes = (RENDER_PT_shadow_maps,)

@@ -10,7 +10,7 @@ Eevee's picture: ``docs/bake.md`` (Maps in Blender).
 
 import bpy
 
-from . import directional, map_sampler, scene_io
+from . import directional, display_mesh, map_sampler, scene_io
 
 HOOK_KEY = "shadow_maps_hook"
 HOOK_IMAGE_KEY = "shadow_maps_image"      # on a hook material: its image
@@ -230,6 +230,7 @@ def hook_up(obj, image, mode=None, specular=False, warnings=None):
     for material in old:
         if material not in shown:
             drop_if_unused(material)
+    display_mesh.attach(obj)        # modifiers that change the topology: the helper's UVs
     return shown[0] if shown else None
 
 
@@ -257,6 +258,7 @@ def restore(obj):
     else:
         for _ in range(min(added, len(mesh_materials))):
             mesh_materials.pop()
+    display_mesh.detach(obj)
     display = list(record.get("display", {}).values())
     record["baked"] = 0
     record["links"] = []
@@ -359,31 +361,18 @@ def clear(obj):
         directional.remove_image(image)
     if _drop_default_settings(obj):
         changed = True
-    if obj.type == 'MESH':
-        mesh = obj.data
-        layer = mesh.uv_layers.get(scene_io.UV_MAP)
-        if layer is not None:
-            mesh.uv_layers.remove(layer)
-            changed = True
-        for name in (scene_io.FACE_ATTRIBUTE,):
-            attribute = mesh.attributes.get(name)
-            if attribute is not None:
-                mesh.attributes.remove(attribute)
-                changed = True
-        colors = mesh.color_attributes.get(scene_io.CLUSTER_COLOR_ATTRIBUTE)
-        if colors is not None:
-            mesh.color_attributes.remove(colors)
-            changed = True
-        if scene_io.LAYOUT_KEY in mesh.keys():
-            del mesh[scene_io.LAYOUT_KEY]
-            changed = True
-        mesh.update()
+    if display_mesh.remove(obj):
+        changed = True
+    if obj.type == 'MESH' and scene_io.remove_layout_data(obj.data):
+        changed = True
     return changed
 
 
 def has_shadow_maps_data(obj):
     """True when ``clear`` would remove something from ``obj``."""
-    if _record(obj) is not None:
+    if _record(obj) is not None or display_mesh.helper_of(obj) is not None:
+        return True
+    if display_mesh.modifiers_of(obj):
         return True
     if obj.type != 'MESH':
         return False

@@ -168,6 +168,101 @@ def write_uv_map(mesh, loop_uv, name=UV_MAP):
     return layer
 
 
+def geometry_digest(points, offsets, indices):
+    """SHA-256 (hex) of world-space polygons as :func:`mesh_arrays` gives them: what
+    a bake's maps were made for (the evaluated mesh: modifiers, transform)."""
+    import hashlib
+    digest = hashlib.sha256()
+    for array in (points, offsets, indices):
+        digest.update(np.ascontiguousarray(array).tobytes())
+    return digest.hexdigest()
+
+
+def layout_mesh(obj):
+    """The mesh that holds ``obj``'s ``ShadowMap`` UVs, faces and layout record: its
+    display helper's when its modifiers change the topology (addon/display_mesh.py),
+    else its own."""
+    from . import display_mesh
+    helper = display_mesh.helper_of(obj)
+    return helper.data if helper is not None else obj.data
+
+
+def layout_of(obj):
+    """The layout record (dict) of ``obj``'s last layout, or None (none, or not one)."""
+    import json
+    text = layout_mesh(obj).get(LAYOUT_KEY)
+    if not text or not isinstance(text, str):
+        return None
+    try:
+        record = json.loads(text)
+    except ValueError:
+        return None
+    return record if isinstance(record, dict) else None
+
+
+def evaluated_digest(obj, depsgraph):
+    """:func:`geometry_digest` of ``obj`` as the depsgraph evaluates it now (None: it
+    has no evaluated mesh)."""
+    evaluated = obj.evaluated_get(depsgraph)
+    mesh = evaluated.data if evaluated.type == 'MESH' else None
+    if mesh is None:
+        return None
+    return geometry_digest(*mesh_arrays(mesh, evaluated.matrix_world)[:3])
+
+
+#: object name -> (record digest, stale): cleared on every geometry or transform update
+_STALE = {}
+
+
+def forget_stale(scene=None, depsgraph=None):
+    """Drop the cached staleness (a ``depsgraph_update_post`` handler)."""
+    if depsgraph is None or any(u.is_updated_geometry or u.is_updated_transform
+                                for u in depsgraph.updates):
+        _STALE.clear()
+
+
+def is_stale(obj, depsgraph, cached=False):
+    """True when ``obj``'s evaluated mesh (mesh, modifiers, transform) is not the one
+    its stored layout was made for: its maps no longer fit it. False without a record
+    or with one of an earlier version (no geometry digest). ``cached``: reuse the
+    answer until the next geometry or transform update (the panel; needs the
+    :func:`forget_stale` handler registered)."""
+    record = layout_of(obj)
+    stored = record.get("geometry") if record else None
+    if not isinstance(stored, str):
+        return False
+    hit = _STALE.get(obj.name) if cached else None
+    if hit is not None and hit[0] == stored:
+        return hit[1]
+    stale = evaluated_digest(obj, depsgraph) != stored
+    _STALE[obj.name] = (stored, stale)
+    return stale
+
+
+def remove_layout_data(mesh):
+    """Remove what a layout wrote on a mesh (``ShadowMap`` UVs, faces, cluster colours,
+    the layout record). Returns True if anything was there."""
+    changed = False
+    layer = mesh.uv_layers.get(UV_MAP)
+    if layer is not None:
+        mesh.uv_layers.remove(layer)
+        changed = True
+    attribute = mesh.attributes.get(FACE_ATTRIBUTE)
+    if attribute is not None:
+        mesh.attributes.remove(attribute)
+        changed = True
+    colors = mesh.color_attributes.get(CLUSTER_COLOR_ATTRIBUTE)
+    if colors is not None:
+        mesh.color_attributes.remove(colors)
+        changed = True
+    if LAYOUT_KEY in mesh.keys():
+        del mesh[LAYOUT_KEY]
+        changed = True
+    if changed:
+        mesh.update()
+    return changed
+
+
 def layout_inputs(objects, face_texel=None, arrays=None):
     """Merge objects' polygons (world space) with their faces for one layout.
 
@@ -187,11 +282,12 @@ def layout_inputs(objects, face_texel=None, arrays=None):
     global face ids, ``face_object`` (F,) object index per face,
     ``face_texel_size`` (F,) (nan = default), ``poly_start`` (K+1,) first merged polygon of
     each object, ``loop_ranges`` list of (start, stop)
-    per object into the merged loops, ``digests`` per object.
+    per object into the merged loops, ``digests`` per object (of its polygons and
+    faces), ``geometries`` per object (:func:`geometry_digest`).
     """
     import hashlib
     points, sizes, indices, faces, face_object, face_texel_size = [], [], [], [], [], []
-    loop_ranges, digests, poly_start = [], [], [0]
+    loop_ranges, digests, geometries, poly_start = [], [], [], [0]
     n_points = n_faces = n_loops = 0
     for k, obj in enumerate(objects):
         if arrays is not None:
@@ -216,6 +312,7 @@ def layout_inputs(objects, face_texel=None, arrays=None):
         for array in (p, o, i, f):
             digest.update(np.ascontiguousarray(array).tobytes())
         digests.append(digest.hexdigest())
+        geometries.append(geometry_digest(p, o, i))
         n_points += len(p)
         n_faces += count
         n_loops += len(i)
@@ -228,7 +325,7 @@ def layout_inputs(objects, face_texel=None, arrays=None):
                 face_object=cat(face_object, 0).astype(np.int64),
                 face_texel_size=cat(face_texel_size, 0), loop_ranges=loop_ranges,
                 poly_start=np.array(poly_start, np.int64),
-                digests=digests, n_faces=n_faces)
+                digests=digests, geometries=geometries, n_faces=n_faces)
 
 
 # ---------------------------------------------------------------- the scene for a bake
@@ -279,6 +376,17 @@ def _corner_normals(mesh, matrix):
     return out / np.maximum(np.linalg.norm(out, axis=1, keepdims=True), 1e-300)
 
 
+def _raw_arrays(mesh):
+    """(co (P*3,) float32 local, corner_vert (L,) int32, loop_start (M,) int32) of a mesh."""
+    co = np.empty(len(mesh.vertices) * 3, np.float32)
+    mesh.vertices.foreach_get("co", co)
+    corner_vert = np.empty(len(mesh.loops), np.int32)
+    mesh.loops.foreach_get("vertex_index", corner_vert)
+    loop_start = np.empty(len(mesh.polygons), np.int32)
+    mesh.polygons.foreach_get("loop_start", loop_start)
+    return co, corner_vert, loop_start
+
+
 def same_topology(original, evaluated):
     """True when an evaluated mesh has the original's polygons and loops (deform only)."""
     return (len(original.polygons) == len(evaluated.polygons)
@@ -309,19 +417,20 @@ def collect_scene(depsgraph, receivers, material_reader):
         other geometry), ``tri_polygon`` (T,) int64 polygon of its mesh,
         ``receiver_mesh`` list of dicts (``points``, ``offsets``, ``indices`` world-space
         polygons of the receiver's evaluated mesh, ``faces`` its ``shadow_map_face`` or
-        None, ``material`` slot index per polygon), ``warnings`` list of str.
+        None, ``material`` slot index per polygon, ``evaluated`` None when the
+        modifiers keep the original's polygons and corners, else the evaluated mesh's
+        :func:`_raw_arrays` for its display helper), ``warnings`` list of str.
 
     Raises
     ------
     ValueError
-        A receiver is missing from the evaluated scene, or its modifiers change its
-        topology (its maps' UVs live on the original mesh's corners).
+        A receiver is missing from the evaluated scene.
     """
     receiver_index = {obj.name: k for k, obj in enumerate(receivers)}
     receiver_mesh = [None] * len(receivers)
     parts = []
     textures, texture_index = [], {}
-    warnings, topology = [], []
+    warnings = []
     for instance in depsgraph.object_instances:
         ob = instance.object
         if ob.type not in MESH_LIKE or ob.original.hide_render:
@@ -368,19 +477,21 @@ def collect_scene(depsgraph, receivers, material_reader):
                     warnings.append(s["warning"])
             k = receiver_index[original.name] if is_receiver else -1
             if is_receiver:
+                entry = dict(points=points, offsets=offsets, indices=indices,
+                             faces=face_attribute(mesh), material=slot, evaluated=None)
                 if not same_topology(original.data, mesh):
-                    topology.append(original.name)
-                receiver_mesh[k] = dict(points=points, offsets=offsets, indices=indices,
-                                        faces=face_attribute(mesh), material=slot)
+                    # the maps follow the evaluated mesh (a display helper holds its
+                    # UVs, addon/display_mesh.py); faces propagated from the original
+                    # (Array copies, Mirror halves) are not faces of it: cluster anew
+                    entry["faces"] = None
+                    entry["evaluated"] = _raw_arrays(mesh)
+                receiver_mesh[k] = entry
             parts.append(dict(triangles=tris, albedo=albedo, emission=emission, texture=tex,
                               uv=tri_uv, receiver=np.full(len(tris), k, np.int64),
                               polygon=poly, normals=tri_normals))
         finally:
             if ob.type != 'MESH':
                 ob.to_mesh_clear()
-    if topology:
-        raise ValueError(f"modifiers change the topology of {', '.join(topology)} (e.g. "
-                         "Subdivision): apply them, or disable them for the bake")
     missing = [obj.name for obj, m in zip(receivers, receiver_mesh) if m is None]
     if missing:
         raise ValueError("not in the evaluated scene (hidden, disabled for rendering or "
@@ -438,6 +549,7 @@ def layout_record(result, inputs, k, settings):
         "texels": int(np.prod(result.views.resolution[faces], axis=1).sum()),
         "pages": [[int(p), *map(int, result.atlas.page_sizes[p])] for p in pages],
         "digest": inputs["digests"][k],
+        "geometry": inputs["geometries"][k],
     }
 
 
