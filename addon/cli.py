@@ -272,7 +272,7 @@ def cmd_bake(args):
     objects = scene_io.target_objects(bpy.context, 'ALL')
     if not objects:
         raise CommandError(f"{args.input}: nothing to bake (no visible mesh object)")
-    _, seconds, needed, text = estimates.summary(objects, settings)
+    _, seconds, needed, text = estimates.summary(objects, settings, exact=True)
     print(f"shadow_maps: {len(objects)} object(s), {text}", flush=True)
     budget = (args.memory_limit * 2**30) if args.memory_limit else estimates.memory_budget()
     if needed > budget:

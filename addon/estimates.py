@@ -36,10 +36,52 @@ WORLD_MAP_SECONDS = 4.0
 LONG_BAKE = 3600.0
 
 
-def estimate_texels(objects, settings, depsgraph=None, cached=False):
+#: Texel counts of evaluated meshes laid out for an estimate, by geometry and settings.
+_LAID_OUT = {}
+_LAID_OUT_MAX = 64
+
+
+def laid_out_texels(obj, settings, depsgraph, compute=True):
+    """The exact texel count of an object whose modifiers change its topology (its
+    evaluated mesh clustered and laid out as the bake will: faces, charts, views),
+    or None for other objects (and, with ``compute`` False, when not laid out yet).
+
+    A surface of many small polygons (Subdivision + Displace) gets many small charts,
+    each at least a few texels plus its border: area / texel² undercounts it up to
+    10 × (docs/bake.md, Before the bake). Remembered per geometry and settings."""
+    evaluated = obj.evaluated_get(depsgraph)
+    if evaluated.type != 'MESH' or scene_io.same_topology(obj.data, evaluated.data):
+        return None
+    points, offsets, indices, material = scene_io.mesh_arrays(evaluated.data,
+                                                              evaluated.matrix_world)
+    if not len(offsets) > 1 or not np.isfinite(points).all():
+        return None
+    key = (scene_io.geometry_digest(points, offsets, indices), scene_io.object_texel_size(obj),
+           *(getattr(settings, name) for name in (
+               "texel_size", "max_resolution", "cluster_angle", "cluster_epsilon",
+               "keep_materials", "chart_angle")))
+    if key in _LAID_OUT or not compute:
+        return _LAID_OUT.get(key)
+    from ..core import cluster as core_cluster
+    material = np.clip(material, 0, max(len(obj.material_slots), 1) - 1)
+    faces = core_cluster.cluster_polygons(
+        points, offsets, indices, settings.cluster_angle, settings.cluster_epsilon,
+        materials=material, keep_materials=settings.keep_materials).face
+    layout, _ = scene_io.build_layout([obj], settings,
+                                      arrays=[(points, offsets, indices, faces)])
+    if len(_LAID_OUT) >= _LAID_OUT_MAX:
+        _LAID_OUT.clear()
+    _LAID_OUT[key] = layout.n_texels
+    return layout.n_texels
+
+
+def estimate_texels(objects, settings, depsgraph=None, cached=False, exact=False):
     """Texels the objects will need: the stored layout when it was made with the
-    current texel size for the geometry as it is now, else the surface area of the
-    evaluated mesh (modifiers applied) over the texel size squared.
+    current texel size for the geometry as it is now; else, for objects whose
+    modifiers change the topology, their evaluated mesh laid out
+    (:func:`laid_out_texels`: with ``exact``, else only when done before); else the
+    surface area of the evaluated mesh (deforming modifiers applied) over the texel
+    size squared.
 
     ``depsgraph``: the evaluated view layer (default the context's); ``cached``: the
     staleness test may reuse its answer (the panel, :func:`scene_io.is_stale`)."""
@@ -55,6 +97,10 @@ def estimate_texels(objects, settings, depsgraph=None, cached=False):
                                 settings.texel_size, texel)
         if stored is not None and not scene_io.is_stale(obj, depsgraph, cached):
             total += stored
+            continue
+        laid_out = laid_out_texels(obj, settings, depsgraph, compute=exact)
+        if laid_out is not None:
+            total += laid_out
             continue
         evaluated = obj.evaluated_get(depsgraph)
         mesh = evaluated.data if evaluated.type == 'MESH' else obj.data
@@ -134,10 +180,10 @@ def human_seconds(s):
     return f"{s / 3600:.1f} h"
 
 
-def summary(objects, settings, workers=0, depsgraph=None, cached=False):
-    """(texels, seconds, bytes, one line of text); ``depsgraph``, ``cached`` as in
-    :func:`estimate_texels`."""
-    texels = estimate_texels(objects, settings, depsgraph, cached)
+def summary(objects, settings, workers=0, depsgraph=None, cached=False, exact=False):
+    """(texels, seconds, bytes, one line of text); ``depsgraph``, ``cached``, ``exact``
+    as in :func:`estimate_texels` (the Bake button and the command line: exact)."""
+    texels = estimate_texels(objects, settings, depsgraph, cached, exact)
     seconds = estimate_seconds(texels, settings, workers)
     nbytes = estimate_bytes(texels)
     return texels, seconds, nbytes, (f"≈ {texels:,} texels, ≈ {human_seconds(seconds)}, "

@@ -162,7 +162,7 @@ class SHADOW_MAPS_OT_bake(bpy.types.Operator):
         if not self.confirmed:
             objects = scene_io.target_objects(context, context.scene.shadow_maps.objects)
             _, seconds, nbytes, text = estimates.summary(objects, context.scene.shadow_maps,
-                                                         _workers(context))
+                                                         _workers(context), exact=True)
             why = estimates.warning(seconds, nbytes)
             if why:
                 self.confirmed = True           # the confirmation runs execute()
