@@ -120,6 +120,7 @@ def attach(obj):
     if helper is None:
         return False
     group = node_group()
+    active = obj.modifiers.active             # new() makes the new one active
     found = modifiers_of(obj)
     for extra in found[1:]:
         obj.modifiers.remove(extra)
@@ -133,6 +134,8 @@ def attach(obj):
     index = list(obj.modifiers).index(modifier)
     if index != last:
         obj.modifiers.move(index, last)
+    if active is not None and active != modifier:
+        obj.modifiers.active = active
     obj.update_tag()
     return True
 
