@@ -229,3 +229,28 @@ def test_displace_estimate_within_a_factor_two_of_the_texels_made(empty_scene):
           f"({made / estimated:.2f} x)")
     assert made / 2 <= estimated <= 2 * made
     assert panel == estimated
+
+
+def test_preview_rolled_back_and_a_second_bake_leave_one_helper(empty_scene):
+    """A preview rolled back removes the helper it made (objects, meshes, node groups,
+    stacks and meshes as before); a second bake replaces the first one's helper."""
+    objects = modifier_scene(empty_scene)
+    state = lambda: ({o.name: (stack_state(o), mesh_state(o.data), sorted(o.keys()))
+                      for o in objects}, sorted(bpy.data.objects.keys()),
+                     sorted(bpy.data.meshes.keys()), sorted(bpy.data.node_groups.keys()))
+    for baked in (False, True):
+        if baked:
+            assert bpy.ops.shadow_maps.bake() == {'FINISHED'}
+        before = state()
+        with executors.SerialExecutor() as executor:
+            session = bake_session.BakeSession(bpy.context, objects, executor=executor)
+            for _ in session.steps():
+                pass
+            session.preview()
+            assert all(display_mesh.helper_of(o) is not None for o in objects)
+            session.rollback()
+        assert state() == before
+    helpers = [display_mesh.helper_of(o) for o in objects]
+    assert bpy.ops.shadow_maps.bake() == {'FINISHED'}
+    assert len(bpy.data.objects) == len(before[1])
+    assert all(display_mesh.helper_of(o) not in (None, h) for o, h in zip(objects, helpers))
