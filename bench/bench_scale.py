@@ -2,6 +2,7 @@
 
     .venv/bin/python bench/bench_scale.py [--texels 0.23,0.06,0.034] [--compare 0.23]
         [--spp 64,256,1024] [--reference-spp 2048] [--size 200] [--workers N]
+        [--bounces 16] [--albedo rho]
 
 Scene: the procedural atrium of ``sample_blends/atrium.py`` (about 104,000
 triangles in 50 objects: columns, arches, balusters, a fountain, spheres; a
@@ -82,10 +83,15 @@ class _TreePeak:
         return max(self.peak, _tree_rss_mb())
 
 
-def _scene(texel, workers):
+def _scene(texel, workers, albedo=None):
     import bpy  # noqa: F401
     import build_samples
     scene = build_samples.build_atrium()
+    if albedo is not None:              # every surface one grey (a white interior)
+        for mat in bpy.data.materials:
+            if mat.node_tree and "Principled BSDF" in mat.node_tree.nodes:
+                mat.node_tree.nodes["Principled BSDF"].inputs["Base Color"].default_value = \
+                    (albedo, albedo, albedo, 1.0)
     settings = scene.shadow_maps
     settings.objects = 'ALL'
     settings.texel_size = texel
@@ -186,7 +192,7 @@ def _cycles_bake(scene, objects, samples, bounces, margin):
     return seconds, out
 
 
-def compare(texel, spp_list, reference_spp, size, workers, bounces):
+def compare(texel, spp_list, reference_spp, size, workers, bounces, albedo=None):
     """Ours and Cycles' bakes against a path-traced render (this process)."""
     import _path  # noqa: F401
     import bpy
@@ -195,7 +201,7 @@ def compare(texel, spp_list, reference_spp, size, workers, bounces):
     import render_compare as rc
     from shadow_maps.addon import results
     shadow_maps.register()
-    scene = _scene(texel, workers)
+    scene = _scene(texel, workers, albedo)
     scene.shadow_maps.indirect_bounces = bounces
     objects = [o for o in scene.objects if o.type == 'MESH']
     t0 = time.perf_counter()
@@ -238,7 +244,8 @@ def _child(args, flag, value):
     cmd = [sys.executable, os.path.abspath(__file__), flag, str(value),
            "--spp", args.spp, "--reference-spp", str(args.reference_spp),
            "--size", str(args.size), "--workers", str(args.workers),
-           "--bounces", str(args.bounces)]
+           "--bounces", str(args.bounces)] + (
+               ["--albedo", str(args.albedo)] if args.albedo is not None else [])
     out = subprocess.run(cmd, stdout=subprocess.PIPE, text=True)
     if out.returncode != 0:
         raise SystemExit(f"bench_scale: {flag} {value} failed (exit {out.returncode})")
@@ -261,6 +268,9 @@ def main():
     ap.add_argument("--workers", type=int, default=0, help="worker processes (0: all cores)")
     ap.add_argument("--bounces", type=int, default=16,
                     help="--compare: diffuse bounces of ours, Cycles' bakes and the reference")
+    ap.add_argument("--albedo", type=float, default=None,
+                    help="--compare: every material's base colour this grey (default: "
+                    "the atrium's own colours)")
     ap.add_argument("--one", type=float, help=argparse.SUPPRESS)
     ap.add_argument("--cmp", type=float, help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -270,7 +280,7 @@ def main():
         else:
             spp = [int(x) for x in args.spp.split(",") if x]
             out = compare(args.cmp, spp, args.reference_spp, args.size, args.workers,
-                          args.bounces)
+                          args.bounces, args.albedo)
         print(json.dumps(out), flush=True)
         os._exit(0)          # the bpy module can crash while it tears down
     print(f"atrium (sample_blends/atrium.py); cpu_count {os.cpu_count()}, "

@@ -304,17 +304,25 @@ class Indirect:
         rc, sv = self.elements, self.solver
         items = self._hit_items()
         shares = np.zeros((len(rc), 3))
+        coarse = np.zeros((len(rc), sv.n_patches), np.float32)
         step = max(64, (len(rc) + 9) // 10)
         for a in range(0, len(rc), step):
             b = min(len(rc), a + step)
-            shares[a:b] = self.pool.rows(rc.points[a:b], rc.normals[a:b], items,
-                                         sv.n_patches, BALANCE_RES, shares=True)[1]
+            coarse[a:b], shares[a:b] = self.pool.rows(rc.points[a:b], rc.normals[a:b], items,
+                                                      sv.n_patches, BALANCE_RES, shares=True)
             yield 0.2 * b / len(rc)
         self._set_shares(shares)
         every = np.arange(sv.n_patches)
         for a in range(0, len(every), chunk):
             sv._factors(every[a:a + chunk])
             yield 0.2 + 0.8 * min(1.0, (a + chunk) / len(every))
+        # a receiving point whose analytic factors see almost nothing of what its
+        # hemicube sees (every shadow ray blocked at a contact) takes the hemicube's row
+        want = 1.0 - shares[:, 0] - shares[:, 1]
+        blind = np.flatnonzero((sv.matrix.sum(axis=1) < 0.5 * want) & (want > 0.05))
+        if len(blind):
+            sv.matrix[blind] = coarse[blind]
+        del coarse
         self.row_gain = balance_rows(sv.matrix, shares, dead=self._dead_patches())
         sv.transfer[:] = 1.0        # balanced rows: what lands is what they receive
 

@@ -10,7 +10,7 @@ import numpy as np
 
 from shadow_maps.core import indirect as indirect_mod, radiosity
 
-__all__ = ["furnace_indirect", "texel_mean", "element_mean"]
+__all__ = ["furnace_indirect", "with_albedo", "texel_mean", "element_mean"]
 
 
 def furnace_indirect(bake_input, result, tracer, c, **options):
@@ -31,6 +31,26 @@ def furnace_indirect(bake_input, result, tracer, c, **options):
         rc, threshold=sv.threshold, bounces=sv.bounces, ambient=sv.ambient,
         patches=(sv.patch_of, sv.polygons, sv.patch_area), batch=sv.batch,
         columns=ind._columns)
+    return ind
+
+
+def with_albedo(ind, rho):
+    """The solved furnace ``ind`` made ready to solve again at albedo ``rho``: the
+    same factors (its solver's matrix handed to a new one), texels and elements of
+    albedo ``rho``; the texel stage runs again on :meth:`texel_irradiance`."""
+    old = ind.solver
+    rc = ind.elements
+    rc.albedo = np.full_like(rc.albedo, rho)
+    ind.texels.albedo = np.full_like(ind.texels.albedo, rho)
+    sv = radiosity.Solver(
+        rc, threshold=old.threshold, bounces=old.bounces, ambient=old.ambient,
+        patches=(old.patch_of, old.polygons, old.patch_area), batch=old.batch,
+        columns=ind._columns)
+    sv.set_matrix(old.matrix)
+    sv.set_landing(old.landing)
+    sv.escape, sv.absorb, sv.transfer = old.escape, old.absorb, old.transfer
+    ind.solver = sv
+    ind.final_irradiance = None
     return ind
 
 
