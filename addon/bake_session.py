@@ -443,6 +443,10 @@ class BakeSession:
         settings.last_bake_seconds = time.perf_counter() - self.started + self.prepare_seconds
         settings.last_bake_texels = int(result.texels)
         settings.last_bake_world_share = 0.0
+        ind = getattr(self, "indirect", None)
+        led = ind.solver.ledger() if ind is not None and hasattr(ind, "solver") else None
+        settings.last_bake_ledger = ((led["received"], led["world"], led["other"], led["lost"])
+                                     if led and led["shot"] > 0 else (0.0, 0.0, 0.0, 0.0))
         if any(getattr(e, "kind", "") == core_environment.KIND for e in self._emitters):
             t_share = time.perf_counter()
             settings.last_bake_world_share = core_environment.bake_world_share(
@@ -453,6 +457,14 @@ class BakeSession:
             self.warnings.append(f"{len(result.two_sided)} face(s) are lit on both sides; "
                                  "the side with more light was baked")
         return result
+
+    def ledger_text(self):
+        """The last bake's energy ledger as one line ('' when nothing was shot)."""
+        r, w, o, lost = self.settings.last_bake_ledger
+        if r + w + o == 0:
+            return ""
+        return (f"bounced light {100 * r:.2f} % received, {100 * w:.2f} % to the world, "
+                f"{100 * o:.2f} % on surfaces not baked, {100 * lost:.2f} % lost")
 
     def _write(self, pages_data, final):
         """Images first (and, when final, their files: all or none), then the scene.

@@ -308,6 +308,11 @@ def cmd_bake(args):
                       pack=not args.save)
     else:
         _run_operator(bpy.ops.shadow_maps.bake, pack=not args.save)
+    r, w, o, lost = settings.last_bake_ledger
+    if r + w + o > 0:
+        print(f"shadow_maps: bounced light {100 * r:.2f} % received, {100 * w:.2f} % to the "
+              f"world, {100 * o:.2f} % on surfaces not baked, {100 * lost:.2f} % lost",
+              flush=True)
     if settings.last_bake_world_share > 0:
         print(f"shadow_maps: world light: {100 * settings.last_bake_world_share:.1f} % of "
               "the direct light", flush=True)

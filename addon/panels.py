@@ -98,6 +98,10 @@ class RENDER_PT_shadow_maps(bpy.types.Panel):
         if settings.last_bake_texels:
             col.label(text=f"Last bake: {settings.last_bake_texels:,} texels in "
                       f"{settings.last_bake_seconds:.1f} s", icon='TIME')
+            r, w, o, lost = settings.last_bake_ledger
+            if r + w + o > 0:
+                col.label(text=f"Bounced light: {100 * r:.1f} % received, {100 * w:.1f} % "
+                          f"to the world, {100 * lost:.2f} % lost", icon='LIGHT')
         row = col.row(align=True)
         row.operator("shadow_maps.baked_lighting", text="Baked", icon='SHADING_TEXTURE')
         row.operator("shadow_maps.live_lighting", text="Live", icon='LIGHT')

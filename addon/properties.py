@@ -1,7 +1,8 @@
 """Scene and object settings (``scene.shadow_maps``, ``object.shadow_maps``)."""
 
 import bpy
-from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
+from bpy.props import (BoolProperty, EnumProperty, FloatProperty, FloatVectorProperty,
+                       IntProperty, StringProperty)
 
 
 class ShadowMapsSceneSettings(bpy.types.PropertyGroup):
@@ -118,6 +119,10 @@ class ShadowMapsSceneSettings(bpy.types.PropertyGroup):
     last_bake_seconds: FloatProperty(name="Last Bake Time", default=0.0, min=0.0,
                                      subtype='TIME_ABSOLUTE', unit='TIME_ABSOLUTE')
     last_bake_texels: IntProperty(name="Last Bake Texels", default=0, min=0)
+    last_bake_ledger: FloatVectorProperty(
+        name="Energy Ledger", size=4, default=(0.0, 0.0, 0.0, 0.0),
+        description="Where the last bake's bounced light went, shares of the power shot: "
+        "received by surfaces, left into the world, met surfaces that were not baked, lost")
     last_bake_world_share: FloatProperty(name="World Share", description="Fraction of "
                                          "the last bake's direct light that came from "
                                          "the world", default=0.0, min=0.0, max=1.0)

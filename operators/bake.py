@@ -85,6 +85,8 @@ class SHADOW_MAPS_OT_bake(bpy.types.Operator):
             extra = (f", indirect light {ind.solver.shots} shots ({how}), "
                      f"{100 * ind.unshot_fraction:.2f} % unshot"
                      + (" (stopped early)" if stopped else ""))
+        if self.session.ledger_text():
+            extra += f"; {self.session.ledger_text()}"
         share = context.scene.shadow_maps.last_bake_world_share
         if share > 0:
             extra += f", world {100 * share:.1f} % of the direct light"

@@ -13,6 +13,7 @@ import math
 import os
 import pathlib
 import shutil
+import re
 import subprocess
 import sys
 
@@ -430,3 +431,20 @@ def test_maps_of_the_blends_own_bake_without_a_record_are_its_own(tmp_path, cube
     before = tree(tmp_path)
     one_error(bake(cube_blend, "--save"), str(record), "unreadable record")
     assert tree(tmp_path) == before
+
+
+# ---------------------------------------------------------------- the energy ledger
+
+def test_bake_prints_where_the_bounced_light_went(tmp_path):
+    """Two cubes side by side: what one reflects towards the other lands, the rest
+    leaves into the (black) world.  The ledger's shares add up to the power shot,
+    and nearly nothing is lost (the bounds: shares to 0.05 %, as printed; lost
+    under 1 %)."""
+    blend = build_cube(tmp_path / "two.blend", names=("A", "B"))
+    result = ok(run_cli("bake", blend, "--texel-size", TEXEL, "--bounces", "4"))
+    line = next(l for l in result.stdout.splitlines() if l.startswith("shadow_maps: bounced"))
+    shares = [float(x) for x in re.findall(r"([-\d.]+) %", line)]
+    received, world, other, lost = shares
+    assert abs(sum(shares) - 100.0) < 0.05, line
+    assert 1.0 < received < 50.0 and world > 50.0 and other == 0.0, line
+    assert abs(lost) < 1.0, line
