@@ -24,7 +24,7 @@ ROOT = os.path.dirname(HERE)
 sys.path.insert(0, HERE)
 sys.path.insert(0, os.path.join(ROOT, "sample_blends"))
 sys.path.insert(0, os.path.join(ROOT, "tests", "blender"))
-sys.path.insert(0, os.path.join(ROOT, "tests", "core"))      # furnace: the harness
+sys.path.insert(0, os.path.join(ROOT, "tests"))      # furnace: the harness
 
 for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_v, "1")

@@ -44,6 +44,7 @@ SLOW = frozenset({
     "tests/core/test_emitters.py::test_penumbra_halo_catches_the_edge_of_a_soft_shadow",
     "tests/core/test_farm.py::test_indirect_pass_on_the_farm_equals_the_local_pool",
     "tests/core/test_farm.py::test_lighting_maps_bake_on_the_farm_as_locally",
+    "tests/core/test_furnace.py",
     "tests/core/test_htf.py::test_fuzz_only_htferror_escapes",
     "tests/core/test_indirect.py::test_closed_box_with_one_emitting_wall_absorbs_what_it_emits",
     "tests/core/test_indirect.py::test_furnace_converges_to_emission_over_one_minus_albedo",
@@ -60,7 +61,7 @@ FIRST = (
     "tests/blender/test_indirect_bake.py::test_atrium_render_matches_path_tracing",
     "tests/blender/test_world.py::test_window_room_lit_by_an_hdri_matches_cycles",
     "tests/blender/test_world.py::test_ground_under_the_sky_texture_matches_cycles",
-    "tests/blender/test_indirect_bake.py::test_atrium_furnace_loses_little_light_per_bounce",
+    "tests/blender/test_indirect_bake.py::test_atrium_furnace_keeps_its_energy_at_every_albedo",
     "tests/blender/test_indirect_bake.py::"
     "test_eevee_render_of_baked_cornell_box_matches_cycles_path_traced",
     "tests/blender/test_covered_texels.py::test_mounted_panel_cornell_full_bake_matches_cycles",

@@ -174,57 +174,44 @@ def test_stopped_indirect_pass_keeps_the_light_so_far(cornell):
     assert results.baked_image(floor) is not None
 
 
-def test_atrium_furnace_loses_little_light_per_bounce():
-    """The atrium's geometry closed by an enclosing box, every baked texel starting at
-    radiance c, albedo rho everywhere (a point light in the court only chooses the lit
-    sides): the indirect light must converge to c / (1 - rho) on the visible surface.
+def test_atrium_furnace_keeps_its_energy_at_every_albedo():
+    """The atrium's geometry closed by an enclosing box (``build_samples.build_furnace``),
+    laid out per object as the add-on does, every baked texel starting at radiance c,
+    albedo rho everywhere (a point light in the court only chooses the lit sides):
+    the indirect light must converge to c / (1 - rho) on the visible surface, at
+    albedo 0.5, 0.8 and 0.95 (one set of factors, solved again per albedo).
 
     Walls of abutting boxes (piers, sills, arches, lintels), columns on plinths and
-    galleries let light go missing where texels inside geometry are not recognised.
-    Tolerance 2.5 % area-weighted; measured at 0.5 m texels -1.77 %, and -3.6 % with
-    hidden element nodes and covered texels left as they were (indirect.HIDDEN,
-    cover.COVERED off)."""
-    sys.path.insert(0, str(ROOT / "sample_blends"))
+    galleries let light go missing at junctions and where texels inside geometry
+    are not recognised; a loss eps per bounce shows as rho eps / (1 - rho).  Bounds
+    (the issue's): 0.3 / 0.5 / 1.5 %.  Measured at 0.5 m texels: -0.04 / -0.10 /
+    -0.30 % (bench/bench_furnace.py); before the factor rows were balanced
+    (`indirect.balance_rows`) and flush faces buried, -1.79 / -3.04 / -8.61 %."""
     import build_samples
-    from shadow_maps.core import bake as core_bake, indirect as core_indirect, radiosity
-    rho, c = 0.5, 0.5
-    scene = build_samples.build_atrium()
-    for mat in bpy.data.materials:
-        if mat.node_tree and "Principled BSDF" in mat.node_tree.nodes:
-            mat.node_tree.nodes["Principled BSDF"].inputs["Base Color"].default_value = \
-                (rho, rho, rho, 1.0)
-    for ob in scene.objects:
-        if ob.type == 'LIGHT':
-            if ob.data.type == 'POINT':
-                ob.location = (0.0, 0.0, 5.0)
-            else:
-                ob.data.energy = 0.0
-    X, Y, Z0, Z1 = 22.0, 16.0, -3.0, 27.0
-    verts = [(-X, -Y, Z0), (X, -Y, Z0), (X, Y, Z0), (-X, Y, Z0),
-             (-X, -Y, Z1), (X, -Y, Z1), (X, Y, Z1), (-X, Y, Z1)]
-    faces = [(0, 1, 2, 3), (4, 7, 6, 5), (0, 4, 5, 1), (1, 5, 6, 2), (2, 6, 7, 3), (3, 7, 4, 0)]
-    mesh = bpy.data.meshes.new("Enclosure")
-    mesh.from_pydata(verts, [], faces)                   # facing in
-    mesh.materials.append(bpy.data.materials[0])
-    scene.collection.objects.link(bpy.data.objects.new("Enclosure", mesh))
+    from furnace import furnace_indirect, texel_mean, with_albedo
+    from shadow_maps.core import bake as core_bake
+    c, bounds = 0.5, {0.5: 0.003, 0.8: 0.005, 0.95: 0.015}
+    scene = build_samples.build_furnace("atrium", 0.5)
     s = scene.shadow_maps
     s.objects, s.texel_size, s.indirect = 'ALL', 0.5, False
     session = bake_session.BakeSession(bpy.context, scene_io.target_objects(bpy.context, 'ALL'))
     for _ in session.steps():
         pass
-    res = session.run.result()
-    res.baked.radiance[:] = c
     bi = session.bake_input
-    ind = core_indirect.Indirect(bi, res, core_bake.Context(bi).tracer, threshold=1e-3)
-    for _ in ind.steps():
-        pass
-    E = ind.texel_irradiance() @ radiosity.LUMA / np.pi
+    ind = furnace_indirect(bi, session.run.result(), core_bake.Context(bi).tracer, c,
+                           threshold=1e-4)
+    errs = {}
+    for rho in sorted(bounds):
+        if rho != 0.5:
+            with_albedo(ind, rho)
+        for _ in ind.steps():
+            pass
+        errs[rho] = texel_mean(ind) / (c / (1 - rho)) - 1
     session.cancel()
-    tx = ind.texels
-    seen = tx.area > 0
-    got = (E[seen] * tx.area[seen]).sum() / tx.area[seen].sum()
-    print(f"atrium furnace: {got / (c / (1 - rho)) - 1:+.4f} ({int(seen.sum())} texels)")
-    assert got == pytest.approx(c / (1 - rho), rel=0.025)
+    ind.close()
+    print("atrium furnace: " + ", ".join(f"{r}: {100 * e:+.2f} %" for r, e in errs.items()))
+    for rho, err in errs.items():
+        assert abs(err) < bounds[rho], (rho, err)
 
 
 def test_atrium_render_matches_path_tracing():
