@@ -77,6 +77,30 @@ def check_settings(settings, objects):
             raise BakeError(f"'{obj.name}': its transform is not finite (NaN or infinite)")
 
 
+def _with_faces(objects, depsgraph):
+    """The objects whose rendered mesh has faces (a curve without extrusion, bevel or
+    fill has none: nothing to bake, nothing to show)."""
+    out = []
+    for obj in objects:
+        if obj.type == 'MESH':
+            out.append(obj)
+            continue
+        with scene_io.evaluated_mesh(obj, depsgraph) as (mesh, _):
+            if mesh is not None:
+                out.append(obj)
+    return out
+
+
+def unbakeable(context):
+    """Warnings naming the visible surfaces and metaballs: Blender takes no modifier
+    on them, so they cannot show maps; they only cast shadows (and emit)."""
+    kinds = {'SURFACE': "surface", 'META': "metaball"}
+    return [f"'{o.name}' ({kinds[o.type]}): not baked, it cannot show maps (Blender "
+            "takes no modifier on it); it casts shadows. Convert it to a mesh to bake it"
+            for o in context.scene.objects
+            if o.type in kinds and o.visible_get() and not o.hide_render]
+
+
 def image_name(settings, obj, scene):
     return f"ShadowMap {scene.name}" if settings.atlas_scope == 'SCENE' else f"ShadowMap {obj.name}"
 
@@ -103,7 +127,7 @@ class BakeSession:
         self.objects = list(objects)
         self.warnings = []
         if not self.objects:
-            raise BakeError("nothing to bake: no mesh object selected")
+            raise BakeError("nothing to bake: no mesh, curve or text object selected")
         check_settings(self.settings, self.objects)
         # where the maps go: files beside a saved .blend, else packed (``pack``: always)
         self.blend_filepath = '' if pack else bpy.data.filepath
@@ -117,6 +141,9 @@ class BakeSession:
         executors.release_freed_memory()          # the bake's arrays: back when freed
         t0 = time.perf_counter()
         depsgraph = context.evaluated_depsgraph_get()
+        self.objects, self.warnings = _with_faces(self.objects, depsgraph), unbakeable(context)
+        if not self.objects:
+            raise BakeError("nothing to bake: the objects have no faces")
         try:
             data = scene_io.collect_scene(depsgraph, self.objects, read_surfaces)
         except ValueError as error:
@@ -529,5 +556,6 @@ class BakeSession:
         if helper is None:
             helper = self._helpers[k] = display_mesh.make_helper(obj, *raw)
         obj[display_mesh.DISPLAY_KEY] = helper
-        scene_io.remove_layout_data(obj.data)   # an earlier bake's, on the original corners
+        if obj.type == 'MESH':                  # an earlier bake's, on the original corners
+            scene_io.remove_layout_data(obj.data)
         return helper.data

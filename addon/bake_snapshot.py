@@ -22,13 +22,13 @@ class Snapshot:
         self.entries = []
         self.fake = []
         for obj in self.objects:
-            mesh = obj.data
-            attribute = mesh.attributes.get(scene_io.FACE_ATTRIBUTE)
+            mesh = obj.data if obj.type == 'MESH' else None     # curves, texts: helper only
+            attribute = mesh.attributes.get(scene_io.FACE_ATTRIBUTE) if mesh else None
             face = None
             if attribute is not None:
                 face = np.empty(len(attribute.data), np.int32)
                 attribute.data.foreach_get("value", face)
-            layer = mesh.uv_layers.get(scene_io.UV_MAP)
+            layer = mesh.uv_layers.get(scene_io.UV_MAP) if mesh else None
             uv = None
             if layer is not None:
                 uv = np.empty(len(layer.data) * 2, np.float32)
@@ -46,8 +46,10 @@ class Snapshot:
             if helper is not None:
                 self.fake.append((helper, helper.use_fake_user))
                 helper.use_fake_user = True
-            self.entries.append(dict(face=face, uv=uv, uv_active=mesh.uv_layers.active_index,
-                                     layout=mesh.get(scene_io.LAYOUT_KEY), hook=hook,
+            self.entries.append(dict(face=face, uv=uv,
+                                     uv_active=mesh.uv_layers.active_index if mesh else -1,
+                                     layout=mesh.get(scene_io.LAYOUT_KEY) if mesh else None,
+                                     hook=hook,
                                      helper=helper))
 
     def release(self):
@@ -63,7 +65,7 @@ class Snapshot:
 
     def restore(self):
         for obj, entry in zip(self.objects, self.entries):
-            mesh = obj.data
+            mesh = obj.data if obj.type == 'MESH' else None
             current, helper = display_mesh.helper_of(obj), entry["helper"]
             if current is not None and current != helper:     # the preview's own
                 display_mesh.detach(obj)
@@ -95,27 +97,32 @@ class Snapshot:
             for material in preview_materials:    # hook_up may have dropped them already
                 if results.alive(material):
                     results.drop_if_unused(material)
-            attribute = mesh.attributes.get(scene_io.FACE_ATTRIBUTE)
-            if entry["face"] is None:
-                if attribute is not None:
-                    mesh.attributes.remove(attribute)
-            else:
-                scene_io.write_face_attribute(mesh, entry["face"])
-            layer = mesh.uv_layers.get(scene_io.UV_MAP)
-            if entry["uv"] is None:
-                if layer is not None:
-                    mesh.uv_layers.remove(layer)
-            else:
-                scene_io.write_uv_map(mesh, entry["uv"].reshape(-1, 2))
-            if 0 <= entry["uv_active"] < len(mesh.uv_layers):
-                mesh.uv_layers.active_index = entry["uv_active"]
-            if entry["layout"] is None:
-                mesh.pop(scene_io.LAYOUT_KEY, None)
-            else:
-                mesh[scene_io.LAYOUT_KEY] = entry["layout"]
-            mesh.update()
+            if mesh is not None:
+                self._restore_mesh(mesh, entry)
         for block, flag in self.fake:
             if results.alive(block):
                 block.use_fake_user = flag
         self.fake = []
         display_mesh.drop_group_if_unused()
+
+    @staticmethod
+    def _restore_mesh(mesh, entry):
+        attribute = mesh.attributes.get(scene_io.FACE_ATTRIBUTE)
+        if entry["face"] is None:
+            if attribute is not None:
+                mesh.attributes.remove(attribute)
+        else:
+            scene_io.write_face_attribute(mesh, entry["face"])
+        layer = mesh.uv_layers.get(scene_io.UV_MAP)
+        if entry["uv"] is None:
+            if layer is not None:
+                mesh.uv_layers.remove(layer)
+        else:
+            scene_io.write_uv_map(mesh, entry["uv"].reshape(-1, 2))
+        if 0 <= entry["uv_active"] < len(mesh.uv_layers):
+            mesh.uv_layers.active_index = entry["uv_active"]
+        if entry["layout"] is None:
+            mesh.pop(scene_io.LAYOUT_KEY, None)
+        else:
+            mesh[scene_io.LAYOUT_KEY] = entry["layout"]
+        mesh.update()

@@ -269,7 +269,7 @@ def cmd_bake(args):
                                f"{args.input} bakes radiance maps)")
         settings.directional = True
     from . import estimates, scene_io
-    objects = scene_io.target_objects(bpy.context, 'ALL')
+    objects = scene_io.target_objects(bpy.context, 'ALL', bakeable=True)
     if not objects:
         raise CommandError(f"{args.input}: nothing to bake (no visible mesh object)")
     _, seconds, needed, text = estimates.summary(objects, settings, exact=True)

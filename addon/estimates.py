@@ -102,10 +102,11 @@ def estimate_texels(objects, settings, depsgraph=None, cached=False, exact=False
         if laid_out is not None:
             total += laid_out
             continue
-        evaluated = obj.evaluated_get(depsgraph)
-        mesh = evaluated.data if evaluated.type == 'MESH' else obj.data
-        areas = np.empty(len(mesh.polygons), dtype=np.float32)
-        mesh.polygons.foreach_get("area", areas)
+        with scene_io.evaluated_mesh(obj, depsgraph) as (mesh, _):
+            if mesh is None:
+                continue
+            areas = np.empty(len(mesh.polygons), dtype=np.float32)
+            mesh.polygons.foreach_get("area", areas)
         scale = abs(np.linalg.det(np.array(obj.matrix_world)[:3, :3])) ** (2.0 / 3.0)
         texels = GRID_OVERHEAD * float(areas.sum()) * scale / (texel * texel)
         if math.isfinite(texels):    # NaN coordinates: the bake refuses, naming the object

@@ -36,11 +36,11 @@ class RENDER_PT_shadow_maps(bpy.types.Panel):
         sub.prop(settings, "live_specular")
         sub.prop(settings, "directional")
         obj = context.object
-        if obj is not None and obj.type == 'MESH':
+        if obj is not None and obj.type in scene_io.BAKEABLE:
             col.prop(obj.shadow_maps, "texel_size", text=f"{obj.name} Texel Size")
         col.operator("shadow_maps.views", icon='UV')
 
-        objects = scene_io.target_objects(context, settings.objects)
+        objects = scene_io.target_objects(context, settings.objects, bakeable=True)
         depsgraph = context.evaluated_depsgraph_get()
         _, seconds, nbytes, text = estimates.summary(objects, settings, depsgraph=depsgraph,
                                                      cached=True)
@@ -112,7 +112,7 @@ class RENDER_PT_shadow_maps(bpy.types.Panel):
 def stale_objects(context, depsgraph):
     """The scene's baked mesh objects whose maps no longer fit their evaluated mesh."""
     from . import results
-    return [o for o in context.scene.objects if o.type == 'MESH' and results.has_bake(o)
+    return [o for o in context.scene.objects if o.type in scene_io.BAKEABLE and results.has_bake(o)
             and scene_io.is_stale(o, depsgraph, cached=True)]
 
 

@@ -183,8 +183,8 @@ def hook_up(obj, image, mode=None, specular=False, warnings=None):
 
     Returns the material of the first slot.
     """
-    if obj.type != 'MESH':
-        raise ValueError(f"'{obj.name}' is not a mesh")
+    if obj.type not in scene_io.BAKEABLE:
+        raise ValueError(f"'{obj.name}' is not a mesh, curve or text")
     mode = image_mode(image) if mode is None else mode
     if mode not in MODES:
         raise ValueError(f"map mode must be one of {MODES}, not {mode!r}")

@@ -119,13 +119,32 @@ UV_MAP = "ShadowMap"
 LAYOUT_KEY = "shadow_maps_layout"
 
 
-def target_objects(context, scope):
-    """Mesh objects the operators work on: ``'SELECTED'`` or ``'ALL'`` visible ones."""
+#: object types that get maps: meshes, and curves and texts (their rendered mesh,
+#: shown through a display helper: addon/display_mesh.py). Surfaces and metaballs
+#: take no modifier in Blender, so they cannot show maps: they only occlude and emit.
+BAKEABLE = ('MESH', 'CURVE', 'FONT')
+
+
+def target_objects(context, scope, bakeable=False):
+    """Objects the operators work on: ``'SELECTED'`` or ``'ALL'`` visible ones; mesh
+    objects, or with ``bakeable`` every type that gets maps (:data:`BAKEABLE`)."""
     if scope == 'SELECTED':
         candidates = context.selected_objects
     else:
         candidates = [o for o in context.scene.objects if o.visible_get()]
-    return [o for o in candidates if o.type == 'MESH']
+    kinds = BAKEABLE if bakeable else ('MESH',)
+    return [o for o in candidates if o.type in kinds]
+
+
+def needs_helper(original, mesh):
+    """True when ``original``'s maps go on a display helper (addon/display_mesh.py):
+    its modifiers change the topology, it is a curve or text (no mesh of its own),
+    or its mesh is shared with other objects (linked duplicates: each object its own
+    UVs and light)."""
+    if original.type != 'MESH':
+        return True
+    data = original.data
+    return data.users - int(data.use_fake_user) > 1 or not same_topology(data, mesh)
 
 
 def write_face_attribute(mesh, face, name=FACE_ATTRIBUTE):
@@ -203,11 +222,35 @@ def layout_of(obj):
 def evaluated_digest(obj, depsgraph):
     """:func:`geometry_digest` of ``obj`` as the depsgraph evaluates it now (None: it
     has no evaluated mesh)."""
-    evaluated = obj.evaluated_get(depsgraph)
-    mesh = evaluated.data if evaluated.type == 'MESH' else None
-    if mesh is None:
-        return None
-    return geometry_digest(*mesh_arrays(mesh, evaluated.matrix_world)[:3])
+    with evaluated_mesh(obj, depsgraph) as (mesh, matrix):
+        if mesh is None:
+            return None
+        return geometry_digest(*mesh_arrays(mesh, matrix)[:3])
+
+
+class evaluated_mesh:
+    """``with evaluated_mesh(obj, depsgraph) as (mesh, matrix)``: the mesh Cycles
+    renders for ``obj`` (a mesh object's evaluated mesh; a curve's or text's
+    ``to_mesh()``, freed on exit), or (None, None)."""
+
+    def __init__(self, obj, depsgraph):
+        self.evaluated = obj.evaluated_get(depsgraph)
+        self.temporary = False
+
+    def __enter__(self):
+        ev = self.evaluated
+        if ev.type == 'MESH':
+            return ev.data, ev.matrix_world
+        if ev.type not in MESH_LIKE:
+            return None, None
+        self.temporary = True
+        mesh = ev.to_mesh()
+        return (mesh if mesh is not None and len(mesh.polygons) else None), ev.matrix_world
+
+    def __exit__(self, *exc):
+        if self.temporary:
+            self.evaluated.to_mesh_clear()
+        return False
 
 
 #: object name -> (record digest, stale): cleared on every geometry or transform update
@@ -393,6 +436,20 @@ def same_topology(original, evaluated):
             and len(original.loops) == len(evaluated.loops))
 
 
+#: ``persistent_id[1]`` of an object's own geometry emitted as an instance of itself
+_OWN_GEOMETRY = 0x7fffffff
+
+
+def _own_mesh(instance):
+    """True for the rendered mesh of a curve, text, surface or metaball, which the
+    depsgraph gives as a mesh instance of the object itself."""
+    if not instance.is_instance or instance.parent is None or instance.object.type != 'MESH':
+        return False
+    original = instance.object.original
+    return (original.type != 'MESH' and instance.parent.original == original
+            and instance.persistent_id[1] == _OWN_GEOMETRY)
+
+
 def collect_scene(depsgraph, receivers, material_reader):
     """All renderable geometry of the evaluated scene, as arrays for a bake.
 
@@ -402,7 +459,8 @@ def collect_scene(depsgraph, receivers, material_reader):
         Evaluated view layer: modifiers, instances, hidden and excluded objects respected
         (objects disabled for rendering are left out).
     receivers : list of bpy.types.Object
-        Original mesh objects that get maps. Each must not be instanced.
+        Original objects that get maps (:data:`BAKEABLE`); their instances
+        (collection, Geometry Nodes) occlude and emit, with a warning.
     material_reader : callable(obj) -> list of surface dicts per material slot
         (``materials.surface_of`` of the user's material of every slot).
 
@@ -431,13 +489,32 @@ def collect_scene(depsgraph, receivers, material_reader):
     parts = []
     textures, texture_index = [], {}
     warnings = []
+    # Curves, texts, surfaces and metaballs come twice: their own entry, and their
+    # rendered mesh as an instance of themselves (Blender 4.x): the mesh is used.
+    shown_by_mesh = set()
+    for instance in depsgraph.object_instances:
+        if _own_mesh(instance):
+            shown_by_mesh.add(instance.object.original.name)
+    unbaked = {}
     for instance in depsgraph.object_instances:
         ob = instance.object
         if ob.type not in MESH_LIKE or ob.original.hide_render:
             continue
         original = ob.original
-        is_receiver = (not instance.is_instance) and original.name in receiver_index
-        mesh = ob.data if ob.type == 'MESH' else ob.to_mesh()
+        if ob.type != 'MESH' and original.name in shown_by_mesh:
+            continue
+        own = not instance.is_instance or _own_mesh(instance)
+        is_receiver = own and original.name in receiver_index
+        if not own and original.name in receiver_index:
+            parent = instance.parent.original if instance.parent is not None else None
+            what = (f"collection instance '{parent.name}'" if parent is not None
+                    and parent.instance_type == 'COLLECTION' else
+                    f"instances made by '{parent.name}'" if parent is not None else "instances")
+            unbaked.setdefault(original.name, set()).add(what)
+        if ob.type == 'MESH':
+            mesh = ob.data
+        else:
+            mesh = ob.to_mesh()
         try:
             if mesh is None or not len(mesh.polygons):
                 continue
@@ -479,11 +556,13 @@ def collect_scene(depsgraph, receivers, material_reader):
             if is_receiver:
                 entry = dict(points=points, offsets=offsets, indices=indices,
                              faces=face_attribute(mesh), material=slot, evaluated=None)
-                if not same_topology(original.data, mesh):
+                if needs_helper(original, mesh):
                     # the maps follow the evaluated mesh (a display helper holds its
                     # UVs, addon/display_mesh.py); faces propagated from the original
                     # (Array copies, Mirror halves) are not faces of it: cluster anew
-                    entry["faces"] = None
+                    # (a shared mesh's faces are kept: its polygons are the same)
+                    if original.type != 'MESH' or not same_topology(original.data, mesh):
+                        entry["faces"] = None
                     entry["evaluated"] = _raw_arrays(mesh)
                 receiver_mesh[k] = entry
             parts.append(dict(triangles=tris, albedo=albedo, emission=emission, texture=tex,
@@ -492,6 +571,10 @@ def collect_scene(depsgraph, receivers, material_reader):
         finally:
             if ob.type != 'MESH':
                 ob.to_mesh_clear()
+    for name, whats in unbaked.items():
+        warnings.append(f"'{name}': its {', '.join(sorted(whats))} are not baked (they "
+                        "share its mesh and material slots): they cast shadows, but show the "
+                        "light baked for it, not their own")
     missing = [obj.name for obj, m in zip(receivers, receiver_mesh) if m is None]
     if missing:
         raise ValueError("not in the evaluated scene (hidden, disabled for rendering or "
@@ -527,12 +610,14 @@ def object_texel_size(obj):
     return obj.shadow_maps.texel_size or None
 
 
-def targets_problem(context):
-    """Why the object operators have nothing to work on now (a poll message), or None."""
+def targets_problem(context, bakeable=False):
+    """Why the object operators have nothing to work on now (a poll message), or None.
+    ``bakeable``: curves and texts count (bake, clear)."""
     scope = context.scene.shadow_maps.objects
-    if not target_objects(context, scope):
-        return ("Select a mesh object" if scope == 'SELECTED'
-                else "The scene has no visible mesh object")
+    if not target_objects(context, scope, bakeable):
+        what = "mesh, curve or text object" if bakeable else "mesh object"
+        return (f"Select a {what}" if scope == 'SELECTED'
+                else f"The scene has no visible {what}")
     if context.mode != 'OBJECT':
         return "Switch to Object Mode"
     return None

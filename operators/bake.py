@@ -59,7 +59,7 @@ class SHADOW_MAPS_OT_bake(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        problem = scene_io.targets_problem(context)
+        problem = scene_io.targets_problem(context, bakeable=True)
         if problem:
             cls.poll_message_set(problem)
             return False
@@ -69,7 +69,7 @@ class SHADOW_MAPS_OT_bake(bpy.types.Operator):
         return True
 
     def _start(self, context, timeout=None):
-        objects = scene_io.target_objects(context, context.scene.shadow_maps.objects)
+        objects = scene_io.target_objects(context, context.scene.shadow_maps.objects, bakeable=True)
         self.session = bake_session.BakeSession(context, objects, workers=_workers(context),
                                                 pack=self.pack)
         self.iterator = self.session.steps(timeout=timeout)
@@ -160,7 +160,7 @@ class SHADOW_MAPS_OT_bake(bpy.types.Operator):
         if bpy.app.background:
             return self.execute(context)
         if not self.confirmed:
-            objects = scene_io.target_objects(context, context.scene.shadow_maps.objects)
+            objects = scene_io.target_objects(context, context.scene.shadow_maps.objects, bakeable=True)
             _, seconds, nbytes, text = estimates.summary(objects, context.scene.shadow_maps,
                                                          _workers(context), exact=True)
             why = estimates.warning(seconds, nbytes)

@@ -25,7 +25,7 @@ class SHADOW_MAPS_OT_bake_farm(bpy.types.Operator):
     pack: bake.PACK
 
     def _start(self, context, timeout=None):
-        objects = scene_io.target_objects(context, context.scene.shadow_maps.objects)
+        objects = scene_io.target_objects(context, context.scene.shadow_maps.objects, bakeable=True)
         self.session = bake_session.BakeSession(
             context, objects, farm=farm.settings(context, self.scheduler), pack=self.pack)
         self.status = farm.StatusLine(self.session.farm)

@@ -14,12 +14,12 @@ class SHADOW_MAPS_OT_clear(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        problem = scene_io.targets_problem(context)
+        problem = scene_io.targets_problem(context, bakeable=True)
         if problem:
             cls.poll_message_set(problem)
             return False
         scope = context.scene.shadow_maps.objects
-        objects = scene_io.target_objects(context, scope)
+        objects = scene_io.target_objects(context, scope, bakeable=True)
         if not any(results.has_shadow_maps_data(o) for o in objects):
             cls.poll_message_set("Nothing to clear: no Shadow Maps data on "
                                  + ("the selected objects" if scope == 'SELECTED'
@@ -28,7 +28,7 @@ class SHADOW_MAPS_OT_clear(bpy.types.Operator):
         return True
 
     def execute(self, context):
-        objects = scene_io.target_objects(context, context.scene.shadow_maps.objects)
+        objects = scene_io.target_objects(context, context.scene.shadow_maps.objects, bakeable=True)
         count = sum(results.clear(o) for o in objects)
         self.report({'INFO'}, f"Cleared {count} object(s)")
         return {'FINISHED'}

@@ -2,11 +2,11 @@
 
 import bpy
 
-from ..addon import results
+from ..addon import results, scene_io
 
 
 def _scene_objects(context):
-    return [o for o in context.scene.objects if o.type == 'MESH']
+    return [o for o in context.scene.objects if o.type in scene_io.BAKEABLE]
 
 
 class SHADOW_MAPS_OT_live_lighting(bpy.types.Operator):

@@ -185,3 +185,78 @@ def baked_vs_cycles(scene, size=96, samples=256, max_bounces=0, emitters=("light
     bpy.ops.shadow_maps.live_lighting()
     cycles, _ = render_linear(scene, 'CYCLES', size, samples=samples, max_bounces=max_bounces)
     return relative_rmse(eevee, cycles, mask)
+
+
+def instance_labels(scene, size, emitter_names=()):
+    """(H, W) int labels and their names: which rendered instance each pixel shows,
+    -1 where its centre and corners do not all hit one flat surface of one instance
+    (or hit an emitter, or nothing); triangles of one instance in one plane (normals
+    and offsets within 0.005) count as one surface.
+
+    Every object instance of the evaluated scene counts on its own (linked
+    duplicates, each instance of an instanced collection, curves and texts as the
+    mesh Cycles renders); a name is ``"<object>"`` or ``"<object>@<instancer>#<k>"``."""
+    _setup(scene, size)
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    tris, ids, names = [], [], []
+    for instance in depsgraph.object_instances:
+        ob = instance.object
+        if ob.type != 'MESH' or ob.original.hide_render:
+            continue
+        name = ob.original.name
+        if instance.is_instance and not scene_io._own_mesh(instance):
+            name = f"{name}@{instance.parent.original.name}#{instance.persistent_id[0]}"
+        points, offsets, indices, _ = scene_io.mesh_arrays(ob.data, instance.matrix_world)
+        if len(offsets) < 2:
+            continue
+        sizes = np.diff(offsets)
+        first = np.repeat(offsets[:-1], sizes - 2)
+        step = np.concatenate([np.arange(1, s - 1) for s in sizes])
+        tri = np.stack([first, first + step, first + step + 1], axis=1)
+        t = points[indices[tri]]
+        tris.append(t)
+        # one key per plane (triangles of a text's letter face are many polygons)
+        n = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+        n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+        plane = np.round(np.c_[n * 200.0, np.einsum("ij,ij->i", n, t[:, 0]) * 200.0])
+        _, plane = np.unique(plane, axis=0, return_inverse=True)
+        key = (len(names) + 1) * 10_000_000 + plane.ravel()
+        if ob.original.name in emitter_names:
+            key = -np.ones_like(key)
+        ids.append(key)
+        names.append(name)
+    tris = np.concatenate(tris)
+    ids = np.concatenate(ids)
+    tracer = visibility.build(tris)
+    offsets = [(0.5, 0.5), (0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)]
+    origins, dirs = pixel_rays(scene, size, offsets)
+    hits = []
+    for o, d in zip(origins, dirs):
+        _, tri, _, _ = tracer.intersect(np.ascontiguousarray(o), np.ascontiguousarray(d))
+        hits.append(np.where(tri >= 0, ids[np.maximum(tri, 0)], -2))
+    hits = np.array(hits).reshape(len(offsets), size, size)
+    same = np.all(hits == hits[0], axis=0) & (hits[0] >= 0)
+    return np.where(same, hits[0] // 10_000_000 - 1, -1), names
+
+
+def per_instance_rmse(eevee, cycles, labels, names, lit_fraction=0.02, min_pixels=20,
+                      erode=0):
+    """{name: (rmse, mean, count)} of :func:`relative_rmse` per labelled instance
+    with at least ``min_pixels`` lit pixels (lit: over ``lit_fraction`` of the
+    image's brightest masked pixel). ``erode``: pixels whose 4-neighbours within
+    that many pixels show another surface are left out too (thin strokes: Eevee's
+    film filter, not the maps, sets them)."""
+    luma = cycles @ np.array([0.2126, 0.7152, 0.0722])
+    floor = lit_fraction * luma[labels >= 0].max()
+    inner = np.ones(labels.shape, bool)
+    for r in range(1, erode + 1):
+        pad = np.pad(labels, r, constant_values=-1)
+        h, w = labels.shape
+        for dy, dx in ((-r, 0), (r, 0), (0, -r), (0, r)):
+            inner &= pad[r + dy:r + dy + h, r + dx:r + dx + w] == labels
+    out = {}
+    for k, name in enumerate(names):
+        mask = (labels == k) & (luma > floor) & inner
+        if mask.sum() >= min_pixels:
+            out[name] = relative_rmse(eevee, cycles, mask, lit_fraction=0.0)
+    return out
