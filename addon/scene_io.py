@@ -495,7 +495,7 @@ def collect_scene(depsgraph, receivers, material_reader):
     for instance in depsgraph.object_instances:
         if _own_mesh(instance):
             shown_by_mesh.add(instance.object.original.name)
-    unbaked = {}
+    unbaked, occluding = {}, set()
     for instance in depsgraph.object_instances:
         ob = instance.object
         if ob.type not in MESH_LIKE or ob.original.hide_render:
@@ -505,12 +505,15 @@ def collect_scene(depsgraph, receivers, material_reader):
             continue
         own = not instance.is_instance or _own_mesh(instance)
         is_receiver = own and original.name in receiver_index
-        if not own and original.name in receiver_index:
+        if not own:
             parent = instance.parent.original if instance.parent is not None else None
             what = (f"collection instance '{parent.name}'" if parent is not None
                     and parent.instance_type == 'COLLECTION' else
                     f"instances made by '{parent.name}'" if parent is not None else "instances")
-            unbaked.setdefault(original.name, set()).add(what)
+            if original.name in receiver_index:
+                unbaked.setdefault(original.name, set()).add(what)
+            else:
+                occluding.add(what)       # "collection instance 'E'" / "instances made by 'E'"
         if ob.type == 'MESH':
             mesh = ob.data
         else:
@@ -575,6 +578,9 @@ def collect_scene(depsgraph, receivers, material_reader):
         warnings.append(f"'{name}': its {', '.join(sorted(whats))} are not baked (they "
                         "share its mesh and material slots): they cast shadows, but show the "
                         "light baked for it, not their own")
+    if occluding:
+        warnings.append("not baked (instances get no maps yet; they cast shadows and show "
+                        "live lighting): " + ", ".join(sorted(occluding)))
     missing = [obj.name for obj, m in zip(receivers, receiver_mesh) if m is None]
     if missing:
         raise ValueError("not in the evaluated scene (hidden, disabled for rendering or "

@@ -31,6 +31,7 @@ SLOW = frozenset({
     "tests/blender/test_indirect_bake.py",
     "tests/blender/test_lighting_maps.py::test_lighting_maps_keep_a_texture_finer_than_the_texels",
     "tests/blender/test_modifiers.py",
+    "tests/blender/test_instances.py",
     "tests/blender/test_directional_maps.py::test_directional_maps_follow_a_normal_map_within_five_percent_of_cycles",
     "tests/blender/test_directional_maps.py::test_directional_maps_follow_a_bump_node",
     "tests/blender/test_directional_maps.py::test_directional_maps_follow_the_sun_of_an_hdri_world",

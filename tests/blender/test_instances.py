@@ -197,3 +197,40 @@ def test_clear_leaves_instances_curves_and_texts_as_before(empty_scene):
     after = state()
     after["blocks"]["images"] = before["blocks"]["images"]    # the maps' images stay... none
     assert after == before
+
+
+def test_collection_instances_are_warned_and_cast_shadows(empty_scene):
+    """Collection instances are not baked yet (issue 31): a collection instanced ten
+    times by empties, its box in no scene collection. The bake names every instancing
+    empty in a warning, the instances get no maps and show live lighting, and they cast
+    their shadows on the floor: its Eevee render of the maps within 3 % of Cycles."""
+    from shadow_maps.addon import bake_session
+    scene = empty_scene
+    floor(scene)
+    asset = bpy.data.collections.new("asset")
+    mesh = bpy.data.meshes.new("box")
+    bpy.ops.mesh.primitive_cube_add(size=0.4)
+    cube = bpy.context.active_object
+    mesh = cube.data
+    scene.collection.objects.unlink(cube)
+    asset.objects.link(cube)
+    cube.location = (0.0, 0.0, 0.2)
+    mesh.materials.append(diffuse("warm", (0.8, 0.5, 0.3)))
+    for k in range(10):
+        empty = bpy.data.objects.new(f"inst{k}", None)
+        empty.instance_type, empty.instance_collection = 'COLLECTION', asset
+        empty.location = (-2.0 + 0.9 * (k % 5), -0.6 + 1.2 * (k // 5), 0.1 * k)
+        scene.collection.objects.link(empty)
+    lights(scene)
+    camera(scene)
+    settings = scene.shadow_maps
+    settings.objects, settings.texel_size, settings.indirect = 'ALL', 0.05, False
+    session = bake_session.BakeSession(bpy.context, scene_io.target_objects(
+        bpy.context, 'ALL', bakeable=True))
+    session.cancel()
+    warned = " ".join(session.warnings)
+    assert all(f"collection instance 'inst{k}'" in warned for k in range(10)), warned
+    assert bpy.ops.shadow_maps.bake() == {'FINISHED'}
+    assert not results.has_bake(cube)
+    print("\ncollection instances (occluders):")
+    check_per_instance(scene, ["floor"])
