@@ -57,6 +57,9 @@ EXACT_NEAR = 4.0
 BALANCE_GAIN = 4.0
 #: Hemicube resolution of the shares analytic rows are balanced to.
 BALANCE_RES = 16
+#: World share of a hemicube beyond which analytic rows keep their own sum
+#: (plus what the hemicube sees lost), see :func:`balance_rows`.
+BALANCE_OPEN = 0.02
 
 
 def choose_stride(n_texels, max_elements):
@@ -323,7 +326,7 @@ class Indirect:
         if len(blind):
             sv.matrix[blind] = coarse[blind]
         del coarse
-        self.row_gain = balance_rows(sv.matrix, shares, dead=self._dead_patches())
+        self.row_gain = balance_rows(sv.matrix, shares, dead=self._dead_patches(), exact=True)
         sv.transfer[:] = 1.0        # balanced rows: what lands is what they receive
 
     def _exact_steps(self, rows, chunk=32):
@@ -610,7 +613,7 @@ class Indirect:
                             self.texel_radiance(gather) + hidden_shift(tx))
 
 
-def balance_rows(matrix, shares, gain=None, dead=None):
+def balance_rows(matrix, shares, gain=None, dead=None, exact=False):
     """Scale each receiver's row of ``matrix`` (Ne, M), in place, so that it sums to
     the share of its hemisphere that meets baked surfaces: ``1 - world - other``
     of its hemicube ``shares`` (Ne, 3).  The hemicube's *lost* cells (the back of a
@@ -619,13 +622,21 @@ def balance_rows(matrix, shares, gain=None, dead=None):
     not for black; a closed furnace is exact at the elements.  The gain is clipped
     to [1 / ``gain``, ``gain``] (:data:`BALANCE_GAIN`); rows summing to 0 stay.
     ``dead`` (M,) bool: patches that hold no area (every texel of theirs buried):
-    what a row gives them is lost too, their columns are emptied.
-    Returns the (Ne,) gains applied."""
+    what a row gives them is lost too, their columns are emptied.  ``exact``: the
+    rows are analytic factors.  Where the hemicube sees no world, its cells tell
+    exactly how much of the hemisphere is surface; where the world shows, a coarse
+    hemicube's share of it aliases (about 1 % of a unit square's factor at 16 cells)
+    and the analytic row is exact but for what the hemicube sees lost: the target
+    goes from the first to ``row + lost`` as the world's share grows to
+    :data:`BALANCE_OPEN`.  Returns the (Ne,) gains applied."""
     gain = BALANCE_GAIN if gain is None else float(gain)
     if dead is not None and np.any(dead):
         matrix[:, np.flatnonzero(dead)] = 0
     total = np.asarray(matrix.sum(axis=1, dtype=np.float64)).reshape(-1)
     want = np.clip(1.0 - shares[:, 0] - shares[:, 1], 0.0, 1.0)
+    if exact:
+        w = np.clip(1.0 - (shares[:, 0] + shares[:, 1]) / BALANCE_OPEN, 0.0, 1.0)
+        want = w * want + (1.0 - w) * (total + shares[:, 2])
     g = np.where(total > 1e-9, want / np.where(total > 1e-9, total, 1.0), 1.0)
     g = np.clip(g, 1.0 / gain, gain)
     matrix *= g.astype(matrix.dtype)[:, None]
