@@ -37,6 +37,10 @@ class Texels:
         Outgoing radiance of the baked side (emission included).
     direction : (N, 4) float32, optional
         Directional bakes: the baked side's light vectors (`directional`).
+    other : (N, 3) float32, optional
+        Outgoing radiance of the other side (`two_sided` makes back faces of it).
+    other_direction : (N, 4) float32, optional
+        The other side's light vectors (directional bakes).
     """
     keys: np.ndarray
     tri: np.ndarray
@@ -45,6 +49,8 @@ class Texels:
     interior: np.ndarray
     radiance: np.ndarray
     direction: np.ndarray = None
+    other: np.ndarray = None
+    other_direction: np.ndarray = None
 
     def __len__(self):
         return len(self.keys)
@@ -216,11 +222,13 @@ def assemble(bi, results, significant, t_start):
     side[~baked] = -1
     hi, lo = pw.max(axis=1), pw.min(axis=1)
     two_sided = np.flatnonzero(baked & (hi > 0) & (lo > significant * hi)).tolist()
-    mine = rad[np.arange(len(keys)), np.maximum(side[face], 0)]
+    rows, own = np.arange(len(keys)), np.maximum(side[face], 0)
+    mine = rad[rows, own]
     pages = fill_pages(bi, np.flatnonzero(baked), keys, mine)
     texels = Texels(keys, tri, bary, inside, interior, mine.astype(np.float32),
-                    None if dirs is None else
-                    dirs[np.arange(len(keys)), np.maximum(side[face], 0)])
+                    None if dirs is None else dirs[rows, own],
+                    other=rad[rows, 1 - own].astype(np.float32),
+                    other_direction=None if dirs is None else dirs[rows, 1 - own])
     return BakeResult(pages=pages, side=side, power=pw, two_sided=two_sided,
                       texels=len(keys), seconds=time.perf_counter() - t_start,
                       task_seconds=float(sum(r.seconds for r in results)),

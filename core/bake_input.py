@@ -71,6 +71,11 @@ class BakeInput:
     face_group : (F,) int64, optional
         Group of each face (its object): tasks never mix groups, so the
         tasks of an object are the same whatever else is baked with it.
+    tri_back : (T,) int64, optional
+        Back face of each triangle (`two_sided`): the face ``F + b`` that holds the
+        map of its face's other side (the same view, baked on side 1), -1 for
+        triangles of one-sided faces; None: every face is one-sided.  Left out of
+        the plain form when None.
     directional : bool
         Also bake the direct light's light vectors (`directional`; lighting
         maps only).  Left out of the plain form when off, so the input of a
@@ -92,6 +97,7 @@ class BakeInput:
     edge_samples: int = 3
     face_group: np.ndarray = None
     directional: bool = False
+    tri_back: np.ndarray = None
 
     def __post_init__(self):
         self.triangles = np.ascontiguousarray(self.triangles, np.float64).reshape(-1, 3, 3)
@@ -120,6 +126,10 @@ class BakeInput:
         if self.face_group is not None:
             self.face_group = np.asarray(self.face_group, np.int64).reshape(F)
         self.directional = bool(self.directional)
+        if self.tri_back is not None:
+            self.tri_back = np.asarray(self.tri_back, np.int64).reshape(T)
+            if T and self.tri_back.max() >= F:
+                raise ValueError(f"tri_back refers to face {self.tri_back.max()} >= {F}")
 
     @property
     def n_faces(self):
@@ -130,6 +140,8 @@ class BakeInput:
         res = np.asarray(self.views.resolution)
         has = np.zeros(self.n_faces, bool)
         has[self.tri_face[self.tri_face >= 0]] = True
+        if self.tri_back is not None:
+            has[self.tri_back[self.tri_back >= 0]] = True
         return int(np.prod(res[has], axis=1).sum())
 
     # -- plain form ------------------------------------------------------
@@ -138,7 +150,8 @@ class BakeInput:
         :func:`.plain.to_plain`."""
         return plain_mod.to_plain({f.name: getattr(self, f.name)
                                    for f in dataclasses.fields(self)
-                                   if f.name != "directional" or self.directional})
+                                   if (f.name != "directional" or self.directional)
+                                   and (f.name != "tri_back" or self.tri_back is not None)})
 
     @classmethod
     def from_plain(cls, plain):

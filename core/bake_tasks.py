@@ -67,7 +67,7 @@ class Context:
         #: light vectors too (``bake_input.directional``; `directional`)
         self.directional = (bool(getattr(bake_input, "directional", False))
                             and _takes(self.irradiance, "directions"))
-        self.faces = sampling.FaceTriangles(bake_input.tri_face, bake_input.n_faces)
+        self.faces = sampling.FaceTriangles.of_input(bake_input)
         self._tracer = None
         self._lock = threading.Lock()
 

@@ -31,16 +31,23 @@ RECEIVERS = 1 << 15
 BURIAL_RAYS = 8
 
 
-def lit_normals(bake_input, side):
+def lit_normals(bake_input, side, both=False):
     """(T,3) per scene triangle: the normal of the side its face was baked on
-    (zero for triangles that were not baked); ``side`` (F,) as ``BakeResult.side``."""
+    (zero for triangles that were not baked); ``side`` (F,) as ``BakeResult.side``.
+
+    Triangles baked on both sides (`BakeInput.tri_back`) have no unlit side: zero
+    too (they never bury, hide or cover), unless ``both``: then their front's
+    normal (a hit from behind it is on their back face)."""
     bi = bake_input
     side = np.asarray(side)
     tf = bi.tri_face
     f = np.maximum(tf, 0)
     sign = np.where(side[f] == 1, -1.0, 1.0)
-    return np.where((tf >= 0)[:, None] & (side[f] >= 0)[:, None],
-                    np.asarray(bi.views.normal)[f] * sign[:, None], 0.0)
+    ok = (tf >= 0) & (side[f] >= 0)
+    tb = getattr(bi, "tri_back", None)
+    if tb is not None and not both:
+        ok &= tb < 0
+    return np.where(ok[:, None], np.asarray(bi.views.normal)[f] * sign[:, None], 0.0)
 
 
 def cell_offsets(k):
@@ -135,7 +142,9 @@ def flush(bi, lit, tri, points, normals, scale, chunk=1 << 20):
     out = np.zeros(len(tri), bool)
     T = bi.triangles
     ok = (bi.tri_face >= 0) & np.any(lit != 0, axis=1)
-    if not len(tri) or not ok.any():
+    tb = getattr(bi, "tri_back", None)
+    two = None if tb is None else np.flatnonzero((tb >= 0) & ~ok)
+    if not len(tri) or not (ok.any() or (two is not None and len(two))):
         return out
     g = np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0])
     g /= np.maximum(np.linalg.norm(g, axis=1, keepdims=True), 1e-300)
@@ -147,7 +156,13 @@ def flush(bi, lit, tri, points, normals, scale, chunk=1 << 20):
         d = np.rint(np.einsum("ij,ij->i", n, p) / tol).astype(np.int64)
         return np.concatenate([q, d[:, None]], 1)
     bt = np.flatnonzero(ok)
-    tk = key(g[bt], T[bt, 0])
+    cg = g[bt]
+    if two is not None and len(two):
+        # a triangle baked on both sides is a surface facing either way, but never
+        # buries its own face's other side (nor its own)
+        bt = np.concatenate([bt, two, two])
+        cg = np.concatenate([cg, g[two], -g[two]])
+    tk = key(cg, T[bt, 0])
     pn = g[tri] * np.where(np.einsum("ij,ij->i", g[tri], normals) < 0, -1.0, 1.0)[:, None]
     pk = -key(pn, points)                           # the opposite plane's key
     rows, inv = np.unique(np.concatenate([tk, pk]), axis=0, return_inverse=True)
@@ -167,9 +182,12 @@ def flush(bi, lit, tri, points, normals, scale, chunk=1 << 20):
         owner = np.repeat(np.arange(len(pp)), cc)
         rank = np.arange(len(owner)) - np.repeat(bounds[sl.start:sl.start + len(pp)]
                                                  - bounds[sl.start], cc)
-        cand = bt[order[start[gp[pp]][owner] + rank]]
-        p, ng = points[pp[owner]], g[cand]
+        ci = order[start[gp[pp]][owner] + rank]
+        cand = bt[ci]
+        p, ng = points[pp[owner]], cg[ci]
         pos = np.ones(len(owner), bool)
+        if two is not None:
+            pos &= bi.tri_face[cand] != bi.tri_face[tri[pp[owner]]]
         neg = pos.copy()
         for u, v in ((0, 1), (1, 2), (2, 0)):           # either winding
             e = T[cand, v] - T[cand, u]
@@ -493,7 +511,7 @@ def partly_buried(bake_input, side, tx, tracer, faces=None):
     cand = np.flatnonzero(live & (tx.buried | any_buried) & ~(tx.buried & closed))
     if not len(cand):
         return empty
-    ft = faces if faces is not None else sampling.FaceTriangles(bi.tri_face, bi.n_faces)
+    ft = faces if faces is not None else sampling.FaceTriangles.of_input(bi)
     visible = _visible_fraction(bi, ft, tx, cand, sampling.subsample_offsets(bi.edge_samples),
                                 tracer, lit_normals(bi, side), scene_scale(bi), np.ones(len(cand)))
     donor = np.full((len(cand), 8), -1, np.int64)

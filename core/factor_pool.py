@@ -51,6 +51,10 @@ class HitItems:
         Element of every map vertex of the baked faces (-1: none).
     item : (Ne,) int64
         The item of each element (its patch).
+    tri_back : (T,) int64, optional
+        `BakeInput.tri_back`: a hit on the back of a face baked on both sides
+        belongs to its back face (``lit`` then holds the front's normal there:
+        `cover.lit_normals` with ``both``).
     """
 
     tri_face: np.ndarray
@@ -65,12 +69,19 @@ class HitItems:
     height: np.ndarray
     element: np.ndarray
     item: np.ndarray
+    tri_back: np.ndarray = None
 
     def __call__(self, origins, dirs, t, tri):
         """Item (r,) of each ray's first hit (``tri`` >= 0 at distance ``t``)."""
         out = np.full(len(tri), -1, np.int64)
         f = self.tri_face[tri]
-        front = (f >= 0) & (np.einsum("ij,ij->i", self.lit[tri], dirs) < 0)
+        facing = np.einsum("ij,ij->i", self.lit[tri], dirs)
+        front = (f >= 0) & (facing < 0)
+        if self.tri_back is not None:
+            # the back of a face baked on both sides: its back face's map
+            back = (f >= 0) & (facing > 0) & (self.tri_back[tri] >= 0)
+            f = np.where(back, self.tri_back[tri], f)
+            front |= back
         k = np.flatnonzero(front)
         if not len(k):
             return out

@@ -373,7 +373,7 @@ class DaskExecutor(executors_mod.Executor):
         irr = plain_mod.to_plain(bake.irradiance)
         quality = float(bake.quality)
         directional = bool(getattr(bi, "directional", False))
-        ft = sampling.FaceTriangles(bi.tri_face, bi.n_faces)
+        ft = sampling.FaceTriangles.of_input(bi)
         specs = {}
         held = []
         state = {"scene": None}

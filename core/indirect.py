@@ -174,7 +174,7 @@ class Indirect:
         self.refine = float(refine)
         self.near_pairs = 0
         self.min_samples, self.max_samples = int(min_samples), int(max_samples)
-        self.faces = sampling.FaceTriangles(bake_input.tri_face, bake_input.n_faces)
+        self.faces = sampling.FaceTriangles.of_input(bake_input)
         self._options = dict(max_elements=max_elements, threshold=threshold, bounces=bounces,
                              ambient=ambient, batch=batch, executor=executor,
                              quality=float(quality))
@@ -539,11 +539,13 @@ class Indirect:
         start, res, element = self._item_map
         item = self.solver.patch_of
         v = self.input.views
-        return HitItems(self.input.tri_face, cover.lit_normals(self.input, self.result.side),
+        bi = self.input
+        return HitItems(bi.tri_face, cover.lit_normals(bi, self.result.side, both=True),
                         np.asarray(v.centre, np.float64), np.asarray(v.u_axis, np.float64),
                         np.asarray(v.v_axis, np.float64), np.asarray(v.origin, np.float64),
                         np.asarray(v.texel_size, np.float64), start, res[:, 0].copy(),
-                        res[:, 1].copy(), element, np.asarray(item, np.int64))
+                        res[:, 1].copy(), element, np.asarray(item, np.int64),
+                        getattr(bi, "tri_back", None))
 
     def _hemicube_rows(self, points, normals):
         """(R, M) hemicube factors from receivers to every patch."""

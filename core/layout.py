@@ -169,3 +169,45 @@ def page_tiles(packed):
     groups = np.asarray(packed.page_group)
     _, first, which = np.unique(groups, return_index=True, return_inverse=True)
     return np.arange(len(groups), dtype=np.int64) - first[which]
+
+
+def with_back_faces(lay, points, poly_offsets, poly_indices, views, packed, back_of):
+    """The layout of the same polygons with back faces (`two_sided.split`: ``views``
+    and ``packed`` hold the F faces and then one back face per face ``back_of``):
+    ``loop_uv`` anew in the new atlas, and ``loop_uv_back`` (L, 2), the UV each
+    corner has in the map of the side its polygon's winding turns away from (the
+    back face's chart where its face has one, else the same as ``loop_uv``).
+    Where the winding normal points against the view normal, the front face's chart
+    is that side's, and ``loop_uv`` gets the back face's: ``loop_uv`` always shows
+    the side Blender's *Backfacing* calls front."""
+    offsets = np.asarray(poly_offsets, np.int64)
+    indices = np.asarray(poly_indices, np.int64)
+    face = np.asarray(lay.face, np.int64)
+    F = len(lay.views.resolution)
+    back = np.full(F, -1, np.int64)
+    back[np.asarray(back_of, np.int64)] = F + np.arange(len(back_of))
+    pts = np.asarray(points, np.float64)
+    loop_face = np.repeat(face, np.diff(offsets))
+    st = views_mod.project(pts[indices], loop_face, views)
+    tile = page_tiles(packed)
+
+    def uv_of(faces):
+        uv = atlas_mod.uv_from_plane(st, faces, packed)
+        return uv + udim_offset(tile[packed.page[faces]])
+    front_uv = uv_of(loop_face)
+    has = back[loop_face] >= 0
+    back_uv = front_uv.copy()
+    if has.any():
+        back_uv[has] = uv_of(np.where(has, back[loop_face], loop_face))[has]
+    # polygons wound against their face's view normal: Blender's front is our back
+    from .mesh_csr import polygon_area_vectors
+    nrm = polygon_area_vectors(pts, offsets, indices)
+    against = np.einsum("ij,ij->i", nrm, np.asarray(views.normal)[face]) < 0
+    swap = np.repeat(against, np.diff(offsets)) & has
+    loop_uv = np.where(swap[:, None], back_uv, front_uv)
+    loop_back = np.where(swap[:, None], front_uv, back_uv)
+    out = Layout(views=views, atlas=packed, loop_uv=loop_uv, poly_page=packed.page[face],
+                 face=face)
+    out.loop_uv_back = loop_back
+    out.back_of = np.asarray(back_of, np.int64)
+    return out

@@ -124,13 +124,25 @@ class Samples:
 
 
 class FaceTriangles:
-    """The triangles of every face, ascending (a CSR index over ``tri_face``)."""
+    """The triangles of every face, ascending (a CSR index over ``tri_face``;
+    ``tri_back`` (`BakeInput.tri_back`): a back face has its front's triangles)."""
 
-    def __init__(self, tri_face, n_faces):
+    def __init__(self, tri_face, n_faces, tri_back=None):
         tf = np.asarray(tri_face, np.int64)
+        ids = np.arange(len(tf))
+        if tri_back is not None:
+            tb = np.asarray(tri_back, np.int64)
+            ids = np.concatenate([ids, np.flatnonzero(tb >= 0)])
+            tf = np.concatenate([tf, tb[tb >= 0]])
         order = np.argsort(tf, kind="stable")
-        self.order = order[tf[order] >= 0]
-        self.offsets = np.searchsorted(tf[self.order], np.arange(int(n_faces) + 1))
+        order = order[tf[order] >= 0]
+        self.order = ids[order]
+        self.offsets = np.searchsorted(tf[order], np.arange(int(n_faces) + 1))
+
+    @classmethod
+    def of_input(cls, bi):
+        """The index of a :class:`.BakeInput`, back faces included."""
+        return cls(bi.tri_face, bi.n_faces, getattr(bi, "tri_back", None))
 
     def of(self, f):
         """Global indices of face ``f``'s triangles."""

@@ -215,7 +215,7 @@ def texels_steps(bake_input, result, tracer=None, faces=None, gap=True, quality=
     baked = result.baked
     if baked is None or not len(baked):
         raise ValueError("indirect light: nothing was baked")
-    ft = faces if faces is not None else sampling.FaceTriangles(bi.tri_face, bi.n_faces)
+    ft = faces if faces is not None else sampling.FaceTriangles.of_input(bi)
     s = sampling.surface(bi, baked.samples(), inset=False)
     side = np.asarray(result.side)
     sign = np.where(side[s.face] == 1, -1.0, 1.0)
@@ -227,6 +227,9 @@ def texels_steps(bake_input, result, tracer=None, faces=None, gap=True, quality=
     F = bi.n_faces
     face_area = np.bincount(np.maximum(bi.tri_face, 0), tri_area * (bi.tri_face >= 0),
                             minlength=F)
+    if getattr(bi, "tri_back", None) is not None:     # back faces: their fronts' area
+        face_area = face_area + np.bincount(np.maximum(bi.tri_back, 0),
+                                            tri_area * (bi.tri_back >= 0), minlength=F)
     total = np.bincount(s.face, cov, minlength=F)
     area = cov * np.where(total > 0, face_area / np.where(total > 0, total, 1.0), 0.0)[s.face]
     points, normals = s.points, s.normals
