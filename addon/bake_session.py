@@ -15,7 +15,8 @@ import bpy
 import numpy as np
 
 from . import directional as addon_directional
-from . import bake_snapshot, display_mesh, map_images, materials, results, scene_io
+from . import bake_snapshot, display_mesh, map_images, map_sampler, materials, results
+from . import scene_io
 from . import scene_lights, world
 from ..core import bake as core_bake
 from ..core import cluster as core_cluster
@@ -25,6 +26,8 @@ from ..core import indirect as core_indirect
 from ..core import lighting as core_lighting
 from ..core import map_files
 from ..core import texels as core_texels
+from ..core import layout as core_layout
+from ..core import two_sided as core_two_sided
 
 
 #: Below this many sample points a bake runs in Blender's process (no worker start-up;
@@ -258,6 +261,7 @@ class BakeSession:
         yield from self.run.steps(timeout=timeout)
         if self.run.cancelled:
             return
+        self._two_sided()
         if not self.settings.indirect:
             yield from self._visible_steps()
             self.phase = 'DONE'
@@ -291,6 +295,40 @@ class BakeSession:
             yield int(1000 * fraction), 1000
         self.phase = 'DONE'
 
+    def _two_sided(self):
+        """Faces lit on both sides that can be seen from both get a back face with its
+        own map (`core/two_sided.py`): the input, the direct result and the layout
+        (every map packed anew, a second UV map) are replaced; nothing changes when
+        no face needs one.  Objects whose modifiers change the topology keep one
+        side (their UVs go through the display helper, which carries one map)."""
+        self.back_of = np.zeros(0, np.int64)
+        if getattr(self, "_split_done", False):
+            return
+        self._split_done = True
+        settings, inputs = self.settings, self.inputs
+        face_object = inputs["face_object"]
+        allowed = np.array([self._evaluated[k] is None for k in range(len(self.objects))],
+                           bool)[face_object]
+        groups = face_object if settings.atlas_scope == 'OBJECT' else None
+        bi2, result2, back_of = core_two_sided.split(
+            self.direct_input, self.run.result(), allowed, margin=settings.margin,
+            atlas_size=settings.atlas_size, groups=groups)
+        if not len(back_of):
+            return
+        self.back_of = back_of
+        self.layout = core_layout.with_back_faces(
+            self.layout, inputs["points"], inputs["offsets"], inputs["indices"],
+            bi2.views, bi2.atlas, back_of)
+        if self.direct_input is self.bake_input:
+            self.bake_input = bi2
+        else:                                  # lighting maps: the white bake ran
+            self.bake_input = core_two_sided.with_back_faces(self.bake_input, back_of,
+                                                             bi2.views, bi2.atlas)
+        self.direct_input = bi2
+        self._direct_result = None
+        self.run.adopt(result2)
+        inputs["face_object"] = np.concatenate([face_object, face_object[back_of]])
+
     def _visible_steps(self):
         """Direct light only: find the texels whose map vertex looks out from inside
         geometry (they show a neighbour's light, as with inter-reflection).
@@ -307,8 +345,9 @@ class BakeSession:
         if tracer is None:
             return
         yield 0, 1000
+        faces = None if len(getattr(self, "back_of", ())) else context.faces
         gen = core_texels.texels_steps(self.direct_input, self.run.result(), tracer,
-                                       faces=context.faces, gap=False,
+                                       faces=faces, gap=False,
                                        quality=self.settings.shadow_quality)
         try:
             while True:
@@ -450,8 +489,9 @@ class BakeSession:
                 core_bake.default_irradiance(), settings.shadow_quality)
             self.world_seconds += time.perf_counter() - t_share
         if result.two_sided:
-            self.warnings.append(f"{len(result.two_sided)} face(s) are lit on both sides; "
-                                 "the side with more light was baked")
+            self.warnings.append(f"{len(result.two_sided)} face(s) of closed solids (or "
+                                 "of objects whose modifiers change the topology) are lit "
+                                 "on both sides; the side with more light was baked")
         return result
 
     def _write(self, pages_data, final):
@@ -463,6 +503,7 @@ class BakeSession:
                    for k in range(len(self.objects))]
         names = [image_name(settings, obj, self.scene) for obj in self.objects]
         images = {}
+        two = getattr(layout, "loop_uv_back", None) is not None
         dir_data = addon_directional.session_pages(self, final) if self.directional else None
         try:
             for name, record in zip(names, records):
@@ -476,6 +517,8 @@ class BakeSession:
                     name + (" (new)" if final else " (preview)"), sizes,
                     [pages_data[p] for p in pages])
                 images[name][results.IMAGE_MODE_KEY] = self.map_mode
+                if two:
+                    images[name][map_sampler.TWO_SIDED_KEY] = 1
                 if dir_data is not None:     # beside it, stored and renamed with it
                     addon_directional.add_image(images, name, sizes, dir_data, pages, final)
             if final:
@@ -497,6 +540,12 @@ class BakeSession:
             mesh = self._layout_mesh(k, obj)
             scene_io.write_face_attribute(mesh, self.faces[k])
             scene_io.write_uv_map(mesh, layout.loop_uv[start:stop])
+            back = mesh.uv_layers.get(scene_io.BACK_UV_MAP)
+            if two:
+                scene_io.write_uv_map(mesh, layout.loop_uv_back[start:stop],
+                                      scene_io.BACK_UV_MAP)
+            elif back is not None:              # an earlier two-sided bake's
+                mesh.uv_layers.remove(back)
             mesh[scene_io.LAYOUT_KEY] = json.dumps(records[k])
             # (drops a previous preview's materials)
             results.hook_up(obj, images[names[k]], mode=self.map_mode,

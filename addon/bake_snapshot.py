@@ -33,6 +33,11 @@ class Snapshot:
             if layer is not None:
                 uv = np.empty(len(layer.data) * 2, np.float32)
                 layer.data.foreach_get("uv", uv)
+            layer = mesh.uv_layers.get(scene_io.BACK_UV_MAP)
+            back_uv = None
+            if layer is not None:
+                back_uv = np.empty(len(layer.data) * 2, np.float32)
+                layer.data.foreach_get("uv", back_uv)
             record = obj.get(results.HOOK_KEY)
             hook = None
             if record is not None:
@@ -46,7 +51,7 @@ class Snapshot:
             if helper is not None:
                 self.fake.append((helper, helper.use_fake_user))
                 helper.use_fake_user = True
-            self.entries.append(dict(face=face, uv=uv, uv_active=mesh.uv_layers.active_index,
+            self.entries.append(dict(face=face, uv=uv, back_uv=back_uv, uv_active=mesh.uv_layers.active_index,
                                      layout=mesh.get(scene_io.LAYOUT_KEY), hook=hook,
                                      helper=helper))
 
@@ -107,6 +112,13 @@ class Snapshot:
                     mesh.uv_layers.remove(layer)
             else:
                 scene_io.write_uv_map(mesh, entry["uv"].reshape(-1, 2))
+            layer = mesh.uv_layers.get(scene_io.BACK_UV_MAP)
+            if entry["back_uv"] is None:
+                if layer is not None:
+                    mesh.uv_layers.remove(layer)
+            else:
+                scene_io.write_uv_map(mesh, entry["back_uv"].reshape(-1, 2),
+                                      scene_io.BACK_UV_MAP)
             if 0 <= entry["uv_active"] < len(mesh.uv_layers):
                 mesh.uv_layers.active_index = entry["uv_active"]
             if entry["layout"] is None:

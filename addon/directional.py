@@ -69,6 +69,8 @@ def new_image(lighting, name, sizes, pages):
     from . import results
     image = map_images.new_atlas_image(name, sizes, pages)
     image[results.IMAGE_MODE_KEY] = MODE
+    if lighting.get(map_sampler.TWO_SIDED_KEY):
+        image[map_sampler.TWO_SIDED_KEY] = 1
     lighting[DIRECTION_KEY] = image
     return image
 

@@ -63,21 +63,37 @@ class _Nodes:
         return out
 
 
+#: Image property: 1 when the bake gave faces a back map (`scene_io.BACK_UV_MAP`).
+TWO_SIDED_KEY = "shadow_maps_two_sided"
+
+
 def add_bilinear(tree, image, location=(-700.0, 0.0), label="Shadow Maps"):
     """Add to ``tree`` a bilinear, unfiltered lookup of ``image`` on the
     ``ShadowMap`` UVs; returns its colour output socket (linear RGB)."""
     x, y = location
     b = _Nodes(tree, x, y)
     uv = b.new("ShaderNodeUVMap", uv_map=scene_io.UV_MAP)
+    if image.get(TWO_SIDED_KEY):
+        # faces baked on both sides: the back's chart where Eevee sees the back
+        back = b.new("ShaderNodeUVMap", uv_map=scene_io.BACK_UV_MAP)
+        geo = b.new("ShaderNodeNewGeometry")
+        mix = b.new("ShaderNodeMix", data_type='VECTOR', factor_mode='UNIFORM')
+        tree.links.new(geo.outputs["Backfacing"], mix.inputs["Factor"])
+        tree.links.new(uv.outputs["UV"], mix.inputs[4])
+        tree.links.new(back.outputs["UV"], mix.inputs[5])
+        uv = mix
+        uv_out = mix.outputs[1]
+    else:
+        uv_out = uv.outputs["UV"]
     pages = _page_sizes(image)
     if len(pages) > MAX_PAGES or any(w <= 0 or h <= 0 for _, w, h in pages):
         tex = b.new("ShaderNodeTexImage", image=image, interpolation='Linear',
                     extension='EXTEND', label=label)
-        tree.links.new(uv.outputs["UV"], tex.inputs["Vector"])
+        tree.links.new(uv_out, tex.inputs["Vector"])
         tree.nodes.active = tex
         return tex.outputs["Color"]
     sep = b.new("ShaderNodeSeparateXYZ")
-    tree.links.new(uv.outputs["UV"], sep.inputs[0])
+    tree.links.new(uv_out, sep.inputs[0])
     u, v = sep.outputs[0], sep.outputs[1]
     tile = b.math('FLOOR', u) if len(pages) > 1 else None
     W, H = b.size(tile, pages, 0), b.size(tile, pages, 1)

@@ -116,6 +116,9 @@ def point_colors(mesh, name=RADIOSITY_ATTRIBUTE):
 
 CLUSTER_COLOR_ATTRIBUTE = "shadow_map_cluster"
 UV_MAP = "ShadowMap"
+#: The UVs of the other side's map (faces baked on both sides: `core/two_sided.py`);
+#: the display reads it where Eevee's *Backfacing* is 1.
+BACK_UV_MAP = "ShadowMapBack"
 LAYOUT_KEY = "shadow_maps_layout"
 
 
@@ -243,10 +246,11 @@ def remove_layout_data(mesh):
     """Remove what a layout wrote on a mesh (``ShadowMap`` UVs, faces, cluster colours,
     the layout record). Returns True if anything was there."""
     changed = False
-    layer = mesh.uv_layers.get(UV_MAP)
-    if layer is not None:
-        mesh.uv_layers.remove(layer)
-        changed = True
+    for name in (UV_MAP, BACK_UV_MAP):
+        layer = mesh.uv_layers.get(name)
+        if layer is not None:
+            mesh.uv_layers.remove(layer)
+            changed = True
     attribute = mesh.attributes.get(FACE_ATTRIBUTE)
     if attribute is not None:
         mesh.attributes.remove(attribute)

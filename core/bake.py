@@ -216,6 +216,12 @@ class Bake:
                                else "the bake has not finished")
         return self._result
 
+    def adopt(self, result):
+        """Replace the finished bake's result (`two_sided.split`: with back faces)."""
+        if self._result is None:
+            raise RuntimeError("the bake has not finished")
+        self._result = result
+
     def run(self, progress=None):
         """Run to completion; ``progress(done, total)`` after each step."""
         for done, total in self.steps():
