@@ -156,11 +156,11 @@ def test_open_courtyard_of_single_quad_walls_under_a_sky(empty_scene):
 
 def room_shell_scene(scene):
     """A 3 x 3 x 2.4 m room of single-sided quads wound inwards (one object, its +x
-    wall around a 1.4 x 1.2 m window), lit only through the window by a uniform sky."""
+    wall around a 2 x 1.4 m window), lit only through the window by a uniform sky."""
     set_world(scene, (0.5, 0.55, 0.6), 2.0)
     white = bs.diffuse_material("White", (0.75, 0.75, 0.75))
     W, H = 1.5, 2.4
-    y0, y1, z0, z1 = -0.9, 0.5, 0.7, 1.9
+    y0, y1, z0, z1 = -1.0, 1.0, 0.6, 2.0
     parts = [quad((-W, -W, 0), (0, 2 * W, 0), (2 * W, 0, 0)),            # floor, up
              quad((-W, -W, H), (2 * W, 0, 0), (0, 2 * W, 0)),            # ceiling, down
              quad((-W, -W, 0), (2 * W, 0, 0), (0, 0, H)),                # y = -W, +y
@@ -180,9 +180,12 @@ def room_shell_scene(scene):
 
 def test_single_sided_room_shell_lit_through_a_window_by_a_sky(empty_scene):
     """Inside the shell every face shows its inner side (one map showed the outside's
-    sky light inside: +131 %).  Full bake, 32 px, Cycles 2048 spp, 64 bounces."""
+    sky light inside: +131 %).  Full bake, 32 px, Cycles 4096 spp, 64 bounces: two such references (seeds 0, 1)
+    differ by 3.15 % RMSE (2.2 % each), so the bound leaves little room for more
+    noise (2048 spp: 5.9 %; a 1.4 x 1.2 m window: noisier still).  Measured 2.40 %,
+    mean -0.20 / -0.20 / -0.19 % (against the mean of both references 1.75 %)."""
     scene = room_shell_scene(empty_scene)
-    rmse, mean, count = compare(scene, "room shell", True, 2048, 32)
+    rmse, mean, count = compare(scene, "room shell", True, 4096, 32)
     assert back_faces(bpy.data.objects["Shell"]) > 0
     assert count > 300
     assert rmse < 0.03 and np.all(np.abs(mean) < 0.01)
