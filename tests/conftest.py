@@ -49,7 +49,7 @@ SLOW = frozenset({
     "tests/core/test_indirect.py::test_furnace_converges_to_emission_over_one_minus_albedo",
     "tests/core/test_indirect.py::test_no_light_under_a_resting_box_and_deterministic_whatever_the_executor",
     "tests/core/test_indirect.py::test_shots_land_where_the_rays_land",
-    "tests/core/test_two_sided.py::test_furnace_of_single_sided_planes_seen_from_both_sides",
+    "tests/core/test_back_faces.py::test_furnace_of_single_sided_planes_seen_from_both_sides",
     "tests/blender/test_two_sided.py",
 })
 
