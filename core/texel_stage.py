@@ -149,6 +149,12 @@ def texel_steps(ind, chunk=64):
     ends = np.r_[starts[1:], len(pm)]
     ms = pm[starts]
     own = np.maximum(ind.element_of_texel, 0)
+    # the elements' rows were balanced (`indirect.balance_rows`): an exact factor
+    # stands in for their share of the lost light too, as their own factors do
+    gain = None
+    if getattr(ind, "row_gain", None) is not None:
+        g = ind.row_gain
+        gain = np.where(tot > 0, np.einsum("nk,nk->n", w, g[np.maximum(idx, 0)]), g[own])
     points = cover.receiving_points(tx, np.arange(len(tx)))
     yield 0.25
     for c0 in range(0, len(ms), chunk):
@@ -160,6 +166,8 @@ def texel_steps(ind, chunk=64):
             c = col[m]
             Fi = np.einsum("nk,nk->n", w[t], C[np.maximum(idx[t], 0), c])
             Fi = np.where(tot[t] > 0, Fi, C[own[t], c])
+            if gain is not None:
+                F = F * gain[t]
             out[t] += np.pi * (F - Fi)[:, None] * L[m]
         yield 0.25 + 0.75 * min(1.0, (c0 + chunk) / max(len(ms), 1))
     ind.final_irradiance = _hidden_points(ind, _partly_buried(ind, np.maximum(out, 0.0)))
