@@ -128,7 +128,7 @@ def texel_steps(ind, chunk=64):
     Yt = out @ radiosity.LUMA
     mean = float((Yt * tx.area).sum() / max(tx.area.sum(), 1e-300))
     yield 0.0
-    C = _column_matrix(ind, use)                      # (Ne, |use|) factor columns
+    C, cols = _column_matrix(ind, use)       # factor columns: patch use[k] is C[:, cols[k]]
     yield 0.02
     ref = CORRECT * np.maximum(Yt, FLOOR * max(mean, 0.0))
     # an element's own texel keeps what the solve gave it (its factors are the solve's)
@@ -137,14 +137,15 @@ def texel_steps(ind, chunk=64):
     ref = np.where(others, ref, np.inf)
     pt, pm = yield from texels_mod.within(_near_pairs(ind, np.flatnonzero(others), use, ref),
                                 0.02, 0.2)
-    et, em = yield from texels_mod.within(_edge_pairs(ind, idx, w, tot, C, use, Lm, ref), 0.2, 0.25)
+    et, em = yield from texels_mod.within(_edge_pairs(ind, idx, w, tot, C, cols, use, Lm, ref),
+                                          0.2, 0.25)
     ind.refined = int(len(np.unique(et)))
     pairs = [(pt, pm), (et, em)]
     del pt, pm, et, em
     pm, pt = _pair_union(pairs, len(tx))
     ind.near_pairs = int(len(pt))
     col = np.full(sv.n_patches, -1, np.int64)
-    col[use] = np.arange(len(use))
+    col[use] = cols
     starts = np.flatnonzero(np.r_[True, pm[1:] != pm[:-1]]) if len(pm) else np.zeros(0, int)
     ends = np.r_[starts[1:], len(pm)]
     ms = pm[starts]
@@ -174,19 +175,23 @@ def texel_steps(ind, chunk=64):
 
 
 def _column_matrix(ind, use):
-    """(Ne, k) float32 factor columns of patches ``use`` (the solver's cache,
-    the missing ones computed now)."""
+    """``(C, cols)``: factor columns of patches ``use``, patch ``use[k]`` in column
+    ``cols[k]`` of ``C``: the solver's float32 matrix itself when it holds every
+    column (the hemicube's: no copy of it), else (Ne, k) float32 columns (the
+    solver's cache, the missing ones computed now)."""
     sv = ind.solver
+    if (sv.matrix is not None and sv.matrix.dtype == np.float32 and sv.have.all()):
+        return sv.matrix, np.asarray(use, np.int64)
     need = [m for m in use.tolist() if not sv.have[m]]
     fresh = dict(zip(need, ind._columns(need))) if need else {}
     out = np.empty((len(ind.elements), len(use)), np.float32)
     for k, m in enumerate(use.tolist()):
         col = sv.column(m)
         out[:, k] = col if col is not None else fresh[m]
-    return out
+    return out, np.arange(len(use))
 
 
-def _edge_pairs(ind, idx, w, tot, C, use, Lm, ref):
+def _edge_pairs(ind, idx, w, tot, C, cols, use, Lm, ref):
     """(texels, patches) to correct where a texel's elements disagree: per
     such texel the patches whose factors differ most between its corner
     elements, as long as that difference times their radiance exceeds
@@ -213,7 +218,7 @@ def _edge_pairs(ind, idx, w, tot, C, use, Lm, ref):
     top_e = np.empty((len(C), T), np.int64)
     step = max(1, (1 << 22) // len(use))
     for a in range(0, len(C), step):
-        contrib = C[a:a + step] * L[None]
+        contrib = C[a:a + step][:, cols] * L[None]
         top_e[a:a + step] = (np.argpartition(-contrib, T - 1, axis=1)[:, :T]
                              if T < len(use) else np.arange(len(use)))
     K = min(EDGE_PATCHES, 4 * T)
@@ -223,7 +228,7 @@ def _edge_pairs(ind, idx, w, tot, C, use, Lm, ref):
         t = cand[a:a + step]
         e = np.maximum(idx[t], 0)                          # (n, 4)
         cm = top_e[e].reshape(len(t), -1)                  # (n, 4T) candidate columns
-        F4 = C[e[:, :, None], cm[:, None, :]]              # (n, 4, 4T)
+        F4 = C[e[:, :, None], cols[cm][:, None, :]]        # (n, 4, 4T)
         v = valid[t][:, :, None]
         spread = (np.where(v, F4, -np.inf).max(axis=1)
                   - np.where(v, F4, np.inf).min(axis=1))   # (n, 4T)
