@@ -33,7 +33,8 @@ HELPER_PREFIX = "ShadowMaps "
 SOCKET = "Display"
 
 
-def _alive(block):
+def alive(block):
+    """True for an ID that still exists (None or a removed one: False)."""
     if block is None:
         return False
     try:
@@ -84,7 +85,7 @@ def _socket_id(group):
 def helper_of(obj):
     """The object's display helper, or None."""
     helper = obj.get(DISPLAY_KEY)
-    return helper if _alive(helper) and isinstance(helper, bpy.types.Object) else None
+    return helper if alive(helper) and isinstance(helper, bpy.types.Object) else None
 
 
 def modifiers_of(obj):
@@ -152,11 +153,11 @@ def detach(obj):
 
 def remove_helper(helper):
     """Delete a helper object and its mesh (nothing else uses them)."""
-    if not _alive(helper):
+    if not alive(helper):
         return
     mesh = helper.data
     bpy.data.objects.remove(helper)
-    if _alive(mesh) and mesh.users == 0:
+    if alive(mesh) and mesh.users == 0:
         bpy.data.meshes.remove(mesh)
 
 

@@ -11,6 +11,7 @@ Eevee's picture: ``docs/bake.md`` (Maps in Blender).
 import bpy
 
 from . import directional, display_mesh, map_sampler, scene_io
+from .display_mesh import alive
 
 HOOK_KEY = "shadow_maps_hook"
 HOOK_IMAGE_KEY = "shadow_maps_image"      # on a hook material: its image
@@ -301,17 +302,6 @@ def user_slot_materials(obj):
         else:
             out.append(mesh_materials[k] if k < len(mesh_materials) else None)
     return out
-
-
-def alive(block):
-    """True for an ID that still exists (None or a removed one: False)."""
-    if block is None:
-        return False
-    try:
-        block.name
-    except ReferenceError:
-        return False
-    return True
 
 
 def drop_if_unused(material):

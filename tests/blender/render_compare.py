@@ -110,6 +110,19 @@ def _flat_keys(tris, keys):
     return (worst >= np.cos(np.radians(FLAT_DEGREES)))[inv]
 
 
+def _corner_hits(scene, size, tracer, ids):
+    """(5, size, size) ids of what each pixel's centre and four corners see (-2:
+    nothing) and (size, size) bool: all five see one id, not an emitter's."""
+    offsets = [(0.5, 0.5), (0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)]
+    origins, dirs = pixel_rays(scene, size, offsets)
+    hits = []
+    for o, d in zip(origins, dirs):
+        _, tri, _, _ = tracer.intersect(np.ascontiguousarray(o), np.ascontiguousarray(d))
+        hits.append(np.where(tri >= 0, ids[np.maximum(tri, 0)], -2))
+    hits = np.array(hits).reshape(len(offsets), size, size)
+    return hits, np.all(hits == hits[0], axis=0) & (hits[0] >= 0)
+
+
 def comparison_mask(scene, size, emitter_names, dilate=1, flat=True):
     """(H, W) bool: pixels whose centre and corners hit one face of one non-emitter
     object (``flat``: a flat face; on a curved one, a column, the display's
@@ -143,14 +156,7 @@ def comparison_mask(scene, size, emitter_names, dilate=1, flat=True):
     ids = np.concatenate(ids)
     if flat:
         ids = np.where(_flat_keys(tris, ids) | (ids < 0), ids, -3)
-    offsets = [(0.5, 0.5), (0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)]
-    origins, dirs = pixel_rays(scene, size, offsets)
-    hit_ids = []
-    for o, d in zip(origins, dirs):
-        _, tri, _, _ = tracer.intersect(np.ascontiguousarray(o), np.ascontiguousarray(d))
-        hit_ids.append(np.where(tri >= 0, ids[np.maximum(tri, 0)], -2))
-    hit_ids = np.array(hit_ids).reshape(len(offsets), size, size)
-    same = np.all(hit_ids == hit_ids[0], axis=0) & (hit_ids[0] >= 0)
+    hit_ids, same = _corner_hits(scene, size, tracer, ids)
     emitter = np.any(hit_ids == -1, axis=0)
     for _ in range(dilate):   # drop the pixels next to emitters too
         grown = emitter.copy()
@@ -228,14 +234,7 @@ def instance_labels(scene, size, emitter_names=()):
     tris = np.concatenate(tris)
     ids = np.concatenate(ids)
     tracer = visibility.build(tris)
-    offsets = [(0.5, 0.5), (0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)]
-    origins, dirs = pixel_rays(scene, size, offsets)
-    hits = []
-    for o, d in zip(origins, dirs):
-        _, tri, _, _ = tracer.intersect(np.ascontiguousarray(o), np.ascontiguousarray(d))
-        hits.append(np.where(tri >= 0, ids[np.maximum(tri, 0)], -2))
-    hits = np.array(hits).reshape(len(offsets), size, size)
-    same = np.all(hits == hits[0], axis=0) & (hits[0] >= 0)
+    hits, same = _corner_hits(scene, size, tracer, ids)
     return np.where(same, hits[0] // 10_000_000 - 1, -1), names
 
 
