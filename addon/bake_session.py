@@ -27,6 +27,7 @@ from ..core import lighting as core_lighting
 from ..core import map_files
 from ..core import texels as core_texels
 from ..core import layout as core_layout
+from ..core import instances as core_instances
 from ..core import two_sided as core_two_sided
 
 
@@ -108,6 +109,23 @@ def image_name(settings, obj, scene):
     return f"ShadowMap {scene.name}" if settings.atlas_scope == 'SCENE' else f"ShadowMap {obj.name}"
 
 
+def block_image_name(settings, collection, scene):
+    """The image of a collection's instances (its blocks): the scene's, or with
+    *Per Object* one per instanced collection."""
+    return (f"ShadowMap {scene.name}" if settings.atlas_scope == 'SCENE'
+            else f"ShadowMap {collection.name} (instances)")
+
+
+class _BlockSettings:
+    """The scene settings as a block's layout reads them: one page (Whole Scene)."""
+
+    def __init__(self, settings):
+        for key in ("texel_size", "max_resolution", "margin", "atlas_size",
+                    "chart_angle", "cluster_epsilon"):
+            setattr(self, key, getattr(settings, key))
+        self.atlas_scope = 'SCENE'
+
+
 class BakeSession:
     """A bake of ``objects`` (mesh objects) with the scene's settings.
 
@@ -123,7 +141,8 @@ class BakeSession:
         is a BakeError, never a local bake.
     """
 
-    def __init__(self, context, objects, executor=None, workers=0, farm=None, pack=False):
+    def __init__(self, context, objects, executor=None, workers=0, farm=None, pack=False,
+                 instancers=None):
         self.scene = context.scene
         self.settings = self.scene.shadow_maps
         self.workers = workers
@@ -135,8 +154,13 @@ class BakeSession:
         # where the maps go: files beside a saved .blend, else packed (``pack``: always)
         self.blend_filepath = '' if pack else bpy.data.filepath
         self.directional = addon_directional.wanted(self.settings)
+        # empties whose collection instances get maps (core/instances.py)
+        if instancers is None:
+            instancers = scene_io.target_instancers(context, self.settings.objects)
         names = addon_directional.with_directions(self.directional, {
-            image_name(self.settings, obj, self.scene) for obj in self.objects})
+            image_name(self.settings, obj, self.scene) for obj in self.objects} | {
+            block_image_name(self.settings, e.instance_collection, self.scene)
+            for e in instancers})
         try:
             map_images.check_store(self.blend_filepath, self.scene.name, names)
         except map_files.MapFileError as error:
@@ -148,7 +172,8 @@ class BakeSession:
         if not self.objects:
             raise BakeError("nothing to bake: the objects have no faces")
         try:
-            data = scene_io.collect_scene(depsgraph, self.objects, read_surfaces)
+            data = scene_io.collect_scene(depsgraph, self.objects, read_surfaces,
+                                          instancers)
         except ValueError as error:
             raise BakeError(str(error)) from None
         for obj, mesh in zip(self.objects, data["receiver_mesh"]):
@@ -163,6 +188,8 @@ class BakeSession:
         # objects whose modifiers change the topology: their evaluated mesh's arrays,
         # for the display helper that carries their UVs (addon/display_mesh.py)
         self._evaluated = [m["evaluated"] for m in data["receiver_mesh"]]
+        self.blocks = data["blocks"]
+        self._instance_entries = data["instances"]
         self._helpers, self._old_helpers = {}, None
         emitters = scene_lights.scene_emitters(depsgraph)
         emissive = np.any(data["tri_emission"] > 0.0, axis=1)
@@ -239,6 +266,8 @@ class BakeSession:
         for k in range(len(self.objects)):
             sel = data["tri_receiver"] == k
             tri_face[sel] = inputs["face"][inputs["poly_start"][k] + data["tri_polygon"][sel]]
+        if self.blocks:
+            self._block_layouts(data, tri_face)
         textured = data["tri_texture"] >= 0
         self.bake_input = core_bake.BakeInput(
             triangles=data["triangles"], tri_face=tri_face, tri_albedo=data["tri_albedo"],
@@ -267,6 +296,69 @@ class BakeSession:
             self._own_executor = executor
         self.run = core_bake.Bake(self.direct_input, executor, quality=settings.shadow_quality)
         yield n, n
+
+    def _block_layouts(self, data, tri_face):
+        """Collection instances: each collection's objects laid out once as a block
+        (its own page, the first instance's placement), one copy per instance appended
+        to the layout's views and atlas (core/instances.py); their triangles get the
+        faces of their instance's copy."""
+        settings, inputs = self.settings, self.inputs
+        entries = data["instances"]
+        block_settings = _BlockSettings(settings)
+        views, atlas = self.layout.views, self.layout.atlas
+        face_object = [inputs["face_object"]]
+        E = len(entries)
+        face_base = np.zeros(E, np.int64)
+        poly_base = np.zeros(E, np.int64)
+        poly_faces, n_polys = [], 0
+        K = len(self.objects)
+        for b, block in enumerate(self.blocks):
+            arrays = []
+            for j in block["entry"][0]:
+                e = entries[j]
+                faces = e["faces"]
+                if faces is None or len(faces) != len(e["offsets"]) - 1:
+                    faces = core_cluster.cluster_polygons(
+                        e["points"], e["offsets"], e["indices"], settings.cluster_angle,
+                        settings.cluster_epsilon, materials=e["material"],
+                        keep_materials=settings.keep_materials).face
+                arrays.append((e["points"], e["offsets"], e["indices"], faces))
+            lay, inp = scene_io.build_layout(block["objects"], block_settings, arrays=arrays)
+            if lay.atlas.n_pages != 1:
+                raise BakeError(f"collection '{block['collection'].name}': its objects' "
+                                "maps do not fit one atlas page: raise the Atlas Size or "
+                                "the Texel Size")
+            group = 0 if settings.atlas_scope == 'SCENE' else K + b
+            views, atlas, info = core_instances.append_blocks(
+                views, atlas, lay.views, lay.atlas, block["matrices"], settings.atlas_size,
+                group)
+            fb = len(lay.atlas.sizes)
+            n = len(block["empties"])
+            face_object.append(np.full(n * fb, K + b, np.int64))
+            for i in range(n):
+                for p, j in enumerate(block["entry"][i]):
+                    face_base[j] = info["first_face"] + i * fb
+                    poly_base[j] = n_polys + inp["poly_start"][p]
+            poly_faces.append(inp["face"])
+            n_polys += len(inp["face"])
+            block.update(layout=lay, inputs=inp, info=info)
+        inst = data["tri_instance"]
+        sel = inst >= 0
+        if sel.any():
+            all_faces = np.concatenate(poly_faces)
+            e = inst[sel]
+            tri_face[sel] = face_base[e] + all_faces[poly_base[e] + data["tri_polygon"][sel]]
+        tile = core_layout.page_tiles(atlas)
+        for block in self.blocks:
+            lay, info = block["layout"], block["info"]
+            uv, shifts = core_instances.block_uv(lay.loop_uv, lay.atlas.page_sizes[0], info,
+                                                 tile)
+            block.update(uv=uv, shifts=shifts, pages=sorted(set(info["page"].tolist())))
+        self.layout = core_layout.Layout(views=views, atlas=atlas,
+                                         loop_uv=self.layout.loop_uv,
+                                         poly_page=self.layout.poly_page,
+                                         face=self.layout.face)
+        inputs["face_object"] = np.concatenate(face_object)
 
     def steps(self, timeout=None):
         """Yield (done, total) as the bake proceeds.
@@ -332,6 +424,8 @@ class BakeSession:
         if getattr(self, "_split_done", False):
             return
         self._split_done = True
+        if self.blocks:            # the blocks' copies keep their places: no repacking
+            return
         settings, inputs = self.settings, self.inputs
         face_object = inputs["face_object"]
         allowed = np.array([self._evaluated[k] is None for k in range(len(self.objects))],
@@ -481,7 +575,10 @@ class BakeSession:
         back); images are packed, nothing is written to disk until :meth:`finish`.
         """
         if self._snapshot is None:
-            self._snapshot = bake_snapshot.Snapshot(self.objects)
+            self._snapshot = bake_snapshot.Snapshot(self.objects + self._prototypes())
+            self._empty_keys = [(e, {k: e[k] for k in (map_sampler.UV_SHIFT,
+                                                       scene_io.INSTANCER_KEY) if k in e})
+                                for block in self.blocks for e in block["empties"]]
         self._write(self.pages(final=False), final=False)
 
     def rollback(self):
@@ -490,6 +587,12 @@ class BakeSession:
         if self._snapshot is not None:
             self._snapshot.restore()
             self._snapshot = None
+            for empty, kept in getattr(self, "_empty_keys", ()):
+                for key in (map_sampler.UV_SHIFT, scene_io.INSTANCER_KEY):
+                    if key in kept:
+                        empty[key] = kept[key]
+                    else:
+                        empty.pop(key, None)
 
     def finish(self):
         """Write faces, UVs, layout records, images and hook-ups. Returns the BakeResult.
@@ -541,14 +644,18 @@ class BakeSession:
         records = [scene_io.layout_record(layout, inputs, k, settings)
                    for k in range(len(self.objects))]
         names = [image_name(settings, obj, self.scene) for obj in self.objects]
+        block_names = [block_image_name(settings, block["collection"], self.scene)
+                       for block in self.blocks]
         images = {}
         two = getattr(layout, "loop_uv_back", None) is not None
         dir_data = addon_directional.session_pages(self, final) if self.directional else None
+        plans = ([(name, [p for p, _, _ in record["pages"]])
+                  for name, record in zip(names, records)]
+                 + [(name, block["pages"]) for name, block in zip(block_names, self.blocks)])
         try:
-            for name, record in zip(names, records):
+            for name, pages in plans:
                 if name in images:
                     continue
-                pages = [p for p, _, _ in record["pages"]]
                 if settings.atlas_scope == 'SCENE':
                     pages = list(range(layout.atlas.n_pages))
                 sizes = [tuple(map(int, layout.atlas.page_sizes[p])) for p in pages]
@@ -556,6 +663,8 @@ class BakeSession:
                     name + (" (new)" if final else " (preview)"), sizes,
                     [pages_data[p] for p in pages])
                 images[name][results.IMAGE_MODE_KEY] = self.map_mode
+                if self.blocks and (settings.atlas_scope == 'SCENE' or name in block_names):
+                    images[name][map_sampler.INSTANCED_KEY] = 1
                 if two:
                     images[name][map_sampler.TWO_SIDED_KEY] = 1
                 if dir_data is not None:     # beside it, stored and renamed with it
@@ -573,7 +682,8 @@ class BakeSession:
             raise
         hook_warnings = self.warnings if final else []
         if self._old_helpers is None:          # the helpers before this bake
-            self._old_helpers = [display_mesh.helper_of(obj) for obj in self.objects]
+            self._old_helpers = [display_mesh.helper_of(obj)
+                                 for obj in self.objects + self._prototypes()]
         for k, obj in enumerate(self.objects):
             start, stop = inputs["loop_ranges"][k]
             mesh = self._layout_mesh(k, obj)
@@ -590,8 +700,9 @@ class BakeSession:
             results.hook_up(obj, images[names[k]], mode=self.map_mode,
                             specular=self.live_specular, warnings=hook_warnings)
             mesh.update()
+        self._write_blocks(images, block_names, hook_warnings)
         if final:
-            for obj, old in zip(self.objects, self._old_helpers):
+            for obj, old in zip(self.objects + self._prototypes(), self._old_helpers):
                 if old is not None and old != display_mesh.helper_of(obj):
                     display_mesh.remove_helper(old)
             display_mesh.drop_group_if_unused()
@@ -601,6 +712,44 @@ class BakeSession:
                     addon_directional.remove_image(old)
                 image.name = name
                 results.rename_materials(image)
+
+    def _prototypes(self):
+        """The objects of the instanced collections whose instances get maps."""
+        return [obj for block in getattr(self, "blocks", ()) for obj in block["objects"]]
+
+    def _write_blocks(self, images, block_names, warnings):
+        """Collection instances: every prototype object gets a display helper with the
+        first instance's UVs (its evaluated mesh, as for modifiers) and the hook-up;
+        every instancing empty the shift of its block (map_sampler.UV_SHIFT) and
+        :data:`scene_io.INSTANCER_KEY`."""
+        settings = self.settings
+        for b, (block, name) in enumerate(zip(self.blocks, block_names)):
+            lay, inp = block["layout"], block["inputs"]
+            image = images[name]
+            for p, obj in enumerate(block["objects"]):
+                entry = self._instance_entries[block["entry"][0][p]]
+                helper = self._helpers.get(("block", b, p))
+                if helper is None:
+                    helper = display_mesh.make_helper(obj, *entry["evaluated"])
+                    self._helpers[("block", b, p)] = helper
+                obj[display_mesh.DISPLAY_KEY] = helper
+                mesh = helper.data
+                start, stop = inp["loop_ranges"][p]
+                scene_io.write_face_attribute(mesh, inp["object_faces"][p])
+                scene_io.write_uv_map(mesh, block["uv"][start:stop])
+                record = scene_io.layout_record(lay, inp, p, settings)
+                record.pop("geometry", None)     # (the prototype's own place: not baked)
+                record.update(instanced=block["collection"].name,
+                              instances=len(block["empties"]),
+                              texels=record["texels"] * len(block["empties"]))
+                mesh[scene_io.LAYOUT_KEY] = json.dumps(record)
+                results.hook_up(obj, image, mode=self.map_mode, specular=self.live_specular,
+                                warnings=warnings)
+                mesh.update()
+            for empty, shift in zip(block["empties"], block["shifts"]):
+                empty[map_sampler.UV_SHIFT] = [float(shift[0]), float(shift[1]), 0.0]
+                empty[scene_io.INSTANCER_KEY] = block["collection"]
+                empty.update_tag()
 
     def _layout_mesh(self, k, obj):
         """The mesh that gets object ``k``'s faces, UVs and layout record: a display

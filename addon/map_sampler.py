@@ -65,6 +65,12 @@ class _Nodes:
 
 #: Image property: 1 when the bake gave faces a back map (`scene_io.BACK_UV_MAP`).
 TWO_SIDED_KEY = "shadow_maps_two_sided"
+#: Image property: 1 when it holds collection instances' blocks (core/instances.py):
+#: the lookup adds the instancing object's UV shift (:data:`UV_SHIFT`, read by an
+#: Attribute node of type *Instancer*; 0 on every other object).
+INSTANCED_KEY = "shadow_maps_instanced"
+#: custom property of an instancing empty: (du, dv, 0) added to its instances' UVs
+UV_SHIFT = "shadow_maps_uv_shift"
 
 
 def add_bilinear(tree, image, location=(-700.0, 0.0), label="Shadow Maps"):
@@ -85,6 +91,15 @@ def add_bilinear(tree, image, location=(-700.0, 0.0), label="Shadow Maps"):
         uv_out = mix.outputs[1]
     else:
         uv_out = uv.outputs["UV"]
+    if image.get(INSTANCED_KEY):
+        # collection instances: the instance's block (the first instance's UVs + its
+        # instancer's shift; objects not instanced have no such property: + 0)
+        shift = b.new("ShaderNodeAttribute", attribute_type='INSTANCER',
+                      attribute_name=UV_SHIFT)
+        add = b.new("ShaderNodeVectorMath", operation='ADD')
+        tree.links.new(uv_out, add.inputs[0])
+        tree.links.new(shift.outputs["Vector"], add.inputs[1])
+        uv_out = add.outputs[0]
     pages = _page_sizes(image)
     if len(pages) > MAX_PAGES or any(w <= 0 or h <= 0 for _, w, h in pages):
         tex = b.new("ShaderNodeTexImage", image=image, interpolation='Linear',

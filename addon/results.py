@@ -368,8 +368,23 @@ def clear(obj):
     return changed
 
 
+def clear_instancer(empty):
+    """Remove what a bake of its collection instances put on an instancing empty
+    (its UV shift and the collection record). Returns True if anything was there."""
+    changed = False
+    for key in (map_sampler.UV_SHIFT, scene_io.INSTANCER_KEY):
+        if key in empty.keys():
+            del empty[key]
+            changed = True
+    if changed:
+        empty.update_tag()
+    return changed
+
+
 def has_shadow_maps_data(obj):
     """True when ``clear`` would remove something from ``obj``."""
+    if obj.type == 'EMPTY':
+        return any(k in obj.keys() for k in (map_sampler.UV_SHIFT, scene_io.INSTANCER_KEY))
     if _record(obj) is not None or display_mesh.helper_of(obj) is not None:
         return True
     if display_mesh.modifiers_of(obj):

@@ -131,12 +131,16 @@ BAKEABLE = ('MESH', 'CURVE', 'FONT')
 def target_objects(context, scope, bakeable=False):
     """Objects the operators work on: ``'SELECTED'`` or ``'ALL'`` visible ones; mesh
     objects, or with ``bakeable`` every type that gets maps (:data:`BAKEABLE`)."""
-    if scope == 'SELECTED':
-        candidates = context.selected_objects
-    else:
-        candidates = [o for o in context.scene.objects if o.visible_get()]
+    candidates = scope_candidates(context, scope)
     kinds = BAKEABLE if bakeable else ('MESH',)
     return [o for o in candidates if o.type in kinds]
+
+
+def scope_candidates(context, scope):
+    """The ``'SELECTED'`` or ``'ALL'`` visible objects, of every type."""
+    if scope == 'SELECTED':
+        return list(context.selected_objects)
+    return [o for o in context.scene.objects if o.visible_get()]
 
 
 def needs_helper(original, mesh):
@@ -454,7 +458,92 @@ def _own_mesh(instance):
             and instance.persistent_id[1] == _OWN_GEOMETRY)
 
 
-def collect_scene(depsgraph, receivers, material_reader):
+def target_instancers(context, scope):
+    """Empties whose collection instances get maps: the ``'SELECTED'`` or ``'ALL'``
+    visible objects that instance a collection (core/instances.py)."""
+    return [o for o in scope_candidates(context, scope) if o.type == 'EMPTY' and o.instance_type == 'COLLECTION'
+            and o.instance_collection is not None and not o.hide_render]
+
+
+def instanced_prototypes(objects):
+    """The objects whose instances the empties among ``objects`` had baked (their
+    ``INSTANCER_KEY`` collection's objects), without repeats."""
+    out = {}
+    for empty in objects:
+        collection = empty.get(INSTANCER_KEY) if empty.type == 'EMPTY' else None
+        if collection is None or not isinstance(collection, bpy_collection()):
+            continue
+        for obj in collection.all_objects:
+            if obj.type in BAKEABLE:
+                out[obj.name] = obj
+    return list(out.values())
+
+
+def bpy_collection():
+    import bpy
+    return bpy.types.Collection
+
+
+#: on an instancing empty: the collection its instances were baked for
+INSTANCER_KEY = "shadow_maps_instancer"
+
+
+def _instance_blocks(entries, warnings):
+    """Group the baked instances' entries into blocks, one per instanced collection:
+    a list of dicts ``collection``, ``empties`` (N), ``objects`` (Pb, the prototypes),
+    ``entry`` (N, Pb) int index into ``entries``, ``matrices`` (N, 4, 4) each
+    instance's transform relative to the first. An empty whose instances cannot be
+    a moved copy of the first (nested instances, shear, non-uniform scale or mirror
+    against the first) is left out, warned."""
+    from ..core import instances as core_instances
+    by_collection = {}
+    for j, e in enumerate(entries):
+        c = e["empty"].instance_collection
+        by_collection.setdefault(c.name, (c, {}))[1].setdefault(
+            e["empty"].name, []).append(j)
+    blocks = []
+    for name in sorted(by_collection):
+        collection, per_empty = by_collection[name]
+        names = sorted(per_empty)
+        objects = sorted({entries[j]["object"].name for js in per_empty.values() for j in js})
+        rows, empties, matrices, left = [], [], [], []
+        for en in names:
+            js = per_empty[en]
+            got = {entries[j]["object"].name: j for j in js}
+            if len(got) != len(js) or sorted(got) != objects:
+                left.append(en)
+                continue
+            row = [got[o] for o in objects]
+            m = entries[row[0]]["matrix"]
+            if rows:
+                ref = entries[rows[0][0]]["matrix"]
+                rel = m @ np.linalg.inv(ref)
+                ok = core_instances.similarity(rel) is not None and all(
+                    np.allclose(entries[j]["matrix"] @ np.linalg.inv(entries[r]["matrix"]),
+                                rel, atol=1e-6)
+                    for j, r in zip(row, rows[0]))
+                if not ok:
+                    left.append(en)
+                    continue
+            else:
+                rel = np.eye(4)
+            rows.append(row)
+            empties.append(entries[row[0]]["empty"])
+            matrices.append(rel)
+        if left:
+            warnings.append(f"collection '{name}': the instances made by "
+                            f"{', '.join(repr(n) for n in left)} are not baked (nested "
+                            "instances, or a shear, non-uniform scale or mirror against "
+                            f"'{names[0] if not rows else empties[0].name}'); they cast shadows")
+        if rows:
+            blocks.append(dict(collection=collection, empties=empties,
+                               objects=[entries[j]["object"] for j in rows[0]],
+                               entry=np.array(rows, np.int64),
+                               matrices=np.array(matrices, np.float64)))
+    return blocks
+
+
+def collect_scene(depsgraph, receivers, material_reader, instancers=()):
     """All renderable geometry of the evaluated scene, as arrays for a bake.
 
     Parameters
@@ -481,7 +570,12 @@ def collect_scene(depsgraph, receivers, material_reader):
         polygons of the receiver's evaluated mesh, ``faces`` its ``shadow_map_face`` or
         None, ``material`` slot index per polygon, ``evaluated`` None when the
         modifiers keep the original's polygons and corners, else the evaluated mesh's
-        :func:`_raw_arrays` for its display helper), ``warnings`` list of str.
+        :func:`_raw_arrays` for its display helper), ``warnings`` list of str;
+        ``tri_instance`` (T,) int64 index into ``instances`` (-1: none),
+        ``instances`` list of dicts (``empty``, ``object`` the prototype, ``matrix``
+        (4, 4), ``points``, ``offsets``, ``indices``, ``faces``, ``material``,
+        ``evaluated``: as a receiver's) of the collection instances of ``instancers``
+        (empties) that get maps, ``blocks`` (:func:`_instance_blocks`).
 
     Raises
     ------
@@ -500,6 +594,8 @@ def collect_scene(depsgraph, receivers, material_reader):
         if _own_mesh(instance):
             shown_by_mesh.add(instance.object.original.name)
     unbaked, occluding = {}, set()
+    instancer_names = {e.name for e in instancers}
+    entries, shown_itself = [], set()
     for instance in depsgraph.object_instances:
         ob = instance.object
         if ob.type not in MESH_LIKE or ob.original.hide_render:
@@ -509,12 +605,20 @@ def collect_scene(depsgraph, receivers, material_reader):
             continue
         own = not instance.is_instance or _own_mesh(instance)
         is_receiver = own and original.name in receiver_index
+        if own:
+            shown_itself.add(original.name)
+        entry = None
         if not own:
             parent = instance.parent.original if instance.parent is not None else None
             what = (f"collection instance '{parent.name}'" if parent is not None
                     and parent.instance_type == 'COLLECTION' else
                     f"instances made by '{parent.name}'" if parent is not None else "instances")
-            if original.name in receiver_index:
+            if (parent is not None and parent.name in instancer_names and ob.type == 'MESH'
+                    and original.type == 'MESH'
+                    and original.name not in receiver_index
+                    and original.name in parent.instance_collection.all_objects):
+                entry = dict(empty=parent, object=original, what=what)
+            elif original.name in receiver_index:
                 unbaked.setdefault(original.name, set()).add(what)
             else:
                 occluding.add(what)       # "collection instance 'E'" / "instances made by 'E'"
@@ -560,6 +664,11 @@ def collect_scene(depsgraph, receivers, material_reader):
                 if s.get("warning"):
                     warnings.append(s["warning"])
             k = receiver_index[original.name] if is_receiver else -1
+            if entry is not None:
+                entry.update(matrix=matrix, points=points, offsets=offsets, indices=indices,
+                             faces=face_attribute(mesh), material=slot,
+                             evaluated=_raw_arrays(mesh), part=len(parts))
+                entries.append(entry)
             if is_receiver:
                 entry = dict(points=points, offsets=offsets, indices=indices,
                              faces=face_attribute(mesh), material=slot, evaluated=None)
@@ -574,10 +683,27 @@ def collect_scene(depsgraph, receivers, material_reader):
                 receiver_mesh[k] = entry
             parts.append(dict(triangles=tris, albedo=albedo, emission=emission, texture=tex,
                               uv=tri_uv, receiver=np.full(len(tris), k, np.int64),
-                              polygon=poly, normals=tri_normals))
+                              polygon=poly, normals=tri_normals,
+                              instance=np.full(len(tris), -1, np.int64)))
         finally:
             if ob.type != 'MESH':
                 ob.to_mesh_clear()
+    # an object also shown in the scene itself keeps its own display: not a prototype
+    itself = sorted({e["object"].name for e in entries if e["object"].name in shown_itself})
+    if itself:
+        warnings.append(f"{', '.join(repr(n) for n in itself)}: shown in the scene itself "
+                        "and in collection instances; the instances are not baked (they "
+                        "would change its own display): they cast shadows")
+        entries = [e for e in entries if e["object"].name not in shown_itself]
+    blocks = _instance_blocks(entries, warnings)
+    kept = np.zeros(len(entries), bool)
+    for block in blocks:
+        kept[block["entry"].ravel()] = True
+    for j, e in enumerate(entries):
+        if kept[j]:
+            parts[e["part"]]["instance"][:] = j
+        else:
+            occluding.add(e["what"])
     for name, whats in unbaked.items():
         warnings.append(f"'{name}': its {', '.join(sorted(whats))} are not baked (they "
                         "share its mesh and material slots): they cast shadows, but show the "
@@ -606,6 +732,8 @@ def collect_scene(depsgraph, receivers, material_reader):
                 tri_texture=cat("texture", (0,), np.int64), tri_uv=cat("uv", (0, 3, 2)),
                 textures=textures, tri_receiver=cat("receiver", (0,), np.int64),
                 tri_polygon=cat("polygon", (0,), np.int64), receiver_mesh=receiver_mesh,
+                tri_instance=cat("instance", (0,), np.int64), instances=entries,
+                blocks=blocks,
                 warnings=list(dict.fromkeys(warnings)))
 
 

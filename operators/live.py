@@ -6,7 +6,12 @@ from ..addon import results, scene_io
 
 
 def _scene_objects(context):
-    return [o for o in context.scene.objects if o.type in scene_io.BAKEABLE]
+    """The scene's mesh, curve and text objects, and the objects of the collections
+    whose instances its empties had baked (they need not be in the scene)."""
+    own = [o for o in context.scene.objects if o.type in scene_io.BAKEABLE]
+    known = {o.name for o in own}
+    return own + [o for o in scene_io.instanced_prototypes(context.scene.objects)
+                  if o.name not in known]
 
 
 class SHADOW_MAPS_OT_live_lighting(bpy.types.Operator):

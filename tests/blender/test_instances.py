@@ -199,38 +199,94 @@ def test_clear_leaves_instances_curves_and_texts_as_before(empty_scene):
     assert after == before
 
 
-def test_collection_instances_are_warned_and_cast_shadows(empty_scene):
-    """Collection instances are not baked yet (issue 31): a collection instanced ten
-    times by empties, its box in no scene collection. The bake names every instancing
-    empty in a warning, the instances get no maps and show live lighting, and they cast
-    their shadows on the floor: its Eevee render of the maps within 3 % of Cycles."""
-    from shadow_maps.addon import bake_session
-    scene = empty_scene
+def collection_instances_scene(scene, count=10):
+    """A floor and a collection (a box, in no scene collection) instanced ``count``
+    times by empties, each placed, turned and raised its own way, under the sun and
+    the area light."""
     floor(scene)
     asset = bpy.data.collections.new("asset")
-    mesh = bpy.data.meshes.new("box")
     bpy.ops.mesh.primitive_cube_add(size=0.4)
     cube = bpy.context.active_object
-    mesh = cube.data
+    cube.name = "box"
     scene.collection.objects.unlink(cube)
     asset.objects.link(cube)
     cube.location = (0.0, 0.0, 0.2)
-    mesh.materials.append(diffuse("warm", (0.8, 0.5, 0.3)))
-    for k in range(10):
+    cube.data.materials.append(diffuse("warm", (0.8, 0.5, 0.3)))
+    empties = []
+    for k in range(count):
         empty = bpy.data.objects.new(f"inst{k}", None)
         empty.instance_type, empty.instance_collection = 'COLLECTION', asset
         empty.location = (-2.0 + 0.9 * (k % 5), -0.6 + 1.2 * (k // 5), 0.1 * k)
+        empty.rotation_euler = (0.0, 0.0, np.radians(12.0 * k))
+        empty.scale = (1.0 + 0.05 * k,) * 3
         scene.collection.objects.link(empty)
+        empties.append(empty)
     lights(scene)
     camera(scene)
     settings = scene.shadow_maps
     settings.objects, settings.texel_size, settings.indirect = 'ALL', 0.05, False
+    return cube, empties
+
+
+@pytest.mark.parametrize("scope", ['OBJECT', 'SCENE'])
+def test_collection_instances_each_in_their_own_light(empty_scene, scope):
+    """A collection instanced ten times by empties: its box laid out once as a block,
+    one block per instance in the atlas (one image per collection with Per Object, the
+    scene's with Whole Scene), the display shifting the UVs to the instance's block by
+    the empty's custom property (an Attribute node of type Instancer). No warning about
+    them; Eevee of the maps against Cycles (direct light) within 3 % RMSE on every
+    instance and on the floor. After Clear the scene's data is as before."""
+    from shadow_maps.addon import bake_session, map_sampler
+    scene = empty_scene
+    cube, empties = collection_instances_scene(scene)
+    scene.shadow_maps.atlas_scope = scope
+
+    def state():
+        blocks = {k: sorted(getattr(bpy.data, k).keys()) for k in (
+            "objects", "meshes", "materials", "node_groups", "images", "collections")}
+        blocks["images"].remove("Render Result") if "Render Result" in blocks["images"] else 0
+        return dict(
+            blocks=blocks,
+            objects={o.name: (stack_state(o), {k: repr(o[k]) for k in o.keys()},
+                              [(s.link, s.material and s.material.name) for s in o.material_slots])
+                     for o in bpy.data.objects},
+            meshes={m.name: (mesh_state(m), sorted(m.keys())) for m in bpy.data.meshes})
+    before = state()
     session = bake_session.BakeSession(bpy.context, scene_io.target_objects(
         bpy.context, 'ALL', bakeable=True))
     session.cancel()
-    warned = " ".join(session.warnings)
-    assert all(f"collection instance 'inst{k}'" in warned for k in range(10)), warned
+    assert not any("inst" in w for w in session.warnings), session.warnings
+    assert state() == before
     assert bpy.ops.shadow_maps.bake() == {'FINISHED'}
-    assert not results.has_bake(cube)
-    print("\ncollection instances (occluders):")
-    check_per_instance(scene, ["floor"])
+    assert results.is_baked(cube) and display_mesh.helper_of(cube) is not None
+    image = results.baked_image(cube)
+    assert image.get(map_sampler.INSTANCED_KEY)
+    assert (image == results.baked_image(bpy.data.objects["floor"])) == (scope == 'SCENE')
+    shifts = np.array([e[map_sampler.UV_SHIFT] for e in empties])
+    assert len(np.unique(np.round(shifts, 6), axis=0)) == len(empties)
+    print(f"\ncollection instances, {scope}:")
+    check_per_instance(scene, ["floor"] + [n for n in rc.instance_labels(scene, 96)[1]
+                                           if n.startswith("box@")])
+    assert bpy.ops.shadow_maps.baked_lighting() == {'FINISHED'}
+    assert bpy.ops.shadow_maps.clear() == {'FINISHED'}
+    after = state()
+    for key in before["blocks"]:
+        assert after["blocks"][key] == before["blocks"][key], (key, after["blocks"][key])
+    assert after == before
+
+
+def test_object_shown_itself_and_instanced_keeps_its_display(empty_scene):
+    """The box of the instanced collection is also in the scene itself (baked): its own
+    maps and display stay as for any object, its instances are not baked (warned by
+    name) and cast shadows; the box and the floor within 3 % of Cycles."""
+    scene = empty_scene
+    cube, empties = collection_instances_scene(scene, count=4)
+    scene.collection.objects.link(cube)
+    cube.location = (1.5, 1.2, 0.2)
+    assert bpy.ops.shadow_maps.bake() == {'FINISHED'}
+    assert results.is_baked(cube) and display_mesh.helper_of(cube) is None
+    assert scene_io.UV_MAP in cube.data.uv_layers
+    assert not any(map_sampler_key in e.keys() for e in empties
+                   for map_sampler_key in ("shadow_maps_uv_shift", "shadow_maps_instancer"))
+    print("\nobject shown itself and instanced:")
+    check_per_instance(scene, ["floor", "box"])
