@@ -55,6 +55,11 @@ class HitItems:
         `BakeInput.tri_back`: a hit on the back of a face baked on both sides
         belongs to its back face (``lit`` then holds the front's normal there:
         `cover.lit_normals` with ``both``).
+    tri_other : (T,) bool, optional
+        Triangles whose hits, where they are no item, are not *lost* but fall on
+        surfaces the transport leaves to others (emitters: their light is the
+        direct pass's and the gap light's), for :func:`.hemicube.receiver_rows`'s
+        shares.
     """
 
     tri_face: np.ndarray
@@ -70,6 +75,7 @@ class HitItems:
     element: np.ndarray
     item: np.ndarray
     tri_back: np.ndarray = None
+    tri_other: np.ndarray = None
 
     def __call__(self, origins, dirs, t, tri):
         """Item (r,) of each ray's first hit (``tri`` >= 0 at distance ``t``)."""

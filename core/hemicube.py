@@ -214,8 +214,9 @@ def receiver_rows(points, normals, tracer, items, n_items, res=32, exact=True,
     ndarray of float64, (R, n_items)
         With ``shares``: ``(rows, shares)``, ``shares`` (R, 3) the factor of the
         cells whose ray met nothing (*world*), a surface that is no item and not
-        baked (``items.tri_face`` < 0, *other*), and a baked surface that is no
-        item (its back, a map vertex without element: *lost*).
+        baked (``items.tri_face`` < 0) or left to others (``items.tri_other``: an
+        emitter) (*other*), and a baked surface that is no item (its back, a map
+        vertex without element: *lost*).
     """
     P = np.asarray(points, np.float64).reshape(-1, 3)
     N = np.asarray(normals, np.float64).reshape(-1, 3)
@@ -250,6 +251,9 @@ def receiver_rows(points, normals, tracer, items, n_items, res=32, exact=True,
             kind = np.where(hit, 2, 0)                   # 0 world, 1 other, 2 lost
             if tri_face is not None:
                 kind[hit & (tri_face[np.maximum(tri, 0)] < 0)] = 1
+            other = getattr(items, "tri_other", None)
+            if other is not None:
+                kind[hit & other[np.maximum(tri, 0)]] = 1
             rest = ~ok
             where[r0:r1] = np.bincount(row[rest] * 3 + kind[rest], weights=ww[rest],
                                        minlength=(r1 - r0) * 3).reshape(r1 - r0, 3)

@@ -556,7 +556,7 @@ class Indirect:
                         np.asarray(v.v_axis, np.float64), np.asarray(v.origin, np.float64),
                         np.asarray(v.texel_size, np.float64), start, res[:, 0].copy(),
                         res[:, 1].copy(), element, np.asarray(item, np.int64),
-                        getattr(bi, "tri_back", None))
+                        getattr(bi, "tri_back", None), np.any(bi.tri_emission > 0, axis=1))
 
     def _hemicube_rows(self, points, normals):
         """(R, M) hemicube factors from receivers to every patch."""
