@@ -126,6 +126,19 @@ class _BlockSettings:
         self.atlas_scope = 'SCENE'
 
 
+def _mesh_faces(mesh, settings):
+    """(P,) face of each polygon of a collected receiver mesh (``collect_scene``'s
+    ``receiver_mesh`` entry): its own clustering when it has one for these
+    polygons, else clustered now (in memory) with the scene settings."""
+    faces = mesh["faces"]
+    if faces is None or len(faces) != len(mesh["offsets"]) - 1:
+        faces = core_cluster.cluster_polygons(
+            mesh["points"], mesh["offsets"], mesh["indices"], settings.cluster_angle,
+            settings.cluster_epsilon, materials=mesh["material"],
+            keep_materials=settings.keep_materials).face
+    return faces
+
+
 class BakeSession:
     """A bake of ``objects`` (mesh objects) with the scene's settings.
 
@@ -248,13 +261,8 @@ class BakeSession:
         # Faces: the object's own clustering when it has one, else cluster now (in memory).
         arrays = []
         for k, (obj, mesh) in enumerate(zip(self.objects, data["receiver_mesh"])):
-            faces = mesh["faces"]
-            if faces is None or len(faces) != len(mesh["offsets"]) - 1:
-                faces = core_cluster.cluster_polygons(
-                    mesh["points"], mesh["offsets"], mesh["indices"], settings.cluster_angle,
-                    settings.cluster_epsilon, materials=mesh["material"],
-                    keep_materials=settings.keep_materials).face
-            arrays.append((mesh["points"], mesh["offsets"], mesh["indices"], faces))
+            arrays.append((mesh["points"], mesh["offsets"], mesh["indices"],
+                           _mesh_faces(mesh, settings)))
             yield k + 1, n
         self.layout, inputs = scene_io.build_layout(self.objects, settings, arrays=arrays)
         self.faces = inputs["object_faces"]
@@ -316,13 +324,7 @@ class BakeSession:
             arrays = []
             for j in block["entry"][0]:
                 e = entries[j]
-                faces = e["faces"]
-                if faces is None or len(faces) != len(e["offsets"]) - 1:
-                    faces = core_cluster.cluster_polygons(
-                        e["points"], e["offsets"], e["indices"], settings.cluster_angle,
-                        settings.cluster_epsilon, materials=e["material"],
-                        keep_materials=settings.keep_materials).face
-                arrays.append((e["points"], e["offsets"], e["indices"], faces))
+                arrays.append((e["points"], e["offsets"], e["indices"], _mesh_faces(e, settings)))
             lay, inp = scene_io.build_layout(block["objects"], block_settings, arrays=arrays)
             if lay.atlas.n_pages != 1:
                 raise BakeError(f"collection '{block['collection'].name}': its objects' "
