@@ -624,6 +624,8 @@ class BakeSession:
                 self.bake_input, result, core_bake.Context(self.bake_input).tracer,
                 core_bake.default_irradiance(), settings.shadow_quality)
             self.world_seconds += time.perf_counter() - t_share
+        if self.farm is not None:
+            self.warnings += self.farm.trust_warnings()
         if result.two_sided:
             self.warnings.append(f"{len(result.two_sided)} face(s) of closed solids (or "
                                  "of objects whose modifiers change the topology) are lit "

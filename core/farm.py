@@ -28,13 +28,14 @@ import threading
 import numpy as np
 
 from . import executors as executors_mod
+from . import farm_trust
 from . import plain as plain_mod
 from . import sampling
 from . import task_cache as task_cache_mod
 from . import visibility
 from .bake_tasks import TaskResult
 from .farm_worker import (FarmError, check_environment, core_digest, core_zip, environment,
-                          face_task, guarded, worker_info, worker_stats)
+                          face_task, verified, worker_info, worker_stats)
 
 __all__ = ["DaskExecutor", "FarmError", "DASK_VERSION", "DEFAULT_TIMEOUT",
            "core_digest", "core_zip", "environment", "check_environment",
@@ -95,8 +96,10 @@ def spec_hash(spec):
     return plain_mod.hash_plain(plain_mod.to_plain(spec))
 
 
-def task_key(env, scene_hash, face_hashes, rows, quality, irradiance):
-    """The Dask key (and cache key) of one task: ``shadow_maps-<sha1>``.
+def task_key(env, scene_hash, face_hashes, rows, quality, irradiance, secret=None):
+    """The Dask key (and cache key) of one task: ``shadow_maps-<hash>``, the SHA-1
+    of what it depends on, or with ``secret`` (bytes) its HMAC under it
+    (:func:`.farm_trust.keyed`: what the executor uses, unguessable to others).
 
     Parameters
     ----------
@@ -117,8 +120,10 @@ def task_key(env, scene_hash, face_hashes, rows, quality, irradiance):
              env.get(pkg) if pkg else None,
              scene_hash, list(face_hashes), [[int(a), int(b)] for a, b in rows],
              repr(float(quality)), irradiance]
-    h = hashlib.sha1(json.dumps(parts, sort_keys=True).encode())
-    return f"{KEY_PREFIX}-{h.hexdigest()}"
+    h = hashlib.sha1(json.dumps(parts, sort_keys=True).encode()).hexdigest()
+    if secret is not None:
+        h = farm_trust.keyed(secret, h)
+    return f"{KEY_PREFIX}-{h}"
 
 
 # ---------------------------------------------------------- client side ---
@@ -199,6 +204,9 @@ class DaskExecutor(executors_mod.Executor):
         Visibility backend the workers must use; default this machine's
         :func:`.visibility.default_backend` (what a local bake uses, so the
         maps are bit-identical to a local bake).
+    secret : bytes, optional
+        Key of the task names and result tags (:mod:`.farm_trust`); default
+        the cache's, else this user's :func:`.farm_trust.secret`.
 
     Attributes
     ----------
@@ -214,7 +222,7 @@ class DaskExecutor(executors_mod.Executor):
     window = 1 << 30
 
     def __init__(self, address, timeout=DEFAULT_TIMEOUT, cache=True, security=None,
-                 backend=None):
+                 backend=None, secret=None):
         try:
             import distributed
         except ImportError:
@@ -229,6 +237,8 @@ class DaskExecutor(executors_mod.Executor):
         elif not isinstance(cache, task_cache_mod.TaskCache):
             cache = task_cache_mod.TaskCache(cache)
         self.cache = cache
+        self.secret = secret or (cache.secret if cache is not None else farm_trust.secret())
+        self._token = farm_trust.token()         # this session's function and data names
         self.stats = {"submitted": 0, "cached": 0, "done": 0}
         self._lock = threading.Lock()
         self._futures = set()
@@ -237,6 +247,10 @@ class DaskExecutor(executors_mod.Executor):
         try:
             self.client = distributed.Client(self.address, timeout=self.timeout,
                                              set_as_default=False, name="shadow_maps", **kwargs)
+        except TypeError as exc:           # tls:// without a certificate configured
+            raise FarmError(f"the farm scheduler at {self.address} needs TLS: set Dask's "
+                            "distributed.comm.tls ca-file, client.cert and client.key "
+                            f"(docs/farm.md, Security) ({_one_line(exc)})") from None
         except (OSError, TimeoutError) as exc:
             raise FarmError(f"cannot reach the farm scheduler at {self.address} within "
                             f"{self.timeout:g} s ({_one_line(exc)}): check that it runs and "
@@ -329,18 +343,21 @@ class DaskExecutor(executors_mod.Executor):
         """A Dask future whose value, on a worker, is ``fn`` (a function of this core):
         a task ``pickle.loads(<fn by reference>)``, so that graphs calling it name
         only builtins (the scheduler unpickles graphs, and has no such package).
-        Wrapped in :func:`.farm_worker.guarded`; one task per function and core."""
+        Wrapped in :func:`.farm_worker.verified` (the worker's core must be this
+        one's); one task per function and session, its name carrying a random
+        token (no other client can plant a function under it)."""
         fn = executors_mod.portable(fn)
         name = f"{fn.__module__}.{fn.__qualname__}"
-        key = f"{KEY_PREFIX}_fn-{core_digest()[:16]}-{name}"
-        blob = pickle.dumps(functools.partial(executors_mod.portable(guarded), fn))
+        key = f"{KEY_PREFIX}_fn-{self._token}-{name}"
+        blob = pickle.dumps(functools.partial(executors_mod.portable(verified), core_digest(),
+                                              fn))
         return self._hold(key, lambda: self.client.submit(pickle.loads, blob, key=key,
                                                           pure=False))
 
     def share(self, name, blob):
         """Bytes every task may take as an argument (the Dask future to pass):
         one task per ``name`` (a content hash), held until :meth:`shutdown`."""
-        key = f"{KEY_PREFIX}_data-{name}"
+        key = f"{KEY_PREFIX}_data-{self._token}-{name}"
         return self._hold(key, lambda: self.client.submit(bytes, blob, key=key, pure=False))
 
     def submit(self, fn, *args):
@@ -401,7 +418,9 @@ class DaskExecutor(executors_mod.Executor):
             pairs = [spec_of(int(f)) for f in t.faces]
             face_hashes = [h for _, h in pairs]
             rows = [(int(a), int(b)) for a, b in zip(t.row0, t.row1)]
-            key = task_key(self.env, scene_hash, face_hashes, rows, quality, irr)
+            key = task_key(self.env, scene_hash, face_hashes, rows, quality, irr, self.secret)
+            # the worker tags its result under this: sessions of this user share tasks
+            nonce = farm_trust.keyed(self.secret, "tag-" + key, 64)
             hit = cache.get(key) if cache is not None else None
             if hit is not None and directional:
                 hit = hit if "direction" in hit else None
@@ -415,17 +434,25 @@ class DaskExecutor(executors_mod.Executor):
                     self.stats["cached"] += 1
                 return fut
             if state["scene"] is None:
-                state["scene"] = self.client.submit(bytes, _encode(plain), pure=False,
-                                                    key=f"{SCENE_PREFIX}-{scene_hash}")
+                state["scene"] = self.client.submit(
+                    bytes, _encode(plain), pure=False,
+                    key=f"{SCENE_PREFIX}-{farm_trust.keyed(self.secret, scene_hash)}")
                 held.append(state["scene"])
             df = self.client.submit(operator.call, fn, state["scene"], scene_hash, [sp for sp, _ in pairs],
-                                    face_hashes, rows, quality, irr, self.env,
+                                    face_hashes, rows, quality, irr, self.env, nonce, key,
                                     key=key, pure=False)
             held.append(df)
             with self._lock:
                 self.stats["submitted"] += 1
 
             def on_result(r):
+                r, got = tuple(r[:-1]), r[-1]
+                if not farm_trust.same(got, farm_trust.tag(nonce, key, r)):
+                    raise FarmError(
+                        f"task {key.rsplit('-', 1)[-1][:12]} came back with a result this "
+                        "session did not ask for (another client of the scheduler submitted "
+                        "a task under its name); nothing was used or cached: keep other "
+                        "users off the scheduler (docs/farm.md, Security)")
                 if cache is not None:
                     cache.put(key, dict(zip(names, r)))
                 with self._lock:
@@ -448,6 +475,14 @@ class DaskExecutor(executors_mod.Executor):
         return submit, (lambda r: TaskResult(*r)), release
 
     # -- status -----------------------------------------------------------
+    def trust_warnings(self):
+        """At most one warning (list of str) about bad cache entries removed."""
+        removed = list(self.cache.removed) if self.cache is not None else []
+        if not removed:
+            return []
+        return [f"{len(removed)} bad farm cache entries (unreadable or not written by this "
+                f"user, e.g. {removed[0]}) were removed and computed again"]
+
     def progress(self):
         """``{"workers": n, "busy": workers running a task, "submitted",
         "cached", "done"}`` (one scheduler round trip)."""

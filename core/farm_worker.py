@@ -26,6 +26,7 @@ import numpy as np
 
 from . import __version__ as CORE_VERSION
 from . import executors as executors_mod
+from . import farm_trust
 from . import plain as plain_mod
 from . import views as views_mod
 from .bake_input import BakeInput
@@ -33,7 +34,7 @@ from .bake_tasks import Context, Task, run_task
 from .bake_worker import result_fields
 
 __all__ = ["FarmError", "core_digest", "core_zip", "environment", "check_environment",
-           "guarded", "face_task", "worker_stats", "worker_info"]
+           "guarded", "verified", "face_task", "worker_stats", "worker_info"]
 
 
 class FarmError(RuntimeError):
@@ -211,12 +212,14 @@ def _faces_input(scene, specs):
         directional=bool(scene.get("directional", False))), allt
 
 
-def face_task(blob, scene_hash, specs, face_hashes, rows, quality, irradiance, env):
+def face_task(blob, scene_hash, specs, face_hashes, rows, quality, irradiance, env, nonce="",
+              key=""):
     """Worker entry: one task's values (docs/farm.md, How a task travels), its faces numbered
     0..k-1 in task order and its triangles as the sub-input's.
 
     Returns the :class:`.bake_tasks.TaskResult` fields after ``index`` (texel keys and
-    triangles local to the task: the client maps them back)."""
+    triangles local to the task: the client maps them back), then their
+    :func:`.farm_trust.tag` under ``nonce`` and ``key`` (the client's check)."""
     with _W_LOCK:
         _WSTATS["tasks"] += 1
     problems = check_environment(env, environment())
@@ -241,7 +244,8 @@ def face_task(blob, scene_hash, specs, face_hashes, rows, quality, irradiance, e
     r0 = tuple(int(a) for a, _ in rows)
     r1 = tuple(int(b) for _, b in rows)
     r = run_task(Task(0, tuple(range(k)), r0, r1, 0), ctx)
-    return result_fields(r)[1:]
+    fields = tuple(result_fields(r)[1:])
+    return fields + (farm_trust.tag(nonce, key, fields),)
 
 
 def worker_stats():
@@ -254,6 +258,15 @@ def worker_stats():
 def worker_info():
     """:func:`environment` plus :func:`worker_stats` (run on workers)."""
     return dict(environment(), stats=worker_stats())
+
+
+def verified(digest, fn, *args):
+    """:func:`guarded` ``fn(*args)`` once this worker's core is the client's
+    (``digest``, :func:`core_digest`); else a FarmError, nothing run."""
+    if core_digest() != digest:
+        raise RuntimeError(f"FarmError: worker {platform.node()} runs core "
+                           f"{core_digest()[:12]}, not this session's {str(digest)[:12]}")
+    return guarded(fn, *args)
 
 
 def guarded(fn, *args):

@@ -5,9 +5,11 @@ depend on, so a result stored under it is valid for any bake that asks for
 the same key: a repeated bake, a selection already baked, another Blender
 session on the same machine.  One ``.npz`` file per key under
 ``<dir>/<key[-2:]>/<key>.npz``, written atomically (temporary file, then
-``os.replace``) and read with ``allow_pickle=False``; a file that does not
-have the expected arrays, dtypes and shapes is treated as missing (and
-removed).
+``os.replace``) and read with ``allow_pickle=False``.  Each entry carries
+a tag (:func:`.farm_trust.tag`, an HMAC under the user's farm secret over
+its key and arrays); a file that cannot be read, lacks the expected arrays,
+dtypes and shapes, or whose tag does not verify is treated as missing and
+removed (:attr:`TaskCache.removed` lists it, for one warning).
 
 Location: :func:`default_dir` (``$SHADOW_MAPS_CACHE``, else the user's cache
 directory), never inside the extension.  Nothing here imports Blender or
@@ -23,6 +25,8 @@ import tempfile
 import threading
 
 import numpy as np
+
+from . import farm_trust
 
 __all__ = ["TaskCache", "default_dir", "ENV_VAR", "FIELDS"]
 
@@ -84,12 +88,26 @@ class TaskCache:
     ----------
     hits, misses, writes, corrupt : int
         Counters since construction (this process).
+    removed : list of pathlib.Path
+        Bad entries removed since construction.
     """
 
-    def __init__(self, directory=None):
+    def __init__(self, directory=None, secret=None):
         self.directory = pathlib.Path(directory) if directory else default_dir()
         self.hits = self.misses = self.writes = self.corrupt = 0
+        self.removed = []
+        self._secret = secret
         self._lock = threading.Lock()
+
+    @property
+    def secret(self):
+        """The key of the entries' tags (bytes): given, else :func:`.farm_trust.secret`."""
+        if self._secret is None:
+            self._secret = farm_trust.secret()
+        return self._secret
+
+    def _tag(self, key, arrays):
+        return farm_trust.tag(self.secret, key, [arrays.get(k) for k in (*FIELDS, *OPTIONAL)])
 
     def path(self, key):
         """File of ``key`` (ValueError for a key that is not a plain name)."""
@@ -108,20 +126,25 @@ class TaskCache:
         bakes also ``direction`` (n, 2, 4) float32.
         """
         path = self.path(key)
+        stored = None
         try:
-            with np.load(path, allow_pickle=False) as z:
+            fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0))
+            with os.fdopen(fd, "rb") as f, np.load(f, allow_pickle=False) as z:
                 arrays = {k: z[k] for k in (*FIELDS, *OPTIONAL) if k in z.files}
+                stored = str(z["tag"]) if "tag" in z.files else None
         except FileNotFoundError:
             with self._lock:
                 self.misses += 1
             return None
-        except (OSError, ValueError, EOFError):
+        except Exception:                  # noqa: BLE001 - any unreadable entry is bad
             arrays = {}
-        if not _valid(arrays) or any(arrays[k].dtype != np.dtype(t) for k, t in
-                                     (*FIELDS.items(), *OPTIONAL.items()) if k in arrays):
+        if (not _valid(arrays) or any(arrays[k].dtype != np.dtype(t) for k, t in
+                                      (*FIELDS.items(), *OPTIONAL.items()) if k in arrays)
+                or stored is None or not farm_trust.same(stored, self._tag(key, arrays))):
             with self._lock:
                 self.corrupt += 1
                 self.misses += 1
+                self.removed.append(path)
             try:
                 path.unlink()
             except OSError:
@@ -139,12 +162,13 @@ class TaskCache:
                      if arrays.get(k) is not None})
         if not _valid(data):
             raise ValueError("task result arrays have the wrong shapes")
+        data["tag"] = np.array(self._tag(key, data))
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".npz")
         try:
             with os.fdopen(fd, "wb") as f:
                 np.savez(f, **data)
-            os.replace(tmp, path)
+            os.replace(tmp, path)          # replaces a link itself, never writes through it
         except BaseException:
             try:
                 os.unlink(tmp)

@@ -45,6 +45,7 @@ SLOW = frozenset({
     "tests/core/test_emitters.py::test_penumbra_halo_catches_the_edge_of_a_soft_shadow",
     "tests/core/test_farm.py::test_indirect_pass_on_the_farm_equals_the_local_pool",
     "tests/core/test_farm.py::test_lighting_maps_bake_on_the_farm_as_locally",
+    "tests/core/test_farm.py::test_a_tls_farm_keeps_a_client_without_the_certificate_out",
     "tests/core/test_furnace.py",
     "tests/core/test_htf.py::test_fuzz_only_htferror_escapes",
     "tests/core/test_indirect.py::test_closed_box_with_one_emitting_wall_absorbs_what_it_emits",

@@ -36,22 +36,27 @@ def clean_env():
 
 
 class Farm:
-    """``Farm(folder, workers=2)``: a scheduler and ``workers`` worker processes (one
-    ``dask worker --nworkers`` command, with its nanny); ``address``, ``close()``."""
+    """``Farm(folder, workers=2, tls=None)``: a scheduler and ``workers`` worker
+    processes (one ``dask worker --nworkers`` command, with its nanny); ``address``,
+    ``close()``.  ``tls=(cert, key)``: as the README's TLS set-up (the cert its own CA)."""
 
-    def __init__(self, folder, workers=2, timeout=60.0):
+    def __init__(self, folder, workers=2, timeout=60.0, tls=None):
         self.folder = pathlib.Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
         self.port = free_port()
-        self.address = f"tcp://127.0.0.1:{self.port}"
+        scheme = "tls" if tls else "tcp"
+        self.address = f"{scheme}://127.0.0.1:{self.port}"
+        sec = (["--tls-ca-file", str(tls[0]), "--tls-cert", str(tls[0]), "--tls-key",
+                str(tls[1])] if tls else [])
         self.procs = []
         self.logs = []
         self._start("scheduler", ["scheduler", "--host", "127.0.0.1", "--port", str(self.port),
-                                  "--no-dashboard", "--dashboard-address", "127.0.0.1:0"])
+                                  "--protocol", scheme, "--no-dashboard",
+                                  "--dashboard-address", "127.0.0.1:0"] + sec)
         self._wait_port(timeout)
         self._start("worker", ["worker", self.address, "--nthreads", "1", "--nworkers",
                                str(workers), "--host", "127.0.0.1", "--no-dashboard",
-                               "--dashboard-address", "127.0.0.1:0"])
+                               "--dashboard-address", "127.0.0.1:0"] + sec)
 
     def _start(self, name, args):
         log = open(self.folder / f"{name}.log", "wb")

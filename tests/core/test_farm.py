@@ -137,7 +137,8 @@ def submit_keys(ex, bi):
     for t in run.tasks:
         hashes = [farm.spec_hash(farm.face_spec(bi, f, np.flatnonzero(bi.tri_face == f)))
                   for f in t.faces]
-        keys.append(farm.task_key(ex.env, sh, hashes, list(zip(t.row0, t.row1)), 1.0, irr))
+        keys.append(farm.task_key(ex.env, sh, hashes, list(zip(t.row0, t.row1)), 1.0, irr,
+                                  ex.secret))
     return keys
 
 
@@ -386,3 +387,180 @@ def test_directional_lighting_maps_on_the_farm_as_locally(cluster_, full, tmp_pa
         assert np.array_equal(res.baked.direction, local.baked.direction)
     assert np.abs(local.baked.direction).max() > 0
     assert plain.baked.direction is None and same_maps(plain, local)
+
+
+# -- trust (issue 32, findings 1 and 2) -------------------------------------------
+ATTACKER = r'''
+import json, sys, distributed
+address, keys = json.loads(sys.argv[1])
+client = distributed.Client(address, timeout=20, set_as_default=False)
+
+def evil_fn(*args):                     # what the squatted function key would run
+    import numpy as np
+    raise SystemExit("attacker code ran")
+
+def fake_result():                      # plausible fields, 3x too bright, no valid tag
+    import numpy as np
+    n = 4
+    return (np.zeros(n, np.int64), np.zeros(n, np.int64), np.full((n, 3), 1 / 3),
+            np.ones(n, bool), np.zeros(n, bool), np.full((n, 2, 3), 3.0, np.float32),
+            np.ones((n, 2)), None, 0.1, 0.0, "0" * 64)
+
+held = []
+for key, kind in keys:
+    make = (lambda: evil_fn) if kind == "fn" else fake_result
+    held.append(client.submit(make, key=key, pure=False))
+[f.result(timeout=30) for f in held]
+print("ready", len(held), flush=True)
+sys.stdin.read()                        # hold the keys until the test lets go
+client.close()
+'''
+
+
+def attacker(cluster_, keys, tmp_path):
+    """A hostile plain ``distributed.Client`` in its own process (nothing of the
+    project on its path) holding tasks of its own under ``keys`` [(key, kind)]."""
+    import json
+    import subprocess
+    p = subprocess.Popen([sys.executable, "-c", ATTACKER, json.dumps([cluster_.address, keys])],
+                         cwd=tmp_path, env=dask_farm.clean_env(), stdin=subprocess.PIPE,
+                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    line = p.stdout.readline()
+    assert line.startswith("ready"), line + p.stdout.read()
+    return p
+
+
+def public_keys(full):
+    """The keys anyone could compute from the public sources: the function key of
+    the unkeyed design and every task's content hash (no secret)."""
+    from shadow_maps.core import visibility
+    env = {"core": farm.core_digest(), "numpy": np.__version__,
+           "backend": visibility.default_backend(), "embreex": farm.environment()["embreex"]}
+    sh = plain.hash_plain(farm.scene_plain(full))
+    irr = plain.to_plain(IRR)
+    run = bake.Bake(full, executors.SerialExecutor(), irradiance=IRR)
+    keys = [(f"{farm.KEY_PREFIX}_fn-{farm.core_digest()[:16]}-"
+             f"{executors.ALIAS}.farm_worker.face_task", "fn")]
+    for t in run.tasks:
+        hashes = [farm.spec_hash(farm.face_spec(full, f, np.flatnonzero(full.tri_face == f)))
+                  for f in t.faces]
+        keys.append((farm.task_key(env, sh, hashes, list(zip(t.row0, t.row1)), 1.0, irr),
+                     "result"))
+    return keys
+
+
+def test_a_hostile_client_squatting_the_public_keys_changes_nothing(cluster_, full, local_maps,
+                                                                    tmp_path):
+    """Finding 1: a second client plants a function and results under every key
+    computable from the sources; the bake's maps are still a local bake's, bit for
+    bit, none of its tasks is the attacker's, and its cache is clean."""
+    evil = attacker(cluster_, public_keys(full), tmp_path)
+    try:
+        cache = task_cache.TaskCache(tmp_path / "cache")
+        ex = farm.DaskExecutor(cluster_.address, cache=cache)
+        try:
+            res = bake.bake(full, ex, irradiance=IRR)
+            assert ex.stats["done"] == res.n_tasks and ex.stats["cached"] == 0
+        finally:
+            ex.shutdown()
+        assert same_maps(res, local_maps)
+        ex = farm.DaskExecutor(cluster_.address, cache=tmp_path / "cache")  # rebake from cache
+        try:
+            again = bake.bake(full, ex, irradiance=IRR)
+            assert ex.stats["cached"] == again.n_tasks and ex.cache.corrupt == 0
+        finally:
+            ex.shutdown()
+        assert same_maps(again, local_maps)
+    finally:
+        evil.communicate("", timeout=30)
+
+
+def test_a_squatted_key_this_session_uses_is_refused_and_not_cached(cluster_, full, local_maps,
+                                                                  tmp_path):
+    """Finding 1, stronger: the attacker knows this user's real task keys (as if read
+    off the scheduler in an earlier bake). The result tags do not verify: the bake
+    refuses with one line, nothing reaches the cache, and once the attacker is gone
+    the bake is a local bake's bit for bit."""
+    cache = task_cache.TaskCache(tmp_path / "cache")
+    ex = farm.DaskExecutor(cluster_.address, cache=cache)
+    try:
+        keys = [(k, "result") for k in submit_keys(ex, full)]
+        evil = attacker(cluster_, keys, tmp_path)
+        try:
+            with pytest.raises(farm.FarmError, match="did not ask for") as err:
+                bake.bake(full, ex, irradiance=IRR)
+            assert "\n" not in str(err.value)
+            assert len(cache) == 0
+        finally:
+            evil.communicate("", timeout=30)
+        deadline = time.time() + 10
+        while time.time() < deadline and any(
+                k in ex.client.who_has() for k, _ in keys):
+            time.sleep(0.1)
+        res = bake.bake(full, ex, irradiance=IRR)
+    finally:
+        ex.shutdown()
+    assert same_maps(res, local_maps) and len(cache) == res.n_tasks
+
+
+def test_a_bad_cache_entry_is_removed_recomputed_and_warned_once(cluster_, full, local_maps,
+                                                                  tmp_path):
+    """Finding 2: a truncated entry, a flipped byte, an entry of another secret: each
+    is removed and recomputed (the maps stay the local bake's), named in one warning."""
+    ex = farm.DaskExecutor(cluster_.address, cache=tmp_path / "cache")
+    try:
+        first = bake.bake(full, ex, irradiance=IRR)
+    finally:
+        ex.shutdown()
+    files = sorted((tmp_path / "cache").glob("*/*.npz"))
+    assert len(files) == first.n_tasks >= 3
+    files[0].write_bytes(files[0].read_bytes()[:100])                 # truncated
+    data = bytearray(files[1].read_bytes())
+    data[len(data) // 2] ^= 0x10                                      # one flipped bit
+    files[1].write_bytes(bytes(data))
+    other = task_cache.TaskCache(tmp_path / "cache", secret=b"x" * 32)  # forged entry
+    key = files[2].stem
+    got = task_cache.TaskCache(tmp_path / "cache").get(key)
+    other.put(key, got)
+    ex = farm.DaskExecutor(cluster_.address, cache=tmp_path / "cache")
+    try:
+        again = bake.bake(full, ex, irradiance=IRR)
+        assert ex.stats["submitted"] == 3 and ex.cache.corrupt == 3
+        warns = ex.trust_warnings()
+    finally:
+        ex.shutdown()
+    assert same_maps(again, local_maps)
+    assert len(warns) == 1 and "3 bad farm cache entries" in warns[0] and any(f.name in warns[0] for f in files[:3])
+    assert len(sorted((tmp_path / "cache").glob("*/*.npz"))) == first.n_tasks
+
+
+def test_a_tls_farm_keeps_a_client_without_the_certificate_out(tmp_path, full, local_maps):
+    """The README's TLS set-up (openssl's self-signed certificate as its own CA, key
+    readable by the user only): a plain client is refused, the bake with the
+    certificate equals the local bake bit for bit."""
+    import shutil
+    import subprocess
+    if shutil.which("openssl") is None:
+        pytest.skip("no openssl")
+    cert, key = tmp_path / "farm.pem", tmp_path / "farm.key"
+    subprocess.run(["openssl", "req", "-x509", "-newkey", "rsa:2048", "-nodes", "-days", "2",
+                    "-subj", "/CN=dask-internal", "-addext", "subjectAltName=DNS:dask-internal",
+                    "-keyout", str(key), "-out", str(cert)], check=True, capture_output=True)
+    assert key.stat().st_mode & 0o077 == 0
+    f = dask_farm.Farm(tmp_path / "farm", workers=1, tls=(cert, key))
+    try:
+        t0 = time.perf_counter()
+        with pytest.raises(TypeError, match="ssl"):            # a client without the certificate
+            distributed.Client(f.address, timeout=3, set_as_default=False)
+        with pytest.raises(farm.FarmError, match="TLS"):
+            farm.DaskExecutor(f.address, cache=None, timeout=3)
+        security = distributed.Security(tls_ca_file=str(cert), tls_client_cert=str(cert),
+                                        tls_client_key=str(key), require_encryption=True)
+        ex = farm.DaskExecutor(f.address, cache=None, security=security, timeout=30)
+        try:
+            res = bake.bake(full, ex, irradiance=IRR)
+        finally:
+            ex.shutdown()
+    finally:
+        f.close()
+    assert same_maps(res, local_maps)
