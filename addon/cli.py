@@ -97,6 +97,21 @@ def _run_operator(op, **kwargs):
     return result
 
 
+def _run_signalled(args, op, **kwargs):
+    """:func:`_run_operator`; a signal that arrived inside it (Blender turns the
+    exception into an error report) is the cancel it was."""
+    signals = getattr(args, "signals", None)
+    try:
+        result = _run_operator(op, **kwargs)
+    except CommandError:
+        if signals is not None:
+            signals.check()
+        raise
+    if signals is not None:
+        signals.check()
+    return result
+
+
 def _save_blend(path=None):
     """Save the session as ``path`` (None: where it was opened from), without the
     ``.blend1`` backup Blender would write beside it (a file nobody asked for)."""
@@ -240,6 +255,32 @@ def cmd_bake(args):
     if args.preview:
         _check_preview(args.preview)
     _open_input(args.input)
+    if not args.save:
+        return _bake(args)
+    from . import cli_guard
+    from ..core import map_files
+    signals = args.signals
+    path = bpy.data.filepath
+    try:
+        with cli_guard.bake_lock(path):
+            cli_guard.settle(path)
+            with cli_guard.saved_bake(path, signals) as commit:
+                _bake(args, after=lambda: _save_and_commit(signals, commit))
+    except map_files.MapFileError as error:
+        raise CommandError(str(error)) from None
+
+
+def _save_and_commit(signals, commit):
+    """Save the .blend and commit its maps, signals held back until both are done."""
+    with signals.deferred():
+        _save_blend()
+        commit()
+    print(f"shadow_maps: saved {bpy.data.filepath}")
+
+
+def _bake(args, after=None):
+    """The bake of :func:`cmd_bake` on the open .blend; ``after()`` (the save) once the
+    maps and ``--out`` are written, before ``--preview``."""
     settings = bpy.context.scene.shadow_maps
     settings.objects = 'ALL'
     if args.texel_size is not None:
@@ -304,10 +345,10 @@ def cmd_bake(args):
                                f"the farm at {args.scheduler}")
         if args.cache_dir:
             os.environ[task_cache.ENV_VAR] = os.path.abspath(args.cache_dir)
-        _run_operator(bpy.ops.shadow_maps.bake_farm, scheduler=args.scheduler,
-                      pack=not args.save)
+        _run_signalled(args, bpy.ops.shadow_maps.bake_farm, scheduler=args.scheduler,
+                       pack=not args.save)
     else:
-        _run_operator(bpy.ops.shadow_maps.bake, pack=not args.save)
+        _run_signalled(args, bpy.ops.shadow_maps.bake, pack=not args.save)
     r, w, o, lost = settings.last_bake_ledger
     if r + w + o > 0:
         print(f"shadow_maps: bounced light {100 * r:.2f} % received, {100 * w:.2f} % to the "
@@ -327,9 +368,8 @@ def cmd_bake(args):
         except map_files.MapFileError as error:
             raise CommandError(f"--out: {error}") from None
         print(f"shadow_maps: maps -> {args.out}")
-    if args.save:
-        _save_blend()
-        print(f"shadow_maps: saved {bpy.data.filepath}")
+    if after is not None:
+        after()
     if args.preview:
         render_preview(args.preview)
         print(f"shadow_maps: preview -> {args.preview}")
@@ -417,22 +457,41 @@ def build_parser():
 
 def main(argv):
     """Run one command. Returns the process exit code."""
+    from .cli_guard import Cancelled, Signals
     parser = build_parser()
     args = None
+    signals = Signals()
     try:
+        signals.install()
         args = parser.parse_args(argv)
+        args.signals = signals
         args.func(args)
+        signals.check()
     except SystemExit as exit_:        # --help
         return int(exit_.code or 0) and 1
     except CommandError as error:
+        if signals.received is not None:
+            return _cancelled(signals.received)
         return _error(str(error))
+    except Cancelled as cancel:
+        return _cancelled(cancel.signum)
     except KeyboardInterrupt:
-        return _error("interrupted")
+        return _cancelled(signals.received or 2)
     except Exception as error:         # anything else: one line, never a traceback
+        if signals.received is not None:
+            return _cancelled(signals.received)
         where = getattr(args, "input", None)
         text = f"{type(error).__name__}: {_first_line(error)}"
         return _error(f"{where}: {text}" if where else text)
+    finally:
+        signals.restore()
     return 0
+
+
+def _cancelled(signum):
+    """Print "cancelled"; returns 128 + the signal's number (130 SIGINT, 143 SIGTERM)."""
+    print("shadow_maps: cancelled", file=sys.stderr, flush=True)
+    return 128 + int(signum)
 
 
 def _error(message):

@@ -154,13 +154,22 @@ def own_map_files():
     return paths
 
 
+#: Scene property: the generation of the maps beside the .blend that it was saved
+#: with (core/map_files.py, transactions).
+GENERATION_KEY = "shadow_maps_generation"
+
+
 def maps_folder(blend_filepath, scene_name):
     """The :class:`~..core.map_files.MapFolder` of a saved .blend's scene
-    (``//shadow_maps/<scene>``), adopting the files this .blend's bakes load."""
+    (``//shadow_maps/<scene>``), adopting the files this .blend's bakes load, with
+    the generation the scene holds."""
+    scene = bpy.data.scenes.get(scene_name)
+    generation = scene.get(GENERATION_KEY) if scene is not None else None
     return map_files.MapFolder(map_files.scene_folder(blend_filepath, scene_name),
                                blend=os.path.basename(blend_filepath),
                                root=os.path.dirname(os.path.abspath(blend_filepath)),
-                               adopt=own_map_files())
+                               adopt=own_map_files(),
+                               generation=str(generation) if generation else None)
 
 
 def check_store(blend_filepath, scene_name, names):

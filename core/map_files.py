@@ -15,6 +15,16 @@ that the caller *adopts* — the open .blend's own baked images load it — is t
 Shadow Maps': maps written before the record existed). Files go to a temporary file
 in the folder, then ``os.replace``; all of a write's files before the record.
 
+A write is a transaction (issue 32): a journal (:data:`JOURNAL`) lists, before
+any file moves, each new file's temporary name, the backup of the file it
+replaces and the record as it was. :meth:`MapFolder.commit` drops the backups,
+:meth:`MapFolder.rollback` puts the old files and record back. A caller that
+saves a .blend with the maps opens the journal first (:meth:`MapFolder.begin`,
+with a *generation* it also stores in the .blend) and commits after the save;
+a journal left by a killed run is settled by the next write or
+:meth:`MapFolder.recover`: forward when the .blend holds its generation, else
+back. Leftover temporary files go with it. Files are made with the user's umask.
+
 Pure Python (no ``bpy``): what a map's bytes are is the caller's business
 (``addon/results.py`` reads them from Blender images).
 """
@@ -23,12 +33,17 @@ import contextlib
 import hashlib
 import json
 import os
+import secrets
 import tempfile
 
 #: The record of the files Shadow Maps wrote into a folder (hidden, JSON): file name
 #: -> {"blend": .blend file name ('' never saved), "image": image name, "stem", "sha256"}.
 MANIFEST = ".shadow_maps.json"
 MANIFEST_FORMAT = "shadow_maps files"
+#: The open transaction of a folder (hidden, JSON; see the module doc).
+JOURNAL = ".shadow_maps.journal"
+TEMP_PREFIX, TEMP_SUFFIX = ".shadow_maps_", ".tmp"
+BACKUP_PREFIX = ".shadow_maps_old_"
 
 
 class MapFileError(Exception):
@@ -84,6 +99,34 @@ def _sha256(path):
     return h.hexdigest()
 
 
+def _umask():
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def _make_readable(fd):
+    """Give a file ``mkstemp`` made (0600) the mode a plain ``open`` would (0666 & ~umask)."""
+    with contextlib.suppress(OSError, AttributeError):
+        os.fchmod(fd, 0o666 & ~_umask())
+
+
+def _write_json(folder, path, data):
+    """``data`` as JSON at ``path`` atomically (temporary file in ``folder``, replace)."""
+    fd, temp = tempfile.mkstemp(prefix=TEMP_PREFIX, suffix=TEMP_SUFFIX, dir=folder)
+    try:
+        _make_readable(fd)
+        with os.fdopen(fd, "w", encoding="utf-8") as handle:
+            json.dump(data, handle, indent=1)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(temp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(temp)
+        raise
+
+
 def _no_link(path):
     if os.path.islink(path):
         raise MapFileError(f"{path} is a symbolic link: Shadow Maps never writes through "
@@ -104,8 +147,10 @@ class MapFolder:
         Files taken as Shadow Maps' although the record does not list them.
     """
 
-    def __init__(self, folder, blend="", root=None, adopt=()):
+    def __init__(self, folder, blend="", root=None, adopt=(), generation=None):
         self.folder = os.path.abspath(folder)
+        #: the generation the open .blend holds (None: none), for :meth:`recover`
+        self.generation = generation
         self.blend = blend
         self.root = os.path.abspath(root) if root else None
         #: absolute paths of files this .blend's own bakes show (a folder written before
@@ -174,6 +219,8 @@ class MapFolder:
         """Refuse (MapFileError) when any of ``filenames`` may not be written here."""
         self._check_folder()
         record = self.manifest()
+        journal = self.journal() if os.path.isdir(self.folder) else None
+        pending = {f: item["entry"] for f, item in (journal or {}).get("files", {}).items()}
         for filename in filenames:
             path = os.path.join(self.folder, filename)
             if not os.path.lexists(path):
@@ -182,13 +229,15 @@ class MapFolder:
             if not os.path.isfile(path):
                 raise MapFileError(f"{path} is in the way of a map (not a file): move it "
                                    "away and bake again")
-            entry = record.get(filename)
+            entry = record.get(filename) or pending.get(filename)
             if entry is None and os.path.normcase(path) in self.adopt:
                 continue
             if entry is None:
                 raise MapFileError(f"{path} was not written by Shadow Maps: move or rename "
                                    "it, then bake again (it is never overwritten)")
-            if entry.get("sha256") != _sha256(path):
+            digest = _sha256(path)
+            if digest != entry.get("sha256") and digest != pending.get(filename, {}).get(
+                    "sha256"):
                 raise MapFileError(f"{path} has changed since Shadow Maps wrote it: move or "
                                    "rename it (or delete it), then bake again")
 
@@ -207,48 +256,169 @@ class MapFolder:
         be written here: :meth:`check_stems` of their :meth:`plan`."""
         self.check_stems(self.plan(names).values())
 
+    # -- transactions
+    def _journal_path(self):
+        return os.path.join(self.folder, JOURNAL)
+
+    def journal(self):
+        """The open transaction (dict) or None."""
+        path = self._journal_path()
+        if not os.path.lexists(path):
+            return None
+        _no_link(path)
+        try:
+            with open(path, encoding="utf-8") as handle:
+                data = json.load(handle)
+            if not isinstance(data.get("files"), dict):
+                raise ValueError("no files")
+        except (OSError, ValueError, AttributeError) as error:
+            # written atomically: unreadable means not ours or a disk fault; files it
+            # would name are still checked against the record
+            raise MapFileError(f"{path}: unreadable record of an interrupted bake "
+                               f"({error}); delete it and bake again") from None
+        return data
+
+    def begin(self, generation=None):
+        """Open a transaction that :meth:`write` joins and :meth:`commit` ends.
+        Returns its generation (a new random one when None)."""
+        self._check_folder()
+        os.makedirs(self.folder, exist_ok=True)
+        self.recover()
+        generation = generation or secrets.token_hex(8)
+        _write_json(self.folder, self._journal_path(),
+                    {"generation": generation, "pid": os.getpid(), "record": None,
+                     "files": {}})
+        self.generation = generation
+        return generation
+
+    def _joinable(self, journal):
+        return (journal is not None and journal.get("pid") == os.getpid()
+                and journal.get("generation") == self.generation)
+
+    def recover(self):
+        """Settle a transaction another run left: forward when this folder's
+        :attr:`generation` is the journal's (its .blend was saved), else back; then
+        remove leftover temporary files. Returns 'forward', 'back' or None."""
+        journal = self.journal() if os.path.isdir(self.folder) else None
+        done = None
+        if journal is not None and not self._joinable(journal):
+            if journal.get("generation") == self.generation and self.generation:
+                self.commit()
+                done = "forward"
+            else:
+                self.rollback()
+                done = "back"
+        if os.path.isdir(self.folder) and self.journal() is None:
+            for name in os.listdir(self.folder):
+                if (name.startswith(TEMP_PREFIX) and name.endswith(TEMP_SUFFIX)) or \
+                        name.startswith(BACKUP_PREFIX):
+                    with contextlib.suppress(OSError):
+                        os.unlink(os.path.join(self.folder, name))
+        return done
+
+    def commit(self):
+        """End the transaction: the new files and record stay, backups go."""
+        journal = self.journal()
+        if journal is None:
+            return
+        record = dict(journal["record"] if journal["record"] is not None else self.manifest())
+        for filename, item in journal["files"].items():
+            path = os.path.join(self.folder, filename)
+            temp = os.path.join(self.folder, item["temp"])
+            if os.path.lexists(temp) and not os.path.lexists(path):
+                os.replace(temp, path)
+            record[filename] = item["entry"]
+        if journal["files"]:
+            self._write_manifest(record)
+        for item in journal["files"].values():
+            for name in (item["temp"], item["backup"]):
+                with contextlib.suppress(OSError):
+                    if name:
+                        os.unlink(os.path.join(self.folder, name))
+        os.unlink(self._journal_path())
+
+    def rollback(self):
+        """Undo the transaction: the old files and record back, the new ones gone."""
+        journal = self.journal()
+        if journal is None:
+            return
+        for filename, item in journal["files"].items():
+            path = os.path.join(self.folder, filename)
+            backup = os.path.join(self.folder, item["backup"]) if item["backup"] else None
+            if backup and os.path.lexists(backup):
+                os.replace(backup, path)
+            elif not item["backup"] and os.path.isfile(path) and not os.path.islink(path) \
+                    and _sha256(path) == item["entry"]["sha256"]:
+                os.unlink(path)                # a new file of this bake, none before
+            with contextlib.suppress(OSError):
+                os.unlink(os.path.join(self.folder, item["temp"]))
+        if journal["record"] is not None:
+            self._write_manifest(journal["record"])
+        os.unlink(self._journal_path())
+
     # -- writing
     def write(self, files):
         """Write ``files`` [(file name, bytes, image name)] (all or none: temporary
-        files first, then each moved into place), then the record. Returns the paths."""
-        self.check([filename for filename, _, _ in files])
-        os.makedirs(self.folder, exist_ok=True)
+        files first, then each moved into place), then the record, in a transaction
+        (its own, committed here, or the one :meth:`begin` opened). Returns the paths."""
         self._check_folder()
+        os.makedirs(self.folder, exist_ok=True)
+        journal = self.journal()
+        if not self._joinable(journal):
+            self.recover()
+            journal = None
+        self.check([filename for filename, _, _ in files])
         staged = []
         try:
             for filename, data, image in files:
-                fd, temp = tempfile.mkstemp(prefix=".shadow_maps_", suffix=".tmp",
+                fd, temp = tempfile.mkstemp(prefix=TEMP_PREFIX, suffix=TEMP_SUFFIX,
                                             dir=self.folder)
                 staged.append((temp, filename, image, hashlib.sha256(data).hexdigest()))
+                _make_readable(fd)
                 with os.fdopen(fd, "wb") as handle:
                     handle.write(data)
+                    handle.flush()
+                    os.fsync(handle.fileno())
         except BaseException:
             for temp, *_ in staged:
                 with contextlib.suppress(OSError):
                     os.unlink(temp)
             raise
-        record = self.manifest()
+        own = journal is None
+        if own:
+            journal = {"generation": None, "pid": os.getpid(), "record": None, "files": {}}
+        if journal["record"] is None:
+            journal["record"] = self.manifest()
         paths = []
         for temp, filename, image, digest in staged:
+            old = journal["files"].get(filename)
             path = os.path.join(self.folder, filename)
-            os.replace(temp, path)
-            record[filename] = {"blend": self.blend, "image": image,
-                                "stem": stem_of(filename), "sha256": digest}
+            backup = old["backup"] if old else (
+                BACKUP_PREFIX + filename if os.path.lexists(path) else None)
+            journal["files"][filename] = {
+                "temp": os.path.basename(temp), "backup": backup,
+                "entry": {"blend": self.blend, "image": image, "stem": stem_of(filename),
+                          "sha256": digest}}
             paths.append(path)
+        _write_json(self.folder, self._journal_path(), journal)   # before anything moves
+        record = dict(journal["record"])
+        for temp, filename, image, digest in staged:
+            path = os.path.join(self.folder, filename)
+            item = journal["files"][filename]
+            backup = item["backup"] and os.path.join(self.folder, item["backup"])
+            if backup and not os.path.lexists(backup) and os.path.lexists(path):
+                os.replace(path, backup)
+            os.replace(temp, path)
+            record[filename] = item["entry"]
         self._write_manifest(record)
+        if own:
+            self.commit()
         return paths
 
     def _write_manifest(self, record):
-        fd, temp = tempfile.mkstemp(prefix=".shadow_maps_", suffix=".tmp", dir=self.folder)
-        try:
-            with os.fdopen(fd, "w", encoding="utf-8") as handle:
-                json.dump({"format": MANIFEST_FORMAT, "version": 1,
-                           "files": dict(sorted(record.items()))}, handle, indent=1)
-            os.replace(temp, self._manifest_path())
-        except BaseException:
-            with contextlib.suppress(OSError):
-                os.unlink(temp)
-            raise
+        _write_json(self.folder, self._manifest_path(),
+                    {"format": MANIFEST_FORMAT, "version": 1,
+                     "files": dict(sorted(record.items()))})
 
     def write_maps(self, names, files_of):
         """Write the maps ``names`` here under their planned stems.

@@ -21,6 +21,11 @@ def load_extension(name="shadow_maps"):
 
 
 def main(argv=None):
+    import signal
+    if hasattr(signal, "pthread_sigmask"):
+        # SIGINT / SIGTERM wait until the command's handlers are in (addon/cli_guard.py):
+        # a signal during the imports cut them in half (segfaults, half-made modules)
+        signal.pthread_sigmask(signal.SIG_BLOCK, (signal.SIGINT, signal.SIGTERM))
     try:
         import bpy  # noqa: F401  (Blender as a Python module)
     except ImportError:
