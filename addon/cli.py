@@ -255,6 +255,7 @@ def cmd_bake(args):
     if args.preview:
         _check_preview(args.preview)
     _open_input(args.input)
+    args.signals.check()
     if not args.save:
         return _bake(args)
     from . import cli_guard
@@ -272,6 +273,7 @@ def cmd_bake(args):
 
 def _save_and_commit(signals, commit):
     """Save the .blend and commit its maps, signals held back until both are done."""
+    signals.check()
     with signals.deferred():
         _save_blend()
         commit()
@@ -310,6 +312,8 @@ def _bake(args, after=None):
                                f"{args.input} bakes radiance maps)")
         settings.directional = True
     from . import estimates, scene_io
+    bpy.context.window_manager.shadow_maps_progress.cancel = False
+    args.signals.check()
     objects = scene_io.target_objects(bpy.context, 'ALL', bakeable=True)
     if not objects:
         raise CommandError(f"{args.input}: nothing to bake (no visible mesh object)")

@@ -2,8 +2,13 @@
 a transaction with the maps beside it (issue 32, findings 3, 4, 5 and 11).
 
 - :class:`Signals`: SIGINT and SIGTERM raise :class:`Cancelled` (exit 130 / 143,
-  "cancelled"), except inside :meth:`Signals.deferred`, where they wait for its end
-  (the .blend's save and the maps' commit are never cut in half).
+  "cancelled") in the command's own code; inside an operator or a file load
+  (a ``bpy.ops`` call on the stack) they are only recorded, since Blender would
+  print the exception's traceback and carry on half done: the bake operator polls
+  ``window_manager.shadow_maps_progress.cancel`` between its steps and the command
+  checks (:meth:`Signals.check`) after each such call; inside
+  :meth:`Signals.deferred` (the .blend's save and the maps' commit) they wait for
+  its end.
 - :func:`bake_lock`: an exclusive lock per .blend (in this user's temporary
   folder, nothing beside the file); a second bake of the same file refuses with
   one line.
@@ -56,19 +61,23 @@ class Signals:
         return self
 
     def restore(self):
-        for sig, old in self._old.items():
-            signal.signal(sig, old)
+        """The command is over (its exit code chosen): later signals are ignored
+        while the process exits (a default handler there ends it mid-unregister)."""
+        for sig in self._old:
+            signal.signal(sig, signal.SIG_IGN)
         self._old = {}
 
     def _handle(self, signum, frame):
         if self.received is None:
             self.received = signum
-        if not self._defer:
+        with contextlib.suppress(Exception):          # no window manager while loading
+            bpy.context.window_manager.shadow_maps_progress.cancel = True
+        if not self._defer and not _inside_operator(frame):
             raise Cancelled(self.received)
 
     def check(self):
-        """Raise :class:`Cancelled` when a signal arrived (and was swallowed)."""
-        if self.received is not None:
+        """Raise :class:`Cancelled` when a signal arrived."""
+        if self.received is not None and not self._defer:
             raise Cancelled(self.received)
 
     @contextlib.contextmanager
@@ -81,6 +90,17 @@ class Signals:
             self._defer -= 1
         if not self._defer:
             self.check()
+
+
+def _inside_operator(frame):
+    """Whether a ``bpy.ops`` call (an operator, a file load with its handlers) is on
+    the stack of ``frame``."""
+    tail = os.path.join("bpy", "ops.py")
+    while frame is not None:
+        if frame.f_code.co_filename.endswith(tail):
+            return True
+        frame = frame.f_back
+    return False
 
 
 def block_signals():

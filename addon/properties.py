@@ -151,6 +151,8 @@ class ShadowMapsProgress(bpy.types.PropertyGroup):
     eta: FloatProperty(default=-1.0)
     phase: StringProperty(default="")
     unshot: FloatProperty(default=1.0)
+    #: set by the command line's SIGINT / SIGTERM handler (addon/cli_guard.py)
+    cancel: BoolProperty(default=False)
 
 
 classes = (ShadowMapsSceneSettings, ShadowMapsObjectSettings, ShadowMapsProgress)

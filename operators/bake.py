@@ -135,7 +135,12 @@ class SHADOW_MAPS_OT_bake(bpy.types.Operator):
         try:
             self._start(context)
             self._last, self._printed = None, time.perf_counter()
+            progress = context.window_manager.shadow_maps_progress
             for done, total in self.iterator:
+                if progress.cancel:             # SIGINT / SIGTERM on the command line
+                    self.session.rollback()
+                    self.report({'WARNING'}, "Bake cancelled; the scene is unchanged")
+                    return {'CANCELLED'}
                 line = self._line(done, total)
                 if line:
                     print(f"shadow_maps: {line}", flush=True)
