@@ -14,6 +14,7 @@ import time
 import bpy
 import numpy as np
 
+from . import limits
 from . import directional as addon_directional
 from . import bake_snapshot, display_mesh, map_images, map_sampler, materials, results
 from . import scene_io
@@ -46,30 +47,18 @@ def read_surfaces(obj):
     return [materials.surface_of(m) for m in materials.object_materials(obj)]
 
 
-#: (property, lowest, highest, what) of the scene settings a bake checks: a script or
-#: a damaged file can store values the UI never allows (NaN, out of range).
-_RANGES = (
-    ("texel_size", 1e-4, math.inf, "Texel Size (metres)"),
-    ("shadow_quality", 0.1, 64.0, "Shadow Quality"),
-    ("indirect_threshold", 1e-5, 0.5, "Unshot Light"),
-    ("cluster_angle", 0.0, 89.0, "Cluster Angle (degrees)"),
-    ("cluster_epsilon", 0.0, math.inf, "Weld Distance"),
-    ("chart_angle", 0.0, 85.0, "Chart Angle (degrees)"),
-)
-
-
 def check_settings(settings, objects):
-    """BakeError naming the setting (or object) whose value no bake can use."""
-    for prop, low, high, what in _RANGES:
-        value = getattr(settings, prop)
-        if not (math.isfinite(value) and low <= value <= high):
-            bound = f"at least {low:g}" if high == math.inf else f"from {low:g} to {high:g}"
-            raise BakeError(f"{what} is {value!r}: it must be a finite number {bound}")
+    """BakeError naming the setting (or object) whose value no bake can use: every
+    setting of :data:`.limits.SCENE`, whatever stored it (the panel, the CLI, a file,
+    a script writing the ID property past the UI's clamp)."""
+    for name in limits.SCENE:
+        text = limits.problem(name, _stored(settings, name))
+        if text:
+            raise BakeError(text)
     for obj in objects:
-        override = scene_io.object_texel_size(obj)
-        if override is not None and not (math.isfinite(override) and override >= 1e-4):
-            raise BakeError(f"'{obj.name}': its Texel Size Override is {override!r}: it must "
-                            "be a finite number of at least 0.0001 m, or 0 for the scene's")
+        text = limits.override_problem(scene_io.object_texel_size(obj))
+        if text:
+            raise BakeError(f"'{obj.name}': {text}")
         if obj.type == 'MESH':
             co = np.empty(3 * len(obj.data.vertices), np.float32)
             obj.data.vertices.foreach_get("co", co)
@@ -79,6 +68,16 @@ def check_settings(settings, objects):
                                 "fix the mesh")
         if not np.isfinite(np.array(obj.matrix_world)).all():
             raise BakeError(f"'{obj.name}': its transform is not finite (NaN or infinite)")
+
+
+def _stored(settings, name):
+    """The value stored for setting ``name``: the ID property when there is one (RNA
+    reads of an integer clamp nothing, but say so plainly), else the RNA value."""
+    try:
+        raw = settings.get(name)
+    except (TypeError, AttributeError):
+        raw = None
+    return getattr(settings, name) if raw is None else raw
 
 
 def _with_faces(objects, depsgraph):

@@ -54,6 +54,21 @@ def _number(kind, low=None, high=None, low_open=False):
     return parse
 
 
+def _setting(name, kind=None, low=None):
+    """:func:`_number` with the limits of scene setting ``name`` (``addon/limits.py``);
+    ``low`` replaces the lowest value (``--bounces 0``: direct only)."""
+    from .limits import SCENE
+    lim = SCENE[name]
+    kind = kind or (int if lim.integer else float)
+    high = lim.high if math.isfinite(lim.high) else None
+    return _number(kind, lim.low if low is None else low, high)
+
+
+def _limit(name):
+    from .limits import SCENE
+    return SCENE[name]
+
+
 def _ext(path):
     return os.path.splitext(path)[1].lower()
 
@@ -79,8 +94,9 @@ def _open_input(path):
 def _first_line(error):
     """The one line that says what went wrong: a report's first line, or the last
     line of a Python traceback that an operator let through."""
-    lines = [l.strip() for l in str(error).replace("Error: ", "").strip().splitlines()
-             if l.strip()]
+    lines = [l.strip() for l in str(error).strip().splitlines() if l.strip()]
+    # Blender's report prefix only ("Error: ..."), never "ValueError: " cut to "Value"
+    lines = [l[len("Error: "):] if l.startswith("Error: ") else l for l in lines]
     if any("Traceback" in l for l in lines):
         lines = lines[-1:]
     return lines[0] if lines else type(error).__name__
@@ -202,8 +218,9 @@ def cmd_views(args):
         fac.write(output, result)
         print(f"shadow_maps: {result.n_faces} views -> {output}")
         return
-    if args.epsilon < 1e-4:
-        raise CommandError(f"argument -e: a .blend's texel size must be at least 0.0001, "
+    if args.epsilon < _limit("texel_size").low:
+        raise CommandError(f"argument -e: a .blend's texel size must be at least "
+                           f"{_limit('texel_size').low:g}, "
                            f"got {args.epsilon!r}")
     _open_input(args.input)
     settings = bpy.context.scene.shadow_maps
@@ -392,9 +409,9 @@ def build_parser():
     p = sub.add_parser("cluster", help="htfclust: group polygons into faces")
     p.add_argument("input", help=".htf/.hpf (rewritten with the faces) or .blend")
     p.add_argument("output", nargs="?", help="default: overwrite the input")
-    p.add_argument("-w", dest="angle", type=_number(float, 0.0, 89.0), default=1.0,
+    p.add_argument("-w", dest="angle", type=_setting("cluster_angle"), default=1.0,
                    help="largest normal difference inside a face, degrees (default 1)")
-    p.add_argument("-e", dest="epsilon", type=_number(float, 0.0), default=1e-5,
+    p.add_argument("-e", dest="epsilon", type=_setting("cluster_epsilon"), default=1e-5,
                    help="weld distance for shared vertices (default 1e-5)")
     p.add_argument("--keep-materials", action="store_true",
                    help="never put polygons of different materials in one face")
@@ -406,25 +423,28 @@ def build_parser():
     p.add_argument("-e", dest="epsilon", type=_number(float, 0.0, low_open=True),
                    default=0.05,
                    help="texel size: distance between map vertices (default 0.05)")
-    p.add_argument("--max-resolution", type=_number(int, 2, 16384), default=2048,
+    p.add_argument("--max-resolution", type=_setting("max_resolution"), default=2048,
                    help="largest map side in texels (default 2048)")
     p.set_defaults(func=cmd_views)
 
     p = sub.add_parser("bake", help="bake direct light into shadow maps")
     p.add_argument("input", help=".blend file")
-    p.add_argument("--texel-size", type=_number(float, 1e-4),
-                   help="metres between map vertices (at least 0.0001)")
-    p.add_argument("--quality", type=_number(float, 0.1, 64.0),
-                   help="shadow quality, 0.1 to 64 (default: the scene's)")
+    p.add_argument("--texel-size", type=_setting("texel_size"),
+                   help=f"metres between map vertices (at least {_limit('texel_size').low:g})")
+    p.add_argument("--quality", type=_setting("shadow_quality"),
+                   help=f"shadow quality, {_limit('shadow_quality').low:g} to "
+                   f"{_limit('shadow_quality').high:g} (default: the scene's)")
     p.add_argument("--direct-only", action="store_true",
                    help="no inter-reflection (default: the scene's Indirect Light setting)")
     p.add_argument("--no-world", action="store_true",
                    help="leave out the world's light (background, HDRI, sky)")
-    p.add_argument("--bounces", type=_number(int, 0, 1000),
-                   help="indirect bounces at most, 0 to 1000 (0 = direct only)")
-    p.add_argument("--unshot", type=_number(float, 1e-5, 0.5), help="stop bouncing when "
-                   "the light not yet distributed that will land on a surface is below "
-                   "this fraction of the first bounce's, 0.00001 to 0.5 (default 0.01)")
+    p.add_argument("--bounces", type=_setting("indirect_bounces", low=0),
+                   help=f"indirect bounces at most, 0 to {_limit('indirect_bounces').high:g} "
+                   "(0 = direct only)")
+    p.add_argument("--unshot", type=_setting("indirect_threshold"), help="stop bouncing "
+                   "when the light not yet distributed that will land on a surface is below "
+                   f"this fraction of the first bounce's, {_limit('indirect_threshold').low:g}"
+                   f" to {_limit('indirect_threshold').high:g} (default 0.01)")
     p.add_argument("--form-factors", choices=("auto", "analytic", "hemicube"),
                    help="how bounced light finds its receivers (default: the scene's)")
     p.add_argument("--maps", choices=("radiance", "lighting"),

@@ -4,6 +4,8 @@ import bpy
 from bpy.props import (BoolProperty, EnumProperty, FloatProperty, FloatVectorProperty,
                        IntProperty, StringProperty)
 
+from .limits import NO_OVERRIDE, bounds
+
 
 class ShadowMapsSceneSettings(bpy.types.PropertyGroup):
     """Settings of the bake, kept with the scene."""
@@ -11,16 +13,16 @@ class ShadowMapsSceneSettings(bpy.types.PropertyGroup):
     cluster_angle: FloatProperty(
         name="Cluster Angle", description="Neighbouring polygons whose normals differ by less "
         "than this join one face (the report's htfclust -w)",
-        default=1.0, min=0.0, max=89.0, soft_max=45.0, precision=2, subtype='NONE', unit='NONE')
+        default=1.0, **bounds("cluster_angle"), soft_max=45.0, precision=2, subtype='NONE', unit='NONE')
     cluster_epsilon: FloatProperty(
         name="Weld Distance", description="Vertices closer than this count as shared "
-        "(the report's htfclust -e), in metres", default=1e-5, min=0.0, soft_max=0.01,
+        "(the report's htfclust -e), in metres", default=1e-5, **bounds("cluster_epsilon"), soft_max=0.01,
         precision=6, subtype='DISTANCE', unit='LENGTH')
     chart_angle: FloatProperty(
         name="Chart Angle", description="Faces narrower than two texels join a neighbouring "
         "face's map while its polygons stay within this angle of its view: thin strips of "
         "curved objects share maps instead of costing two texel columns each; 0 keeps every "
-        "face apart", default=60.0, min=0.0, max=85.0, precision=1)
+        "face apart", default=60.0, **bounds("chart_angle"), precision=1)
     keep_materials: BoolProperty(
         name="Keep Materials Apart", description="Polygons of different materials never "
         "share a face", default=False)
@@ -29,14 +31,14 @@ class ShadowMapsSceneSettings(bpy.types.PropertyGroup):
         "(a 'shadow_map_cluster' colour attribute)", default=False)
     texel_size: FloatProperty(
         name="Texel Size", description="Distance between map vertices on the surface, in "
-        "metres (the report's htffac -e)", default=0.05, min=1e-4, soft_min=0.002,
+        "metres (the report's htffac -e)", default=0.05, **bounds("texel_size"), soft_min=0.002,
         soft_max=1.0, precision=4, subtype='DISTANCE', unit='LENGTH')
     max_resolution: IntProperty(
         name="Max Map Size", description="Largest map of one face, in texels along a side; "
-        "larger faces get coarser texels", default=2048, min=2, max=16384)
+        "larger faces get coarser texels", default=2048, **bounds("max_resolution"))
     margin: IntProperty(
         name="Margin", description="Padding texels around each face's map in the atlas",
-        default=2, min=1, max=16)
+        default=2, **bounds("margin"))
     atlas_scope: EnumProperty(
         name="Atlas", description="Which faces share an atlas image",
         items=(('OBJECT', "Per Object", "One atlas (or more) per object"),
@@ -44,21 +46,21 @@ class ShadowMapsSceneSettings(bpy.types.PropertyGroup):
         default='OBJECT')
     atlas_size: IntProperty(
         name="Atlas Size", description="Largest atlas image side in texels; more pages are "
-        "made when the maps do not fit", default=4096, min=64, max=16384)
+        "made when the maps do not fit", default=4096, **bounds("atlas_size"))
     shadow_quality: FloatProperty(
         name="Shadow Quality", description="Scales the number of shadow rays in penumbrae "
         "(fully lit and fully hidden texels are exact at any quality)",
-        default=1.0, min=0.1, soft_max=8.0, max=64.0)
+        default=1.0, **bounds("shadow_quality"), soft_max=8.0)
     supersample: IntProperty(
         name="Texel Samples", description="Points per texel side: 1 bakes the radiance at "
         "each map vertex; 2 or more average points over the central half of each texel, "
         "as a Cycles bake does (smoother sharp shadows, n² the time)",
-        default=1, min=1, max=4)
+        default=1, **bounds("supersample"))
     edge_samples: IntProperty(
         name="Edge Samples", description="Points per texel side where the light jumps "
         "inside a texel (an object standing on a surface, a hard shadow edge): such "
         "texels hold the mean over their footprint, as a Cycles bake does; 1: the "
-        "value at the texel's centre everywhere", default=3, min=1, max=8)
+        "value at the texel's centre everywhere", default=3, **bounds("edge_samples"))
     map_mode: EnumProperty(
         name="Maps", description="What the maps store and how the baked objects show them",
         items=(('RADIANCE', "Radiance", "The light leaving the surface (albedo x light, "
@@ -88,11 +90,11 @@ class ShadowMapsSceneSettings(bpy.types.PropertyGroup):
         name="Unshot Light", description="Stop bouncing light when the light not yet "
         "distributed, counted where it will land, is below this fraction of the first "
         "bounce's (light that leaves into the sky does not count)", default=0.01,
-        min=1e-5, max=0.5, soft_min=1e-4, precision=4, subtype='FACTOR')
+        **bounds("indirect_threshold"), soft_min=1e-4, precision=4, subtype='FACTOR')
     indirect_bounces: IntProperty(
         name="Max Bounces", description="Indirect bounces at most (as Cycles' Diffuse "
-        "bounces); the bake usually stops earlier, on Unshot Light", default=64, min=1,
-        max=1000)
+        "bounces); the bake usually stops earlier, on Unshot Light", default=64,
+        **bounds("indirect_bounces"))
     form_factors: EnumProperty(
         name="Form Factors", description="How bounced light finds the surfaces it reaches",
         items=(('AUTO', "Automatic", "Analytic factors for scenes of few patches, the "
@@ -106,7 +108,7 @@ class ShadowMapsSceneSettings(bpy.types.PropertyGroup):
         default='AUTO')
     hemicube_resolution: IntProperty(
         name="Hemicube Resolution", description="Cells across the hemicube's top face "
-        "(3 res² rays per receiver)", default=32, min=8, max=256, step=2)
+        "(3 res² rays per receiver)", default=32, **bounds("hemicube_resolution"), step=2)
     indirect_ambient: BoolProperty(
         name="Ambient Term", description="Spread the light the inter-reflection has not "
         "shot yet evenly over the scene, as much of it as the shots so far saw land and "
@@ -138,7 +140,7 @@ class ShadowMapsObjectSettings(bpy.types.PropertyGroup):
 
     texel_size: FloatProperty(
         name="Texel Size Override", description="Texel size of this object's maps in metres; "
-        "0 uses the scene's", default=0.0, min=0.0, soft_max=1.0, precision=4,
+        "0 uses the scene's", default=NO_OVERRIDE, min=NO_OVERRIDE, soft_max=1.0, precision=4,
         subtype='DISTANCE', unit='LENGTH')
 
 

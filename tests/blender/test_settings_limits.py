@@ -1,0 +1,76 @@
+"""Settings checked wherever they come from (issue 32, findings 7 and 9; issue 36 item 6):
+one table (addon/limits.py) gives the panel's limits, the CLI's and the bake's check
+of values a file or a script stored past the panel's clamp."""
+import math
+import pathlib
+import subprocess
+import sys
+
+import bpy
+import pytest
+
+from shadow_maps.addon import cli, limits
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+
+
+def scene_with_cube(path=None):
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+    bpy.ops.mesh.primitive_cube_add()
+    lamp = bpy.data.objects.new("Lamp", bpy.data.lights.new("Lamp", 'POINT'))
+    lamp.location = (2.0, -3.0, 4.0)
+    bpy.context.scene.collection.objects.link(lamp)
+    settings = bpy.context.scene.shadow_maps
+    settings.objects, settings.texel_size, settings.indirect = 'ALL', 0.5, False
+    if path is not None:
+        bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    return settings
+
+
+def test_the_panels_limits_are_the_tables():
+    rna = bpy.types.Scene.bl_rna.properties["shadow_maps"].fixed_type.properties
+    for name, lim in limits.SCENE.items():
+        assert rna[name].hard_min == pytest.approx(lim.low), name
+        if math.isfinite(lim.high):
+            assert rna[name].hard_max == pytest.approx(lim.high), name
+
+
+@pytest.mark.parametrize("name", sorted(limits.SCENE))
+def test_a_value_stored_past_the_limit_is_refused_naming_the_setting(name):
+    """Finding 7: a value the panel clamps, written as the stored ID property (as a
+    damaged file or a script holds it), is refused before anything is allocated."""
+    settings = scene_with_cube()
+    lim = limits.SCENE[name]
+    bad = (int(lim.high) * 1000 + 1 if lim.integer else lim.high * 10) \
+        if math.isfinite(lim.high) else (lim.low / 10 if lim.low > 0 else -1.0)
+    settings[name] = bad
+    n_images = len(bpy.data.images)
+    with pytest.raises(RuntimeError) as err:
+        bpy.ops.shadow_maps.bake()
+    shown = f"{bad:.6g}" if isinstance(bad, float) else repr(bad)
+    assert f"{lim.label} is {shown}: it must be" in str(err.value), str(err.value)
+    assert len(bpy.data.images) == n_images
+
+
+def test_cli_refuses_edge_samples_stored_in_the_blend(tmp_path):
+    """Finding 7 as the audit met it: ``edge_samples = 100000`` stored in a .blend."""
+    path = tmp_path / "s.blend"
+    settings = scene_with_cube()
+    settings["edge_samples"] = 100000
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    r = subprocess.run([sys.executable, str(ROOT / "scripts" / "shadow_maps_cli.py"), "bake",
+                        str(path), "--direct-only"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 1 and "Traceback" not in r.stderr, r.stderr[-2000:]
+    errors = [l for l in r.stderr.splitlines() if l.startswith("shadow_maps: error:")]
+    assert len(errors) == 1 and "Edge Samples is 100000" in errors[0], r.stderr
+
+
+@pytest.mark.parametrize("text,want", [
+    ("Error: ValueError: face 0 is bad", "ValueError: face 0 is bad"),
+    ("ValueError: margin must be positive", "ValueError: margin must be positive"),
+    ("Error: Python: Traceback (most recent call last):\n  File x\nValueError: invalid "
+     "address", "ValueError: invalid address"),
+])
+def test_one_line_reasons_keep_the_error_class_whole(text, want):
+    """Finding 9: "ValueError: face 0" was shown as "Valueface 0"."""
+    assert cli._first_line(RuntimeError(text)) == want
