@@ -10,14 +10,21 @@ byte edits), token soups and random bytes. Each HTF/HPF input is read as
 ``.htf`` and as ``.hpf``; the reader's result (soup, or HTFError line and
 message) must equal the line-by-line reference parser's, an accepted soup must
 round-trip, an error must be one line naming the file and a line of the input.
-For .fac see ``check_fac_case``. Counts are printed at the end: inputs,
-accepted, rejected with a correct error, anything else (with examples).
+For .fac see ``check_fac_case``. One input in eight has a token padded with
+4,300 to 6,000 leading zeros (Python's limit on int() digits: issue 32, finding
+6). Counts are printed at the end: inputs, accepted, rejected with a correct
+error, anything else (with examples), and the peak memory (the process's peak
+RSS; ``--big MB``: the peak traced memory of reading a one-line file of that
+size, against its size).
 """
 import argparse
 import collections
 import pathlib
+import re
+import resource
 import sys
 import time
+import tracemalloc
 import traceback
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -30,10 +37,22 @@ import numpy as np  # noqa: E402
 import test_fac as tf  # noqa: E402
 import htf_reference  # noqa: E402
 import test_htf as th  # noqa: E402
-from shadow_maps.core import htf, htf_check  # noqa: E402
+from shadow_maps.core import fac, htf, htf_check  # noqa: E402
+
+
+def long_digits(rng, data):
+    """``data`` with one of its integer tokens padded with 4300-6000 leading zeros."""
+    spans = [m.span() for m in re.finditer(rb"(?<![0-9.eE+-])[0-9]+(?![0-9.eE])", data)]
+    if not spans:
+        return data + b"0" * int(rng.integers(4300, 6000)) + b"1"
+    a, _ = spans[int(rng.integers(0, len(spans)))]
+    return data[:a] + b"0" * int(rng.integers(4300, 6000)) + data[a:]
 
 
 def htf_input(rng):
+    if rng.random() < 0.125:
+        data, _ = th._valid_file(rng)
+        return long_digits(rng, data)
     kind = rng.integers(0, 6)
     if kind == 0:
         return bytes(rng.integers(0, 256, int(rng.integers(0, 120)), dtype=np.uint8))
@@ -49,6 +68,8 @@ def htf_input(rng):
 
 
 def fac_input(rng):
+    if rng.random() < 0.125:
+        return long_digits(rng, tf.valid_fac(rng).encode("utf-8"))
     kind = rng.integers(0, 5)
     if kind == 0:
         return bytes(rng.integers(0, 256, int(rng.integers(0, 120)), dtype=np.uint8))
@@ -83,6 +104,39 @@ def check_htf_case(data, name):
     return "accepted"
 
 
+def big_file(mb):
+    """Peak memory of reading a one-line HTF of ``mb`` MB (the audit's case): the
+    header and one line of 'x y z ...' numbers; printed against the file's size."""
+    n = int(mb * 1e6) // 2
+    data = b"1 0\n" + b"1 " * n
+    for name in ("big.htf", "big.hpf"):
+        tracemalloc.start()
+        t = time.perf_counter()
+        try:
+            htf.loads(data, name)
+            what = "accepted"
+        except htf.HTFError as err:
+            what = f"rejected: {err}"
+        _, peak = tracemalloc.get_traced_memory()
+        tracemalloc.stop()
+        print(f"{name}: {len(data) / 1e6:.0f} MB on one line, {time.perf_counter() - t:.1f} s, "
+              f"peak {peak / 1e6:.0f} MB ({peak / len(data):.1f}x the file), {what[:90]}",
+              flush=True)
+    text = "0 " * n
+    tracemalloc.start()
+    t = time.perf_counter()
+    try:
+        fac.loads(text, "big.fac")
+        what = "accepted"
+    except fac.FacError as err:
+        what = f"rejected: {err}"
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    print(f"big.fac: {len(text) / 1e6:.0f} MB on one line, {time.perf_counter() - t:.1f} s, "
+          f"peak {peak / 1e6:.0f} MB ({peak / len(text):.1f}x the file), {what[:90]}",
+          flush=True)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--inputs", type=int, default=1_000_000, help="inputs per format")
@@ -90,7 +144,11 @@ def main(argv=None):
     ap.add_argument("--chunk", type=int, default=0,
                     help="tokens per vectorised block of the HTF fallback (0: default; "
                          "small values exercise block edges)")
+    ap.add_argument("--big", type=float, default=0,
+                    help="also read a one-line HTF of this many MB and report its peak memory")
     args = ap.parse_args(argv)
+    if args.big:
+        big_file(args.big)
     if args.chunk:
         htf_check.TOKEN_CHUNK = args.chunk
     rng = np.random.default_rng(args.seed)
@@ -124,7 +182,8 @@ def main(argv=None):
               f"rejected with a correct error, {c['anything else']} anything else")
     for fmt, data, tb in examples:
         print(f"--- {fmt} {data!r}\n{tb}")
-    print(f"{time.perf_counter() - t0:.0f} s")
+    print(f"{time.perf_counter() - t0:.0f} s, peak RSS "
+          f"{resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB")
     return 1 if any(c["anything else"] for c in counts.values()) else 0
 
 

@@ -140,7 +140,10 @@ def _show(tok):
 def _int(tok, what, where):
     if not _INT_RE.fullmatch(tok):
         raise FacError(f"{where}: {what} must be an integer, got {_show(tok)}")
-    v = int(tok)
+    digits = tok.lstrip("+-").lstrip("0") or "0"     # leading zeros: no 4300-digit limit
+    if len(digits) > 19:
+        raise FacError(f"{where}: {what} {_show(tok)} is too large (at most 2**63 - 1)")
+    v = -int(digits) if tok.startswith("-") else int(digits)
     if abs(v) > _INT64_MAX:
         raise FacError(f"{where}: {what} {_show(tok)} is too large (at most 2**63 - 1)")
     return v
@@ -156,6 +159,18 @@ def _float(tok, what, where):
 
 
 _NAMES = ["rx", "ry", "rz", "vx", "vy", "vz", "ux", "uy", "uz", "focus"]
+
+
+def _lines(text):
+    """The lines of ``text`` (split at ``\\n``) one at a time (no list of them all)."""
+    start = 0
+    while True:
+        end = text.find("\n", start)
+        if end < 0:
+            yield text[start:]
+            return
+        yield text[start:end]
+        start = end + 1
 
 
 def loads(text, filename="<string>"):
@@ -181,16 +196,17 @@ def loads(text, filename="<string>"):
     """
     idx, vals, res = [], [], []
     seen = {}
-    for lineno, line in enumerate(text.split("\n"), 1):
+    for lineno, line in enumerate(_lines(text), 1):
         s = line.strip(_BLANKS)
         if not s or s.startswith("#"):
             continue
         where = f"{filename}:{lineno}"
-        tok = _SPLIT_RE.split(s)
+        tok = _SPLIT_RE.split(s, maxsplit=12)       # a line of 10^7 fields: 13 strings
         if len(tok) != 12:
+            got = len(tok) if len(tok) < 13 else "more"
             raise FacError(f"{where}: expected 12 fields (face, reference x y z, "
                            f"view point x y z, up x y z, focus, resolution), "
-                           f"got {len(tok)}")
+                           f"got {got}")
         f = _int(tok[0], "face index", where)
         if f < 0:
             raise FacError(f"{where}: face index must be >= 0, got {f}")

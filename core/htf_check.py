@@ -83,7 +83,7 @@ def int_token(tok):
     digits = tok.lstrip(b"+-").lstrip(b"0") or b"0"
     if len(digits) > 19:
         return None
-    v = int(tok)
+    v = -int(digits) if tok.startswith(b"-") else int(digits)   # no 4300-digit limit
     return v if -INT64_MAX - 1 <= v <= INT64_MAX else None
 
 
@@ -243,6 +243,13 @@ def _next_bad(clean):
     return np.minimum.accumulate(pos[::-1])[::-1]
 
 
+def _positions(mask, small):
+    """``np.flatnonzero(mask)``, as int32 when ``small``."""
+    out = np.flatnonzero(mask)
+    del mask
+    return out.astype(np.int32) if small else out
+
+
 def _line_table(raw):
     """Tokens and non-blank lines of a file's bytes (comments removed).
 
@@ -262,14 +269,15 @@ def _line_table(raw):
     data = COMMENT_RE.sub(b"", raw) if b"#" in raw else raw
     buf = np.frombuffer(data, dtype=np.uint8)
     # token bytes: not blanks (bytes.split); other control bytes are token bytes too
-    tokch = ~_IS_WS[buf] if data.translate(None, WS + _PRINTABLE) else buf > 32
-    edge = np.flatnonzero(tokch[1:] != tokch[:-1]) + 1
-    if tokch.size and tokch[0]:
-        edge = np.concatenate(([0], edge))
-    if tokch.size and tokch[-1]:
-        edge = np.concatenate((edge, [tokch.size]))
-    starts, ends = edge[0::2], edge[1::2]
-    del tokch, edge
+    tokch = np.zeros(buf.size + 2, dtype=bool)          # blank-padded: no concatenation
+    if data.translate(None, WS + _PRINTABLE):
+        np.logical_not(_IS_WS[buf], out=tokch[1:-1])
+    else:
+        np.greater(buf, 32, out=tokch[1:-1])
+    small = buf.size < 2**31 - 1                        # int32 offsets: half the memory
+    starts = _positions(np.greater(tokch[1:], tokch[:-1]), small)   # blank -> token
+    ends = _positions(np.less(tokch[1:], tokch[:-1]), small)        # token -> blank
+    del tokch
     line_start = np.concatenate(([0], np.flatnonzero(buf == 10) + 1, [len(data) + 1]))
     line_tok = np.searchsorted(starts, line_start)   # first token of each line (+ end)
     sig_line = np.flatnonzero(np.diff(line_tok))     # non-blank lines, 0-based
@@ -304,6 +312,31 @@ def source_lines(data):
     return dict(header=int(line[0]) if line.size else 1, point=line[1:1 + p],
                 radiosity=line[1 + p:1 + 2 * p], face=rest[rest_count == 2],
                 polygon=rest[rest_count != 2])
+
+
+class _Tokens:
+    """The tokens of one line, made as they are read: a line of 10^7 tokens costs
+    nothing until a check reads them (its count alone refuses a point line)."""
+
+    __slots__ = ("data", "starts", "ends", "t", "n")
+
+    def __init__(self, data, starts, ends, t, n):
+        self.data, self.starts, self.ends, self.t, self.n = data, starts, ends, t, n
+
+    def __len__(self):
+        return self.n
+
+    def __getitem__(self, k):
+        if not -self.n <= k < self.n:
+            raise IndexError(k)
+        k = self.t + (k % self.n)
+        return self.data[int(self.starts[k]):int(self.ends[k])]
+
+    def __iter__(self):
+        for k in range(self.t, self.t + self.n, 4096):
+            stop = min(k + 4096, self.t + self.n)
+            for a, b in zip(self.starts[k:stop].tolist(), self.ends[k:stop].tolist()):
+                yield self.data[a:b]
 
 
 def parse_checked(raw, filename, tri):
@@ -352,9 +385,7 @@ def parse_checked(raw, filename, tri):
         """(line number, tokens) of non-blank line g, or None at the end."""
         if g < nsig:
             t = int(first[g])
-            return int(sig_line[g]), [data[s:e] for s, e in
-                                      zip(starts[t:t + sig_count[g]].tolist(),
-                                          ends[t:t + sig_count[g]].tolist())]
+            return int(sig_line[g]), _Tokens(data, starts, ends, t, int(sig_count[g]))
         if poison is not None:
             raise poison
         return None
@@ -371,11 +402,17 @@ def parse_checked(raw, filename, tri):
     n_pt = min(2 * p, nsig - 1)
     t0 = int(first[1]) if n_pt else 0
     t1 = int(first[1 + n_pt]) if 1 + n_pt < nsig else starts.size
-    fvals, fok = _token_values(data, starts, ends, t0, t1 if n_pt else t0, True)
     cnt = sig_count[1:1 + n_pt]
+    # values only up to the first point line without 3 tokens (the walk stops there):
+    # a line of 10^7 tokens costs no 10^7 floats
+    wrong = np.flatnonzero(cnt != 3)
+    stop = int(wrong[0]) if wrong.size else n_pt
+    t_end = int(first[1 + stop]) if stop < n_pt else (t1 if n_pt else t0)
+    fvals, fok = _token_values(data, starts, ends, t0, t_end, True)
     bad_cum = np.concatenate(([0], np.cumsum(~fok)))
     loc = first[1:1 + n_pt] - t0
-    pt_clean = (cnt == 3) & (bad_cum[loc + cnt] == bad_cum[loc])
+    pt_clean = np.zeros(n_pt, dtype=bool)
+    pt_clean[:stop] = bad_cum[loc[:stop] + 3] == bad_cum[loc[:stop]]
     pt_next = _next_bad(pt_clean)
     for section, (label, _) in enumerate(SECTIONS):
         k = 0

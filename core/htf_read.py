@@ -115,11 +115,14 @@ def _parse_fast(raw, tri):
     if not data or data.translate(None, WS + NUMBER_CHARS):
         return None
     buf = np.frombuffer(data, dtype=np.uint8)
-    tokch = buf > 32                                 # token bytes (not blanks)
-    starts = np.flatnonzero(tokch[1:] > tokch[:-1]) + 1
-    if tokch[0]:
-        starts = np.concatenate(([0], starts))
+    tokch = np.zeros(buf.size + 1, dtype=bool)       # token bytes (not blanks), after a blank
+    np.greater(buf, 32, out=tokch[1:])
+    rise = np.greater(tokch[1:], tokch[:-1])
     del tokch
+    starts = np.flatnonzero(rise)
+    del rise
+    if buf.size < 2**31 - 1:                         # half the memory per token
+        starts = starts.astype(np.int32)
     ntok = starts.size
     if ntok < 2:
         return None
