@@ -130,7 +130,9 @@ def _run_signalled(args, op, **kwargs):
 
 def _save_blend(path=None):
     """Save the session as ``path`` (None: where it was opened from), without the
-    ``.blend1`` backup Blender would write beside it (a file nobody asked for)."""
+    ``.blend1`` backup Blender would write beside it (a file nobody asked for);
+    never through a link."""
+    _check_target("saving", path or bpy.data.filepath)
     bpy.context.preferences.filepaths.save_version = 0
     if path is None:
         bpy.ops.wm.save_mainfile(compress=False)
@@ -181,6 +183,7 @@ def cmd_cluster(args):
     """htfclust: give adjacent polygons within -w degrees one face index."""
     _require(args.input, HTF_EXTENSIONS + BLEND_EXTENSIONS)
     output = args.output or args.input
+    _check_target("cluster: the output", output)
     if _ext(args.input) in HTF_EXTENSIONS:
         from ..core import cluster, htf
         soup = _load_htf(args.input)
@@ -208,13 +211,14 @@ def cmd_views(args):
     _require(args.input, HTF_EXTENSIONS + BLEND_EXTENSIONS)
     if _ext(args.input) in HTF_EXTENSIONS:
         from ..core import fac, views
+        output = args.output or os.path.splitext(args.input)[0] + ".fac"
+        _check_target("views: the output", output)     # a planted link, before the work
         soup = _load_htf(args.input)
         # The report's files: Y up, winding detected from the solid's signed volume.
         result = views.compute_views(soup.points, soup.poly_offsets, soup.poly_indices,
                                      soup.poly_face, args.epsilon,
                                      max_resolution=args.max_resolution, up=(0.0, 1.0, 0.0),
                                      winding="auto", n_faces=soup.n_faces)
-        output = args.output or os.path.splitext(args.input)[0] + ".fac"
         fac.write(output, result)
         print(f"shadow_maps: {result.n_faces} views -> {output}")
         return
@@ -254,8 +258,18 @@ def _check_out_folder(path):
 
 
 def _check_preview(path):
+    """--preview: a file we may write, found before the bake (not after it)."""
     if os.path.isdir(path):
         raise CommandError(f"--preview {path}: is a folder: name a .png file")
+    _check_target("--preview", path)
+
+
+def _check_target(option, path):
+    from ..core import safe_write
+    try:
+        safe_write.check_target(path)
+    except OSError as error:
+        raise CommandError(f"{option} {path}: {error}") from None
 
 
 def cmd_bake(args):

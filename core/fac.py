@@ -122,8 +122,8 @@ def write(path, views, face_ids=None):
     if hasattr(path, "write"):
         path.write(text)
         return
-    with open(os.fspath(path), "w", encoding="ascii", newline="\n") as fh:
-        fh.write(text)
+    from .safe_write import write_bytes          # whole, umask, never through a link
+    write_bytes(path, text.encode("ascii"))
 
 
 _INT_RE = re.compile(r"[+-]?[0-9]+")

@@ -129,5 +129,5 @@ def dump(soup, path, fmt=None):
         if ext in (".htf", ".hpf"):
             fmt = ext[1:]
     data = _dump_bytes(soup, fmt, name)
-    with open(path, "wb") as fh:
-        fh.write(data)
+    from .safe_write import write_bytes          # whole, umask, never through a link
+    write_bytes(path, data)

@@ -2,6 +2,8 @@
 one table (addon/limits.py) gives the panel's limits, the CLI's and the bake's check
 of values a file or a script stored past the panel's clamp."""
 import math
+import os
+import stat
 import pathlib
 import subprocess
 import sys
@@ -74,3 +76,50 @@ def test_cli_refuses_edge_samples_stored_in_the_blend(tmp_path):
 def test_one_line_reasons_keep_the_error_class_whole(text, want):
     """Finding 9: "ValueError: face 0" was shown as "Valueface 0"."""
     assert cli._first_line(RuntimeError(text)) == want
+
+
+def run_cli(*args):
+    return subprocess.run([sys.executable, str(ROOT / "scripts" / "shadow_maps_cli.py"),
+                           *map(str, args)], capture_output=True, text=True, timeout=120)
+
+
+def test_views_refuses_a_planted_link_at_the_implied_fac(tmp_path):
+    """Finding 8: ``views cube.htf`` wrote through a link planted at ``cube.fac``."""
+    from shadow_maps.core import htf
+    import numpy as np
+    pts = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], float)
+    soup = htf.PolygonSoup.grouped(pts, np.array([0, 3, 6]), np.array([0, 1, 2, 0, 2, 3]),
+                                   np.zeros(2, np.int64), np.zeros(2, np.int64))
+    htf.dump(soup, tmp_path / "cube.htf")
+    victim = tmp_path / "victim.txt"
+    victim.write_text("keep")
+    (tmp_path / "cube.fac").symlink_to(victim)
+    r = run_cli("views", tmp_path / "cube.htf", "-e", "0.5")
+    assert r.returncode == 1 and "symbolic link" in r.stderr and "Traceback" not in r.stderr
+    assert victim.read_text() == "keep" and (tmp_path / "cube.fac").is_symlink()
+    (tmp_path / "cube.fac").unlink()
+    old = os.umask(0o022)
+    try:
+        r = run_cli("views", tmp_path / "cube.htf", "-e", "0.5")
+    finally:
+        os.umask(old)
+    assert r.returncode == 0, r.stderr
+    assert stat.S_IMODE((tmp_path / "cube.fac").stat().st_mode) == 0o644     # finding 10
+
+
+def test_preview_to_a_read_only_folder_is_refused_before_the_bake(tmp_path):
+    """Finding 9: ``--preview`` into a folder that cannot be written failed only after
+    the whole bake; now before it, in one line naming the option."""
+    path = tmp_path / "s.blend"
+    scene_with_cube(path)
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o500)
+    try:
+        if os.access(ro, os.W_OK):
+            pytest.skip("running as a user who can write anywhere")
+        r = run_cli("bake", path, "--direct-only", "--preview", ro / "p.png")
+    finally:
+        ro.chmod(0o700)
+    assert r.returncode == 1 and "--preview" in r.stderr and "not writable" in r.stderr
+    assert "Baked" not in r.stdout and "bake " not in r.stdout
