@@ -178,9 +178,21 @@ def _normal_address(address):
         raise FarmError("no farm scheduler address (e.g. tcp://127.0.0.1:8786)")
     if "://" not in address:
         address = "tcp://" + address
-    scheme = address.split("://", 1)[0]
+    scheme, rest = address.split("://", 1)
     if scheme not in ("tcp", "tls"):
         raise FarmError(f"farm scheduler address {address!r}: use tcp:// or tls://")
+    if rest.startswith("["):
+        host, close, tail = rest[1:].partition("]")
+        port = tail[1:] if tail.startswith(":") else None
+        ok = bool(close) and bool(host) and (tail == "" or port is not None)
+    else:
+        host, _, port = rest.rpartition(":") if ":" in rest else (rest, "", None)
+        ok = bool(host) and ":" not in host
+    if ok and port is not None:
+        ok = port.isdigit() and 1 <= int(port) <= 65535
+    if not ok:
+        raise FarmError(f"farm scheduler address {address!r} is not tcp://host:port or "
+                        "tls://host:port (a port from 1 to 65535; IPv6 as [::1]:8786).")
     return address
 
 

@@ -564,3 +564,14 @@ def test_a_tls_farm_keeps_a_client_without_the_certificate_out(tmp_path, full, l
     finally:
         f.close()
     assert same_maps(res, local_maps)
+
+
+@pytest.mark.parametrize("address", ["tcp://[::1", "tcp://127.0.0.1:notaport", "tcp://:8786",
+                                     "tls://127.0.0.1:99999", "tcp://a:b:c"])
+def test_a_malformed_scheduler_address_is_one_sentence_at_once(address):
+    """Finding 9: ``--scheduler "tcp://[::1"`` printed a traceback and waited 10 s."""
+    t0 = time.perf_counter()
+    with pytest.raises(farm.FarmError, match="is not tcp://host:port") as err:
+        farm.DaskExecutor(address, timeout=10.0)
+    assert time.perf_counter() - t0 < 1.0 and "\n" not in str(err.value)
+    assert str(err.value).endswith(".")
