@@ -160,6 +160,10 @@ class BakeSession:
         self.workers = workers
         self.objects = list(objects)
         self.warnings = []
+        #: called with a progress line every :attr:`line_seconds` while the maps are
+        #: written (the command line prints it), or None
+        self.on_line = None
+        self.line_seconds = 5.0
         if not self.objects:
             raise BakeError("nothing to bake: no mesh, curve or text object selected")
         check_settings(self.settings, self.objects)
@@ -655,10 +659,14 @@ class BakeSession:
         plans = ([(name, [p for p, _, _ in record["pages"]])
                   for name, record in zip(names, records)]
                  + [(name, block["pages"]) for name, block in zip(block_names, self.blocks)])
+        said = time.perf_counter()
         try:
-            for name, pages in plans:
+            for done, (name, pages) in enumerate(plans):
                 if name in images:
                     continue
+                if final and self._line_due(said):
+                    self.on_line(f"writing the maps: {done:,} of {len(plans):,} images made")
+                    said = time.perf_counter()
                 if settings.atlas_scope == 'SCENE':
                     pages = list(range(layout.atlas.n_pages))
                 sizes = [tuple(map(int, layout.atlas.page_sizes[p])) for p in pages]
@@ -687,7 +695,13 @@ class BakeSession:
         if self._old_helpers is None:          # the helpers before this bake
             self._old_helpers = [display_mesh.helper_of(obj)
                                  for obj in self.objects + self._prototypes()]
+        index = results.MaterialIndex()          # one pass over the materials, not N
+        said = time.perf_counter()
         for k, obj in enumerate(self.objects):
+            if final and self._line_due(said):
+                self.on_line(f"writing the maps: {k:,} of {len(self.objects):,} objects "
+                             "hooked up")
+                said = time.perf_counter()
             start, stop = inputs["loop_ranges"][k]
             mesh = self._layout_mesh(k, obj)
             scene_io.write_face_attribute(mesh, self.faces[k])
@@ -701,9 +715,9 @@ class BakeSession:
             mesh[scene_io.LAYOUT_KEY] = json.dumps(records[k])
             # (drops a previous preview's materials)
             results.hook_up(obj, images[names[k]], mode=self.map_mode,
-                            specular=self.live_specular, warnings=hook_warnings)
+                            specular=self.live_specular, warnings=hook_warnings, index=index)
             mesh.update()
-        self._write_blocks(images, block_names, hook_warnings)
+        self._write_blocks(images, block_names, hook_warnings, index)
         if final:
             for obj, old in zip(self.objects + self._prototypes(), self._old_helpers):
                 if old is not None and old != display_mesh.helper_of(obj):
@@ -714,13 +728,16 @@ class BakeSession:
                 if old is not None and old != image and old.users == 0:
                     addon_directional.remove_image(old)
                 image.name = name
-                results.rename_materials(image)
+                results.rename_materials(image, index)
+
+    def _line_due(self, said):
+        return self.on_line is not None and time.perf_counter() - said >= self.line_seconds
 
     def _prototypes(self):
         """The objects of the instanced collections whose instances get maps."""
         return [obj for block in getattr(self, "blocks", ()) for obj in block["objects"]]
 
-    def _write_blocks(self, images, block_names, warnings):
+    def _write_blocks(self, images, block_names, warnings, index=None):
         """Collection instances: every prototype object gets a display helper with the
         first instance's UVs (its evaluated mesh, as for modifiers) and the hook-up;
         every instancing empty the shift of its block (map_sampler.UV_SHIFT) and
@@ -747,7 +764,7 @@ class BakeSession:
                               texels=record["texels"] * len(block["empties"]))
                 mesh[scene_io.LAYOUT_KEY] = json.dumps(record)
                 results.hook_up(obj, image, mode=self.map_mode, specular=self.live_specular,
-                                warnings=warnings)
+                                warnings=warnings, index=index)
                 mesh.update()
             for empty, shift in zip(block["empties"], block["shifts"]):
                 empty[map_sampler.UV_SHIFT] = [float(shift[0]), float(shift[1]), 0.0]

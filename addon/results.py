@@ -26,12 +26,37 @@ MODES = ('RADIANCE', 'LIGHTING')
 
 # ---------------------------------------------------------------- hook material
 
-def _hook_material(image):
+class MaterialIndex:
+    """The hook and display materials by image, read in one pass over
+    ``bpy.data.materials``: a bake hooking up N objects looks each image up in it
+    (N passes over N materials made the writing quadratic: issue 32, finding 12)."""
+
+    def __init__(self):
+        self._by_image = {}
+        for material in bpy.data.materials:
+            image = material.get(HOOK_IMAGE_KEY)
+            if image is not None:
+                self.add(image, material)
+
+    def of(self, image):
+        return list(self._by_image.get(image.as_pointer(), ()))
+
+    def add(self, image, material):
+        self._by_image.setdefault(image.as_pointer(), []).append(material)
+
+
+def _candidates(image, index):
+    return index.of(image) if index is not None else bpy.data.materials
+
+
+def _hook_material(image, index=None):
     """The hook material showing ``image`` (made once per image)."""
-    for material in bpy.data.materials:
+    for material in _candidates(image, index):
         if material.get(HOOK_IMAGE_KEY) == image and material.node_tree is not None:
             return material
     material = bpy.data.materials.new(HOOK_PREFIX + image.name)
+    if index is not None:
+        index.add(image, material)
     if bpy.app.version < (5, 0, 0):
         material.use_nodes = True
     material[HOOK_IMAGE_KEY] = image
@@ -49,8 +74,8 @@ def _hook_material(image):
     return material
 
 
-def _find_display(image, user, specular):
-    for material in bpy.data.materials:
+def _find_display(image, user, specular, index=None):
+    for material in _candidates(image, index):
         if (material.get(HOOK_IMAGE_KEY) == image and material.get(DISPLAY_KIND_KEY)
                 and material.get(DISPLAY_SOURCE_KEY) == user
                 and bool(material.get(DISPLAY_SPECULAR_KEY, 0)) == bool(specular)
@@ -59,14 +84,14 @@ def _find_display(image, user, specular):
     return None
 
 
-def display_material(user, image, specular=False, warnings=None):
+def display_material(user, image, specular=False, warnings=None, index=None):
     """The lighting-mode display material of the user's material ``user`` (None: an
     empty slot) and the lighting ``image``: a copy of ``user`` whose diffuse BSDFs
     show the map times their own colour (:mod:`.display`), made once per (material,
     image, specular); set-ups it cannot reproduce fall back to the material's mean
     albedo × the map, with a line in ``warnings``."""
     from . import display, materials
-    found = _find_display(image, user, specular)
+    found = _find_display(image, user, specular, index)
     if found is not None:
         return found
     label = "(no material)" if user is None else user.name
@@ -97,12 +122,14 @@ def display_material(user, image, specular=False, warnings=None):
     material[DISPLAY_SPECULAR_KEY] = int(bool(specular))
     if user is not None:
         material[DISPLAY_SOURCE_KEY] = user
+    if index is not None:
+        index.add(image, material)
     return material
 
 
-def rename_materials(image):
+def rename_materials(image, index=None):
     """Name the hook and display materials of ``image`` after its (new) name."""
-    for material in bpy.data.materials:
+    for material in _candidates(image, index):
         if material.get(HOOK_IMAGE_KEY) != image:
             continue
         if material.get(DISPLAY_KIND_KEY):
@@ -171,7 +198,7 @@ def image_mode(image):
     return mode if mode in MODES else 'RADIANCE'
 
 
-def hook_up(obj, image, mode=None, specular=False, warnings=None):
+def hook_up(obj, image, mode=None, specular=False, warnings=None, index=None):
     """Show ``image`` (on the ``ShadowMap`` UVs) on ``obj``.
 
     ``mode`` 'RADIANCE': the image holds outgoing radiance, shown by one Emission
@@ -179,8 +206,9 @@ def hook_up(obj, image, mode=None, specular=False, warnings=None):
     display material per (user material, image) that multiplies it with the
     material's own diffuse colour (``specular``: the specular lobes stay live);
     default: the image's own mode (:func:`image_mode`).  Unsupported node set-ups
-    add a line to ``warnings`` (a list).  How (materials, object-level slots, the
-    record): docs/bake.md, Maps in Blender.
+    add a line to ``warnings`` (a list).  ``index``: a :class:`MaterialIndex` shared
+    by the hook-ups of one bake.  How (materials, object-level slots, the record):
+    docs/bake.md, Maps in Blender.
 
     Returns the material of the first slot.
     """
@@ -209,7 +237,7 @@ def hook_up(obj, image, mode=None, specular=False, warnings=None):
     record["mode"] = mode
     record["specular"] = int(bool(specular))
     if mode == 'RADIANCE':
-        material = _hook_material(image)
+        material = _hook_material(image, index)
         shown = [material] * len(obj.material_slots)
         record["material"] = material
         record["display"] = {}
@@ -220,7 +248,7 @@ def hook_up(obj, image, mode=None, specular=False, warnings=None):
             user = _user_material(obj, record, k)
             key = None if user is None else user.name_full
             if key not in cache:
-                cache[key] = display_material(user, image, specular, warnings)
+                cache[key] = display_material(user, image, specular, warnings, index)
             shown.append(cache[key])
         if "material" in record:
             del record["material"]

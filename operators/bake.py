@@ -75,6 +75,8 @@ class SHADOW_MAPS_OT_bake(bpy.types.Operator):
         self.iterator = self.session.steps(timeout=timeout)
 
     def _finish(self, context, stopped=False):
+        if bpy.app.background:
+            self.session.on_line = lambda text: print(f"shadow_maps: {text}", flush=True)
         result = self.session.finish()
         for warning in self.session.warnings:
             self.report({'WARNING'}, warning)

@@ -123,3 +123,29 @@ def test_preview_to_a_read_only_folder_is_refused_before_the_bake(tmp_path):
         ro.chmod(0o700)
     assert r.returncode == 1 and "--preview" in r.stderr and "not writable" in r.stderr
     assert "Baked" not in r.stdout and "bake " not in r.stdout
+
+
+def test_writing_many_objects_reports_progress_and_looks_materials_up_once():
+    """Finding 12: the writing phase said nothing for minutes and looked every image's
+    material up in all materials (quadratic). Now it reports progress (every
+    ``line_seconds``, 5 s by default; 0 here: every object and image), and one
+    :class:`results.MaterialIndex` serves every hook-up."""
+    from shadow_maps.addon import bake_session, results, scene_io
+    scene_with_cube()
+    for k in range(11):
+        bpy.ops.mesh.primitive_cube_add(location=(3.0 * (k + 1), 0.0, 0.0))
+    objects = scene_io.target_objects(bpy.context, 'ALL', bakeable=True)
+    session = bake_session.BakeSession(bpy.context, objects, pack=True)
+    for _ in session.steps():
+        pass
+    lines = []
+    session.on_line, session.line_seconds = lines.append, 0.0
+    session.finish()
+    hooked = [l for l in lines if "hooked up" in l]
+    made = [l for l in lines if "images made" in l]
+    assert len(hooked) == len(made) == len(objects)
+    assert hooked[-1] == f"writing the maps: {len(objects) - 1} of {len(objects)} objects hooked up"
+    index = results.MaterialIndex()
+    for obj in objects:
+        image = results.baked_image(obj)
+        assert [m.name for m in index.of(image)] == [obj.material_slots[0].material.name]
