@@ -175,8 +175,10 @@ def main(argv=None):
             c["anything else"] += 1
             if len(examples) < 10:
                 examples.append(("fac", data, traceback.format_exc(limit=2)))
-        if (i + 1) % 100_000 == 0:
-            print(f"{i + 1} inputs per format, {time.perf_counter() - t0:.0f} s", flush=True)
+        if (i + 1) % 50_000 == 0:
+            print(f"{i + 1} inputs per format, {time.perf_counter() - t0:.0f} s: " + "; ".join(
+                f"{fmt} {c['rejected']} rejected, {c['anything else']} anything else"
+                for fmt, c in counts.items()), flush=True)
     for fmt, c in counts.items():
         print(f"{fmt}: {c['inputs']} inputs, {c['accepted']} accepted, {c['rejected']} "
               f"rejected with a correct error, {c['anything else']} anything else")
