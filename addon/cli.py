@@ -132,12 +132,18 @@ def _save_blend(path=None):
     """Save the session as ``path`` (None: where it was opened from), without the
     ``.blend1`` backup Blender would write beside it (a file nobody asked for);
     never through a link."""
-    _check_target("saving", path or bpy.data.filepath)
+    target = path or bpy.data.filepath
+    _check_target("saving", target)
     bpy.context.preferences.filepaths.save_version = 0
-    if path is None:
-        bpy.ops.wm.save_mainfile(compress=False)
-    else:
-        bpy.ops.wm.save_as_mainfile(filepath=os.path.abspath(path), compress=False)
+    try:
+        if path is None:
+            bpy.ops.wm.save_mainfile(compress=False)
+        else:
+            bpy.ops.wm.save_as_mainfile(filepath=os.path.abspath(path), compress=False)
+    except RuntimeError as error:       # a full disk reads "... Success" in Blender's words
+        raise CommandError(f"{target}: the .blend could not be saved "
+                           f"({_first_line(error)}); check the free disk space and that "
+                           "the folder may be written (nothing was changed)") from None
 
 
 def _write_output(path):
@@ -251,10 +257,17 @@ def render_preview(path, resolution=256):
 
 
 def _check_out_folder(path):
-    """--out must be a folder or nothing yet (checked before any work)."""
+    """--out must be a folder we may write, or nothing yet under one (checked before
+    any work; the message names the folder, not the .blend)."""
     if os.path.lexists(path) and not os.path.isdir(path):
         raise CommandError(f"--out {path}: exists and is not a folder: name a folder "
                            "(it is created when missing)")
+    existing = os.path.abspath(path)
+    while not os.path.isdir(existing) and os.path.dirname(existing) != existing:
+        existing = os.path.dirname(existing)
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise CommandError(f"--out {path}: {existing} is not writable: name a folder you "
+                           "can write")
 
 
 def _check_preview(path):
@@ -380,6 +393,8 @@ def _bake(args, after=None):
                                f"the farm at {args.scheduler}")
         if args.cache_dir:
             os.environ[task_cache.ENV_VAR] = os.path.abspath(args.cache_dir)
+        import logging        # Dask's own tracebacks of a lost scheduler: the one line says it
+        logging.getLogger("distributed").setLevel(logging.CRITICAL)
         _run_signalled(args, bpy.ops.shadow_maps.bake_farm, scheduler=args.scheduler,
                        pack=not args.save)
     else:
@@ -402,6 +417,9 @@ def _bake(args, after=None):
                                  {n: i for n, i in images.items() if i is not None})
         except map_files.MapFileError as error:
             raise CommandError(f"--out: {error}") from None
+        except OSError as error:
+            raise CommandError(f"--out {args.out}: the maps could not be written "
+                               f"({error.strerror or error})") from None
         print(f"shadow_maps: maps -> {args.out}")
     if after is not None:
         after()
