@@ -55,6 +55,7 @@ SLOW = frozenset({
     "tests/core/test_back_faces.py::test_furnace_of_single_sided_planes_seen_from_both_sides",
     "tests/blender/test_two_sided.py",
     "tests/blender/test_cli_signals.py",
+    "tests/core/test_map_transactions.py::test_a_write_killed_at_any_step_leaves_all_old_or_all_new",
 })
 
 
