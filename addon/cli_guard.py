@@ -57,14 +57,16 @@ class Signals:
         for sig in SIGNALS:
             self._old[sig] = signal.signal(sig, self._handle)
         if hasattr(signal, "pthread_sigmask"):   # blocked while Python and bpy started
-            signal.pthread_sigmask(signal.SIG_UNBLOCK, SIGNALS)
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, SIGNALS)   # (scripts/shadow_maps_cli.py)
         return self
 
     def restore(self):
-        """The command is over (its exit code chosen): later signals are ignored
-        while the process exits (a default handler there ends it mid-unregister)."""
-        for sig in self._old:
-            signal.signal(sig, signal.SIG_IGN)
+        """The handlers as before (a command run inside another program leaves its
+        signals as it found them: an ignored SIGTERM would be inherited by every
+        process it starts later). ``scripts/shadow_maps_cli.py`` ignores signals
+        itself once the command is over, while the process exits."""
+        for sig, old in self._old.items():
+            signal.signal(sig, old if old is not None else signal.SIG_DFL)
         self._old = {}
 
     def _handle(self, signum, frame):
@@ -101,14 +103,6 @@ def _inside_operator(frame):
             return True
         frame = frame.f_back
     return False
-
-
-def block_signals():
-    """Hold SIGINT / SIGTERM back (until :meth:`Signals.install`) while Python, numpy
-    and bpy start: a signal then cuts no import in half (the segfaults and
-    "module 'numpy' has no attribute" of finding 5)."""
-    if hasattr(signal, "pthread_sigmask"):
-        signal.pthread_sigmask(signal.SIG_BLOCK, SIGNALS)
 
 
 def lock_folder():

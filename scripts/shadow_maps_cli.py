@@ -37,6 +37,9 @@ def main(argv=None):
     try:
         return cli.main(sys.argv[1:] if argv is None else argv)
     finally:
+        # the exit code is chosen: a signal now would end the process mid-unregister
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
         # Blender as a module crashes at interpreter exit while add-on classes
         # are still registered: unregister first.
         extension.unregister()

@@ -149,3 +149,13 @@ def test_writing_many_objects_reports_progress_and_looks_materials_up_once():
     for obj in objects:
         image = results.baked_image(obj)
         assert [m.name for m in index.of(image)] == [obj.material_slots[0].material.name]
+
+
+def test_an_in_process_command_leaves_the_signal_handlers_as_it_found_them(tmp_path):
+    """The command's SIGINT / SIGTERM handlers go when it returns: an ignored SIGTERM
+    left behind is inherited by every process started later (a pool that can no
+    longer be terminated)."""
+    import signal
+    before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    assert cli.main(["bake", str(tmp_path / "missing.blend")]) == 1
+    assert {s: signal.getsignal(s) for s in before} == before
