@@ -25,7 +25,7 @@ import time  # noqa: E402
 import numpy as np  # noqa: E402
 
 import _path  # noqa: E402,F401
-from shadow_maps.core import bake, cluster, executors, layout, sampling  # noqa: E402
+from shadow_maps.core import bake, cluster, executors, layout, map_points  # noqa: E402
 
 import scenes  # noqa: E402
 
@@ -83,7 +83,7 @@ def main():
 
     ctx = bake.Context(bi, irr)
     t = time.perf_counter()
-    n_samp = len(sampling.sample_rows(bi, ctx.faces, np.arange(bi.n_faces)))
+    n_samp = len(map_points.sample_rows(bi, ctx.faces, np.arange(bi.n_faces)))
     t_samp = time.perf_counter() - t
     print(f"sampling: {n_samp} texels evaluated (map vertices on or beside "
           f"their face), {t_samp * 1e3:.1f} ms "

@@ -47,13 +47,13 @@ import time
 
 from . import executors as executors_mod
 from . import plain as plain_mod
-from .bake_assembly import BakeResult, Texels, assemble, dilate, fill_pages, window_pixels
+from .bake_assembly import BakeResult, BakedTexels, assemble, dilate, fill_pages, window_pixels
 from .bake_input import BakeInput
 from .bake_tasks import (EDGE_CONTRAST, Context, Task, TaskResult, abrupt_texels,
                          default_irradiance, luminance, make_tasks, run_task, texel_mean)
 from .bake_worker import result_fields, worker_cache_info, worker_run
 
-__all__ = ["BakeInput", "Task", "TaskResult", "BakeResult", "Texels", "Context", "Bake",
+__all__ = ["BakeInput", "Task", "TaskResult", "BakeResult", "BakedTexels", "Context", "Bake",
            "bake", "make_tasks", "run_task", "abrupt_texels", "texel_mean",
            "default_irradiance", "luminance", "worker_cache_info", "SIGNIFICANT",
            "EDGE_CONTRAST", "TEXELS_PER_TASK", "assemble", "dilate", "fill_pages",

@@ -16,19 +16,21 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import sampling
+from . import map_points
 
-__all__ = ["Texels", "BakeResult", "dilate", "window_pixels", "fill_pages", "assemble"]
+from . import packed_keys
+
+__all__ = ["BakedTexels", "BakeResult", "dilate", "window_pixels", "fill_pages", "assemble"]
 
 
 @dataclass
-class Texels:
+class BakedTexels:
     """Every baked map vertex of a finished bake (N rows, sorted by key).
 
     Attributes
     ----------
     keys : (N,) int64
-        `sampling.texel_keys` (face, i, j).
+        `packed_keys.texel_keys` (face, i, j).
     tri : (N,) int64
     bary : (N, 3) float64
         The sample, as baked (edge inset applied).
@@ -56,9 +58,9 @@ class Texels:
         return len(self.keys)
 
     def samples(self):
-        """As `sampling.Samples` (no points)."""
-        f, i, j = sampling.key_parts(self.keys)
-        return sampling.Samples(f, i, j, self.tri, self.bary, self.inside, self.interior)
+        """As `map_points.Samples` (no points)."""
+        f, i, j = packed_keys.key_parts(self.keys)
+        return map_points.Samples(f, i, j, self.tri, self.bary, self.inside, self.interior)
 
 
 @dataclass
@@ -86,7 +88,7 @@ class BakeResult:
     task_seconds, sample_seconds : float
         Sums over tasks of their wall time and of its sampling part.
     n_tasks : int
-    baked : Texels
+    baked : BakedTexels
         Every map vertex with its sample and radiance (the indirect pass
         starts from it).
     """
@@ -99,7 +101,7 @@ class BakeResult:
     task_seconds: float
     sample_seconds: float
     n_tasks: int
-    baked: Texels = None
+    baked: BakedTexels = None
 
 
 _AROUND8 = [(dy, dx) for dy in (-1, 0, 1) for dx in (-1, 0, 1) if dx or dy]
@@ -161,7 +163,7 @@ def fill_pages(bi, faces, keys, values, pages=None, add=False):
     new = pages is None
     out = ([np.zeros((int(h), int(w), 4), np.float32) for w, h in np.asarray(atlas.page_sizes)]
            if new else [p.copy() for p in pages])
-    f, i, j = sampling.key_parts(keys)
+    f, i, j = packed_keys.key_parts(keys)
     fpage = np.asarray(atlas.page, np.int64)
     off = np.asarray(atlas.offset, np.int64)
     owner, wpage, wx, wy = window_pixels(atlas, views, faces)
@@ -208,7 +210,7 @@ def assemble(bi, results, significant, t_start):
     order = np.argsort(fields[0], kind="stable")
     keys, tri, bary, inside, interior, rad, luma = (a[order] for a in fields)
     dirs = None if dirs is None else dirs[order]
-    face = sampling.key_parts(keys)[0]
+    face = packed_keys.key_parts(keys)[0]
     cls = np.where(interior, 0, np.where(inside, 1, 2))
     slot = face * 3 + cls
     area = np.asarray(views.texel_size, np.float64)[face] ** 2
@@ -225,7 +227,7 @@ def assemble(bi, results, significant, t_start):
     rows, own = np.arange(len(keys)), np.maximum(side[face], 0)
     mine = rad[rows, own]
     pages = fill_pages(bi, np.flatnonzero(baked), keys, mine)
-    texels = Texels(keys, tri, bary, inside, interior, mine.astype(np.float32),
+    texels = BakedTexels(keys, tri, bary, inside, interior, mine.astype(np.float32),
                     None if dirs is None else dirs[rows, own],
                     other=rad[rows, 1 - own].astype(np.float32),
                     other_direction=None if dirs is None else dirs[rows, 1 - own])

@@ -29,7 +29,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import sampling
+from . import map_points
+
+from . import packed_keys
 from .bake_input import BakeInput
 from .color import luminance
 
@@ -67,7 +69,7 @@ class Context:
         #: light vectors too (``bake_input.directional``; `directional`)
         self.directional = (bool(getattr(bake_input, "directional", False))
                             and _takes(self.irradiance, "directions"))
-        self.faces = sampling.FaceTriangles.of_input(bake_input)
+        self.faces = map_points.FaceTriangles.of_input(bake_input)
         self._tracer = None
         self._lock = threading.Lock()
 
@@ -99,10 +101,10 @@ class TaskResult:
     ----------
     index : int
     keys : (n,) int64
-        Texel keys (`sampling.texel_keys`: face, i, j), ascending.
+        Texel keys (`packed_keys.texel_keys`: face, i, j), ascending.
     tri : (n,) int64
     bary : (n, 3) float64
-        The sample (after the edge inset; `sampling.surface` rebuilds its point).
+        The sample (after the edge inset; `map_points.surface` rebuilds its point).
     inside, interior : (n,) bool
     radiance : (n, 2, 3) float32
         Outgoing radiance on the front (``[:, 0]``, the view normal's side)
@@ -185,7 +187,7 @@ def _grid_ring(keys, core):
     def ring(seeds):
         out = np.zeros(len(keys), bool)
         if seeds.any():
-            at = sampling.find_keys(keys, sampling.neighbour_keys(keys[seeds], _RING))
+            at = packed_keys.find_keys(keys, packed_keys.neighbour_keys(keys[seeds], _RING))
             out[at[at >= 0]] = True
         return out & core & ~seeds
     return ring
@@ -201,7 +203,7 @@ def _rows_with_pad(bi, task, pad):
 
 def _radiance(bi, s, E):
     """(n, 2, 3) outgoing radiance of samples ``s`` with irradiance E (n, 2, 3)."""
-    alb = sampling.albedo(bi, s)
+    alb = map_points.albedo(bi, s)
     return bi.tri_emission[s.tri][:, None, :] + alb[:, None, :] * E * (1.0 / math.pi)
 
 
@@ -250,7 +252,7 @@ def run_task(task, context):
         seg = np.searchsorted(faces, samples.face)
         return (samples.j >= r0[seg]) & (samples.j < r1[seg])
 
-    s_all = sampling.surface(bi, sampling.sample_rows(bi, context.faces, faces, p0, p1))
+    s_all = map_points.surface(bi, map_points.sample_rows(bi, context.faces, faces, p0, p1))
     s = s_all.take(core_of(s_all))
     t1 = time.perf_counter()
     n = len(s)
@@ -258,19 +260,19 @@ def run_task(task, context):
     E = np.zeros((n, 2, 3))
     D = np.zeros((n, 2, 4)) if context.directional else None
     if n:
-        offsets = sampling.subsample_offsets(bi.supersample)
+        offsets = map_points.subsample_offsets(bi.supersample)
         hits = np.zeros(n)
         first = None
         keys = s.keys
         for offset in offsets:
-            so = s_all if not offset.any() else sampling.surface(bi, sampling.sample_rows(
+            so = s_all if not offset.any() else map_points.surface(bi, map_points.sample_rows(
                 bi, context.faces, faces, p0, p1, offset=offset))
             ko = so.keys
             Eo, E1, *Do = _irradiance(context, so, ring=_grid_ring(ko, core_of(so)),
                                       first_stage=True)
             if first is None:
                 first = (ko, so.inside, E1)
-            at = sampling.find_keys(keys, ko)
+            at = packed_keys.find_keys(keys, ko)
             ok = at >= 0
             if not ok.any():
                 continue
@@ -321,7 +323,7 @@ def abrupt_texels(keys, near_keys, near_inside, E_near):
     if not n or not np.any(near_inside):
         return np.zeros(n, bool)
     Y = luminance(E_near)                                   # (m, 2)
-    at = sampling.find_keys(near_keys, sampling.neighbour_keys(keys, _WIN5))   # (n, 25)
+    at = packed_keys.find_keys(near_keys, packed_keys.neighbour_keys(keys, _WIN5))   # (n, 25)
     ok = at >= 0
     ok[ok] = np.asarray(near_inside)[at[ok]]
     v = Y[np.maximum(at, 0)]                                # (n, 25, 2)
@@ -336,23 +338,23 @@ def abrupt_texels(keys, near_keys, near_inside, E_near):
 def texel_mean(bi, context, s):
     """Radiance and irradiance of map vertices ``s`` averaged over
     ``edge_samples`` x ``edge_samples`` points of their texels
-    (`sampling.subsample_offsets`; those off the face are left out; each point's
+    (`map_points.subsample_offsets`; those off the face are left out; each point's
     irradiance computed on its own, at the bake's quality).
 
     Returns ``got`` (n,) bool (False: no point on the face, keep the point
     value), radiance and irradiance (k, 2, 3) of the others [and, when
     ``context.directional``, their light vectors (k, 2, 4)].
     """
-    off = sampling.subsample_offsets(int(bi.edge_samples))
+    off = map_points.subsample_offsets(int(bi.edge_samples))
     n = len(s)
     q = (np.stack([s.i, s.j], 1).astype(np.float64)[:, None, :] + off[None]).reshape(-1, 2)
     owner = np.repeat(np.arange(n), len(off))
-    tri, bary = sampling.locate(bi, context.faces, s.face[owner], q)
+    tri, bary = map_points.locate(bi, context.faces, s.face[owner], q)
     ok = tri >= 0
     owner, tri, bary = owner[ok], tri[ok], bary[ok]
-    sub = sampling.Samples(s.face[owner], s.i[owner], s.j[owner], tri, bary,
+    sub = map_points.Samples(s.face[owner], s.i[owner], s.j[owner], tri, bary,
                            np.ones(len(tri), bool), np.zeros(len(tri), bool))
-    sub = sampling.surface(bi, sub)
+    sub = map_points.surface(bi, sub)
     Eo, *Do = (_irradiance(context, sub),) if not context.directional else _irradiance(
         context, sub)
     r = _radiance(bi, sub, Eo)

@@ -16,7 +16,8 @@ from __future__ import annotations
 import numpy as np
 
 from . import direct
-from . import sampling
+from . import map_points
+from . import packed_keys
 from .vectors import frame_directions
 from .visibility import CAST_REL, offset_points
 
@@ -94,10 +95,10 @@ def burial_rays(points, normals, tracer, lit, scale, rays=BURIAL_RAYS, reach=Non
                               None if reach is None else reach[a:a + step], plane)
                  for a in range(0, n, step)]
         return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
-    from .sample_points import sobol_2d
+    from .emitter_samples import sobol_2d
     uv = sobol_2d(1, 1 + rays)                              # (k, 2), same for all
     # cosine-spread over an annulus (r^2 in [0.05, 0.95]: no ray grazes the surface or
-    # runs along the normal), in a frame of its own: not `sample_points.cosine_hemisphere`
+    # runs along the normal), in a frame of its own: not `emitter_samples.cosine_hemisphere`
     # (its disk and frame give other directions, and other bits)
     r, phi = np.sqrt(0.05 + 0.9 * uv[:, 0]), 2 * np.pi * uv[:, 1]
     local = np.stack([r * np.cos(phi), r * np.sin(phi), np.sqrt(1 - r * r)], 1)
@@ -293,7 +294,7 @@ def _neighbours(keys, rows):
     out = np.empty((len(rows), 8), np.int64)
     for a in range(0, len(rows), _NEIGHBOUR_CHUNK):
         r = rows[a:a + _NEIGHBOUR_CHUNK]
-        out[a:a + len(r)] = sampling.find_keys(keys, sampling.neighbour_keys(keys[r], _AROUND8))
+        out[a:a + len(r)] = packed_keys.find_keys(keys, packed_keys.neighbour_keys(keys[r], _AROUND8))
     return out
 
 
@@ -324,7 +325,7 @@ def _visible_fraction(bi, ft, tx, cand, off, tracer, lit, scale, default):
         cs = cand[a:a + step]
         q = np.stack([tx.i[cs], tx.j[cs]], 1).astype(np.float64)[:, None] + off[None]
         owner = np.repeat(np.arange(len(cs)), K)
-        tri, bary = sampling.locate(bi, ft, np.repeat(tx.face[cs], K), q.reshape(-1, 2))
+        tri, bary = map_points.locate(bi, ft, np.repeat(tx.face[cs], K), q.reshape(-1, 2))
         ok = tri >= 0
         P = np.einsum("nk,nkd->nd", bary[ok], bi.triangles[tri[ok]])
         hf = hidden_fraction(P, np.repeat(tx.normals[cs], K, axis=0)[ok], tracer, lit, scale)
@@ -467,12 +468,12 @@ def visible_light(bi, tx, idx, tracer, ft, lit, scale, plane, quality=1.0):
     K = len(off)
     q = (np.stack([tx.i[idx], tx.j[idx]], 1).astype(np.float64)[:, None] + off[None])
     owner = np.repeat(np.arange(len(idx)), K)
-    tri, bary = sampling.locate(bi, ft, np.repeat(tx.face[idx], K), q.reshape(-1, 2))
+    tri, bary = map_points.locate(bi, ft, np.repeat(tx.face[idx], K), q.reshape(-1, 2))
     ok = tri >= 0
     owner, tri, bary = owner[ok], tri[ok], bary[ok]
     if not len(tri):
         return none
-    P, Ng = sampling.geometry(bi, tri, bary)
+    P, Ng = map_points.geometry(bi, tri, bary)
     N = Ng * np.where(np.einsum("ij,ij->i", Ng, tx.normals[idx][owner]) < 0, -1.0, 1.0)[:, None]
     h = np.asarray(bi.views.texel_size, np.float64)[tx.face[idx]][owner]
     hf, nf = burial_rays(P, N, tracer, lit, scale, reach=COVER_REACH * h, plane=plane)
@@ -511,8 +512,8 @@ def partly_buried(bake_input, side, tx, tracer, faces=None):
     cand = np.flatnonzero(live & (tx.buried | any_buried) & ~(tx.buried & closed))
     if not len(cand):
         return empty
-    ft = faces if faces is not None else sampling.FaceTriangles.of_input(bi)
-    visible = _visible_fraction(bi, ft, tx, cand, sampling.subsample_offsets(bi.edge_samples),
+    ft = faces if faces is not None else map_points.FaceTriangles.of_input(bi)
+    visible = _visible_fraction(bi, ft, tx, cand, map_points.subsample_offsets(bi.edge_samples),
                                 tracer, lit_normals(bi, side), scene_scale(bi), np.ones(len(cand)))
     donor = np.full((len(cand), 8), -1, np.int64)
     own = ~tx.buried[cand]

@@ -52,6 +52,7 @@ import math
 
 import numpy as np
 
+from . import lighting_maps, packed_keys
 from .bake_assembly import fill_pages
 from .color import LUMA
 from .vectors import unit
@@ -167,13 +168,12 @@ def texel_vectors(white, tx=None):
 
 def texel_light(white, tx=None, indirect_irradiance=None):
     """The lighting map's value (N, 3) at the white bake's map vertices, as
-    `lighting.pages` writes it: the white bake's ``E / pi``, hidden map vertices
+    `lighting_maps.pages` writes it: the white bake's ``E / pi``, hidden map vertices
     showing their donor's (``tx``), plus ``indirect_irradiance`` (N, 3) / pi."""
-    from . import lighting
     light = np.asarray(white.baked.radiance, np.float64)
     if tx is None:
         return light.copy()
-    out = light + lighting._hidden_shift(tx, light)
+    out = light + lighting_maps.donor_shift(tx, light)
     if indirect_irradiance is not None:
         out = out + np.asarray(indirect_irradiance, np.float64) / math.pi
     return out
@@ -194,8 +194,7 @@ def pages(bi, white, light, tx=None):
     tx : texels.Texels, optional
         Its hidden map vertices take their donor's direction.
     """
-    from . import sampling
     keys = white.baked.keys
     code = encode(texel_vectors(white, tx), light)
-    faces = np.unique(sampling.key_parts(keys)[0])
+    faces = np.unique(packed_keys.key_parts(keys)[0])
     return fill_pages(bi, faces, keys, code[:, :3])

@@ -9,15 +9,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from .packed_keys import BITS
+
 __all__ = ["axis_nodes", "nearest_node", "bracket"]
 
-#: Bits of a node position in the (face, position) sort keys.
-_BITS = 21
 #: Also a node one map vertex in from each end of an axis at least ``2 stride`` long:
-#: indirect light changes fastest beside a junction (a floor beside a lit wall), where
-#: the elements' interpolation over ``stride`` texels read the window room's floor
-#: 5.4 % low within a texel of the walls, its full mean -1.06 % (with these nodes
-#: +0.1 % and -0.77 %; every 2 texels instead of 4: -0.90 %, 3 x the bake time).
+#: indirect light changes fastest beside a junction (a floor beside a lit wall).
+#: What they change is measured in docs/bake.md (Elements).
 EDGE_NODES = True
 
 
@@ -39,8 +37,8 @@ def axis_nodes(res, stride):
     if len(edged):
         f = np.concatenate([owner, edged, edged])
         p = np.concatenate([pos, np.ones(len(edged), np.int64), res[edged] - 2])
-        key = np.unique((f << _BITS) + p)                  # sorted, without repeats
-        f, pos = key >> _BITS, key & ((1 << _BITS) - 1)
+        key = np.unique((f << BITS) + p)                  # sorted, without repeats
+        f, pos = key >> BITS, key & ((1 << BITS) - 1)
         offsets = np.concatenate([[0], np.cumsum(np.bincount(f, minlength=len(res)))])
         offsets = offsets.astype(np.int64)
     return offsets, pos
@@ -48,8 +46,8 @@ def axis_nodes(res, stride):
 
 def nearest_node(offsets, pos, f, x):
     """Index (within face ``f``'s nodes) of the node nearest ``x`` (ties: lower)."""
-    key = (np.repeat(np.arange(len(offsets) - 1), np.diff(offsets)) << _BITS) + pos
-    q = (f << _BITS) + x
+    key = (np.repeat(np.arange(len(offsets) - 1), np.diff(offsets)) << BITS) + pos
+    q = (f << BITS) + x
     k = np.searchsorted(key, q, side="left")            # first node >= x
     lo, hi = offsets[f], offsets[f + 1] - 1
     right = np.clip(k, lo, hi)
@@ -61,8 +59,8 @@ def nearest_node(offsets, pos, f, x):
 def bracket(offsets, pos, f, x):
     """Nodes (a0, a1) within face ``f`` around ``x`` and the weight of a1."""
     n = offsets[f + 1] - offsets[f]
-    key = (np.repeat(np.arange(len(offsets) - 1), np.diff(offsets)) << _BITS) + pos
-    k = np.searchsorted(key, (f << _BITS) + x, side="right") - 1 - offsets[f]
+    key = (np.repeat(np.arange(len(offsets) - 1), np.diff(offsets)) << BITS) + pos
+    k = np.searchsorted(key, (f << BITS) + x, side="right") - 1 - offsets[f]
     a0 = np.clip(k, 0, np.maximum(n - 2, 0))
     a1 = np.minimum(a0 + 1, n - 1)
     p0, p1 = pos[offsets[f] + a0], pos[offsets[f] + a1]

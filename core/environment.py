@@ -35,7 +35,7 @@ A map is split in two parts, each with its own rays (as two emitters):
   otherwise).
 
 Sampling is deterministic: Sobol points shifted per receiver
-(`sample_points.receiver_shifts`, salted per part), so a receiver's value
+(`emitter_samples.receiver_shifts`, salted per part), so a receiver's value
 depends on its position, normal and the environment only.
 
 Nothing here imports Blender.
@@ -46,12 +46,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .formfactor import tangent_frames
-from .sample_points import concentric_disk, receiver_shifts, sobol_2d
+from .emitter_samples import concentric_disk, receiver_shifts, sobol_2d
 from .visibility import shadow_segments
 
 __all__ = ["Environment", "KIND", "environment_irradiance", "has_sun", "unoccluded_irradiance", "sun_direction",
            "pixel_directions", "pixel_solid_angles", "direction_pixels", "world_share",
-           "SUN_CONTRAST", "SUN_PIXELS", "SKY_FIRST", "SKY_RAYS"]
+           "SUN_CONTRAST", "SUN_PIXELS", "SKY_FIRST", "SKY_RAYS", "parts_of", "sky_irradiance"]
 
 PI = math.pi
 KIND = "ENVIRONMENT"
@@ -210,7 +210,7 @@ class _Parts:
         self.sky_color = None
 
 
-def _parts(env):
+def parts_of(env):
     p = getattr(env, "_parts", None)
     if p is None or p[0] is not env.radiance or not np.array_equal(p[1], env.color):
         p = (env.radiance, env.color.copy(), _Parts(env))
@@ -227,7 +227,7 @@ def _per_normal(fn, N):
     return fn(U)[inv.reshape(-1)]
 
 
-def _sky_e0(parts, N):
+def sky_irradiance(parts, N):
     if parts.uniform:
         return np.broadcast_to(PI * parts.sky_color, (len(N), 3)).copy()
 
@@ -256,8 +256,8 @@ def _sun_e0(parts, N):
 def unoccluded_irradiance(env, normals):
     """(n, 3) irradiance of unit normals ``normals`` (n, 3) with nothing in the way."""
     N = np.asarray(normals, np.float64).reshape(-1, 3)
-    parts = _parts(env)
-    E = _sky_e0(parts, N)
+    parts = parts_of(env)
+    E = sky_irradiance(parts, N)
     if parts.sun is not None:
         E += _sun_e0(parts, N)
     return E
@@ -365,7 +365,7 @@ def _sun_gen(parts, N, shifts):
 def sun_direction(env):
     """Unit world direction (3,) towards the environment's sun (its pixels' power-
     weighted mean direction), or None where it has none (uniform, no bright pixels)."""
-    s = _parts(env).sun
+    s = parts_of(env).sun
     if s is None:
         return None
     d = (s["prob"][:, None] * s["dirs"]).sum(axis=0)
@@ -375,7 +375,7 @@ def sun_direction(env):
 
 def has_sun(env):
     """Whether the environment has sun pixels (a part of its own, `SUN_CONTRAST`)."""
-    return _parts(env).sun is not None
+    return parts_of(env).sun is not None
 
 
 def environment_irradiance(env, points, normals, tracer=None, counts=(16, 256, 0.0), salt=0,
@@ -394,12 +394,12 @@ def environment_irradiance(env, points, normals, tracer=None, counts=(16, 256, 0
     """
     P = np.asarray(points, np.float64).reshape(-1, 3)
     N = np.asarray(normals, np.float64).reshape(-1, 3)
-    parts = _parts(env)
+    parts = parts_of(env)
     if part not in (None, "sky", "sun"):
         raise ValueError(f"part must be None, 'sky' or 'sun', not {part!r}")
     n0, nmax = int(counts[0]), int(counts[1])
     salt = _SALT + (int(salt) - 1) % 2
-    sky = _sky_e0(parts, N) if part != "sun" else np.zeros((len(N), 3))
+    sky = sky_irradiance(parts, N) if part != "sun" else np.zeros((len(N), 3))
     sun = _sun_e0(parts, N) if parts.sun is not None and part != "sky" else None
     E0 = sky if sun is None else sky + sun
     if tracer is None or not env.cast_shadow or not len(P):
@@ -453,7 +453,7 @@ def bake_world_share(bake_input, result, tracer, irradiance, quality=1.0,
     """`world_share` over at most ``limit`` of a finished bake's map vertices (every
     k-th inside one, on its baked side): the report's "world: x % of the direct
     light"; 0 without an environment."""
-    from . import sampling
+    from . import map_points
     if not any(getattr(e, "kind", None) == KIND for e in bake_input.emitters):
         return 0.0
     texels = result.baked
@@ -466,7 +466,7 @@ def bake_world_share(bake_input, result, tracer, irradiance, quality=1.0,
         return 0.0
     mask = np.zeros(len(s.inside), bool)
     mask[pick] = True
-    s = sampling.surface(bake_input, s.take(mask), inset=False)
+    s = map_points.surface(bake_input, s.take(mask), inset=False)
     side = np.asarray(result.side)[s.face]
     N = np.where((side == 1)[:, None], -s.normals, s.normals)
     return world_share(s.points, N, bake_input.emitters, tracer, irradiance, quality)

@@ -161,7 +161,7 @@ def patch_reach(tracer, items, polygons, ms, rays):
     over its polygon (``polygons[m]``, front = its Newell normal), a Sobol
     sequence shifted by the patch index (deterministic, whatever the batch)."""
     from .vectors import frame_directions, tangent_frames
-    from .sample_points import cosine_hemisphere, polygon_samples, sobol_2d
+    from .emitter_samples import cosine_hemisphere, polygon_samples, sobol_2d
     ms = np.asarray(ms, np.int64)
     out = np.zeros(len(ms))
     step = max(1, (1 << 18) // max(1, rays))

@@ -29,7 +29,8 @@ import numpy as np
 
 from . import executors as executors_mod
 from . import plain as plain_mod
-from . import sampling
+from . import map_points
+from . import packed_keys
 from . import task_cache as task_cache_mod
 from . import visibility
 from .bake_tasks import TaskResult
@@ -373,7 +374,7 @@ class DaskExecutor(executors_mod.Executor):
         irr = plain_mod.to_plain(bake.irradiance)
         quality = float(bake.quality)
         directional = bool(getattr(bi, "directional", False))
-        ft = sampling.FaceTriangles.of_input(bi)
+        ft = map_points.FaceTriangles.of_input(bi)
         specs = {}
         held = []
         state = {"scene": None}
@@ -391,8 +392,8 @@ class DaskExecutor(executors_mod.Executor):
             """Task-local faces and triangles back to the bake's."""
             out = dict(zip(names, fields))
             faces = np.asarray(t.faces, np.int64)
-            lf, i, j = sampling.key_parts(out["keys"])
-            out["keys"] = sampling.texel_keys(faces[lf], i, j)
+            lf, i, j = packed_keys.key_parts(out["keys"])
+            out["keys"] = packed_keys.texel_keys(faces[lf], i, j)
             tris = np.concatenate([specs[f][0]["tris"] for f in t.faces])
             out["tri"] = tris[np.asarray(out["tri"], np.int64)]
             return (int(t.index),) + tuple(out[n] for n in names)

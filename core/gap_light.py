@@ -7,10 +7,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import sampling
+from . import map_points
+
+from . import packed_keys
 from . import views as views_mod
 from .cover import BURIAL_RAYS, HIDDEN_POINT, RECEIVERS, hidden_fraction
-from .sample_points import sobol_2d
+from .emitter_samples import sobol_2d
 from .visibility import CAST_REL, offset_points
 
 __all__ = ["gap_light", "GAP_SAMPLES", "GAP_MIN", "GAP_BUDGET", "GAP_BOUNCE_RAYS"]
@@ -125,11 +127,11 @@ def gap_light(bi, tx, tracer, ft, lit, scale, area):
         cs, sg = cells[a:a + step], signs[a:a + step]
         owner = np.repeat(np.arange(len(cs)), S)
         q = np.stack([tx.i[cs], tx.j[cs]], 1).astype(np.float64)[:, None] + pos[None]
-        tri, bary = sampling.locate(bi, ft, np.repeat(tx.face[cs], S), q.reshape(-1, 2))
+        tri, bary = map_points.locate(bi, ft, np.repeat(tx.face[cs], S), q.reshape(-1, 2))
         on = tri >= 0
         n_on = np.bincount(owner[on], minlength=len(cs))
         owner, tri, bary = owner[on], tri[on], bary[on]
-        P, Ng = sampling.geometry(bi, tri, bary)
+        P, Ng = map_points.geometry(bi, tri, bary)
         # the side: the cell's baked normal times its sign (geometry() follows the view)
         Ns = Ng * np.sign(np.einsum("ij,ij->i", Ng, tx.normals[cs][owner]))[:, None] \
             * sg[owner][:, None]
@@ -174,7 +176,7 @@ def _deposit(bi, tx, keys, donor_of, add, power, P, tri, phi):
     at = np.full(len(P), -1, np.int64)
     inside = (ij >= 0).all(axis=1)
     k = np.flatnonzero(good)[inside]
-    at[k] = sampling.find_keys(keys, sampling.texel_keys(f[good][inside], ij[inside, 0],
+    at[k] = packed_keys.find_keys(keys, packed_keys.texel_keys(f[good][inside], ij[inside, 0],
                                                          ij[inside, 1]))
     ok = at >= 0
     r = donor_of[at[ok]]

@@ -20,7 +20,7 @@ from . import bake as bake_mod
 from . import packed_keys
 from . import patches as patches_mod
 from . import radiosity
-from . import sampling
+from . import map_points
 from . import cover
 from . import source_split
 from . import texels as texels_mod
@@ -35,9 +35,7 @@ __all__ = ["Indirect", "add_to_pages", "hidden_shift", "choose_stride", "balance
 #: factors' sum; a shot is never passed on above what lands, however small the sum).
 REACH_CLIP = 1.5
 #: ``form_factors='auto'`` takes analytic factors up to this many element x patch
-#: pairs (the Cornell box at 1 cm: 4,096 x 1,024), the hemicube beyond (a scene of
-#: thousands of small faces: the analytic solve cost 130 s against the hemicube's
-#: 18 s on the atrium at 33 cm, 6,671 elements x 3,293 patches).
+#: pairs, the hemicube beyond (docs/bake.md: where each is faster).
 ANALYTIC_PAIRS = 10_000_000
 #: An element's node that sees more than this fraction of its test rays meet the
 #: unlit side of surfaces is hidden: the element receives at another of its texels.
@@ -177,14 +175,14 @@ class Indirect:
         self.refine = float(refine)
         self.near_pairs = 0
         self.min_samples, self.max_samples = int(min_samples), int(max_samples)
-        self.faces = sampling.FaceTriangles.of_input(bake_input)
+        self.faces = map_points.FaceTriangles.of_input(bake_input)
         self._options = dict(max_elements=max_elements, threshold=threshold, bounces=bounces,
                              ambient=ambient, batch=batch, executor=executor,
                              quality=float(quality))
         self._q = int(patch)
         self.refined = 0
         self.final_irradiance = None
-        self._corner_cache = None
+        self.texel_corners = None       # texel_stage.corners: (N,4) elements, weights
         self._item_map = None
         self._prepared = False
         self._lit = None
@@ -227,7 +225,7 @@ class Indirect:
                                  else "hemicube")
         self.solver = radiosity.Solver(
             rc, threshold=o["threshold"], bounces=o["bounces"], ambient=o["ambient"],
-            patches=(patch_of, poly, area), batch=o["batch"], columns=self._columns)
+            patches=(patch_of, poly, area), batch=o["batch"], columns=self.factor_columns)
         self.solver_polygons = self.solver.polygons
         if tx.gap_irradiance is not None and o["bounces"] != 0:
             # light out of closed gaps (`gap_light.gap_light`): shown where it lands, through
@@ -317,7 +315,7 @@ class Indirect:
         self._set_shares(shares)
         every = np.arange(sv.n_patches)
         for a in range(0, len(every), chunk):
-            sv._factors(every[a:a + chunk])
+            sv.factors_to(every[a:a + chunk])
             yield 0.2 + 0.8 * min(1.0, (a + chunk) / len(every))
         # a receiving point whose analytic factors see almost nothing of what its
         # hemicube sees (every shadow ray blocked at a contact) takes the hemicube's row
@@ -379,9 +377,9 @@ class Indirect:
         """Elements: the texels on each face's grid nodes (vectorized over faces)."""
         tx = self.texels
         res = np.asarray(self.input.views.resolution, np.int64).reshape(-1, 2)
-        self._gu = axis_nodes(res[:, 0], self.stride)
-        self._gv = axis_nodes(res[:, 1], self.stride)
-        (ou, pu), (ov, pv) = self._gu, self._gv
+        self.node_axes_u = axis_nodes(res[:, 0], self.stride)
+        self.node_axes_v = axis_nodes(res[:, 1], self.stride)
+        (ou, pu), (ov, pv) = self.node_axes_u, self.node_axes_v
         a = nearest_node(ou, pu, tx.face, tx.i)
         b = nearest_node(ov, pv, tx.face, tx.j)
         el_key = packed_keys.pack(tx.face, a, b)            # (face, a, b) of the nearest node
@@ -389,7 +387,7 @@ class Indirect:
         nodes = np.flatnonzero(on_node)
         nodes = nodes[np.argsort(el_key[nodes], kind="stable")]
         keys = el_key[nodes]
-        at = sampling.find_keys(keys, el_key)
+        at = packed_keys.find_keys(keys, el_key)
         of = at.copy()
         # texels whose node has no texel: the nearest element of their face
         lost = np.flatnonzero(at < 0)
@@ -434,7 +432,7 @@ class Indirect:
         self.element_of_texel = of                  # (N,) element of each texel, -1: none
         self.element_ab = np.stack(packed_keys.unpack(keys)[1:], 1)
         self.element_key = keys                     # (Ne,) (face, a, b), ascending
-        self._texel_ok = keep
+        self.texel_ok = keep
 
     def _hidden_fraction(self, idx):
         """(k,) :func:`.cover.hidden_fraction` at texels ``idx`` (0 without a tracer)."""
@@ -448,7 +446,7 @@ class Indirect:
                                           rays=BURIAL_PROBE)
 
     def _sum(self, x):
-        of, ok = self.element_of_texel, self._texel_ok
+        of, ok = self.element_of_texel, self.texel_ok
         Ne = len(self.element_texel)
         x = np.asarray(x, np.float64)
         if x.ndim == 1:
@@ -468,7 +466,7 @@ class Indirect:
         """(patch_of (Ne,), polygons (M,K,3), areas (M,), contours): blocks of
         ``q`` x ``q`` elements (:func:`.patches.patch_geometry`)."""
         return patches_mod.patch_geometry(
-            self.input, self.faces, self.texels, self._texel_ok, self.element_texel,
+            self.input, self.faces, self.texels, self.texel_ok, self.element_texel,
             self.element_of_texel, self.element_ab, self.texels.face[self.element_texel],
             lambda *a: radiosity.patch_rectangles(rc, *a), q, self.frames, self.planar)
 
@@ -508,7 +506,7 @@ class Indirect:
                 pass
         return self.final_irradiance
 
-    def _first_element(self, ms):
+    def first_element_of(self, ms):
         """An element of each patch ``ms``."""
         sv = self.solver
         first = np.full(sv.n_patches, len(sv.patch_of), np.int64)
@@ -563,7 +561,7 @@ class Indirect:
         return self.pool.rows(points, normals, self._hit_items(), self.solver.n_patches,
                               self.hemicube_res)
 
-    def _columns(self, ms):
+    def factor_columns(self, ms):
         """Solver hook: factor columns (elements x patch) for patches ``ms``."""
         rc = self.elements
         if self.form_factors == "hemicube":

@@ -19,7 +19,7 @@ import numpy as np
 from .area_lights import area_light_factor
 from .emitters import spot_mask_dirs
 from .lights import point_light_factor, sun_light_factor
-from .sample_points import concentric_disk, cone_directions, receiver_shifts, sobol_2d
+from .emitter_samples import concentric_disk, cone_directions, receiver_shifts, sobol_2d
 from .shadow_fraction import BLOCK, MASK_SAMPLES, visible_fraction
 from .vectors import tangent_frames, unit
 from .visibility import shadow_segments

@@ -15,7 +15,7 @@ import numpy as np
 
 from .color import LUMA
 from .formfactor import polygon_form_factors
-from .sample_points import receiver_shifts, sobol_2d
+from .emitter_samples import receiver_shifts, sobol_2d
 from .shadow_fraction import BLOCK, sample_fraction
 
 __all__ = ["mesh_irradiance"]

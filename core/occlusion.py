@@ -35,20 +35,21 @@ known about their visibility; F is then zero or tiny).
 
 import numpy as np
 
-from .sample_points import (concentric_disk, pieces_map, polygon_map, polygon_samples,
+from .emitter_samples import (concentric_disk, pieces_map, polygon_map, polygon_samples,
                             receiver_shifts, sobol_2d)
 from .surface_factors import surface_factors
 from .visibility import shadow_segments
 
 __all__ = ["occluded_polygon_factors", "occluded_factor_matrix",
            "adaptive_fraction", "polygon_factors", "surface_factors", "sobol_2d",
-           "polygon_samples", "receiver_shifts", "concentric_disk"]
+           "polygon_samples", "receiver_shifts", "concentric_disk", "adaptive_visible",
+           "sample_kernel"]
 
 _RAYS_PER_BLOCK = 1 << 19
 
 
 # -- the adaptive engine ---------------------------------------------------------
-def _adaptive(points, normals, tracer, batch, n_max, min_samples, tol):
+def adaptive_visible(points, normals, tracer, batch, n_max, min_samples, tol):
     """Weighted visible fraction with adaptive doubling.
 
     ``batch(idx, lo, hi)`` returns ``(ends (n, k, 3), end_normals or None,
@@ -136,10 +137,10 @@ def adaptive_fraction(points, normals, tracer, batch, n_max, min_samples, tol=0.
     """
     if straddle is not None and np.any(straddle):
         batch = _positive_first(batch, int(n_max), np.asarray(straddle, bool), window)
-    return _adaptive(points, normals, tracer, batch, int(n_max), min_samples, tol)[0]
+    return adaptive_visible(points, normals, tracer, batch, int(n_max), min_samples, tol)[0]
 
 
-def _per_sample_kernel(P, N, Y, en, two_sided):
+def sample_kernel(P, N, Y, en, two_sided):
     D = Y - P[:, None, :]
     r2 = np.einsum("nkj,nkj->nk", D, D)
     good = r2 > 0
@@ -244,7 +245,7 @@ def occluded_polygon_factors(points, normals, polygon, tracer, two_sided=False,
     def batch(idx, lo, hi):
         Y = mapper(sobol_2d(lo, hi, shifts[idx]))              # (n, k, 3)
         en = np.broadcast_to(n_e, Y.shape)
-        w = _per_sample_kernel(P[idx], Nn[idx], Y, en, two_sided)
+        w = sample_kernel(P[idx], Nn[idx], Y, en, two_sided)
         return Y, en, w, False
 
     todo = np.flatnonzero(F > 0)
@@ -252,7 +253,7 @@ def occluded_polygon_factors(points, normals, polygon, tracer, two_sided=False,
     rays = np.zeros(len(P), np.int64)
     if todo.size:
         straddle = _straddles(P[todo], Nn[todo], np.broadcast_to(poly, (todo.size,) + poly.shape))
-        f, r = _adaptive(P[todo], Nn[todo], tracer,
+        f, r = adaptive_visible(P[todo], Nn[todo], tracer,
                          _positive_first(lambda i, lo, hi: batch(todo[i], lo, hi),
                                          int(max_samples), straddle),
                          int(max_samples), min_samples, tol)
@@ -306,10 +307,10 @@ def occluded_surface_factors(points, normals, pieces, tracer, unoccluded, min_sa
     def batch(idx, lo, hi):
         k = todo[idx]
         Y, en = mapper(sobol_2d(lo, hi, shifts[k]))              # (n, s, 3) each
-        return Y, en, _per_sample_kernel(P[k], Nn[k], Y, en, False), False
+        return Y, en, sample_kernel(P[k], Nn[k], Y, en, False), False
 
     straddle = np.ones(todo.size, bool)       # pieces facing away weigh nothing
-    frac, _ = _adaptive(P[todo], Nn[todo], tracer,
+    frac, _ = adaptive_visible(P[todo], Nn[todo], tracer,
                         _positive_first(batch, int(max_samples), straddle),
                         int(max_samples), min_samples, tol)
     out = F.copy()
@@ -392,10 +393,10 @@ def occluded_factor_matrix(points, normals, polygons, tracer, min_samples=16,
         uv = sobol_2d(lo, hi, shifts[idx])                        # (n, k, 2)
         Y = (o[idx, None] + uv[..., :1] * a[idx, None] + uv[..., 1:] * b[idx, None])
         e = np.broadcast_to(en[idx, None], Y.shape)
-        return Y, e, _per_sample_kernel(Pp[idx], Np[idx], Y, e, given), False
+        return Y, e, sample_kernel(Pp[idx], Np[idx], Y, e, given), False
 
     straddle = _straddles(Pp, Np, Q[qj])
-    frac, _ = _adaptive(Pp, Np, tracer, _positive_first(batch, int(max_samples), straddle),
+    frac, _ = adaptive_visible(Pp, Np, tracer, _positive_first(batch, int(max_samples), straddle),
                         int(max_samples), min_samples, tol)
     Fv = F[ri, qj]
     val = np.where(frac == 1.0, Fv, Fv * frac)

@@ -23,7 +23,7 @@ from . import views as views_mod
 #: its face's triangles.
 FULL_TOL = 0.01
 
-__all__ = ["area2", "convex_hull", "clip_convex", "clip_polygons", "newell",
+__all__ = ["area2", "area2_many", "convex_hull", "clip_convex", "clip_polygons", "newell",
            "patch_geometry", "face_hulls", "planar_faces"]
 
 
@@ -127,7 +127,7 @@ def clip_polygons(poly, count, clip):
     return P, cnt
 
 
-def _area2_many(P, cnt):
+def area2_many(P, cnt):
     """(n,) areas of padded 2-D polygons."""
     W = P.shape[1]
     k = np.arange(W)
@@ -207,8 +207,8 @@ def _on_surface(bi, ft, pf, flat2, poly, cut):
     d2 = np.where(ccw[:, None], d, b)
     clip = np.stack([a, b2, d2], axis=1)
     piece, pc = clip_polygons(C[owner], n[owner], clip)
-    area = _area2_many(piece, pc)
-    whole = _area2_many(C, n)[owner]
+    area = area2_many(piece, pc)
+    whole = area2_many(C, n)[owner]
     keep = (pc >= 3) & (area > 1e-12 * np.maximum(whole, 1e-300))
     piece, pc, owner = piece[keep], pc[keep], owner[keep]
     a, b2, d2, A, B, D = a[keep], b2[keep], d2[keep], A[keep], B[keep], D[keep]

@@ -397,9 +397,8 @@ class Solver:
             return self.matrix[:, m] if self.matrix is not None else self._columns[m]
         return None
 
-    def _factors(self, sel):
+    def factors_to(self, sel):
         """(N, k) factors from every receiver to patches ``sel`` (cached)."""
-        rc = self.rc
         need = [m for m in sel.tolist() if not self.have[m]]
         fresh = {}
         if need:
@@ -432,7 +431,7 @@ class Solver:
             full = np.zeros((L.shape[0], self.n_patches, 3), self.matrix.dtype)
             full[:, sel] = L                  # in the matrix's precision: no copy of it
             return np.pi * np.matmul(self.matrix[None], full).astype(np.float64)
-        return np.pi * np.matmul(self._factors(sel)[None], L)
+        return np.pi * np.matmul(self.factors_to(sel)[None], L)
 
     def steps(self):
         rc = self.rc

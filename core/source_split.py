@@ -20,10 +20,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import radiosity, visibility
+from . import radiosity
 from .formfactor import polygon_form_factors
-from . import cover
-from .patches import clip_polygons, newell, _area2_many
+from .patches import area2_many, clip_polygons
 from .texels import run_steps
 
 __all__ = ["split_correction", "split_steps", "SPREAD", "REACH"]
@@ -38,8 +37,7 @@ _BIG = 1e12
 #: Visible fractions (the solve's factor over the unoccluded one) between these are
 #: a partly hidden patch: occluded factors for its quadrants.
 VISIBLE = (0.05, 0.95)
-#: A split patch is cut into this many parts along each axis (4 on the atrium:
-#: RMSE 5.37 -> 5.47 %, mean +0.03 %, 1.4 x the time: not kept).
+#: A split patch is cut into this many parts along each axis (4: no better, docs/bake.md).
 PARTS = 2
 
 
@@ -80,7 +78,7 @@ def split_steps(ind, spread=SPREAD, reach=REACH, parts=PARTS, chunk=32):
     tx, rc, sv = ind.texels, ind.elements, ind.solver
     Ne, M = len(rc), sv.n_patches
     out = np.zeros((Ne, 3))
-    ok = ind._texel_ok & (tx.area > 0)
+    ok = ind.texel_ok & (tx.area > 0)
     idx = np.flatnonzero(ok)
     if not len(idx) or not np.any(tx.radiance0[idx] > 0):
         return out
@@ -141,7 +139,7 @@ def split_steps(ind, spread=SPREAD, reach=REACH, parts=PARTS, chunk=32):
                      np.stack([s1, t1], -1), np.stack([s0, t1], -1)], 2)   # (k,nq,4,2) ccw
     Q, cnt = clip_polygons(np.repeat(st, nq, axis=0), np.full(nq * k, K),
                            clip.reshape(nq * k, 4, 2))
-    Qa = _area2_many(Q, cnt).reshape(k, nq)
+    Qa = area2_many(Q, cnt).reshape(k, nq)
     Pa = Qa.sum(1)                                               # the polygon's area
     # power share over area share of each quadrant; a quadrant without polygon
     # area gives its power to the others
@@ -185,7 +183,7 @@ def split_steps(ind, spread=SPREAD, reach=REACH, parts=PARTS, chunk=32):
         parts_ = polys[(nq * rows[:, None] + np.arange(nq)).ravel()]
         Fq = polygon_form_factors(rc.points, rc.normals, parts_).reshape(Ne, nc, nq)
         Fu = Fq.sum(2)                                                 # the whole patch
-        Fs = np.asarray(sv._factors(sel[a0:b0]), np.float64)           # (Ne,c) the solve's
+        Fs = np.asarray(sv.factors_to(sel[a0:b0]), np.float64)           # (Ne,c) the solve's
         vis = np.where(Fu > 0, np.clip(Fs / np.where(Fu > 0, Fu, 1.0), 0.0, 1.0), 0.0)
         dF = np.einsum("erq,rqc->erc", Fq, cq - 1.0) * vis[..., None]  # (Ne,c,3)
         other = rf[:, None] != f[None, a0:b0]

@@ -14,7 +14,6 @@ import numpy as np
 
 from . import packed_keys
 from . import radiosity
-from . import sampling
 from . import cover
 from . import texels as texels_mod
 from .element_grid import bracket
@@ -67,16 +66,16 @@ def _pair_union(pairs, n):
 def _corners(ind):
     """(N,4) int32 element index of each texel's four surrounding elements (-1:
     missing) and (N,4) bilinear weights (a one-node axis repeats its node)."""
-    if ind._corner_cache is not None:
-        return ind._corner_cache
+    if ind.texel_corners is not None:
+        return ind.texel_corners
     tx = ind.texels
-    (ou, pu), (ov, pv) = ind._gu, ind._gv
+    (ou, pu), (ov, pv) = ind.node_axes_u, ind.node_axes_v
     a0, a1, s = bracket(ou, pu, tx.face, tx.i)
     b0, b1, t = bracket(ov, pv, tx.face, tx.j)
     want = packed_keys.pack(tx.face[:, None], np.c_[a0, a1, a0, a1], np.c_[b0, b0, b1, b1])
-    idx = sampling.find_keys(ind.element_key, want).astype(np.int32)
+    idx = packed_keys.find_keys(ind.element_key, want).astype(np.int32)
     wts = np.stack([(1 - s) * (1 - t), s * (1 - t), (1 - s) * t, s * t], 1)
-    ind._corner_cache = idx, wts
+    ind.texel_corners = idx, wts
     return idx, wts
 
 
@@ -183,7 +182,7 @@ def _column_matrix(ind, use):
     if (sv.matrix is not None and sv.matrix.dtype == np.float32 and sv.have.all()):
         return sv.matrix, np.asarray(use, np.int64)
     need = [m for m in use.tolist() if not sv.have[m]]
-    fresh = dict(zip(need, ind._columns(need))) if need else {}
+    fresh = dict(zip(need, ind.factor_columns(need))) if need else {}
     out = np.empty((len(ind.elements), len(use)), np.float32)
     for k, m in enumerate(use.tolist()):
         col = sv.column(m)
@@ -296,7 +295,7 @@ def _near_pairs(ind, cand, use, ref):
     poly = sv.polygons[use]
     centre = poly.mean(axis=1)
     radius = np.linalg.norm(poly - centre[:, None], axis=2).max(axis=1)
-    pface = sv.rc.face[ind._first_element(use)]
+    pface = sv.rc.face[ind.first_element_of(use)]
     own_ok = ~ind.planar[pface]
     Lm = (sv.shot_radiance[use] @ radiosity.LUMA) * np.pi
     Am = sv.patch_area[use]

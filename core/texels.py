@@ -16,7 +16,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import sampling
+from . import map_points
+
+from . import packed_keys
 from . import uv_raster
 from . import views as views_mod
 from .cover import (COVER_REACH, HIDDEN_POINT, NEAR_POINT, RECEIVERS, burial_rays, cell_offsets, flush,
@@ -102,7 +104,7 @@ class Texels:
 
     @property
     def keys(self):
-        return sampling.texel_keys(self.face, self.i, self.j)
+        return packed_keys.texel_keys(self.face, self.i, self.j)
 
 
 def cell_coverage(bi, ft, face, i, j):
@@ -132,7 +134,7 @@ def cell_centroids(bi, ft, face, i, j, points, normals):
         b = min(n, a + step)
         q = np.stack([i[a:b], j[a:b]], 1).astype(np.float64)[:, None] + off[None]
         owner = np.repeat(np.arange(b - a), K)
-        tri, _ = sampling.locate(bi, ft, np.repeat(face[a:b], K), q.reshape(-1, 2))
+        tri, _ = map_points.locate(bi, ft, np.repeat(face[a:b], K), q.reshape(-1, 2))
         ok = tri >= 0
         cnt = np.bincount(owner[ok], minlength=b - a)
         mean = np.stack([np.bincount(owner[ok], q.reshape(-1, 2)[ok, d], minlength=b - a)
@@ -140,14 +142,14 @@ def cell_centroids(bi, ft, face, i, j, points, normals):
         d2 = ((q - mean[:, None]) ** 2).sum(-1).reshape(-1)
         d2 = np.where(ok, d2, np.inf).reshape(b - a, K)
         near = q[np.arange(b - a), d2.argmin(axis=1)]
-        t2, b2 = sampling.locate(bi, ft, face[a:b], mean)
+        t2, b2 = map_points.locate(bi, ft, face[a:b], mean)
         miss = t2 < 0
         if miss.any():
-            t3, b3 = sampling.locate(bi, ft, face[a:b][miss], near[miss])
+            t3, b3 = map_points.locate(bi, ft, face[a:b][miss], near[miss])
             t2[miss], b2[miss] = t3, b3
         good = (cnt > 0) & (t2 >= 0)
         if good.any():
-            Pg, Ng = sampling.geometry(bi, t2[good], b2[good])
+            Pg, Ng = map_points.geometry(bi, t2[good], b2[good])
             P[a:b][good], N[a:b][good] = Pg, Ng
     return P, N
 
@@ -172,7 +174,7 @@ def _coverage_steps(bi, ft, face, i, j):
     cost = np.cumsum(np.prod(res, axis=1) * k * k)
     cuts = np.unique(np.concatenate([[0], np.searchsorted(cost, np.arange(1, cost[-1] // _CHUNK + 1)
                                                           * _CHUNK, side="right"), [len(faces)]]))
-    want = sampling.texel_keys(face, i, j)
+    want = packed_keys.texel_keys(face, i, j)
     for c0, c1 in zip(cuts[:-1], cuts[1:]):
         fs, kf, rs = faces[c0:c1], k[c0:c1], res[c0:c1]
         tri, owner = ft.gather(fs)
@@ -186,13 +188,13 @@ def _coverage_steps(bi, ft, face, i, j):
                         rs[owner, 0] * kf[owner], rs[owner, 1] * kf[owner]], 1)
         t, y, x = uv_raster.texel_hits(sub, int(win[:, 2].max()), int(win[:, 3].max()),
                                        halfwidth=0.0, window=win)
-        keys = np.unique(sampling.texel_keys(fs[owner[t]], x, y))   # sub-samples, once each
-        sf, sx, sy = sampling.key_parts(keys)
+        keys = np.unique(packed_keys.texel_keys(fs[owner[t]], x, y))   # sub-samples, once each
+        sf, sx, sy = packed_keys.key_parts(keys)
         ks = kf[np.searchsorted(fs, sf)]
-        cell, cnt = np.unique(sampling.texel_keys(sf, sx // ks, sy // ks), return_counts=True)
-        at = sampling.find_keys(cell, want)
+        cell, cnt = np.unique(packed_keys.texel_keys(sf, sx // ks, sy // ks), return_counts=True)
+        at = packed_keys.find_keys(cell, want)
         ok = at >= 0
-        kc = kf[np.searchsorted(fs, sampling.key_parts(cell[at[ok]])[0])]
+        kc = kf[np.searchsorted(fs, packed_keys.key_parts(cell[at[ok]])[0])]
         out[ok] = cnt[at[ok]] / (kc * kc)
         yield c1 / len(faces)
     return out
@@ -202,7 +204,7 @@ def texels(bake_input, result, tracer=None, faces=None, quality=1.0):
     """The baked map vertices of a direct bake as :class:`Texels` (``tracer``:
     texels inside closed geometry get no area, see :func:`.cover.buried`).
 
-    ``faces`` (`sampling.FaceTriangles`, optional) saves rebuilding the index.
+    ``faces`` (`map_points.FaceTriangles`, optional) saves rebuilding the index.
     """
     return run_steps(texels_steps(bake_input, result, tracer, faces, quality=quality))
 
@@ -215,11 +217,11 @@ def texels_steps(bake_input, result, tracer=None, faces=None, gap=True, quality=
     baked = result.baked
     if baked is None or not len(baked):
         raise ValueError("indirect light: nothing was baked")
-    ft = faces if faces is not None else sampling.FaceTriangles.of_input(bi)
-    s = sampling.surface(bi, baked.samples(), inset=False)
+    ft = faces if faces is not None else map_points.FaceTriangles.of_input(bi)
+    s = map_points.surface(bi, baked.samples(), inset=False)
     side = np.asarray(result.side)
     sign = np.where(side[s.face] == 1, -1.0, 1.0)
-    alb = np.clip(sampling.albedo(bi, s), 0.0, 1.0)
+    alb = np.clip(map_points.albedo(bi, s), 0.0, 1.0)
     direct = np.asarray(baked.radiance, np.float64)
     cov = yield from within(_coverage_steps(bi, ft, s.face, s.i, s.j), 0.0, 0.5)
     V = bi.triangles

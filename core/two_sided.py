@@ -23,8 +23,9 @@ import dataclasses
 
 import numpy as np
 
-from . import sampling
-from .bake_assembly import Texels, fill_pages
+
+from . import packed_keys
+from .bake_assembly import BakedTexels, fill_pages
 from .weld import connected_components
 
 __all__ = ["SHARE", "open_faces", "two_sided_faces", "back_views", "with_back_faces",
@@ -122,7 +123,7 @@ def back_result(bi2, result, back_of):
     F = len(result.side)
     B = len(back_of)
     t = result.baked
-    f, i, j = sampling.key_parts(t.keys)
+    f, i, j = packed_keys.key_parts(t.keys)
     fb = np.full(F, -1, np.int64)
     fb[back_of] = F + np.arange(B)
     side = np.asarray(result.side)
@@ -135,13 +136,13 @@ def back_result(bi2, result, back_of):
         d0 = np.where(was_back[:, None], other_dirs, dirs)
         d1 = np.where(was_back[:, None], dirs, other_dirs)
     k = np.flatnonzero(two)
-    keys = np.concatenate([t.keys, sampling.texel_keys(fb[f[k]], i[k], j[k])])
+    keys = np.concatenate([t.keys, packed_keys.texel_keys(fb[f[k]], i[k], j[k])])
 
     def cat(a, b):
         return np.concatenate([a, b])
     front_rad = np.where(two[:, None], rad0, t.radiance)
     other = np.where(two[:, None], rad1, t.other)
-    baked = Texels(keys, cat(t.tri, t.tri[k]), cat(t.bary, t.bary[k]),
+    baked = BakedTexels(keys, cat(t.tri, t.tri[k]), cat(t.bary, t.bary[k]),
                    cat(t.inside, t.inside[k]), cat(t.interior, t.interior[k]),
                    cat(front_rad, rad1[k]).astype(np.float32),
                    None if dirs is None else cat(np.where(two[:, None], d0, dirs), d1[k]),

@@ -2,7 +2,7 @@
 # Set up (or reuse) the environments, then run the tests.
 #   scripts/test.sh [pytest args]          the whole suite (CI: .ci/run)
 #   scripts/test.sh --fast [pytest args]   without the tests marked slow
-#                                          (tests/conftest.py SLOW): core and
+#                                          (marked @pytest.mark.slow): core and
 #                                          quick Blender tests, about 2 minutes
 # The tests run on SHADOW_MAPS_TEST_WORKERS pytest-xdist workers (default 2, the
 # machine's cores; 0: in this process, one after another). Tests that share a

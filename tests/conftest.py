@@ -1,9 +1,10 @@
-"""Make the checkout importable as the package ``shadow_maps``; mark the slow tests.
+"""Make the checkout importable as the package ``shadow_maps``; order the tests.
 
 The repository root *is* the extension package, whatever the clone's folder is
-called, so the tests load it under its real name from the checkout. Tests
-listed in :data:`SLOW` get the ``slow`` marker: ``scripts/test.sh --fast``
-(``pytest -m "not slow"``) leaves them out; the default run keeps them.
+called, so the tests load it under its real name from the checkout. Slow tests
+mark themselves (``@pytest.mark.slow``, or ``pytestmark`` for a whole file):
+``scripts/test.sh --fast`` (``pytest -m "not slow"``) leaves them out; the
+default run keeps them.
 """
 import pathlib
 import sys
@@ -12,49 +13,14 @@ import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared"
-sys.path.insert(0, str(ROOT / "scripts"))
-sys.path.insert(0, str(ROOT / "tests"))        # dask_farm: a farm of real processes
-sys.path.insert(0, str(ROOT / "sample_blends"))  # scenes: the procedural scenes
+#: On the path once for every test: the set-up scripts (checkout), the shared
+#: helpers (tests/: the farm, the furnace; tests/core, tests/blender: helpers beside
+#: the tests) and the procedural scenes (sample_blends/).
+for _folder in ("scripts", "tests", "tests/core", "tests/blender", "sample_blends"):
+    sys.path.insert(0, str(ROOT / _folder))
 from checkout import alias_checkout  # noqa: E402
 
 alias_checkout()
-
-#: Left out of the fast tier: whole files (Blender bakes, Cycles renders, the
-#: built zip and the Blender 5.0 run, the Blender farm bake) and single tests
-#: that take over ~5 s on a shared 2-core machine. Node ids without parameters.
-SLOW = frozenset({
-    "tests/blender/test_bake_operator.py",
-    "tests/blender/test_covered_texels.py",
-    "tests/blender/test_emitters_vs_cycles.py",
-    "tests/blender/test_extension_package.py",
-    "tests/blender/test_farm_bake.py",
-    "tests/blender/test_indirect_bake.py",
-    "tests/blender/test_lighting_maps.py::test_lighting_maps_keep_a_texture_finer_than_the_texels",
-    "tests/blender/test_modifiers.py",
-    "tests/blender/test_instances.py",
-    "tests/blender/test_directional_maps.py::test_directional_maps_follow_a_normal_map_within_five_percent_of_cycles",
-    "tests/blender/test_directional_maps.py::test_directional_maps_follow_a_bump_node",
-    "tests/blender/test_directional_maps.py::test_directional_maps_follow_the_sun_of_an_hdri_world",
-    "tests/blender/test_lighting_maps.py::test_live_specular_brings_the_mean_within_two_percent_of_cycles",
-    "tests/blender/test_lighting_maps.py::test_a_lighting_preview_rolled_back_restores_a_radiance_or_lighting_bake",
-    "tests/blender/test_lighting_maps.py::test_cli_maps_option_bakes_lighting_maps_and_refuses_bad_values",
-    "tests/blender/test_world.py::test_open_box_under_a_uniform_world_matches_cycles",
-    "tests/blender/test_world.py::test_window_room_lit_by_an_hdri_matches_cycles",
-    "tests/blender/test_world.py::test_ground_under_the_sky_texture_matches_cycles",
-    "tests/blender/test_world.py::test_lamps_and_world_bake_the_sum_of_the_two_apart",
-    "tests/core/test_emitters.py::test_penumbra_halo_catches_the_edge_of_a_soft_shadow",
-    "tests/core/test_farm.py::test_indirect_pass_on_the_farm_equals_the_local_pool",
-    "tests/core/test_farm.py::test_lighting_maps_bake_on_the_farm_as_locally",
-    "tests/core/test_furnace.py",
-    "tests/core/test_htf.py::test_fuzz_only_htferror_escapes",
-    "tests/core/test_indirect.py::test_closed_box_with_one_emitting_wall_absorbs_what_it_emits",
-    "tests/core/test_indirect.py::test_furnace_converges_to_emission_over_one_minus_albedo",
-    "tests/core/test_indirect.py::test_no_light_under_a_resting_box_and_deterministic_whatever_the_executor",
-    "tests/core/test_indirect.py::test_shots_land_where_the_rays_land",
-    "tests/core/test_back_faces.py::test_furnace_of_single_sided_planes_seen_from_both_sides",
-    "tests/blender/test_two_sided.py",
-})
-
 
 #: The longest tests and fixtures first (about 20 s and more alone on a 2-core
 #: machine, longest first), so that ``-n 2`` (scripts/test.sh, pytest-xdist)
@@ -115,10 +81,6 @@ def _shared_fixture(item):
 
 
 def pytest_collection_modifyitems(config, items):
-    for item in items:
-        test = item.nodeid.split("[")[0]
-        if test in SLOW or test.split("::")[0] in SLOW:
-            item.add_marker(pytest.mark.slow)
     # With pytest-xdist's --dist loadgroup (scripts/test.sh): tests that share a
     # module- or session-scoped fixture (a farm, a shared bake and render, the built
     # zip) run on one worker, so it is made once as in a serial run; the others go

@@ -30,7 +30,7 @@ def furnace_indirect(bake_input, result, tracer, c, **options):
     ind.solver = radiosity.Solver(
         rc, threshold=sv.threshold, bounces=sv.bounces, ambient=sv.ambient,
         patches=(sv.patch_of, sv.polygons, sv.patch_area), batch=sv.batch,
-        columns=ind._columns)
+        columns=ind.factor_columns)
     return ind
 
 
@@ -45,7 +45,7 @@ def with_albedo(ind, rho):
     sv = radiosity.Solver(
         rc, threshold=old.threshold, bounces=old.bounces, ambient=old.ambient,
         patches=(old.patch_of, old.polygons, old.patch_area), batch=old.batch,
-        columns=ind._columns)
+        columns=ind.factor_columns)
     sv.set_matrix(old.matrix)
     sv.set_landing(old.landing)
     sv.escape, sv.absorb, sv.transfer = old.escape, old.absorb, old.transfer

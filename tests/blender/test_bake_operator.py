@@ -1,7 +1,6 @@
 """The bake through the real operators and session, in real Blender."""
 import json
 import pathlib
-import sys
 
 import bpy
 import numpy as np
@@ -9,37 +8,11 @@ import pytest
 
 from shadow_maps.addon import bake_session, results, scene_io
 from shadow_maps.core import executors
+from helpers import image_bytes, snapshot
+
+pytestmark = pytest.mark.slow      # the whole file: out of the fast tier
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
-
-
-def snapshot():
-    """Everything a bake may touch, as comparable plain data."""
-    state = {"images": sorted(i.name for i in bpy.data.images),
-             "materials": sorted(m.name for m in bpy.data.materials), "objects": {}}
-    for obj in bpy.data.objects:
-        entry = {"props": sorted(obj.keys()),
-                 "slots": [(s.link, s.material.name if s.material else None)
-                           for s in obj.material_slots]}
-        if obj.type == 'MESH':
-            mesh = obj.data
-            entry.update(uv=sorted(mesh.uv_layers.keys()),
-                         attributes=sorted(a.name for a in mesh.attributes),
-                         mesh_props=sorted(mesh.keys()))
-        state["objects"][obj.name] = entry
-    for mat in bpy.data.materials:
-        if mat.node_tree is not None:
-            state[f"nodes {mat.name}"] = sorted(
-                (n.bl_idname, n.name) for n in mat.node_tree.nodes) + sorted(
-                (l.from_node.name, l.from_socket.identifier, l.to_node.name,
-                 l.to_socket.identifier) for l in mat.node_tree.links)
-    for light in bpy.data.lights:
-        state[f"light {light.name}"] = (light.type, light.energy, tuple(light.color))
-    return state
-
-
-def image_bytes(image):
-    return [bytes(p.packed_file.data) for p in image.packed_files]
 
 
 @pytest.mark.parametrize("stop_after", [0, 1, 3])
@@ -122,7 +95,6 @@ def test_eevee_render_of_baked_cornell_box_matches_cycles_direct_light(cornell):
     Cycles' own noise at 256 samples is about 0.5 % here (two seeds compared); the
     rest is the maps' bilinear reconstruction at 1 cm texels and penumbra sampling.
     """
-    sys.path.insert(0, str(ROOT / "tests" / "blender"))
     import render_compare as rc
     cornell.shadow_maps.texel_size = 0.01
     cornell.shadow_maps.indirect = False

@@ -7,92 +7,26 @@ the file, object or option, no traceback, and nothing written or changed on disk
 outside what was asked. Operator cases check CANCELLED (a RuntimeError carrying the
 report, in background mode) and nothing left in ``bpy.data``.
 """
-import hashlib
 import json
 import math
 import os
 import pathlib
 import shutil
 import re
-import subprocess
-import sys
 
 import bpy
 import pytest
 
 from shadow_maps.addon import cli, results
 from shadow_maps.core import map_files
+from helpers import TEXEL, build_cube, ok, one_error, run_cli, tree
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
-TEXEL = "0.5"
-
-
-def run_cli(*args):
-    return subprocess.run([sys.executable, str(ROOT / "scripts" / "shadow_maps_cli.py"),
-                           *map(str, args)], capture_output=True, text=True, timeout=300)
-
-
-def one_error(result, *words):
-    """The single error line of a failed command (exit 1, no traceback)."""
-    output = result.stdout + result.stderr
-    assert result.returncode == 1, output[-3000:]
-    assert "Traceback" not in output, output[-3000:]
-    errors = [l for l in result.stderr.splitlines() if l.startswith("shadow_maps: error:")]
-    assert len(errors) == 1, output[-3000:]
-    for word in words:
-        assert word in errors[0], errors[0]
-    return errors[0]
-
-
-def ok(result):
-    output = result.stdout + result.stderr
-    assert result.returncode == 0, output[-3000:]
-    assert "Traceback" not in output, output[-3000:]
-    return result
-
-
-def tree(folder):
-    """{relative path: sha256 of the bytes, or '-> target' for a link} under ``folder``."""
-    out = {}
-    for dirpath, dirnames, filenames in os.walk(folder):
-        for name in dirnames + filenames:
-            path = os.path.join(dirpath, name)
-            rel = os.path.relpath(path, folder)
-            if os.path.islink(path):
-                out[rel] = "-> " + os.readlink(path)
-            elif os.path.isfile(path):
-                out[rel] = hashlib.sha256(pathlib.Path(path).read_bytes()).hexdigest()
-            else:
-                out[rel] = "dir"
-    return out
 
 
 def data_counts():
     return {kind: len(getattr(bpy.data, kind))
             for kind in ("objects", "meshes", "materials", "images", "scenes")}
-
-
-def build_cube(path, names=("Cube",), nan_vertex=False):
-    """Save a .blend of cubes (named ``names``) lit by a point light; returns its path."""
-    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
-    scene = bpy.context.scene
-    for k, name in enumerate(names):
-        bpy.ops.mesh.primitive_cube_add(location=(3.0 * k, 0.0, 0.0))
-        bpy.context.object.name = name
-    if nan_vertex:
-        bpy.data.objects[names[0]].data.vertices[0].co = (math.nan, 0.0, 0.0)
-    light = bpy.data.lights.new("Lamp", 'POINT')
-    light.energy = 500.0
-    lamp = bpy.data.objects.new("Lamp", light)
-    lamp.location = (2.0, -3.0, 4.0)
-    scene.collection.objects.link(lamp)
-    scene.shadow_maps.objects = 'ALL'
-    scene.shadow_maps.texel_size = float(TEXEL)
-    scene.shadow_maps.indirect = False
-    path.parent.mkdir(parents=True, exist_ok=True)
-    bpy.ops.wm.save_as_mainfile(filepath=str(path))
-    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
-    return path
 
 
 @pytest.fixture

@@ -7,16 +7,15 @@ the light emitted into the closed gap must reach the room only through the gap's
 openings, as in Cycles.
 """
 import pathlib
-import sys
 
 import bpy
 import numpy as np
 import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT / "tests" / "blender"))
-sys.path.insert(0, str(ROOT / "sample_blends"))
 import render_compare as rc  # noqa: E402
+
+pytestmark = pytest.mark.slow      # the whole file: out of the fast tier
 
 #: The issue's Cornell box: its light an emissive quad this far below the ceiling.
 PANEL_GAP = 0.0008

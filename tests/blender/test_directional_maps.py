@@ -7,10 +7,11 @@ direction image is made, shown, restored and cleared with its lighting map.
 """
 import bpy
 import numpy as np
+import pytest
 
 from shadow_maps.addon import directional, results
 from render_compare import eevee_engine, relative_rmse, render_linear
-from test_lighting_maps import EEVEE_FILTER, SIZE, bake, lit_plane, node_state, slot_state
+from helpers import EEVEE_FILTER, SIZE, TEXEL, bake_scene, build_cube, data_state, hdri_image, lighting_image, lit_plane, node_state, ok, one_error, run_cli, set_world, slot_state, snapshot, tree, user_scene
 
 #: height-field slope amplitude of the normal map (max tilt atan(SLOPE * sqrt 2) = 32 deg)
 SLOPE = 0.45
@@ -83,11 +84,11 @@ def with_and_without_directions(scene, cycles, label):
     """Bake lighting maps with and then without *Directional* and compare each Eevee
     render with ``cycles``: ``(with, without)``, each (RMSE, mean (3,)), printed."""
     scene.shadow_maps.directional = True
-    bake(scene, 'LIGHTING')
+    bake_scene(scene, 'LIGHTING')
     with_dirs = figure(scene, cycles)
     bpy.ops.shadow_maps.live_lighting()
     scene.shadow_maps.directional = False
-    bake(scene, 'LIGHTING')
+    bake_scene(scene, 'LIGHTING')
     plain = figure(scene, cycles)
     print(f"\n{label} vs Cycles: directional RMSE {100 * with_dirs[0]:.2f} % (mean "
           f"{np.round(100 * with_dirs[1], 2)} %), plain lighting map RMSE "
@@ -95,6 +96,7 @@ def with_and_without_directions(scene, cycles, label):
     return with_dirs, plain
 
 
+@pytest.mark.slow
 def test_directional_maps_follow_a_normal_map_within_five_percent_of_cycles():
     """A 2 m wall with a 512² normal map (8 periods of bumps tilting up to 32°), baked
     at 5 cm texels, lit from one side by a point light 33° above the wall's plane at
@@ -108,7 +110,7 @@ def test_directional_maps_follow_a_normal_map_within_five_percent_of_cycles():
     scene, wall = wall_scene(material)
     cycles, _ = render_linear(scene, 'CYCLES', SIZE, samples=128, max_bounces=0)
     scene.shadow_maps.directional = True
-    bake(scene, 'LIGHTING')
+    bake_scene(scene, 'LIGHTING')
     lit = results.baked_image(wall)
     direction = directional.direction_image(lit)
     assert direction is not None and direction.name == "ShadowMap wall_dir"
@@ -118,7 +120,7 @@ def test_directional_maps_follow_a_normal_map_within_five_percent_of_cycles():
     with_dirs = figure(scene, cycles)
     bpy.ops.shadow_maps.live_lighting()
     scene.shadow_maps.directional = False
-    bake(scene, 'LIGHTING')
+    bake_scene(scene, 'LIGHTING')
     assert directional.direction_image(results.baked_image(wall)) is None
     assert "ShadowMap wall_dir" not in bpy.data.images
     plain = figure(scene, cycles)
@@ -129,12 +131,12 @@ def test_directional_maps_follow_a_normal_map_within_five_percent_of_cycles():
     assert plain[0] > max(0.10, 2 * with_dirs[0])
 
 
+@pytest.mark.slow
 def test_directional_maps_follow_the_sun_of_an_hdri_world():
     """The normal-mapped wall lit by an equirectangular world instead of a lamp: a dim
     sky and a small sun about 51 degrees from the wall's normal (``test_world.hdri_image``).
     The sun's part keeps its direction (its pixels' mean), the sky's goes in as
     plain light."""
-    from test_world import hdri_image, set_world
     material = bumpy_material(normal_map_image())
     scene, wall = wall_scene(material)
     bpy.data.objects.remove(bpy.data.objects["light"])
@@ -163,6 +165,7 @@ def height_image(n=512, periods=PERIODS):
     return image
 
 
+@pytest.mark.slow
 def test_directional_maps_follow_a_bump_node():
     """The same wall with a Bump node (distance 0.1 m on that height field: tilts up to
     about 32 degrees) instead of the normal map: directional maps 0.83 % relative RMSE
@@ -189,13 +192,12 @@ def test_directional_maps_follow_a_bump_node():
 def test_directional_bake_live_baked_and_clear_restore_everything():
     """Directional bake, Live, Baked, Clear: the user's material (its nodes), the
     slots and the images are as before; the direction image goes with its map."""
-    from test_bake_operator import snapshot
     image = normal_map_image(64, 2)
     material = bumpy_material(image)
     scene, wall = wall_scene(material, texel=0.2)
     before, before_nodes, before_slots = snapshot(), node_state(material), slot_state(wall)
     scene.shadow_maps.directional = True
-    bake(scene, 'LIGHTING')
+    bake_scene(scene, 'LIGHTING')
     assert "ShadowMap wall_dir" in bpy.data.images
     assert bpy.ops.shadow_maps.live_lighting() == {'FINISHED'}
     assert slot_state(wall) == before_slots and node_state(material) == before_nodes
@@ -213,7 +215,6 @@ def test_hook_up_with_a_direction_image_restores_and_clears_exactly():
     lighting maps' hook-up scene): every converted BSDF reads the direction image;
     restore gives back the slots and the user's materials exactly; clear removes
     both images."""
-    from test_lighting_maps import data_state, lighting_image, user_scene
     obj = user_scene()
     before_slots, before_data = slot_state(obj), data_state()
     image = lighting_image()
@@ -237,7 +238,6 @@ def test_cli_directional_option(tmp_path):
     """``--maps lighting --directional --save --out`` writes ``<map>_dir.exr`` beside
     the lighting map (and into the ``--out`` folder) and the saved scene shows it; ``--directional`` with radiance maps is
     one error line naming the option, and nothing is written."""
-    from test_cli import TEXEL, build_cube, ok, one_error, run_cli, tree
     blend = build_cube(tmp_path / "scene" / "cube.blend")
     before = tree(blend.parent)
     one_error(run_cli("bake", blend, "--maps", "radiance", "--directional", "--save"),
@@ -274,7 +274,7 @@ def test_directional_bake_with_bounces_keeps_the_lighting_map():
     pixels = {}
     for on in (False, True):
         scene.shadow_maps.directional = on
-        bake(scene, 'LIGHTING')
+        bake_scene(scene, 'LIGHTING')
         image = results.baked_image(wall)
         pixels[on] = np.array(image.pixels[:], np.float32)
         if on:

@@ -31,8 +31,9 @@ import pytest
 
 from shadow_maps.addon import scene_lights
 from shadow_maps.core import direct
-from shadow_maps.core import emitters as em
 from shadow_maps.core import visibility
+
+pytestmark = pytest.mark.slow      # the whole file: out of the fast tier
 
 W = 32                # texels per side
 SIZE = 2.0            # receiver plane side (m), centred at the origin, z = 0

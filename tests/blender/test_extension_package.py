@@ -10,6 +10,8 @@ import zipfile
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.slow      # the whole file: out of the fast tier
+
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 BLENDER5_PYTHON = ROOT / ".venv-blender5" / "bin" / "python"
 

@@ -17,12 +17,11 @@ distributed = pytest.importorskip("distributed")
 import dask_farm  # noqa: E402
 from shadow_maps.addon import bake_session, cli, results, scene_io  # noqa: E402
 from shadow_maps.core import executors  # noqa: E402
+from helpers import image_bytes, snapshot
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
-from test_bake_operator import image_bytes, snapshot  # noqa: E402
 
-pytestmark = pytest.mark.timeout(240)
+pytestmark = [pytest.mark.timeout(240), pytest.mark.slow]     # slow: out of the fast tier
 
 
 @pytest.fixture(scope="module")

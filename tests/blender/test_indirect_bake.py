@@ -1,6 +1,5 @@
 """Inter-reflection through the real operator and session, in real Blender."""
 import pathlib
-import sys
 
 import bpy
 import numpy as np
@@ -10,9 +9,10 @@ from shadow_maps.addon import bake_session, results, scene_io
 from shadow_maps.core import executors
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT / "tests" / "blender"))
 import render_compare as rc  # noqa: E402
-from test_bake_operator import image_bytes, snapshot  # noqa: E402
+from helpers import image_bytes, new_session, run_until, snapshot
+
+pytestmark = pytest.mark.slow      # the whole file: out of the fast tier
 
 
 def test_eevee_render_of_baked_cornell_box_matches_cycles_path_traced(cornell):
@@ -39,21 +39,6 @@ def test_eevee_render_of_baked_cornell_box_matches_cycles_path_traced(cornell):
     assert count > 0.4 * size * size
     assert rmse < 0.04
     assert np.all(np.abs(mean) < 0.01)
-
-
-def _session(context, executor=None):
-    return bake_session.BakeSession(context, scene_io.target_objects(context, 'ALL'),
-                                    executor=executor)
-
-
-def _run_until(session, phase, extra=0):
-    it = session.steps()
-    for _ in it:
-        if session.phase == phase:
-            break
-    for _ in range(extra):
-        next(it)
-    return it
 
 
 def test_bake_with_indirect_is_brighter_deterministic_and_saved_in_the_images(cornell):
@@ -122,8 +107,8 @@ def test_stopped_indirect_pass_restores_the_scene_exactly(cornell):
     """Esc during the indirect pass with 'Keep Partial Bake' off: the preview that was
     shown is undone -- for a scene never baked, and for one baked before."""
     before = snapshot()
-    session = _session(bpy.context)
-    _run_until(session, 'INDIRECT', extra=2)
+    session = new_session(bpy.context)
+    run_until(session, 'INDIRECT', extra=2)
     session.preview()
     assert snapshot() != before                      # the preview is on the objects
     session.rollback()
@@ -133,8 +118,8 @@ def test_stopped_indirect_pass_restores_the_scene_exactly(cornell):
     objects = scene_io.target_objects(bpy.context, 'ALL')
     baked = snapshot()
     pixels = {o.name: image_bytes(results.baked_image(o)) for o in objects}
-    session = _session(bpy.context)
-    _run_until(session, 'INDIRECT', extra=1)
+    session = new_session(bpy.context)
+    run_until(session, 'INDIRECT', extra=1)
     session.preview()
     session.preview()                                # a second update replaces the first
     session.rollback()
@@ -157,11 +142,11 @@ def test_stopped_indirect_pass_keeps_the_light_so_far(cornell):
     with executors.SerialExecutor() as ex:
         for ambient in (False, True):
             cornell.shadow_maps.indirect_ambient = ambient
-            full = _session(bpy.context, ex)
+            full = new_session(bpy.context, ex)
             for _ in full.steps():
                 pass
-            part = _session(bpy.context, ex)
-            _run_until(part, 'INDIRECT', extra=1)
+            part = new_session(bpy.context, ex)
+            run_until(part, 'INDIRECT', extra=1)
             sums[ambient] = light(full), light(part)
             direct = sum(float(p[..., :3].sum()) for p in part.run.result().pages)
             part.finish()
@@ -231,7 +216,6 @@ def test_atrium_render_matches_path_tracing():
     per channel: a regression guard; the bake was -3 % before texels inside geometry
     took a neighbour's light and patches became one element, -10 % before hidden
     element nodes and covered texels were handled."""
-    sys.path.insert(0, str(ROOT / "sample_blends"))
     import build_samples
     scene = build_samples.build_atrium()
     s = scene.shadow_maps

@@ -4,7 +4,6 @@ Linked duplicates (objects sharing one mesh) each get their own UVs and light on
 display helper (addon/display_mesh.py); curves and texts are baked as the mesh
 Cycles renders and shown the same way. Each test measures the Eevee render of the
 maps against Cycles path tracing, per instance (render_compare.instance_labels)."""
-import sys
 import pathlib
 
 import bpy
@@ -14,9 +13,10 @@ import pytest
 from shadow_maps.addon import display_mesh, results, scene_io
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT / "tests" / "blender"))
 import render_compare as rc  # noqa: E402
-from test_modifiers import diffuse, mesh_state, stack_state  # noqa: E402
+from helpers import diffuse, mesh_state, stack_state
+
+pytestmark = pytest.mark.slow      # the whole file: out of the fast tier
 
 
 def lights(scene):

@@ -11,71 +11,7 @@ import pytest
 
 from shadow_maps.addon import map_images, results, scene_io
 from render_compare import eevee_engine, relative_rmse, render_linear
-
-SIZE = 128
-#: Eevee's film filter (px) in these comparisons: at 1.0 (Blackman-Harris) it spreads
-#: a pixel over its neighbours more than Cycles' 1 px box, which alone gives 5.9 % on
-#: the checker's 4-pixel squares; at 0.5 it is 0.2 %.
-EEVEE_FILTER = 0.5
-
-
-def checker_image(n=1024, square=32, dark=(0.08, 0.1, 0.12), light=(0.85, 0.7, 0.5)):
-    """A float n x n checker of ``square``-pixel squares (linear colours)."""
-    y, x = np.mgrid[0:n, 0:n]
-    odd = ((x // square) + (y // square)) % 2 == 1
-    px = np.ones((n, n, 4), np.float32)
-    px[..., :3] = np.where(odd[..., None], np.float32(light), np.float32(dark))
-    image = bpy.data.images.new("Checker", n, n, float_buffer=True, alpha=False)
-    image.pixels.foreach_set(px.ravel())
-    image.update()
-    return image
-
-
-def principled_material(name, base=(0.8, 0.8, 0.8), image=None, specular=0.5,
-                        roughness=0.5, interpolation='Closest'):
-    material = bpy.data.materials.new(name)
-    if bpy.app.version < (5, 0, 0):
-        material.use_nodes = True
-    tree = material.node_tree
-    bsdf = next(n for n in tree.nodes if n.type == 'BSDF_PRINCIPLED')
-    bsdf.inputs["Base Color"].default_value = (*base, 1.0)
-    bsdf.inputs["Specular IOR Level"].default_value = specular
-    bsdf.inputs["Roughness"].default_value = roughness
-    if image is not None:
-        uv = tree.nodes.new("ShaderNodeUVMap")
-        uv.uv_map = "UVMap"
-        tex = tree.nodes.new("ShaderNodeTexImage")
-        tex.image = image
-        tex.interpolation = interpolation
-        tree.links.new(uv.outputs["UV"], tex.inputs["Vector"])
-        tree.links.new(tex.outputs["Color"], bsdf.inputs["Base Color"])
-    return material
-
-
-def lit_plane(material, name, light, texel):
-    """A 2 m plane (z = 0) named ``name`` with ``material``, lit by ``light`` (a light
-    object, linked here), seen from straight above by an orthographic camera that
-    frames it exactly; no world (black), direct light only (a lone plane: no light
-    comes back to it)."""
-    scene = bpy.context.scene
-    scene.world = None
-    bpy.ops.mesh.primitive_plane_add(size=2.0)
-    plane = bpy.context.active_object
-    plane.name = name
-    plane.data.materials.append(material)
-    scene.collection.objects.link(light)
-    cam_data = bpy.data.cameras.new("camera")
-    cam_data.type = 'ORTHO'
-    cam_data.ortho_scale = 2.0
-    camera = bpy.data.objects.new("camera", cam_data)
-    camera.location = (0.0, 0.0, 3.0)
-    scene.collection.objects.link(camera)
-    scene.camera = camera
-    settings = scene.shadow_maps
-    settings.objects = 'ALL'
-    settings.texel_size = texel
-    settings.indirect = False
-    return scene, plane
+from helpers import EEVEE_FILTER, SIZE, TEXEL, bake_scene, build_cube, checker_image, data_state, image_bytes, lighting_image, lit_plane, new_session, ok, one_error, principled_material, run_cli, run_until, slot_state, snapshot, tree, user_scene
 
 
 def floor_scene(material, texel=0.05):
@@ -89,14 +25,6 @@ def floor_scene(material, texel=0.05):
     return lit_plane(material, "floor", light, texel)
 
 
-def bake(scene, mode, specular=False):
-    scene.shadow_maps.map_mode = mode
-    scene.shadow_maps.live_specular = specular
-    for o in scene.objects:
-        o.select_set(o.type == 'MESH')
-    assert bpy.ops.shadow_maps.bake() == {'FINISHED'}
-
-
 def floor_figures(scene, reference, eevee_samples=16):
     """(relative RMSE, mean per channel) of Eevee's render against ``reference``."""
     ours, _ = render_linear(scene, eevee_engine(), SIZE, samples=eevee_samples,
@@ -107,6 +35,7 @@ def floor_figures(scene, reference, eevee_samples=16):
     return rmse, mean
 
 
+@pytest.mark.slow
 def test_lighting_maps_keep_a_texture_finer_than_the_texels():
     """A 1024² checker of 32-pixel squares (6.25 cm) over a 2 m floor, baked at 5 cm
     texels, rendered 128 px (1.6 cm a pixel) from above. Lighting maps: Eevee within
@@ -121,14 +50,14 @@ def test_lighting_maps_keep_a_texture_finer_than_the_texels():
     material = principled_material("Checker", image=image, specular=0.0, roughness=1.0)
     scene, floor = floor_scene(material)
     cycles, _ = render_linear(scene, 'CYCLES', SIZE, samples=256, max_bounces=0)
-    bake(scene, 'LIGHTING')
+    bake_scene(scene, 'LIGHTING')
     lighting = floor_figures(scene, cycles)
     assert results.image_mode(results.baked_image(floor)) == 'LIGHTING'
     shown = floor.material_slots[0].material
     assert results.is_hook_material(shown) and shown != material
     assert any(n.type == 'TEX_IMAGE' and n.image == image for n in shown.node_tree.nodes)
     bpy.ops.shadow_maps.live_lighting()
-    bake(scene, 'RADIANCE')
+    bake_scene(scene, 'RADIANCE')
     radiance = floor_figures(scene, cycles)
     print(f"\nchecker floor vs Cycles: lighting maps RMSE {100 * lighting[0]:.2f} % "
           f"(mean {np.round(100 * lighting[1], 2)} %), radiance maps RMSE "
@@ -138,6 +67,7 @@ def test_lighting_maps_keep_a_texture_finer_than_the_texels():
     assert radiance[0] > 0.10
 
 
+@pytest.mark.slow
 def test_live_specular_brings_the_mean_within_two_percent_of_cycles():
     """A default Principled (Specular IOR Level 0.5, Roughness 0.5) floor under a
     square area light, seen from above (the highlight in view): with lighting maps
@@ -148,10 +78,10 @@ def test_live_specular_brings_the_mean_within_two_percent_of_cycles():
     material = principled_material("Glossy", base=(0.6, 0.45, 0.3))
     scene, floor = floor_scene(material)
     cycles, _ = render_linear(scene, 'CYCLES', SIZE, samples=128, max_bounces=0)
-    bake(scene, 'LIGHTING', specular=True)
+    bake_scene(scene, 'LIGHTING', specular=True)
     live = floor_figures(scene, cycles)
     bpy.ops.shadow_maps.live_lighting()
-    bake(scene, 'RADIANCE')
+    bake_scene(scene, 'RADIANCE')
     radiance = floor_figures(scene, cycles)
     print(f"\nspecular floor vs Cycles, mean: live specular {np.round(100 * live[1], 2)} % "
           f"(RMSE {100 * live[0]:.2f} %), radiance {np.round(100 * radiance[1], 2)} %")
@@ -160,73 +90,6 @@ def test_live_specular_brings_the_mean_within_two_percent_of_cycles():
 
 
 # ---------------------------------------------------------------- hook-up: exact restore
-
-def node_state(material):
-    """A material's nodes, their inputs' values and its links, as plain data."""
-    if material.node_tree is None:
-        return None
-    nodes = []
-    for n in material.node_tree.nodes:
-        values = []
-        for i in n.inputs:
-            v = getattr(i, "default_value", None)
-            values.append((i.identifier, tuple(v) if hasattr(v, "__len__") else v))
-        nodes.append((n.bl_idname, n.name, tuple(values),
-                      getattr(getattr(n, "image", None), "name", None)))
-    links = sorted((l.from_node.name, l.from_socket.identifier, l.to_node.name,
-                    l.to_socket.identifier) for l in material.node_tree.links)
-    return sorted(nodes), links
-
-
-def slot_state(obj):
-    out = []
-    for s in obj.material_slots:
-        link = s.link
-        s.link = 'OBJECT'
-        own = s.material
-        s.link = link
-        out.append((s.link, s.material and s.material.name, own and own.name))
-    return out
-
-
-def user_scene():
-    """A plane with three slots: a DATA slot hiding an object-level material, an
-    object-level one, an empty object-level one; node materials with a texture,
-    metallic, emission and a material without nodes."""
-    bpy.ops.mesh.primitive_plane_add(size=2.0)
-    obj = bpy.context.active_object
-    obj.name = "P"
-    scene_io.write_uv_map(obj.data, np.zeros((4, 2)))
-    image = checker_image(16, 4)
-    textured = principled_material("Textured", image=image)
-    metal = principled_material("Metal", base=(0.9, 0.6, 0.2))
-    bsdf = next(n for n in metal.node_tree.nodes if n.type == 'BSDF_PRINCIPLED')
-    bsdf.inputs["Metallic"].default_value = 0.7
-    bsdf.inputs["Emission Strength"].default_value = 2.0
-    bsdf.inputs["Emission Color"].default_value = (0.1, 0.2, 0.3, 1.0)
-    plain = bpy.data.materials.new("Plain")
-    hidden = principled_material("Hidden")
-    for m in (textured, plain, bpy.data.materials.new("MeshC")):
-        obj.data.materials.append(m)
-    obj.material_slots[0].link = 'OBJECT'
-    obj.material_slots[0].material = hidden
-    obj.material_slots[0].link = 'DATA'
-    obj.material_slots[1].link = 'OBJECT'
-    obj.material_slots[1].material = metal
-    obj.material_slots[2].link = 'OBJECT'
-    return obj
-
-
-def lighting_image(name="Bake P"):
-    px = np.ones((2, 2, 4), np.float32)
-    image = map_images.new_atlas_image(name, [(2, 2)], [px])
-    image[results.IMAGE_MODE_KEY] = 'LIGHTING'
-    return image
-
-
-def data_state():
-    return {"materials": {m.name: node_state(m) for m in bpy.data.materials},
-            "images": sorted(bpy.data.images.keys())}
 
 
 @pytest.mark.parametrize("specular", [False, True])
@@ -316,11 +179,10 @@ def test_bakes_in_both_modes_then_clear_leave_the_scene_as_it_was():
     display materials go), a lighting bake (the hook goes), Clear: every slot,
     material and image as before the first bake. The lighting map times the albedo
     is the radiance map (0.5 %: the same direct light, no texture)."""
-    from test_bake_operator import snapshot
     material = principled_material("Floor", base=(0.5, 0.4, 0.3))
     scene, floor = floor_scene(material, texel=0.1)
     before = snapshot()
-    bake(scene, 'LIGHTING', specular=True)
+    bake_scene(scene, 'LIGHTING', specular=True)
     light_px = np.array(results.baked_image(floor).pixels[:]).reshape(-1, 4)
     assert floor.material_slots[0].material.get(results.DISPLAY_SPECULAR_KEY) == 1
     assert floor.material_slots[0].material.name == "ShadowMaps ShadowMap floor Floor"
@@ -328,14 +190,14 @@ def test_bakes_in_both_modes_then_clear_leave_the_scene_as_it_was():
     assert floor.material_slots[0].material == material
     assert bpy.ops.shadow_maps.baked_lighting() == {'FINISHED'}
     assert floor.material_slots[0].material.get(results.DISPLAY_SOURCE_KEY) == material
-    bake(scene, 'RADIANCE')
+    bake_scene(scene, 'RADIANCE')
     rad_px = np.array(results.baked_image(floor).pixels[:]).reshape(-1, 4)
     assert not [m for m in bpy.data.materials if m.get(results.DISPLAY_KIND_KEY)]
     assert results.image_mode(results.baked_image(floor)) == 'RADIANCE'
     on = rad_px[:, 3] > 0
     np.testing.assert_allclose(rad_px[on, :3], light_px[on, :3] * [0.5, 0.4, 0.3],
                                rtol=5e-3, atol=1e-6)
-    bake(scene, 'LIGHTING')
+    bake_scene(scene, 'LIGHTING')
     assert not [m for m in bpy.data.materials
                 if results.is_hook_material(m) and not m.get(results.DISPLAY_KIND_KEY)]
     assert bpy.ops.shadow_maps.clear() == {'FINISHED'}
@@ -345,13 +207,13 @@ def test_bakes_in_both_modes_then_clear_leave_the_scene_as_it_was():
 
 # ---------------------------------------------------------------- command line
 
+@pytest.mark.slow
 def test_cli_maps_option_bakes_lighting_maps_and_refuses_bad_values(tmp_path):
     """``--maps lighting --live-specular`` bakes lighting maps shown with live
     specular; the lighting map x 0.8 (the cube has no material: Cycles' grey) is
     the radiance map of ``--maps radiance``; a bad ``--maps`` value or
     ``--live-specular`` with radiance maps is one error line naming the option,
     and nothing is written."""
-    from test_cli import TEXEL, build_cube, ok, one_error, run_cli, tree
     blend = build_cube(tmp_path / "scene" / "cube.blend")
     before = tree(blend.parent)
     one_error(run_cli("bake", blend, "--maps", "albedo", "--save"), "--maps")
@@ -381,12 +243,11 @@ def test_cli_maps_option_bakes_lighting_maps_and_refuses_bad_values(tmp_path):
     assert bpy.context.scene.shadow_maps.map_mode == 'LIGHTING'
 
 
+@pytest.mark.slow
 def test_a_lighting_preview_rolled_back_restores_a_radiance_or_lighting_bake():
     """Esc during the indirect pass (Keep Partial Bake off) of a lighting bake: the
     preview (display materials) is undone exactly over a radiance bake and over a
     lighting bake with live specular; the indirect light adds to the lighting map."""
-    from test_bake_operator import image_bytes, snapshot
-    from test_indirect_bake import _run_until, _session
     material = principled_material("Floor", base=(0.5, 0.4, 0.3))
     scene, floor = floor_scene(material, texel=0.1)
     bpy.ops.mesh.primitive_plane_add(size=2.0, location=(1.0, 0.0, 1.0),
@@ -394,13 +255,13 @@ def test_a_lighting_preview_rolled_back_restores_a_radiance_or_lighting_bake():
     bpy.context.active_object.name = "wall"
     scene.shadow_maps.indirect = True
     for mode, specular in (('RADIANCE', False), ('LIGHTING', True)):
-        bake(scene, mode, specular)
+        bake_scene(scene, mode, specular)
         baked = snapshot()
         pixels = image_bytes(results.baked_image(floor))
         scene.shadow_maps.map_mode = 'LIGHTING'
         scene.shadow_maps.live_specular = False
-        session = _session(bpy.context)
-        _run_until(session, 'INDIRECT', extra=1)
+        session = new_session(bpy.context)
+        run_until(session, 'INDIRECT', extra=1)
         pages = session.pages(final=False)
         direct = session.run.result().pages
         assert sum(float(p[..., :3].sum()) for p in pages) > 1.001 * sum(

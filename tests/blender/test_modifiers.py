@@ -2,7 +2,6 @@
 (addon/display_mesh.py: a hidden display helper holds the evaluated mesh's
 ShadowMap UVs, a Geometry Nodes modifier at the end of the stack shows them)."""
 import pathlib
-import sys
 
 import bpy
 import numpy as np
@@ -10,20 +9,11 @@ import pytest
 
 from shadow_maps.addon import bake_session, display_mesh, estimates, panels, scene_io
 from shadow_maps.core import executors
+from helpers import diffuse, mesh_state, stack_state
+
+pytestmark = pytest.mark.slow      # the whole file: out of the fast tier
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
-
-
-def diffuse(name, colour):
-    material = bpy.data.materials.new(name)
-    material.use_nodes = True
-    tree = material.node_tree
-    tree.nodes.clear()
-    bsdf = tree.nodes.new("ShaderNodeBsdfDiffuse")
-    bsdf.inputs["Color"].default_value = (*colour, 1.0)
-    out = tree.nodes.new("ShaderNodeOutputMaterial")
-    tree.links.new(bsdf.outputs["BSDF"], out.inputs["Surface"])
-    return material
 
 
 def add(op, name, material, **kw):
@@ -76,36 +66,6 @@ def modifier_scene(scene):
     return [floor, box, pair, bev, wall]
 
 
-def rna_state(block):
-    """Every RNA property of a modifier as plain values (IDs by name), but its
-    ``execution_time`` (a timing Blender measures, not a setting)."""
-    out = {}
-    for prop in block.bl_rna.properties:
-        key = prop.identifier
-        if key in {"rna_type", "execution_time"} or prop.type == 'COLLECTION':
-            continue
-        value = getattr(block, key)
-        if prop.type == 'POINTER':
-            value = getattr(value, "name", None) if isinstance(value, bpy.types.ID) else None
-        elif getattr(prop, "is_array", False):
-            value = tuple(np.asarray(value).ravel().tolist())
-        out[key] = value
-    return out
-
-
-def mesh_state(mesh):
-    co = np.empty(len(mesh.vertices) * 3, np.float32)
-    mesh.vertices.foreach_get("co", co)
-    return dict(co=co.tobytes(), polygons=len(mesh.polygons), loops=len(mesh.loops),
-                uv_layers=list(mesh.uv_layers.keys()),
-                attributes=sorted(a.name for a in mesh.attributes),
-                props=sorted(mesh.keys()), name=mesh.name)
-
-
-def stack_state(obj):
-    return [(m.name, m.type, rna_state(m)) for m in obj.modifiers]
-
-
 def test_modifier_objects_bake_without_applying_and_match_cycles(empty_scene):
     """Array, Subdivision Surface, Mirror, Bevel and Solidify kept live: the Eevee
     render of the maps against Cycles path tracing, direct light (max bounces 0).
@@ -116,7 +76,6 @@ def test_modifier_objects_bake_without_applying_and_match_cycles(empty_scene):
     at 256 samples (about 0.5 %). Measured 2.09 % over 3,747 px, mean -0.17 / -0.14 /
     -0.12 % (R, G, B); the whole test about 8 s on the shared 2-core machine.
     """
-    sys.path.insert(0, str(ROOT / "tests" / "blender"))
     import render_compare as rc
     scene = empty_scene
     objects = modifier_scene(scene)

@@ -8,7 +8,6 @@ loaded 2-core machine; Cycles' noise at the chosen samples is well below the bou
 (stated per test)."""
 import math
 import pathlib
-import sys
 import time
 
 import bpy
@@ -18,11 +17,11 @@ import pytest
 from shadow_maps.addon import map_sampler, scene_io
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT / "tests" / "blender"))
-sys.path.insert(0, str(ROOT / "sample_blends"))
 import render_compare as rc  # noqa: E402
 import build_samples as bs  # noqa: E402
 import scenes  # noqa: E402
+
+pytestmark = pytest.mark.slow      # the whole file: out of the fast tier
 
 
 def set_world(scene, colour, strength=1.0):

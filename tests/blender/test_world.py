@@ -5,7 +5,6 @@ and a thin wall under an open sky is lit on both sides.
 """
 import math
 import pathlib
-import sys
 import time
 
 import bpy
@@ -16,24 +15,12 @@ from shadow_maps.addon import bake_session, scene_io, world as addon_world
 from shadow_maps.core import environment as env_mod
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT / "tests" / "blender"))
-sys.path.insert(0, str(ROOT / "sample_blends"))
 import render_compare as rc  # noqa: E402
 import build_samples as bs  # noqa: E402
 import scenes  # noqa: E402
+from helpers import hdri_image, set_world
 
 GREY = (0.5, 0.5, 0.5)
-
-
-def set_world(scene, colour=None, strength=1.0):
-    world = bpy.data.worlds.new("World")
-    world.use_nodes = True
-    bg = world.node_tree.nodes["Background"]
-    if colour is not None:
-        bg.inputs["Color"].default_value = (*colour, 1.0)
-    bg.inputs["Strength"].default_value = strength
-    scene.world = world
-    return world
 
 
 def slab(name, lo, hi, mat, scene):
@@ -98,23 +85,6 @@ def open_box_scene(scene):
     scene.shadow_maps.objects = 'ALL'
     scene.shadow_maps.texel_size = 0.08
     return scene
-
-
-def hdri_image(name="Sky", H=64, W=128, sky=(0.15, 0.22, 0.35), sun=(4000.0, 3600.0, 3000.0),
-               rows=(17, 19), cols=(62, 64)):
-    """An equirectangular image: a dim sky and a 2 x 2-pixel sun at about 39 degrees
-    elevation towards +X (Blender's layout: the centre column looks along +X)."""
-    px = np.zeros((H, W, 4), np.float32)
-    px[..., :3] = sky
-    px[..., 3] = 1.0
-    px[rows[0]:rows[1], cols[0]:cols[1], :3] = sun
-    image = bpy.data.images.new(name, W, H, float_buffer=True, alpha=False)
-    image.colorspace_settings.name = 'Linear Rec.709' if 'Linear Rec.709' in [
-        c.identifier for c in image.colorspace_settings.bl_rna.properties["name"].enum_items] \
-        else 'Linear'
-    image.pixels.foreach_set(px[::-1].ravel())          # Blender's rows grow upwards
-    image.pack()
-    return image
 
 
 def window_room_scene(scene):
@@ -190,13 +160,13 @@ def _compare(scene, label, indirect, samples, size=64):
     return rmse, mean, count
 
 
+@pytest.mark.slow
 def test_open_box_under_a_uniform_world_matches_cycles(empty_scene):
     """(a) Direct and full bakes within the issue's 3 % relative RMSE and 1 % per channel
     of Cycles path tracing (measured: direct 1.29 %, +0.06 %; full 1.82 %, -0.72 %).  Closed form: the irradiance the bake's own input gives at
     the floor centre (emitters and triangles as the session read them) is
     pi L 4 B3(1, 1, 1) (Howell), the sky seen through the opening, within 0.3 % over
     64 points (mean; shadow-ray noise 0.5 % RMS per point, see the core test)."""
-    sys.path.insert(0, str(ROOT / "tests" / "core"))
     from closed_forms import howell_b3
     from shadow_maps.core import direct, visibility
     scene = open_box_scene(empty_scene)
@@ -218,6 +188,7 @@ def test_open_box_under_a_uniform_world_matches_cycles(empty_scene):
     assert rmse < 0.03 and np.all(np.abs(mean) < 0.01)
 
 
+@pytest.mark.slow
 def test_window_room_lit_by_an_hdri_matches_cycles(empty_scene):
     """(b) A room lit only through a window by an equirectangular HDRI made here (a small
     bright sun on a dim sky, rotated by a Mapping node): direct and full within 3 % RMSE
@@ -240,6 +211,7 @@ def test_window_room_lit_by_an_hdri_matches_cycles(empty_scene):
         assert rmse < 0.03 and np.all(np.abs(mean) < 0.01)
 
 
+@pytest.mark.slow
 def test_ground_under_the_sky_texture_matches_cycles(empty_scene):
     """(c) A ground with two boxes under the Nishita sky and its sun disc: direct and full
     within 3 % RMSE and 1 % per channel of Cycles (measured: direct 1.24 %, mean -0.04 /
@@ -256,6 +228,7 @@ def test_ground_under_the_sky_texture_matches_cycles(empty_scene):
         assert rmse < 0.03
 
 
+@pytest.mark.slow
 def test_lamps_and_world_bake_the_sum_of_the_two_apart(empty_scene):
     """Direct light of a lamp and the world together is, texel by texel, the sum of the
     two baked apart, within float32 rounding (the maps are float32).  Edge Samples 1:

@@ -5,7 +5,7 @@ geometry; `light_factor` evaluates the product's factor of any of them
 (``core/lights.py``, ``core/area_lights.py``), and `emitter_samples` gives
 deterministic stratified points on a light's emitting surface (or, for the
 sun, directions) from a Hammersley set.  The bake itself samples emitters
-through ``core/sample_points.py`` (Sobol points) and never uses these.
+through ``core/emitter_samples.py`` (Sobol points) and never uses these.
 """
 import math
 from dataclasses import dataclass, field
@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from shadow_maps.core import area_lights, lights
-from shadow_maps.core.sample_points import concentric_disk, cone_directions
+from shadow_maps.core.emitter_samples import concentric_disk, cone_directions
 from shadow_maps.core.vectors import rows, unit
 
 PI = math.pi

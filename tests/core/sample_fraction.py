@@ -1,13 +1,13 @@
 """Test helper: the kernel-weighted visible fraction of a set of emitter samples.
 
-`occlusion`'s adaptive engine (``_adaptive``) and kernel (``_per_sample_kernel``)
+`occlusion`'s adaptive engine (``adaptive_visible``) and kernel (``sample_kernel``)
 driven by samples given up front, shared or per receiver, with or without weights: the
 tests check the engine on it (the product's lights bring lazy sample generators,
 `shadow_fraction`).
 """
 import numpy as np
 
-from shadow_maps.core.occlusion import _adaptive, _per_sample_kernel
+from shadow_maps.core.occlusion import adaptive_visible, sample_kernel
 
 __all__ = ["occluded_fraction"]
 
@@ -23,7 +23,7 @@ def occluded_fraction(points, normals, samples, tracer, sample_normals=None,
     traced.  With ``min_samples`` the samples are used as growing prefixes
     (adaptive doubling, see `occlusion`'s module doc): only do that when every prefix
     of 2^k samples is spread over the emitter (a Sobol order, as
-    `sample_points.sobol_2d`); the prefixes of a Hammersley set are not (its first
+    `emitter_samples.sobol_2d`); the prefixes of a Hammersley set are not (its first
     coordinate is i / n), and stopping on them would be biased.
 
     Parameters
@@ -90,8 +90,8 @@ def occluded_fraction(points, normals, samples, tracer, sample_normals=None,
         elif directional:
             w = np.maximum(np.einsum("nj,nkj->nk", Nn[idx], Ys), 0.0)
         else:
-            w = _per_sample_kernel(P[idx], Nn[idx], Ys, en, two_sided)
+            w = sample_kernel(P[idx], Nn[idx], Ys, en, two_sided)
         return Ys, en, w, directional
 
-    frac, rays = _adaptive(P, Nn, tracer, batch, n_max, min_samples, tol)
+    frac, rays = adaptive_visible(P, Nn, tracer, batch, n_max, min_samples, tol)
     return (frac, rays) if return_rays else frac

@@ -1,29 +1,20 @@
 """Both sides of thin surfaces (core/two_sided.py): back faces as receivers and
 shooters of their own, each into its own half-space."""
-import os
-import sys
 
 import numpy as np
+import pytest
 
-from shadow_maps.core import bake, cluster, executors, layout, sampling, two_sided, visibility
-from shadow_maps.core import emitters as em, radiosity
+from shadow_maps.core import packed_keys, radiosity, two_sided, visibility
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import scenes  # noqa: E402  (sample_blends/, on the path from tests/conftest.py)
-from test_indirect import solve  # noqa: E402
+import inputs
+from inputs import solve
 
 
 def prepare_two_sided(tris, texel, albedo, emission, irradiance=None):
     """Cluster, lay out, direct-bake and split ``tris`` (`two_sided.split`);
     returns (BakeInput, BakeResult, back_of, the one-sided result)."""
-    pts, off, idx = scenes.soup_polygons(tris)
-    face = cluster.cluster_polygons(pts, off, idx, 5.0, 1e-9).face
-    lay = layout.build_layout(pts, off, idx, face, texel, margin=2)
-    lit = np.any(emission > 0, axis=1)
-    ems = em.mesh_emitters(tris[lit], emission[lit]) if lit.any() else []
-    bi = bake.BakeInput(tris, face, albedo, emission, lay.views, lay.atlas, emitters=ems)
-    with executors.SerialExecutor() as ex:
-        res = bake.bake(bi, ex, irradiance=irradiance)
+    bi, res = inputs.prepare(tris, texel, albedo, emission, irradiance)
     bi2, res2, back_of = two_sided.split(bi, res, margin=2)
     return bi2, res2, back_of, res
 
@@ -51,13 +42,14 @@ def test_open_surfaces_and_the_faces_that_get_a_back():
     assert res.side[panel_faces].tolist() == [0] and res.side[nb:].tolist() == [1]
     assert res.two_sided == []
     # the back face's texels are the front's map vertices, with the back's radiance
-    f = sampling.key_parts(res.baked.keys)[0]
+    f = packed_keys.key_parts(res.baked.keys)[0]
     np.testing.assert_array_equal(res.baked.tri[f == nb], res.baked.tri[f == panel_faces[0]])
     # the same scene without the panel: nothing to split, the very same objects
     bi1, res1, b1, one1 = prepare_two_sided(box, 0.1, 0.5, np.ones((len(box), 3)))
     assert len(b1) == 0 and res1 is one1 and bi1.tri_back is None
 
 
+@pytest.mark.slow
 def test_furnace_of_single_sided_planes_seen_from_both_sides():
     """A closed emitting box (albedo rho, emission E) holding two single-sided
     panels: every visible texel, both sides of each panel included, converges to

@@ -4,49 +4,30 @@ import math
 import numpy as np
 import pytest
 
-from shadow_maps.core import bake, cluster, direct, emitters, executors, layout, sampling, \
+from shadow_maps.core import bake, cluster, direct, emitters, executors, layout, map_points, \
     views
 
+import inputs
 import scenes
 import standins
+from inputs import point_lights
 
 SERIAL = executors.SerialExecutor()
 
 
 # -- helpers --------------------------------------------------------------------
-def point_lights(points, normals, emitters, tracer=None, quality=1.0):
-    """Test stand-in: unoccluded point lights, E = I max(+-cos, 0) / d^2."""
-    Ef = np.zeros((len(points), 3))
-    Eb = np.zeros((len(points), 3))
-    for pos, inten in emitters:
-        d = np.asarray(pos) - points
-        r = np.linalg.norm(d, axis=1)
-        c = np.einsum("ij,ij->i", d, normals) / r
-        Ef += np.outer(np.maximum(c, 0) / r ** 2, inten)
-        Eb += np.outer(np.maximum(-c, 0) / r ** 2, inten)
-    return Ef, Eb
-
-
 def make_input(tris, face=None, texel=0.05, margin=2, albedo=0.5, emission=0.0,
                emitters=(), angle=5.0, up=(0, 0, 1)):
-    tris = np.asarray(tris, np.float64)
-    T = len(tris)
-    pts = tris.reshape(-1, 3)
-    off = np.arange(0, 3 * T + 1, 3)
-    idx = np.arange(3 * T)
-    if face is None:
-        face = cluster.cluster_polygons(pts, off, idx, angle, 1e-9).face
-    face = np.asarray(face)
-    lay = layout.build_layout(pts, off, idx, face, texel, margin=margin, up=up)
-    return bake.BakeInput(tris, face, albedo, emission, lay.views, lay.atlas,
-                          emitters=list(emitters))
+    """`inputs.bake_input` in this file's argument order, with no emitters by default."""
+    return inputs.bake_input(tris, texel, albedo, emission, list(emitters), face, margin,
+                             angle, up=up)
 
 
 def sample_face(bi, f):
     """Every map vertex of face ``f`` as the bake samples it (points, normals),
     with ``texel``, its flat index ``j * res_u + i``."""
-    ft = sampling.FaceTriangles(bi.tri_face, bi.n_faces)
-    s = sampling.surface(bi, sampling.sample_rows(bi, ft, [f]))
+    ft = map_points.FaceTriangles(bi.tri_face, bi.n_faces)
+    s = map_points.surface(bi, map_points.sample_rows(bi, ft, [f]))
     s.texel = s.j * int(bi.views.resolution[f][0]) + s.i
     return s
 
@@ -98,7 +79,7 @@ def test_points_on_face_triangles_and_project_to_integers():
     grid = np.stack([I.ravel(), J.ravel()], 1).astype(float)
     found = np.zeros(len(grid), bool)
     for a, b, c in pts2:
-        bb, d = sampling._bary2(grid, a, b, c)
+        bb, d = map_points.barycentric_2d(grid, a, b, c)
         found |= np.all(bb >= 1e-7, axis=1)
     lin = s.texel[s.inside]
     assert np.all(np.isin(np.flatnonzero(found), lin))
@@ -133,7 +114,7 @@ def test_outside_vertices_take_the_nearest_point_of_the_face():
     grid = np.stack([I.ravel(), J.ravel()], 1).astype(float)
     edges = np.concatenate([np.linspace(st_tri[k], st_tri[(k + 1) % 3], 4001)
                             for k in range(3)])
-    bb, _ = sampling._bary2(grid, *st_tri)
+    bb, _ = map_points.barycentric_2d(grid, *st_tri)
     linf = np.where(np.all(bb >= 0, axis=1), 0.0, np.inf)
     for a in range(0, len(grid), 64):      # outside: attained on the boundary
         g = grid[a:a + 64]
@@ -143,12 +124,12 @@ def test_outside_vertices_take_the_nearest_point_of_the_face():
     assert set(s.texel.tolist()) >= set(want.tolist())
     assert set(s.texel.tolist()) <= set(np.flatnonzero(linf <= 1 + 2e-3).tolist())
     # outside samples: on the triangle, at its nearest point (2-D distance),
-    # moved sampling.EDGE_INSET texels inside (off the edge)
+    # moved map_points.EDGE_INSET texels inside (off the edge)
     st = views.project(s.points[out], np.zeros(out.sum(), int), bi.views)
     d = np.linalg.norm(st - ij[out], axis=1)
     for k, g in enumerate(ij[out]):
         best = np.linalg.norm(edges - g, axis=1).min()
-        assert best - 1e-9 <= d[k] <= best + 1.01 * sampling.EDGE_INSET
+        assert best - 1e-9 <= d[k] <= best + 1.01 * map_points.EDGE_INSET
         assert d[k] >= best - 2e-3            # edges sampled every ~1e-3
     assert point_on_triangle(s.points, bi.triangles[s.tri], 1e-13)
     # the extrapolated plane point would differ: the clamp moved them
@@ -404,7 +385,7 @@ def test_supersampling_averages_the_central_half_of_each_texel():
     s = sample_face(bi, 0)
     v = bi.views
     want = np.zeros((len(s.texel), 3))
-    offsets = sampling.subsample_offsets(2)
+    offsets = map_points.subsample_offsets(2)
     assert np.allclose(np.abs(offsets), 0.125) and len(offsets) == 4
     for dx, dy in offsets:   # the plane is flat: the offset point is on the face
         p = s.points + (dx * v.u_axis[0] + dy * v.v_axis[0]) * v.texel_size[0]

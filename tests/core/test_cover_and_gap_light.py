@@ -5,7 +5,7 @@ import numpy as np
 from shadow_maps.core import cover, texels as texels_mod, visibility
 
 import scenes  # noqa: E402  (sample_blends/, on the path from tests/conftest.py)
-from test_indirect import prepare  # noqa: E402  (tests/core helper)
+from inputs import prepare  # noqa: E402  (tests/core helper)
 
 L = 10.0
 

@@ -4,11 +4,11 @@ import math
 
 import numpy as np
 
-from shadow_maps.core import bake, direct, directional, executors, lighting
+from shadow_maps.core import bake, direct, directional, executors, lighting_maps
 from shadow_maps.core.color import LUMA
 from shadow_maps.core.emitters import Emitter
 
-import test_farm  # noqa: E402  (tests/core on the path)
+import inputs
 
 
 def evaluate(light, code, normals):
@@ -124,10 +124,10 @@ def test_directional_bake_keeps_the_maps_and_is_the_same_in_workers():
     """The Cornell box (lighting maps' white input): with directions on the maps are
     bit for bit those without, the input without them keeps its hash, and a process
     pool gives the serial bake's directions (task split too)."""
-    sc = test_farm.cornell_scene()
-    full = test_farm.selection_input(sc, range(sc[1].max() + 1))
-    white = lighting.white_input(full)
-    on = lighting.white_input(full)
+    sc = inputs.cornell_scene()
+    full = inputs.selection_input(sc, range(sc[1].max() + 1))
+    white = lighting_maps.white_input(full)
+    on = lighting_maps.white_input(full)
     on.directional = True
     assert white.content_hash() != on.content_hash()
     assert "directional" not in str(white.to_plain())

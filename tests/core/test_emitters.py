@@ -411,6 +411,7 @@ def test_emitter_mostly_below_horizon_not_lost():
         np.testing.assert_array_equal(f1, f0, err_msg=e.kind)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["AREA", "MESH", "DISK"])
 def test_penumbra_halo_catches_the_edge_of_a_soft_shadow(kind):
     """Receivers next to a penumbra get more first-stage rays (``spacing``).

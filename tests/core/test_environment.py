@@ -116,7 +116,7 @@ def test_single_patch_map_unoccluded_matches_closed_form():
     H, W, rows, cols = 64, 128, (10, 12), (60, 62)
     R = patch_map(H, W, rows, cols, sun=1000.0, sky=0.5)
     world = env_mod.Environment(radiance=R)
-    parts = env_mod._parts(world)
+    parts = env_mod.parts_of(world)
     assert parts.sun is not None and len(parts.sun["omega"]) == 4      # exactly the patch
     exact = patch_irradiance_up(H, W, rows, cols, 1000.0) + PI * 0.5 \
         - patch_irradiance_up(H, W, rows, cols, 0.5)
@@ -141,7 +141,7 @@ def test_wall_hiding_the_patch_leaves_the_sky():
     E, _ = env_mod.environment_irradiance(world, P, N, tracer, direct.ray_counts(1.0), salt=3)
     F_wall = 2 * howell_b4(5.0, 5.0, 0.3)
     sky = PI * 0.5 - patch_irradiance_up(H, W, rows, cols, 0.5)
-    sky_E0 = env_mod._sky_e0(env_mod._parts(world), N[:1])[0, 0]
+    sky_E0 = env_mod.sky_irradiance(env_mod.parts_of(world), N[:1])[0, 0]
     assert sky_E0 == pytest.approx(sky, rel=2e-3)
     np.testing.assert_allclose(E[:, 0], sky_E0 * (1 - F_wall), rtol=0.01)
 
@@ -184,9 +184,6 @@ def test_a_small_window_seen_from_afar_is_not_missed():
     counted as dark (mean 23 % low); a receiver whose first rays all miss now takes 4 x
     as many first.  The first look alone and the penumbra ring's second look (4 x the
     first rays) are within 1.5 % of 4096 rays (190 receivers)."""
-    import sys
-    import pathlib
-    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[2] / "sample_blends"))
     import scenes
     t = 0.1
     slabs = [((-1.5 - t, -1.5 - t, -t), (1.5 + t, 1.5 + t, 0)),

@@ -8,7 +8,6 @@ with ``client.run``), not assumed.
 import importlib.util
 import os
 import re
-import sys
 import signal
 import socket
 import threading
@@ -20,49 +19,16 @@ import pytest
 distributed = pytest.importorskip("distributed")
 
 import dask_farm  # noqa: E402
-from shadow_maps.core import bake, cluster, direct, emitters, executors, farm, layout  # noqa: E402
-from shadow_maps.core import plain, sampling, task_cache  # noqa: E402
+from shadow_maps.core import bake, direct, emitters, executors, farm  # noqa: E402
+from shadow_maps.core import plain, map_points, packed_keys, task_cache  # noqa: E402
 
-import scenes  # noqa: E402
+from inputs import cornell_scene, room_with_box, selection_input  # noqa: E402
 
 IRR = direct.direct_irradiance
 pytestmark = pytest.mark.timeout(180)
 
 
 # -- scenes ---------------------------------------------------------------------
-def cornell_scene():
-    sc = scenes.cornell_box()
-    tris = sc.triangles / 1000.0
-    T = len(tris)
-    pts, off, idx = scenes.soup_polygons(tris)
-    face = cluster.cluster_polygons(pts, off, idx, 5.0, 1e-6).face
-    names = np.array(sc.names)[sc.groups]
-    alb = np.full((T, 3), 0.7)
-    alb[names == "left_wall"] = [0.63, 0.065, 0.05]
-    alb[names == "right_wall"] = [0.14, 0.45, 0.09]
-    emi = np.zeros((T, 3))
-    emi[names == "light"] = 10.0
-    ems = emitters.mesh_emitters(tris[names == "light"], emi[names == "light"])
-    return tris, face, alb, emi, ems
-
-
-def selection_input(scene, faces, texel=0.02):
-    """A bake of the scene's faces ``faces`` (in this order: face k of the bake
-    is scene face ``faces[k]``), every triangle occluding, as a Blender
-    session with that selection builds it (views and atlas of the selection;
-    every scene face stands for an object, whose tasks are its own)."""
-    tris, face, alb, emi, ems = scene
-    local = np.full(face.max() + 1, -1)
-    local[list(faces)] = np.arange(len(faces))
-    tri_face = local[face]
-    sel = np.flatnonzero(tri_face >= 0)
-    pts, off, idx = scenes.soup_polygons(tris[sel])
-    lay = layout.build_layout(pts, off, idx, tri_face[sel], texel, margin=2, up=(0, 1, 0),
-                              n_faces=len(faces))
-    return bake.BakeInput(tris, tri_face, alb, emi, lay.views, lay.atlas, emitters=ems,
-                          face_group=np.asarray(list(faces)))
-
-
 @pytest.fixture(scope="module")
 def scene():
     return cornell_scene()
@@ -123,7 +89,7 @@ def test_task_values_do_not_depend_on_face_index_or_atlas(scene, full):
         ru, rv = (int(x) for x in sub.views.resolution[k])
         a = bake.run_task(bake.Task(0, (k,), (0,), (rv,), ru * rv), ctx_sub)
         b = bake.run_task(bake.Task(0, (f,), (0,), (rv,), ru * rv), ctx_full)
-        assert np.array_equal(sampling.key_parts(a.keys)[1:], sampling.key_parts(b.keys)[1:])
+        assert np.array_equal(packed_keys.key_parts(a.keys)[1:], packed_keys.key_parts(b.keys)[1:])
         for name in ("tri", "bary", "inside", "interior", "radiance", "luma"):
             assert getattr(a, name).tobytes() == getattr(b, name).tobytes(), (f, name)
 
@@ -322,12 +288,11 @@ def solved_pages(ind):
     return out
 
 
+@pytest.mark.slow
 def test_indirect_pass_on_the_farm_equals_the_local_pool(executor):
     """The inter-reflection's factor batches, hemicube rows and texel stage run on
     the farm's workers, with the local pool's numbers bit for bit."""
     from distributed import get_task_stream
-    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-    from test_indirect import room_with_box
     from shadow_maps.core import indirect, visibility
     bi, res = room_with_box(texel=0.1)
     tr = visibility.build(bi.triangles)
@@ -342,17 +307,18 @@ def test_indirect_pass_on_the_farm_equals_the_local_pool(executor):
         assert len(ran) >= 4, ff                  # the batches ran on the workers
 
 
+@pytest.mark.slow
 def test_lighting_maps_bake_on_the_farm_as_locally(executor, full, local_maps):
-    """The direct pass of lighting maps (core/lighting.py: the white input) runs on
+    """The direct pass of lighting maps (core/lighting_maps.py: the white input) runs on
     the farm unchanged: bit for bit the local bake, the same sides as the radiance
     bake, and no texel brighter than E / pi can make it (radiance / albedo)."""
-    from shadow_maps.core import lighting
-    white = lighting.white_input(full)
+    from shadow_maps.core import lighting_maps
+    white = lighting_maps.white_input(full)
     local = bake.bake(white, executors.SerialExecutor(), irradiance=IRR)
     res = bake.bake(white, executor, irradiance=IRR)
     assert same_maps(res, local)
     assert np.array_equal(res.side, local_maps.side)
-    alb = sampling.albedo(full, local_maps.baked.samples())
+    alb = map_points.albedo(full, local_maps.baked.samples())
     emi = full.tri_emission[local_maps.baked.tri]
     lit = alb.min(axis=1) > 0
     np.testing.assert_allclose(res.baked.radiance[lit] * alb[lit],
@@ -363,12 +329,12 @@ def test_directional_lighting_maps_on_the_farm_as_locally(cluster_, full, tmp_pa
     """A directional white bake (core/directional.py) on the farm: the maps and the
     light vectors bit for bit the local bake's, from the workers and again from the
     disk cache; its tasks are not the plain white bake's (their keys differ)."""
-    from shadow_maps.core import lighting
-    white = lighting.white_input(full)
+    from shadow_maps.core import lighting_maps
+    white = lighting_maps.white_input(full)
     white.emitters = list(white.emitters) + [emitters.Emitter(
         "POINT", color=np.full(3, 0.5), matrix=np.array(
             [[1, 0, 0, 0.278], [0, 1, 0, 0.4], [0, 0, 1, 0.28], [0, 0, 0, 1.0]]))]
-    on = lighting.white_input(full)
+    on = lighting_maps.white_input(full)
     on.emitters, on.directional = white.emitters, True
     local = bake.bake(on, executors.SerialExecutor(), irradiance=IRR)
     cache = task_cache.TaskCache(tmp_path / "cache")

@@ -8,14 +8,15 @@ issue's): 0.3 %, 0.5 % and 1.5 % at albedo 0.5, 0.8 and 0.95.  The atrium's
 furnace is in ``tests/blender/test_indirect_bake.py`` (laid out per object, as the
 add-on does); ``bench/bench_furnace.py`` prints the whole table.
 """
-import numpy as np
 import pytest
 
 from shadow_maps.core import visibility
 
 import scenes  # noqa: E402  (sample_blends/, on the path from tests/conftest.py)
 from furnace import furnace_indirect, texel_mean, with_albedo  # noqa: E402
-from test_indirect import furnace_bake  # noqa: E402
+from inputs import furnace_bake
+
+pytestmark = pytest.mark.slow      # the whole file: out of the fast tier
 
 BOUNDS = {0.5: 0.003, 0.8: 0.005, 0.95: 0.015}
 

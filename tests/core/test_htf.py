@@ -422,6 +422,7 @@ def fuzz_inputs(draw):
     return _mutate(rng, data), tri
 
 
+@pytest.mark.slow
 def test_fuzz_only_htferror_escapes(record_property, capsys):
     counts = collections.Counter()
 

@@ -4,47 +4,24 @@ Every test bakes the direct light first (core/bake.py, real emitters or a
 stand-in irradiance), then runs :class:`indirect.Indirect` on the result, as the
 add-on does.
 """
-import os
-import sys
 
 import numpy as np
 import pytest
 
-from shadow_maps.core import bake, cluster, executors, indirect, layout, visibility
+from shadow_maps.core import cover, executors, indirect, map_points, visibility
+from shadow_maps.core import texels as texels_mod
 from shadow_maps.core.formfactor import polygon_form_factors
-from shadow_maps.core import emitters as em
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from closed_forms import F_parallel, F_perpendicular  # noqa: E402  (tests/core helper)
 import scenes  # noqa: E402  (sample_blends/, on the path from tests/conftest.py)
-
-
-def prepare(tris, texel, albedo, emission=None, irradiance=None, receivers=None):
-    """Cluster, lay out and direct-bake ``tris``; returns (BakeInput, BakeResult)."""
-    pts, off, idx = scenes.soup_polygons(tris)
-    face = cluster.cluster_polygons(pts, off, idx, 5.0, 1e-9).face
-    lay = layout.build_layout(pts, off, idx, face, texel, margin=2)
-    tf = face if receivers is None else np.where(receivers, face, -1)
-    emission = np.zeros((len(tris), 3)) if emission is None else emission
-    lit = np.any(emission > 0, axis=1)
-    ems = em.mesh_emitters(tris[lit], emission[lit]) if lit.any() else []
-    bi = bake.BakeInput(tris, tf, albedo, emission, lay.views, lay.atlas, emitters=ems)
-    with executors.SerialExecutor() as ex:
-        res = bake.bake(bi, ex, irradiance=irradiance)
-    return bi, res
-
-
-def solve(bi, res, tracer=None, **kw):
-    ind = indirect.Indirect(bi, res, tracer, **kw)
-    for _ in ind.steps():
-        pass
-    return ind, ind.texel_irradiance()
+from inputs import furnace_bake, prepare, room_with_box, solve
 
 
 def inward_sphere(nu=24, nv=12):
     return scenes.sphere((0, 0, 0), 1.0, nu, nv)[:, ::-1]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("shape", ["box", "sphere"])
 def test_furnace_converges_to_emission_over_one_minus_albedo(shape):
     """Uniform emission E, albedo rho, closed: radiance E / (1 - rho) everywhere.
@@ -73,7 +50,6 @@ def test_hidden_fraction_and_border_cell_centroids():
     between for a point that sees half of the unlit side of a plane; and the
     texels of cells cut by a face's border sit at the middle of their part on
     the face (a quarter texel inside an edge), not on the edge itself."""
-    from shadow_maps.core import cover, texels as texels_mod
     block = scenes.box((0.3, 0.3, 0.0), (0.7, 0.7, 0.4))
     floor = scenes.quad_grid(np.array([0.0, 0, 0]), np.array([1.0, 0, 0]),
                              np.array([0, 1.0, 0]), 1, 1)
@@ -97,8 +73,7 @@ def test_hidden_fraction_and_border_cell_centroids():
     edge = lambda v: np.minimum(v, 1.0 - v)                      # noqa: E731
     d = np.minimum(edge(x), edge(y))
     assert d.min() == pytest.approx(0.025, abs=1e-9)             # a quarter texel inside
-    from shadow_maps.core import sampling
-    raw = sampling.surface(bi, res.baked.samples(), inset=False).points
+    raw = map_points.surface(bi, res.baked.samples(), inset=False).points
     moved = np.any(tx.points != raw, axis=1)
     assert moved.sum() == 40                       # the outer ring of 11 x 11 vertices
     assert np.all(d[~moved] > 0.05)                # whole cells keep their map vertex
@@ -112,7 +87,6 @@ def test_floor_under_a_wall_of_abutting_boxes_is_buried():
     Measured under the wall (away from its outline): 18 % buried by the strict
     test, 76 % by the rule (the rest see the coincident faces' lit side on more
     than a quarter of their 8 rays); none of the open floor."""
-    from shadow_maps.core import cover, texels as texels_mod
     slab = scenes.box((0, 0, -0.1), (1, 1, 0.0))
     wall = [scenes.box((0.3, 0.1, 0), (0.5, 0.3, 0.4)), scenes.box((0.3, 0.3, 0), (0.5, 0.5, 0.4)),
             scenes.box((0.3, 0.5, 0), (0.5, 0.9, 0.4)), scenes.box((0.3, 0.1, 0.4), (0.5, 0.9, 0.6))]
@@ -134,26 +108,6 @@ def test_floor_under_a_wall_of_abutting_boxes_is_buried():
     assert not tx.buried[open_floor].any()
 
 
-def furnace_bake(tris, texel, rho, c, lamp_at):
-    """(BakeInput, BakeResult) of a furnace: ``tris`` laid out at ``texel``, albedo
-    ``rho``, every baked texel at radiance ``c``; a point light at ``lamp_at`` chooses
-    the lit sides (a furnace lit on both sides of every face would leave the side
-    rule a tie)."""
-    from shadow_maps.core import emitters as em_mod
-    pts, off, idx = scenes.soup_polygons(tris)
-    face = cluster.cluster_polygons(pts, off, idx, 5.0, 1e-9).face
-    lay = layout.build_layout(pts, off, idx, face, texel, margin=2)
-    M = np.eye(4)
-    M[:3, 3] = lamp_at
-    lamp = em_mod.from_blender_light("POINT", M, energy=10.0, radius=0.01)
-    bi = bake.BakeInput(tris, face, np.full((len(tris), 3), rho), np.zeros((len(tris), 3)),
-                        lay.views, lay.atlas, emitters=[lamp])
-    with executors.SerialExecutor() as ex:
-        res = bake.bake(bi, ex)
-    res.baked.radiance[:] = c
-    return bi, res
-
-
 def test_furnace_with_a_wall_of_stacked_boxes():
     """A furnace (every baked texel starts at radiance c, albedo rho, a closed
     room) holding a thin wall of two stacked boxes standing on the floor, as
@@ -162,7 +116,6 @@ def test_furnace_with_a_wall_of_stacked_boxes():
     sides of every face would leave the side rule a tie); then the radiance
     on the visible surface is c / (1 - rho), area-weighted, within 1 %, and
     the floor's texels under the wall are buried (measured -0.3 %)."""
-    from shadow_maps.core import cover
     rho, c = 0.5, 0.5
     room = scenes.closed_box(n=2).triangles
     wall = [scenes.box((0.38, 0.1, 0.0), (0.42, 0.9, 0.3)),
@@ -231,6 +184,7 @@ def test_furnace_after_n_bounces(bounces):
     assert ind.solver.converged
 
 
+@pytest.mark.slow
 def test_closed_box_with_one_emitting_wall_absorbs_what_it_emits():
     """Energy: emitted = absorbed (+ unshot), step by step and in the maps.
 
@@ -412,21 +366,8 @@ def test_skewed_wall_shoots_from_its_own_triangles():
     assert np.all(got[edge] > 0.9 * ref[edge])
 
 
-def room_with_box(texel=0.05):
-    """Closed 1 m room (inward), a 0.3 m box resting on its floor, a lamp quad."""
-    room = scenes.closed_box(n=2).triangles
-    block = scenes.box((0.35, 0.35, 0.0), (0.65, 0.65, 0.3))
-    lamp = np.array([[[0.4, 0.4, 0.98], [0.6, 0.6, 0.98], [0.6, 0.4, 0.98]],
-                     [[0.4, 0.4, 0.98], [0.4, 0.6, 0.98], [0.6, 0.6, 0.98]]])
-    tris = np.concatenate([room, block, lamp])
-    emission = np.zeros((len(tris), 3))
-    emission[len(room) + len(block):] = 5.0
-    receivers = np.arange(len(tris)) < len(room) + len(block)
-    return prepare(tris, texel, 0.6, emission=emission, receivers=receivers)
-
-
+@pytest.mark.slow
 def test_no_light_under_a_resting_box_and_deterministic_whatever_the_executor():
-    from shadow_maps.core import cover, texels as texels_mod
     bi, res = room_with_box()
     tr = visibility.build(bi.triangles)
     ind, Ei = solve(bi, res, tr)
@@ -455,6 +396,7 @@ def test_no_light_under_a_resting_box_and_deterministic_whatever_the_executor():
         assert a.tobytes() == c.tobytes()
 
 
+@pytest.mark.slow
 def test_shots_land_where_the_rays_land():
     """What the elements pass on of a patch's shot is the share of its light
     that rays from the patch see land on a receiving surface.
@@ -483,7 +425,7 @@ def test_shots_land_where_the_rays_land():
     under = (c[:, 2] < 1e-3) & np.all(np.abs(c[:, :2] - 0.5) < 0.1, axis=1)
     assert under.sum() >= 4 and np.all(reach[under] == 0)
     assert reach.max() <= 1.0
-    raw = np.array([ind.elements.area @ col for col in ind._columns(list(ms))]) / sv.patch_area
+    raw = np.array([ind.elements.area @ col for col in ind.factor_columns(list(ms))]) / sv.patch_area
     got = raw * sv.transfer             # what the elements pass on
     live = (raw > 0) & (reach > 0)
     ratio = np.where(live, reach / np.where(live, raw, 1.0), 1.0)
@@ -542,7 +484,6 @@ def test_texels_inside_geometry_show_the_light_of_a_neighbour_that_looks_out():
     looks out shows that neighbour's direct and indirect light (``hidden_donors``),
     so the display's interpolation draws no dark seam where the box enters the
     floor; its reflected light is the neighbour's too (radiance0)."""
-    from shadow_maps.core import cover, texels as texels_mod
     room = scenes.closed_box(n=2).triangles
     slab = scenes.box((0.0, 0.0, -0.1), (1.0, 1.0, 0.0))          # the floor is a slab
     block = scenes.box((0.35, 0.35, -0.03), (0.65, 0.65, 0.3))

@@ -1,26 +1,18 @@
-"""Lighting maps (core/lighting.py) and the cell-mean albedo of textures (sampling.albedo)."""
+"""Lighting maps (core/lighting_maps.py) and the cell-mean albedo of textures (map_points.albedo)."""
 import math
-import os
-import sys
 
 import numpy as np
 
-from shadow_maps.core import bake, cluster, executors, indirect, layout, lighting, sampling, \
+from shadow_maps.core import bake, executors, indirect, lighting_maps, map_points, \
     visibility
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import scenes  # noqa: E402  (sample_blends/, on the path from tests/conftest.py)
-from test_bake import point_lights  # noqa: E402
+import inputs
+from inputs import point_lights
 
 
 def _input(tris, texel, albedo=0.5, emission=None, light=((0.5, 0.5, 1.0), (3.0, 3.0, 3.0))):
-    tris = np.asarray(tris, np.float64)
-    pts, off, idx = scenes.soup_polygons(tris)
-    face = cluster.cluster_polygons(pts, off, idx, 5.0, 1e-9).face
-    lay = layout.build_layout(pts, off, idx, face, texel, margin=2)
-    emission = np.zeros((len(tris), 3)) if emission is None else emission
-    return bake.BakeInput(tris, face, albedo, emission, lay.views, lay.atlas,
-                          emitters=[light])
+    return inputs.bake_input(tris, texel, albedo, emission, emitters=[light])
 
 
 def _checker(n, square):
@@ -40,8 +32,8 @@ def _textured_quad(texel=0.1, n=256, square=8):
 
 
 def _samples(bi):
-    ft = sampling.FaceTriangles(bi.tri_face, bi.n_faces)
-    return sampling.surface(bi, sampling.sample_rows(bi, ft, np.arange(bi.n_faces)))
+    ft = map_points.FaceTriangles(bi.tri_face, bi.n_faces)
+    return map_points.surface(bi, map_points.sample_rows(bi, ft, np.arange(bi.n_faces)))
 
 
 def test_albedo_of_a_texture_finer_than_the_texels_is_its_cell_mean():
@@ -51,17 +43,17 @@ def test_albedo_of_a_texture_finer_than_the_texels_is_its_cell_mean():
     bi = _textured_quad()
     s = _samples(bi)
     s = s.take(s.interior)
-    got = sampling.albedo(bi, s)[:, 0]
+    got = map_points.albedo(bi, s)[:, 0]
     uv = np.einsum("nk,nkd->nd", s.bary, bi.tri_uv[s.tri])
     c = (np.arange(128) + 0.5) / 128 - 0.5
     grid = np.stack(np.meshgrid(c, c, indexing="xy"), -1).reshape(-1, 2) * 0.1   # metres = uv
     pts = (uv[:, None, :] + grid[None]).reshape(-1, 2)
-    want = sampling._bilinear_repeat(bi.textures[0], pts).reshape(len(s), -1, 3)[..., 0]
+    want = map_points.bilinear_repeat(bi.textures[0], pts).reshape(len(s), -1, 3)[..., 0]
     want = want.mean(axis=1)
     assert len(s) > 50
     assert np.abs(got - want).max() < 0.02
     assert 0.4 < got.min() and got.max() < 0.6
-    point = sampling._bilinear_repeat(bi.textures[0], uv)[:, 0]
+    point = map_points.bilinear_repeat(bi.textures[0], uv)[:, 0]
     assert np.abs(point - 0.5).mean() > 0.2         # what a point sample would give
 
 
@@ -70,7 +62,7 @@ def test_lighting_bake_stores_irradiance_over_pi_and_radiance_is_albedo_times_it
     left out), and the radiance result is cell albedo x E/pi + emission."""
     bi = _textured_quad()
     bi.tri_emission[:] = [0.1, 0.2, 0.3]
-    white = lighting.white_input(bi)
+    white = lighting_maps.white_input(bi)
     with executors.SerialExecutor() as ex:
         res = bake.bake(white, ex, irradiance=point_lights)
     s = _samples(bi)
@@ -78,8 +70,8 @@ def test_lighting_bake_stores_irradiance_over_pi_and_radiance_is_albedo_times_it
     ox, oy = bi.atlas.offset[0]
     got = res.pages[0][oy + s.j, ox + s.i, :3]
     np.testing.assert_allclose(got, (Ef / math.pi).astype(np.float32), rtol=1e-6)
-    rr = lighting.radiance_result(bi, res)
-    want = sampling.albedo(bi, rr.baked.samples()) * res.baked.radiance + [0.1, 0.2, 0.3]
+    rr = lighting_maps.radiance_result(bi, res)
+    want = map_points.albedo(bi, rr.baked.samples()) * res.baked.radiance + [0.1, 0.2, 0.3]
     np.testing.assert_allclose(rr.baked.radiance, want.astype(np.float32), rtol=1e-6)
     assert rr.pages is res.pages and list(rr.side) == list(res.side)
 
@@ -96,14 +88,14 @@ def test_lighting_with_inter_reflection_times_albedo_is_the_radiance_bake():
     tracer = visibility.build(bi.triangles)
     with executors.SerialExecutor() as ex:
         rad = bake.bake(bi, ex, irradiance=point_lights)
-        white = bake.bake(lighting.white_input(bi), ex, irradiance=point_lights)
+        white = bake.bake(lighting_maps.white_input(bi), ex, irradiance=point_lights)
     ind_r = indirect.Indirect(bi, rad, tracer, threshold=1e-3)
-    ind_l = indirect.Indirect(bi, lighting.radiance_result(bi, white), tracer, threshold=1e-3)
+    ind_l = indirect.Indirect(bi, lighting_maps.radiance_result(bi, white), tracer, threshold=1e-3)
     for ind in (ind_r, ind_l):
         for _ in ind.steps():
             pass
     pr = ind_r.pages()
-    pl = lighting.pages(bi, white, ind_l.texels, ind_l.texel_irradiance())
+    pl = lighting_maps.pages(bi, white, ind_l.texels, ind_l.texel_irradiance())
     tx = ind_l.texels
     assert np.abs(ind_l.texel_irradiance()).max() > 0
     for f in range(bi.n_faces):

@@ -2,8 +2,9 @@
 import numpy as np
 import pytest
 
-from shadow_maps.core import bake, cluster, executors, layout, sampling, views
+from shadow_maps.core import bake, executors, map_points, views
 
+import inputs
 import scenes
 import shadow_map as maps
 import standins
@@ -82,19 +83,16 @@ def test_save_load_round_trip(tmp_path):
 def test_from_atlas_reproduces_the_baked_map_vertices():
     sc = scenes.cornell_box()
     tris = sc.triangles / 1000.0
-    T = len(tris)
-    pts, off, idx = scenes.soup_polygons(tris)
-    face = cluster.cluster_polygons(pts, off, idx, 5.0, 1e-6).face
-    lay = layout.build_layout(pts, off, idx, face, 0.03, margin=2, up=(0, 1, 0))
-    bi = bake.BakeInput(tris, face, 0.7, 0.0, lay.views, lay.atlas,
-                        emitters=[{"position": [0.278, 0.5, 0.28],
-                                   "intensity": [1.0, 1.0, 1.0]}])
+    bi = inputs.bake_input(tris, 0.03, 0.7, 0.0, emitters=[{"position": [0.278, 0.5, 0.28],
+                                                            "intensity": [1.0, 1.0, 1.0]}],
+                           epsilon=1e-6, up=(0, 1, 0))
+    lay = bi                         # its views and atlas
     res = bake.bake(bi, executors.SerialExecutor(),
                     irradiance=standins.point_light_irradiance)
     for f in range(bi.n_faces):
         m = maps.ShadowMap.from_atlas(lay.views, lay.atlas, res.pages, f)
         assert m.resolution == tuple(lay.views.resolution[f])
-        s = sampling.sample_rows(bi, sampling.FaceTriangles(bi.tri_face, bi.n_faces), [f])
+        s = map_points.sample_rows(bi, map_points.FaceTriangles(bi.tri_face, bi.n_faces), [f])
         # map vertex (i, j) is the atlas texel offset + (i, j)
         grid = views.map_vertex_positions(lay.views, f)
         got = m.get(grid[s.j, s.i])

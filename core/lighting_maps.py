@@ -15,7 +15,7 @@ How it is baked, with the radiance bake's own passes:
 - the inter-reflection needs the true reflected radiance: :func:`radiance_result`
   turns the white bake into the radiance bake's result, ``albedo_cell * E / pi +
   emission`` per map vertex, ``albedo_cell`` the mean albedo over the texel's cell
-  (`sampling.albedo`), the same albedo the indirect pass reflects with;
+  (`map_points.albedo`), the same albedo the indirect pass reflects with;
 - :func:`pages` adds the indirect irradiance / pi (`Indirect.texel_irradiance`)
   to the white pages, and moves hidden texels' light as the radiance bake does
   (``Texels.donors``, `cover.hidden_donors`).
@@ -29,10 +29,13 @@ import math
 
 import numpy as np
 
-from . import sampling
+from . import map_points
+
+from . import packed_keys
 from .bake_assembly import fill_pages
 
-__all__ = ["RADIANCE", "LIGHTING", "MODES", "white_input", "radiance_result", "pages"]
+__all__ = ["RADIANCE", "LIGHTING", "MODES", "white_input", "radiance_result", "pages",
+           "donor_shift"]
 
 RADIANCE = "radiance"
 LIGHTING = "lighting"
@@ -56,12 +59,12 @@ def radiance_result(bi, result):
     baked = result.baked
     s = baked.samples()
     light = np.asarray(baked.radiance, np.float64)
-    rad = sampling.albedo(bi, s) * light + bi.tri_emission[s.tri]
+    rad = map_points.albedo(bi, s) * light + bi.tri_emission[s.tri]
     return dataclasses.replace(result, baked=dataclasses.replace(
         baked, radiance=rad.astype(np.float32)))
 
 
-def _hidden_shift(tx, light):
+def donor_shift(tx, light):
     """(N,3) what hidden map vertices add to show their donor's light (as
     `indirect.hidden_shift`, for a map of ``light``)."""
     out = np.zeros((len(tx), 3))
@@ -83,8 +86,8 @@ def pages(bi, white, tx=None, indirect_irradiance=None):
     if tx is None:
         return white.pages
     light = np.asarray(white.baked.radiance, np.float64)
-    add = _hidden_shift(tx, light)
+    add = donor_shift(tx, light)
     if indirect_irradiance is not None:
         add = add + np.asarray(indirect_irradiance, np.float64) / math.pi
-    faces = np.unique(sampling.key_parts(tx.keys)[0])
+    faces = np.unique(packed_keys.key_parts(tx.keys)[0])
     return fill_pages(bi, faces, tx.keys, add, pages=white.pages, add=True)

@@ -19,7 +19,7 @@ triangle (:func:`surface`).
 
 A map vertex's sample depends only on its face's triangles, never on which
 rows or faces are sampled with it.  Texels are named by packed keys
-(:func:`texel_keys`), sorted by face, row and column.
+(`packed_keys.texel_keys`), sorted by face, row and column.
 
 Nothing here imports Blender.
 """
@@ -30,47 +30,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import packed_keys, uv_raster
+from . import uv_raster
+from .packed_keys import find_keys, key_parts, neighbour_keys, texel_keys
 from . import views as views_mod
 
-__all__ = ["Samples", "FaceTriangles", "texel_keys", "key_parts", "find_keys",
-           "neighbour_keys", "sample_rows", "surface", "locate", "albedo",
-           "subsample_offsets", "geometry", "EDGE_INSET", "CELL_POINTS"]
+__all__ = ["Samples", "FaceTriangles", "sample_rows", "surface", "locate", "albedo",
+           "subsample_offsets", "geometry", "barycentric_2d", "bilinear_repeat", "EDGE_INSET",
+           "CELL_POINTS"]
 
 #: Samples on a triangle's edge are moved this far into it (in texels).
 EDGE_INSET = 1e-3
-
-
-def texel_keys(face, i, j):
-    """(n,) int64 keys ``(face << 42) | (j << 21) | i`` (`packed_keys.pack`): sorting
-    them orders texels by face, row, column; ``key + (dj << 21) + di`` is a neighbour."""
-    return packed_keys.pack(face, j, i)
-
-
-def key_parts(keys):
-    """(face, i, j) of packed texel keys."""
-    f, j, i = packed_keys.unpack(keys)
-    return f, i, j
-
-
-def find_keys(sorted_keys, want):
-    """Index of each ``want`` key in ``sorted_keys`` (ascending), -1 where absent."""
-    want = np.asarray(want, np.int64)
-    if not len(sorted_keys):
-        return np.full(want.shape, -1, np.int64)
-    at = np.minimum(np.searchsorted(sorted_keys, want), len(sorted_keys) - 1)
-    return np.where(sorted_keys[at] == want, at, -1)
-
-
-def neighbour_keys(keys, offsets):
-    """(n, k) keys of the grid neighbours ``(di, dj)`` of each key; -1 where the
-    neighbour would fall off the grid (negative index)."""
-    f, i, j = key_parts(keys)
-    off = np.asarray(offsets, np.int64).reshape(-1, 2)
-    ni = i[:, None] + off[None, :, 0]
-    nj = j[:, None] + off[None, :, 1]
-    ok = (ni >= 0) & (nj >= 0)
-    return np.where(ok, texel_keys(f[:, None], np.maximum(ni, 0), np.maximum(nj, 0)), -1)
 
 
 @dataclass
@@ -165,7 +134,7 @@ def _cross2(a, b):
     return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
 
 
-def _bary2(p, a, b, c):
+def barycentric_2d(p, a, b, c):
     """Barycentrics of p in 2-D triangles (nan where degenerate)."""
     d = _cross2(b - a, c - a)
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -176,7 +145,7 @@ def _bary2(p, a, b, c):
 
 def _closest2(p, a, b, c):
     """Closest point of 2-D triangles to p: barycentrics (K,3), squared dist."""
-    bary, d = _bary2(p, a, b, c)
+    bary, d = barycentric_2d(p, a, b, c)
     inside = (d != 0) & np.all(bary >= 0, axis=-1)
     best = np.full(len(p), np.inf)
     out = np.zeros((len(p), 3))
@@ -255,7 +224,7 @@ def sample_rows(bi, ft, faces, row0=None, row1=None, offset=(0.0, 0.0)):
                     np.minimum(row1[owner] + 1, rv)], 1)
     t_in, y_in, x_in = uv_raster.texel_hits(px, W, H, halfwidth=0.0, window=win)
     p_in = np.stack([x_in, y_in], axis=1).astype(np.float64)
-    b_in, d_in = _bary2(p_in, st[t_in, 0], st[t_in, 1], st[t_in, 2])
+    b_in, d_in = barycentric_2d(p_in, st[t_in, 0], st[t_in, 1], st[t_in, 2])
     ok = d_in != 0
     t_in, b_in, x_in, y_in = t_in[ok], b_in[ok], x_in[ok], y_in[ok]
     k_in = texel_keys(fo[t_in], x_in, y_in)
@@ -440,7 +409,7 @@ def albedo(bi, s):
         for kk, lv in {(int(a), int(b)) for a, b in zip(K, level)}:
             rows = np.flatnonzero((K == kk) & (level == lv))
             if kk == 1:
-                mean[rows] = _bilinear_repeat(mips[lv], uv[rows])
+                mean[rows] = bilinear_repeat(mips[lv], uv[rows])
                 continue
             c = (np.arange(kk) + 0.5) / kk - 0.5
             off = np.stack(np.meshgrid(c, c, indexing="xy"), -1).reshape(-1, 2)   # (k2, 2)
@@ -448,7 +417,7 @@ def albedo(bi, s):
             for a in range(0, len(rows), step):
                 r = rows[a:a + step]
                 pts = uv[r, None, :] + np.einsum("nij,kj->nki", J[r], off)   # (m, k2, 2)
-                vals = _bilinear_repeat(mips[lv], pts.reshape(-1, 2))
+                vals = bilinear_repeat(mips[lv], pts.reshape(-1, 2))
                 mean[r] = vals.reshape(len(r), len(off), 3).mean(axis=1)
         out[sel] *= mean
     return out
@@ -492,7 +461,7 @@ def _uv_per_texel(bi, face, tri):
     return J
 
 
-def _bilinear_repeat(img, uv):
+def bilinear_repeat(img, uv):
     h, w = img.shape[:2]
     x = uv[:, 0] * w - 0.5
     y = uv[:, 1] * h - 0.5
