@@ -1,6 +1,6 @@
 """How the bake scales on an architectural scene, and how it compares with Cycles.
 
-    .venv/bin/python bench/bench_scale.py [--texels 0.23,0.06,0.034] [--compare 0.23]
+    .venv/bin/python bench/bench_scale.py [--texels 0.23,0.06,0.034] [--compare 0.23,0.06]
         [--spp 64,256,1024] [--reference-spp 2048] [--size 200] [--workers N]
         [--bounces 16] [--albedo rho]
 
@@ -17,7 +17,7 @@ solve, texel stage), the images written, and the peak resident memory of the
 bake's process, of its largest worker process, and of both together (``all MB``:
 sampled every 0.25 s over the process tree, the figure the 4 GB target is about).
 
-``--compare T``: our bake at texel size T, then Cycles into the same
+``--compare T1,T2``: at each texel size T, our bake, then Cycles into the same
 ``ShadowMap`` UVs (DIFFUSE bake, direct + indirect + colour, per-object float
 images of our maps' sizes, the same margin) at each ``--spp``; every set of
 maps is shown the same way (our images and Emission display, their pixels
@@ -26,7 +26,9 @@ a path-traced Cycles render of the live scene (``--reference-spp``), all with
 ``--bounces`` diffuse bounces, over the pixels that show one flat face of one
 object (``tests/blender/render_compare.py``): relative RMSE and mean per
 channel.  Timings are the bakes' own (ours the operator from the scene to its
-images written; Cycles' the ``object.bake`` call).
+images written; Cycles' the ``object.bake`` call). Last, the time Cycles needs to
+reach our error (log-log between the bracketing sample counts, ``time_to_error``)
+and its ratio to our time.
 """
 import argparse
 import json
@@ -260,8 +262,9 @@ def main():
     ap.add_argument("--texels", default="0.23,0.06,0.034",
                     help="texel sizes in metres, one bake each (default: about 1e5, 1.3e6 "
                     "and 4e6 texels)")
-    ap.add_argument("--compare", type=float, default=None,
-                    help="texel size of the comparison with Cycles (default: off)")
+    ap.add_argument("--compare", default="",
+                    help="texel sizes of the comparison with Cycles, comma-separated "
+                    "(default: off)")
     ap.add_argument("--spp", default="64,256,1024")
     ap.add_argument("--reference-spp", type=int, default=2048)
     ap.add_argument("--size", type=int, default=200, help="render size in pixels")
@@ -300,8 +303,8 @@ def main():
                   f"{r['write']:6.1f} {r['total']:7.1f} {r['texels'] / r['direct']:7.0f} "
                   f"{r['peak_mb']:8.0f} {r['workers_peak_mb']:8.0f} {r['together_peak_mb']:7.0f}  "
                   f"{indirect}", flush=True)
-    if args.compare:
-        r = _child(args, "--cmp", args.compare)
+    for texel in (float(x) for x in args.compare.split(",") if x):
+        r = _child(args, "--cmp", texel)
         print(f"\nagainst Cycles path traced ({r['reference_spp']} spp, {r['bounces']} bounces, "
               f"{r['size']} px, {r['reference_seconds']:.0f} s), {r['texels']} texels "
               f"({100 * r['texel']:.1f} cm), pixels showing one flat face:")
@@ -309,7 +312,36 @@ def main():
             mean = " ".join(f"{100 * m:+.2f}" for m in row["mean"])
             print(f"  {row['name']:18s} {row['seconds']:8.1f} s   relative RMSE "
                   f"{100 * row['rmse']:5.2f} %   mean {mean} %   ({row['pixels']} px)")
+        ours, cycles = r["rows"][0], r["rows"][1:]
+        seconds, how = time_to_error(ours["rmse"], [(c["seconds"], c["rmse"]) for c in cycles])
+        print(f"  Cycles' time to reach our error ({100 * ours['rmse']:.2f} %): "
+              f"{seconds:.1f} s ({how}); ratio to our time: {seconds / ours['seconds']:.2f}",
+              flush=True)
 
+
+def time_to_error(target, runs):
+    """Seconds Cycles needs for relative RMSE ``target``, interpolated on log-log
+    between the two runs (seconds, rmse) that bracket it; beyond them, extrapolated
+    from the nearest two (with one run, along error ~ time^-1/2).
+
+    Returns (seconds, how): how is 'interpolated' or says why it is a guess."""
+    import math
+    runs = sorted(runs)
+    if len(runs) == 1:
+        t, e = runs[0]
+        return t * (e / target) ** 2, "extrapolated, error ~ time^-1/2"
+    pairs = list(zip(runs, runs[1:]))
+    inside = [p for p in pairs if min(p[0][1], p[1][1]) <= target <= max(p[0][1], p[1][1])
+              and p[0][1] != p[1][1]]
+    if inside:
+        ((t0, e0), (t1, e1)), how = inside[0], "interpolated"
+    else:
+        ((t0, e0), (t1, e1)), how = (pairs[0] if target > runs[0][1] else pairs[-1]), \
+            "extrapolated"
+        if e1 >= e0:
+            return math.inf, "Cycles' error no longer falls with samples"
+    slope = (math.log(t1) - math.log(t0)) / (math.log(e1) - math.log(e0))
+    return math.exp(math.log(t0) + slope * (math.log(target) - math.log(e0))), how
 
 if __name__ == "__main__":
     main()
