@@ -9,7 +9,7 @@ draw)`` pairs); :func:`register_modules` registers them in one loop, for
 import bpy
 from bpy.props import PointerProperty
 
-from . import cli, panels, preferences, properties
+from . import cli, panels, preferences, properties, scene_io
 
 _modules = (properties, preferences, panels)
 
@@ -40,7 +40,6 @@ def unregister_modules(modules):
 def _forget_stale(*args):
     """Geometry or transform updates (and file loads) drop the panel's cached
     staleness of the maps (``scene_io.is_stale``)."""
-    from . import scene_io
     scene_io.forget_stale(None, args[1] if len(args) > 1 else None)
 
 

@@ -16,6 +16,7 @@ import numpy as np
 
 from . import directional as addon_directional
 from . import bake_snapshot, display_mesh, map_images, map_sampler, materials, results
+from . import farm as addon_farm
 from . import scene_io
 from . import scene_lights, world
 from ..core import bake as core_bake
@@ -23,7 +24,7 @@ from ..core import cluster as core_cluster
 from ..core import environment as core_environment
 from ..core import executors
 from ..core import indirect as core_indirect
-from ..core import lighting as core_lighting
+from ..core import lighting_maps as core_lighting
 from ..core import map_files
 from ..core import texels as core_texels
 from ..core import layout as core_layout
@@ -224,7 +225,6 @@ class BakeSession:
         self._own_executor = None
         self._executor = executor
         if executor is None and farm is not None:
-            from . import farm as addon_farm
             try:
                 self._executor = self.farm = addon_farm.connect(farm)
             except addon_farm.FarmError as error:
@@ -286,7 +286,7 @@ class BakeSession:
             tri_normals=data["tri_normals"], supersample=settings.supersample, edge_samples=settings.edge_samples,
             face_group=inputs["face_object"])
         self._data = None
-        # lighting maps: the direct pass bakes E / pi on white surfaces (core/lighting.py)
+        # lighting maps: the direct pass bakes E / pi on white surfaces (core/lighting_maps.py)
         self.direct_input = (core_lighting.white_input(self.bake_input) if self.lighting
                              else self.bake_input)
         if self.directional:          # the white bake's light vectors (core/directional.py)
@@ -481,7 +481,7 @@ class BakeSession:
     def direct_result(self):
         """The direct pass's result in radiance terms (the indirect pass's start):
         the bake's own, or in lighting mode the radiance made of the white bake
-        (`core.lighting.radiance_result`)."""
+        (`core.lighting_maps.radiance_result`)."""
         if not self.lighting:
             return self.run.result()
         if self._direct_result is None:

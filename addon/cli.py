@@ -133,7 +133,7 @@ def _require(path, extensions):
 
 
 def _load_htf(path):
-    from ..core import htf
+    from ..core import htf   # lazy: what this command needs
     try:
         return htf.load(path)
     except htf.HTFError as error:
@@ -151,7 +151,7 @@ def cmd_cluster(args):
     _require(args.input, HTF_EXTENSIONS + BLEND_EXTENSIONS)
     output = args.output or args.input
     if _ext(args.input) in HTF_EXTENSIONS:
-        from ..core import cluster, htf
+        from ..core import cluster, htf   # lazy: what this command needs
         soup = _load_htf(args.input)
         result = cluster.cluster_polygons(
             soup.points, soup.poly_offsets, soup.poly_indices, args.angle, args.epsilon,
@@ -176,7 +176,7 @@ def cmd_views(args):
     """htffac: one view per face, written as <input>.fac (HTF) or into the .blend."""
     _require(args.input, HTF_EXTENSIONS + BLEND_EXTENSIONS)
     if _ext(args.input) in HTF_EXTENSIONS:
-        from ..core import fac, views
+        from ..core import fac, views   # lazy: what this command needs
         soup = _load_htf(args.input)
         # The report's files: Y up, winding detected from the solid's signed volume.
         result = views.compute_views(soup.points, soup.poly_offsets, soup.poly_indices,
@@ -268,7 +268,7 @@ def cmd_bake(args):
             raise CommandError("--directional: only with lighting maps (--maps lighting; "
                                f"{args.input} bakes radiance maps)")
         settings.directional = True
-    from . import estimates, scene_io
+    from . import estimates, scene_io   # lazy: what this command needs
     objects = scene_io.target_objects(bpy.context, 'ALL', bakeable=True)
     if not objects:
         raise CommandError(f"{args.input}: nothing to bake (no visible mesh object)")
@@ -283,8 +283,8 @@ def cmd_bake(args):
                            "raise --texel-size, or pass --yes to bake anyway")
     if args.save and not bpy.data.filepath:
         raise CommandError("--save needs a .blend input")
-    from . import bake_session, directional, map_images, results
-    from ..core import map_files
+    from . import bake_session, directional, map_images, results   # lazy: what this command needs
+    from ..core import map_files   # lazy: what this command needs
     names = {bake_session.image_name(settings, obj, bpy.context.scene) for obj in objects}
     if settings.map_mode == 'LIGHTING' and settings.directional:
         names |= {directional.direction_name(name) for name in names}
@@ -296,7 +296,7 @@ def cmd_bake(args):
         except map_files.MapFileError as error:
             raise CommandError(f"--out: {error}") from None
     if args.scheduler:
-        from ..core import task_cache
+        from ..core import task_cache   # lazy: what this command needs
         if args.online_mode and not bpy.app.online_access_override:
             bpy.context.preferences.system.use_online_access = True
         if not bpy.app.online_access:

@@ -20,7 +20,8 @@ A lighting image without a direction image is shown as it is.
 
 import bpy
 
-from . import map_images, map_sampler
+from . import baked_state, map_images, map_sampler
+from ..core import directional as core_directional
 
 #: on a lighting image: its direction image (absent: not directional)
 DIRECTION_KEY = "shadow_maps_direction"
@@ -66,9 +67,8 @@ def direction_image(image):
 def new_image(lighting, name, sizes, pages):
     """A direction image of ``pages`` (list of (H, W, 4) float32) attached to the
     ``lighting`` image (packed, as :func:`map_images.new_atlas_image` makes it)."""
-    from . import results
     image = map_images.new_atlas_image(name, sizes, pages)
-    image[results.IMAGE_MODE_KEY] = MODE
+    image[baked_state.IMAGE_MODE_KEY] = MODE
     if lighting.get(map_sampler.TWO_SIDED_KEY):
         image[map_sampler.TWO_SIDED_KEY] = 1
     lighting[DIRECTION_KEY] = image
@@ -92,7 +92,6 @@ def session_pages(session, final=True):
     """The direction pages (list of (H, W, 4) float32) of a directional
     :class:`.bake_session.BakeSession`'s lighting maps as its ``pages(final)``
     makes them: direct light, hidden texels' donors, the indirect light so far."""
-    from ..core import directional as core_directional
     result, ind = session.run.result(), getattr(session, "indirect", None)
     tx, irr = getattr(session, "visible", None), None
     if ind is not None:

@@ -1,6 +1,6 @@
 """Lighting-mode display: a copy of the user's material that shows a lighting map.
 
-A lighting map holds irradiance / pi (``core/lighting.py``).  :func:`convert` rewrites
+A lighting map holds irradiance / pi (``core/lighting_maps.py``).  :func:`convert` rewrites
 the node tree of a *copy* of the user's material so that every Principled BSDF and
 Diffuse BSDF on the active Eevee output's surface path has its diffuse part replaced
 by an Emission of

@@ -12,6 +12,7 @@ import os
 import numpy as np
 
 from . import scene_io
+from ..core import cluster as core_cluster
 from . import world as world_mod
 
 #: Map vertices per texel of surface area: the grid's border row and column and
@@ -62,7 +63,6 @@ def laid_out_texels(obj, settings, depsgraph, compute=True):
                "keep_materials", "chart_angle")))
     if key in _LAID_OUT or not compute:
         return _LAID_OUT.get(key)
-    from ..core import cluster as core_cluster
     material = np.clip(material, 0, max(len(obj.material_slots), 1) - 1)
     faces = core_cluster.cluster_polygons(
         points, offsets, indices, settings.cluster_angle, settings.cluster_epsilon,

@@ -16,6 +16,7 @@ import bpy
 import numpy as np
 
 from ..core import map_files
+from .baked_state import baked_image
 
 FIRST_TILE = 1001
 
@@ -144,7 +145,6 @@ def write_images(folder, images):
 def own_map_files():
     """Absolute paths of the files the open .blend's baked images are loaded from
     (UDIM tiles each): maps this .blend's earlier bakes wrote."""
-    from .results import baked_image      # results -> directional -> map_images
     paths = set()
     for obj in bpy.data.objects:
         image = baked_image(obj)

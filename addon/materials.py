@@ -11,7 +11,7 @@ they ignore: ``docs/bake.md`` (Materials).
 import bpy
 import numpy as np
 
-from . import results
+from . import baked_state
 from .images import image_mean
 
 DEFAULT_ALBEDO = (0.8, 0.8, 0.8)
@@ -215,5 +215,5 @@ def object_materials(obj):
     material; the user's materials are read from the hook's record instead.
     An object without slots gives ``[None]``.
     """
-    materials = results.user_slot_materials(obj)
+    materials = baked_state.user_slot_materials(obj)
     return materials if materials else [None]

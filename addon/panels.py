@@ -2,7 +2,7 @@
 
 import bpy
 
-from . import estimates, scene_io
+from . import estimates, results, scene_io
 
 class RENDER_PT_shadow_maps(bpy.types.Panel):
     bl_label = "Shadow Maps"
@@ -115,7 +115,6 @@ class RENDER_PT_shadow_maps(bpy.types.Panel):
 
 def stale_objects(context, depsgraph):
     """The scene's baked mesh objects whose maps no longer fit their evaluated mesh."""
-    from . import results
     return [o for o in context.scene.objects if o.type in scene_io.BAKEABLE and results.has_bake(o)
             and scene_io.is_stale(o, depsgraph, cached=True)]
 

@@ -10,23 +10,17 @@ Eevee's picture: ``docs/bake.md`` (Maps in Blender).
 
 import bpy
 
-from . import directional, display_mesh, map_sampler, scene_io
+from . import directional, display, display_mesh, map_sampler, materials, scene_io
+from .baked_state import (  # noqa: F401  (the record's read side, also results' API)
+    DISPLAY_KIND_KEY, DISPLAY_SOURCE_KEY, DISPLAY_SPECULAR_KEY, HOOK_IMAGE_KEY, HOOK_KEY,
+    HOOK_PREFIX, IMAGE_MODE_KEY, MODES, baked_image, has_bake, hook_record, image_mode,
+    is_baked, is_hook_material, shown_materials, user_material, user_slot_materials)
 from .display_mesh import alive
-
-HOOK_KEY = "shadow_maps_hook"
-HOOK_IMAGE_KEY = "shadow_maps_image"      # on a hook material: its image
-HOOK_PREFIX = "ShadowMaps "
-IMAGE_MODE_KEY = "shadow_maps_mode"       # on a baked image: 'RADIANCE' or 'LIGHTING'
-#: on a lighting-mode display material: the user's material it shows (absent: none)
-DISPLAY_SOURCE_KEY = "shadow_maps_source"
-DISPLAY_KIND_KEY = "shadow_maps_display"  # 'COPY' (the user's nodes) or 'MEAN' (fallback)
-DISPLAY_SPECULAR_KEY = "shadow_maps_specular"
-MODES = ('RADIANCE', 'LIGHTING')
 
 
 # ---------------------------------------------------------------- hook material
 
-def _hook_material(image):
+def hook_material(image):
     """The hook material showing ``image`` (made once per image)."""
     for material in bpy.data.materials:
         if material.get(HOOK_IMAGE_KEY) == image and material.node_tree is not None:
@@ -65,7 +59,6 @@ def display_material(user, image, specular=False, warnings=None):
     show the map times their own colour (:mod:`.display`), made once per (material,
     image, specular); set-ups it cannot reproduce fall back to the material's mean
     albedo × the map, with a line in ``warnings``."""
-    from . import display, materials
     found = _find_display(image, user, specular)
     if found is not None:
         return found
@@ -113,28 +106,6 @@ def rename_materials(image):
             material.name = HOOK_PREFIX + image.name
 
 
-def is_hook_material(material):
-    """True for the materials Shadow Maps made to show a bake (radiance hook or
-    lighting display)."""
-    return material is not None and material.get(HOOK_IMAGE_KEY) is not None
-
-
-def _record(obj):
-    return obj.get(HOOK_KEY)
-
-
-def is_baked(obj):
-    """True while ``obj`` shows its bake."""
-    record = _record(obj)
-    return record is not None and bool(record.get("baked", 0))
-
-
-def has_bake(obj):
-    """True when ``obj`` has a bake that ``reapply`` can show (its image exists)."""
-    record = _record(obj)
-    return record is not None and record.get("image") is not None
-
-
 def _object_level(slot):
     """(link, object-level material) of a slot, read without changing it."""
     link = slot.link
@@ -144,31 +115,6 @@ def _object_level(slot):
     material = slot.material
     slot.link = link
     return link, material
-
-
-def _user_material(obj, record, k):
-    """The user's material of slot ``k`` while ``record`` (baked) holds what the
-    slots held: the recorded object-level one, or the mesh's."""
-    links = list(record.get("links", ()))
-    if k < len(links) and links[k] == 'OBJECT':
-        return record.get("materials", {}).get(str(k))
-    mesh_materials = obj.data.materials
-    return mesh_materials[k] if k < len(mesh_materials) else None
-
-
-def shown_materials(record):
-    """The hook and display materials a record refers to."""
-    if record is None:
-        return []
-    out = [record.get("material")] + list(record.get("display", {}).values())
-    return [m for m in out if m is not None]
-
-
-def image_mode(image):
-    """'RADIANCE' or 'LIGHTING': what a baked image holds (images of earlier
-    versions: radiance)."""
-    mode = image.get(IMAGE_MODE_KEY, 'RADIANCE') if image is not None else 'RADIANCE'
-    return mode if mode in MODES else 'RADIANCE'
 
 
 def hook_up(obj, image, mode=None, specular=False, warnings=None):
@@ -189,7 +135,7 @@ def hook_up(obj, image, mode=None, specular=False, warnings=None):
     mode = image_mode(image) if mode is None else mode
     if mode not in MODES:
         raise ValueError(f"map mode must be one of {MODES}, not {mode!r}")
-    record = _record(obj)
+    record = hook_record(obj)
     old = shown_materials(record)
     if not is_baked(obj):
         added = 0
@@ -209,7 +155,7 @@ def hook_up(obj, image, mode=None, specular=False, warnings=None):
     record["mode"] = mode
     record["specular"] = int(bool(specular))
     if mode == 'RADIANCE':
-        material = _hook_material(image)
+        material = hook_material(image)
         shown = [material] * len(obj.material_slots)
         record["material"] = material
         record["display"] = {}
@@ -217,7 +163,7 @@ def hook_up(obj, image, mode=None, specular=False, warnings=None):
         cache = {}
         shown = []
         for k in range(len(obj.material_slots)):
-            user = _user_material(obj, record, k)
+            user = user_material(obj, record, k)
             key = None if user is None else user.name_full
             if key not in cache:
                 cache[key] = display_material(user, image, specular, warnings)
@@ -241,7 +187,7 @@ def restore(obj):
     Lighting-mode display materials are dropped (made again from the user's
     materials, as they are then, by :func:`reapply`); the radiance hook material and
     the image stay with the record."""
-    record = _record(obj)
+    record = hook_record(obj)
     if record is None or not record.get("baked", 0):
         return False
     links = list(record.get("links", ()))
@@ -274,7 +220,7 @@ def restore(obj):
 def reapply(obj, specular=None, warnings=None):
     """Show the bake again after ``restore`` (in the mode its image was baked in;
     ``specular`` None: as last shown). Returns True when the image still exists."""
-    record = _record(obj)
+    record = hook_record(obj)
     if record is None or record.get("image") is None:
         return False
     if is_baked(obj):
@@ -284,24 +230,6 @@ def reapply(obj, specular=None, warnings=None):
     hook_up(obj, record["image"], mode=record.get("mode"), specular=specular,
             warnings=warnings)
     return True
-
-
-def user_slot_materials(obj):
-    """The user's material per slot (what the slots hold without the hook)."""
-    record = _record(obj)
-    if record is None or not record.get("baked", 0):
-        return [slot.material for slot in obj.material_slots]
-    links = list(record.get("links", ()))
-    materials = record.get("materials", {})
-    mesh_materials = obj.data.materials
-    n = len(obj.material_slots) - int(record.get("added_slots", 0))
-    out = []
-    for k in range(max(n, 0)):
-        if k < len(links) and links[k] == 'OBJECT':
-            out.append(materials.get(str(k)))
-        else:
-            out.append(mesh_materials[k] if k < len(mesh_materials) else None)
-    return out
 
 
 def drop_if_unused(material):
@@ -339,7 +267,7 @@ def clear(obj):
 
     Returns True if anything was removed."""
     changed = restore(obj)
-    record = _record(obj)
+    record = hook_record(obj)
     shown = image = None
     if record is not None:
         shown, image = shown_materials(record), record.get("image")
@@ -375,7 +303,7 @@ def has_shadow_maps_data(obj):
     """True when ``clear`` would remove something from ``obj``."""
     if obj.type == 'EMPTY':
         return any(k in obj.keys() for k in (map_sampler.UV_SHIFT, scene_io.INSTANCER_KEY))
-    if _record(obj) is not None or display_mesh.helper_of(obj) is not None:
+    if hook_record(obj) is not None or display_mesh.helper_of(obj) is not None:
         return True
     if display_mesh.modifiers_of(obj):
         return True
@@ -388,7 +316,3 @@ def has_shadow_maps_data(obj):
             or scene_io.LAYOUT_KEY in mesh.keys())
 
 
-def baked_image(obj):
-    """The image ``obj`` shows (or last showed) as its bake, or None."""
-    record = _record(obj)
-    return record.get("image") if record is not None else None

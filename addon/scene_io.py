@@ -7,9 +7,14 @@ collection (:func:`collect_scene`). Every transfer is a bulk ``foreach_get`` /
 code never sees a Blender object. HTF/HPF files: :mod:`.htf_io`.
 """
 
+import hashlib
+import json
+
 import numpy as np
 
 from .images import image_pixels
+from ..core import instances as core_instances
+from ..core import layout as layout_mod
 
 FACE_ATTRIBUTE = "shadow_map_face"
 RADIOSITY_ATTRIBUTE = "radiosity"
@@ -197,7 +202,6 @@ def write_uv_map(mesh, loop_uv, name=UV_MAP):
 def geometry_digest(points, offsets, indices):
     """SHA-256 (hex) of world-space polygons as :func:`mesh_arrays` gives them: what
     a bake's maps were made for (the evaluated mesh: modifiers, transform)."""
-    import hashlib
     digest = hashlib.sha256()
     for array in (points, offsets, indices):
         digest.update(np.ascontiguousarray(array).tobytes())
@@ -208,14 +212,13 @@ def layout_mesh(obj):
     """The mesh that holds ``obj``'s ``ShadowMap`` UVs, faces and layout record: its
     display helper's when its modifiers change the topology (addon/display_mesh.py),
     else its own."""
-    from . import display_mesh
+    from . import display_mesh          # lazy: it needs bpy, this module loads without
     helper = display_mesh.helper_of(obj)
     return helper.data if helper is not None else obj.data
 
 
 def layout_of(obj):
     """The layout record (dict) of ``obj``'s last layout, or None (none, or not one)."""
-    import json
     text = layout_mesh(obj).get(LAYOUT_KEY)
     if not text or not isinstance(text, str):
         return None
@@ -336,7 +339,6 @@ def layout_inputs(objects, face_texel=None, arrays=None):
     per object into the merged loops, ``digests`` per object (of its polygons and
     faces), ``geometries`` per object (:func:`geometry_digest`).
     """
-    import hashlib
     points, sizes, indices, faces, face_object, face_texel_size = [], [], [], [], [], []
     loop_ranges, digests, geometries, poly_start = [], [], [], [0]
     n_points = n_faces = n_loops = 0
@@ -495,7 +497,6 @@ def _instance_blocks(entries, warnings):
     instance's transform relative to the first. An empty whose instances cannot be
     a moved copy of the first (nested instances, shear, non-uniform scale or mirror
     against the first) is left out, warned."""
-    from ..core import instances as core_instances
     by_collection = {}
     for j, e in enumerate(entries):
         c = e["empty"].instance_collection
@@ -784,7 +785,6 @@ def build_layout(objects, settings, arrays=None):
     (``face``, ``face_object``, ``face_texel_size``, ``n_faces``, and per object
     ``object_faces``). Returns (core ``Layout``, the inputs dict).
     """
-    from ..core import layout as layout_mod
     inputs = layout_inputs(objects, object_texel_size, arrays=arrays)
     group = inputs["face_object"] if settings.atlas_scope == 'OBJECT' else None
     result = layout_mod.build_layout(

@@ -193,7 +193,7 @@ def _pack_xatlas(psz, bin_wh, fixed):
     vertices land on texel centres and its conservative footprint is exactly
     ``w x h`` texels; padding 0 (the margin is already in the rect).
     """
-    import xatlas
+    import xatlas                      # lazy: a bundled wheel, loaded when charts are made
 
     if bin_wh[0] != bin_wh[1]:
         raise _XatlasFailed("xatlas packs square pages only")

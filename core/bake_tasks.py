@@ -34,6 +34,8 @@ from . import map_points
 from . import packed_keys
 from .bake_input import BakeInput
 from .color import luminance
+from . import direct
+from . import visibility
 
 __all__ = ["Context", "Task", "TaskResult", "make_tasks", "run_task", "abrupt_texels",
            "texel_mean", "default_irradiance", "EDGE_CONTRAST"]
@@ -42,7 +44,6 @@ __all__ = ["Context", "Task", "TaskResult", "make_tasks", "run_task", "abrupt_te
 # --------------------------------------------------------------- context ---
 def default_irradiance():
     """``direct.direct_irradiance``."""
-    from . import direct
     return direct.direct_irradiance
 
 
@@ -77,7 +78,6 @@ class Context:
     def tracer(self):
         with self._lock:
             if self._tracer is None:
-                from . import visibility
                 self._tracer = visibility.build(self.input.triangles)
             return self._tracer
 

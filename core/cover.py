@@ -20,6 +20,7 @@ from . import map_points
 from . import packed_keys
 from .vectors import frame_directions
 from .visibility import CAST_REL, offset_points
+from .emitter_samples import sobol_2d
 
 __all__ = ["lit_normals", "scene_scale", "buried", "flush", "FLUSH_TOL", "hidden_fraction", "burial_rays",
            "visible_area", "hidden_donors", "visible_light", "partly_buried", "cell_offsets",
@@ -95,7 +96,6 @@ def burial_rays(points, normals, tracer, lit, scale, rays=BURIAL_RAYS, reach=Non
                               None if reach is None else reach[a:a + step], plane)
                  for a in range(0, n, step)]
         return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
-    from .emitter_samples import sobol_2d
     uv = sobol_2d(1, 1 + rays)                              # (k, 2), same for all
     # cosine-spread over an annulus (r^2 in [0.05, 0.95]: no ray grazes the surface or
     # runs along the normal), in a frame of its own: not `emitter_samples.cosine_hemisphere`

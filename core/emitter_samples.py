@@ -13,6 +13,7 @@ Nothing here imports Blender.
 import numpy as np
 
 from .vectors import frame_directions, tangent_frames
+from .polygon_arrays import distinct_vertices
 
 __all__ = ["sobol_2d", "concentric_disk", "cosine_hemisphere", "cone_directions",
            "receiver_shifts", "polygon_map", "pieces_map", "polygon_samples"]
@@ -204,7 +205,6 @@ def pieces_map(pieces):
     """Area-uniform map of the unit square onto a set of planar convex pieces
     (p, K, 3) (padding repeats vertices): ``mapper(uv (..., 2)) -> (points
     (..., 3), normals (..., 3))``, or None when the pieces have no area."""
-    from .polygon_arrays import distinct_vertices
     tris, nrm = [], []
     for q in pieces:
         q = distinct_vertices(q)

@@ -48,6 +48,7 @@ import numpy as np
 from .formfactor import tangent_frames
 from .emitter_samples import concentric_disk, receiver_shifts, sobol_2d
 from .visibility import shadow_segments
+from . import map_points
 
 __all__ = ["Environment", "KIND", "environment_irradiance", "has_sun", "unoccluded_irradiance", "sun_direction",
            "pixel_directions", "pixel_solid_angles", "direction_pixels", "world_share",
@@ -453,7 +454,6 @@ def bake_world_share(bake_input, result, tracer, irradiance, quality=1.0,
     """`world_share` over at most ``limit`` of a finished bake's map vertices (every
     k-th inside one, on its baked side): the report's "world: x % of the direct
     light"; 0 without an environment."""
-    from . import map_points
     if not any(getattr(e, "kind", None) == KIND for e in bake_input.emitters):
         return 0.0
     texels = result.baked

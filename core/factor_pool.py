@@ -12,16 +12,22 @@ Nothing here imports Blender.
 """
 from __future__ import annotations
 
+import hashlib
 import io
+import os
 import shutil
+import tempfile
 from dataclasses import dataclass
 
 import numpy as np
 
-from . import occlusion, visibility
+from . import executors, occlusion, visibility
 from . import views as views_mod
-from .polygon_arrays import distinct_vertices
+from .emitter_samples import cosine_hemisphere, polygon_samples, sobol_2d
+from .hemicube import receiver_rows
 from .patches import newell
+from .polygon_arrays import distinct_vertices
+from .vectors import frame_directions, tangent_frames
 
 __all__ = ["HitItems", "FactorPool", "factor_groups", "patch_reach", "GROUP", "PATCH_TOL"]
 
@@ -101,7 +107,6 @@ class HitItems:
 
 
 def _hemicube_worker(ref, points, normals, items, n_items, res, shares=False):
-    from .hemicube import receiver_rows
     tracer = _tracer_for(ref)
     return receiver_rows(points, normals, tracer, HitItems(**items), n_items, res,
                          offset=visibility.CAST_REL * tracer.scale, shares=shares)
@@ -118,7 +123,6 @@ def _tracer_for(ref):
     key = (key, backend)
     tracer = _TRACERS.get(key)
     if tracer is None:
-        from . import visibility
         if isinstance(source, (bytes, bytearray, memoryview)):
             source = io.BytesIO(source)
         with np.load(source, allow_pickle=False) as z:
@@ -160,8 +164,6 @@ def patch_reach(tracer, items, polygons, ms, rays):
     element).  ``rays`` cosine-distributed rays per patch from points spread
     over its polygon (``polygons[m]``, front = its Newell normal), a Sobol
     sequence shifted by the patch index (deterministic, whatever the batch)."""
-    from .vectors import frame_directions, tangent_frames
-    from .emitter_samples import cosine_hemisphere, polygon_samples, sobol_2d
     ms = np.asarray(ms, np.int64)
     out = np.zeros(len(ms))
     step = max(1, (1 << 18) // max(1, rays))
@@ -209,9 +211,6 @@ class FactorPool:
         self._tmp = None
         self.ref = None
         if executor is not None and not executor.local and tracer is not None:
-            import hashlib
-            import os
-            import tempfile
             tri = np.ascontiguousarray(triangles, np.float64)
             key = hashlib.sha1(tri.tobytes()).hexdigest()
             backend = getattr(tracer, "backend", None)
@@ -261,7 +260,6 @@ class FactorPool:
         return out
 
     def _pooled(self, points, normals, plain):
-        from . import executors
         n = max(1, min(len(plain), 2 * self.executor.max_workers))
         weight = np.cumsum([len(idx) * len(p) for idx, p, _ in plain])
         cuts = np.searchsorted(weight, weight[-1] * np.arange(1, n) / n)
@@ -282,7 +280,6 @@ class FactorPool:
     def _spread(self, worker, count, job):
         """``worker(ref, *job(a, b))`` over slices [a, b) of ``count`` items (32 at
         least), on the executor's workers; the results concatenated in order."""
-        from . import executors
         n = max(1, min(count // 32, 2 * self.executor.max_workers))
         cuts = np.linspace(0, count, n + 1).astype(int)
         futures = [self.executor.submit(executors.portable(worker), self.ref, *job(a, b))
@@ -297,7 +294,6 @@ class FactorPool:
         ``shares`` also where the rest went), receivers split over the executor's
         workers."""
         if self.ref is None or len(points) < 64:
-            from .hemicube import receiver_rows
             return receiver_rows(points, normals, self.tracer, items, n_items, res,
                                  offset=visibility.CAST_REL * self.tracer.scale,
                                  shares=shares)

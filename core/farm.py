@@ -217,7 +217,7 @@ class DaskExecutor(executors_mod.Executor):
     def __init__(self, address, timeout=DEFAULT_TIMEOUT, cache=True, security=None,
                  backend=None):
         try:
-            import distributed
+            import distributed         # lazy: optional (the farm only)
         except ImportError:
             raise FarmError(f"farm baking needs dask[distributed]=={DASK_VERSION} "
                             "(bundled with the extension; for scripts: pip install it)") from None
@@ -253,7 +253,7 @@ class DaskExecutor(executors_mod.Executor):
             raise
 
     def _prepare_workers(self):
-        from distributed.diagnostics.plugin import UploadFile
+        from distributed.diagnostics.plugin import UploadFile   # lazy: optional (the farm only)
         try:
             self.client.wait_for_workers(1, timeout=self.timeout)
         except (TimeoutError, OSError):

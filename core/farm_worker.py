@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import collections
 import hashlib
+import importlib.metadata
 import importlib.resources
 import io
 import json
@@ -31,6 +32,7 @@ from . import views as views_mod
 from .bake_input import BakeInput
 from .bake_tasks import Context, Task, run_task
 from .bake_worker import result_fields
+from . import visibility
 
 __all__ = ["FarmError", "core_digest", "core_zip", "environment", "check_environment",
            "guarded", "face_task", "worker_stats", "worker_info"]
@@ -76,8 +78,7 @@ def core_zip():
 
 def _version(dist):
     try:
-        from importlib.metadata import version
-        return version(dist)
+        return importlib.metadata.version(dist)
     except Exception:                      # noqa: BLE001 - not installed
         return None
 
@@ -90,7 +91,6 @@ def environment():
     ``embreex`` (version or None), plus ``host`` and ``pid``.
     """
     if not _ENV:
-        from . import visibility
         _ENV.append({"core": core_digest(), "core_version": CORE_VERSION,
                      "python": "%d.%d" % sys.version_info[:2], "numpy": np.__version__,
                      "distributed": _version("distributed"),
@@ -121,7 +121,6 @@ def check_environment(want, have):
             if k == "core":
                 w, h = (w or "?")[:12], (h or "?")[:12]
             problems.append(f"{k} {h} (this session: {w})")
-    from . import visibility
     backend = want.get("backend")
     pkg = visibility.backend_package(backend)
     if backend not in (have.get("backends") or []):
@@ -179,7 +178,6 @@ def _scene_tracer(entry):
     def get():
         with entry["lock"]:
             if entry["tracer"] is None:
-                from . import visibility
                 entry["tracer"] = visibility.build(entry["scene"]["triangles"],
                                                    backend=entry["backend"])
                 with _W_LOCK:

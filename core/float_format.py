@@ -10,6 +10,7 @@ digits, ``repr`` for the hard cases) is described in ``docs/formats.md``.
 from __future__ import annotations
 
 import functools
+from fractions import Fraction
 
 import numpy as np
 
@@ -31,7 +32,6 @@ def _pow10():
         ``hi + lo`` is 10**e to about 2**-106 relative; ``hi_head + hi_tail``
         is Dekker's split of ``hi``.
     """
-    from fractions import Fraction
     n = _P10_MAX - _P10_MIN + 1
     hi = np.empty(n)
     lo = np.empty(n)

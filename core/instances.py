@@ -17,6 +17,7 @@ import dataclasses
 import numpy as np
 
 from . import atlas as atlas_mod
+from .layout import udim_offset
 
 
 def similarity(matrix, tol=1e-6):
@@ -140,7 +141,6 @@ def block_uv(block_uv_page, block_wh, info, tile):
     ``block_wh`` texels, tile 0); info : from :func:`append_blocks`; tile : (P,) UDIM
     tile of every page of the atlas (`layout.page_tiles`). Returns (uv (L, 2): the
     first instance's, shifts (N, 2): what each instance adds to them)."""
-    from .layout import udim_offset
     wh = np.asarray(info["page_wh"], np.float64)
     origin = (np.asarray(info["cell"], np.float64) / wh
               + udim_offset(np.asarray(tile)[np.asarray(info["page"])]))      # (N, 2)

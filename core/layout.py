@@ -13,6 +13,8 @@ import numpy as np
 
 from . import atlas as atlas_mod
 from . import views as views_mod
+from . import cluster
+from .mesh_csr import polygon_area_vectors
 
 
 @dataclass
@@ -130,7 +132,6 @@ def build_layout(points, poly_offsets, poly_indices, face, texel_size, *,
 def _charts(points, offsets, indices, face, texel_size, face_texel_size, face_group,
             face_object, max_resolution, up, angle, epsilon):
     """Small faces merged into charts: (face, face_texel_size, face_group, n_faces)."""
-    from . import cluster
     group = None if face_object is None else np.asarray(face_object, np.int64)[face]
     tex = None
     if face_texel_size is not None:
@@ -200,7 +201,6 @@ def with_back_faces(lay, points, poly_offsets, poly_indices, views, packed, back
     if has.any():
         back_uv[has] = uv_of(np.where(has, back[loop_face], loop_face))[has]
     # polygons wound against their face's view normal: Blender's front is our back
-    from .mesh_csr import polygon_area_vectors
     nrm = polygon_area_vectors(pts, offsets, indices)
     against = np.einsum("ij,ij->i", nrm, np.asarray(views.normal)[face]) < 0
     swap = np.repeat(against, np.diff(offsets)) & has

@@ -39,6 +39,8 @@ from .emitter_samples import (concentric_disk, pieces_map, polygon_map, polygon_
                             receiver_shifts, sobol_2d)
 from .surface_factors import surface_factors
 from .visibility import shadow_segments
+from .formfactor import polygon_form_factors
+from .polygon_arrays import distinct_vertices
 
 __all__ = ["occluded_polygon_factors", "occluded_factor_matrix",
            "adaptive_fraction", "polygon_factors", "surface_factors", "sobol_2d",
@@ -235,7 +237,6 @@ def occluded_polygon_factors(points, normals, polygon, tracer, two_sided=False,
     Nn = np.asarray(normals, np.float64).reshape(-1, 3)
     poly = np.asarray(polygon, np.float64).reshape(-1, 3)
     if unoccluded is None:
-        from .formfactor import polygon_form_factors
         unoccluded = polygon_form_factors(P, Nn, poly[None],
                                           two_sided=two_sided)[:, 0]
     F = np.asarray(unoccluded, np.float64).reshape(-1)
@@ -350,7 +351,6 @@ def occluded_factor_matrix(points, normals, polygons, tracer, min_samples=16,
         rays at their own pieces (:func:`occluded_surface_factors`), not at the
         polygon.
     """
-    from .formfactor import polygon_form_factors
     P = np.asarray(points, np.float64).reshape(-1, 3)
     Nn = np.asarray(normals, np.float64).reshape(-1, 3)
     polys = [np.asarray(q, np.float64).reshape(-1, 3) for q in polygons]
@@ -446,7 +446,6 @@ def polygon_factors(points, normals, polygons, tracer=None, surfaces=None,
     (n, M) float
         ``F_unoccluded * visible fraction``.
     """
-    from .polygon_arrays import distinct_vertices
     P = np.ascontiguousarray(points, np.float64).reshape(-1, 3)
     Nn = np.ascontiguousarray(normals, np.float64).reshape(-1, 3)
     polys = [distinct_vertices(q) for q in polygons]

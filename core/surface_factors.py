@@ -8,6 +8,9 @@ Nothing here imports Blender.
 """
 
 import numpy as np
+from .formfactor import polygon_form_factors
+from .polygon_arrays import polygon_geometry
+from .vectors import tangent_frames
 
 __all__ = ["surface_factors", "FAR_PIECE", "FAR_GROUP"]
 
@@ -59,9 +62,6 @@ def surface_factors(points, normals, surfaces, two_sided=False):
     the pieces (a 57-degree arc of a cylinder cut in 32 quads, random receivers):
     mean error 0.6 %, largest 6 %, the total over the receivers 0.5 %.
     """
-    from .formfactor import polygon_form_factors
-    from .polygon_arrays import polygon_geometry
-    from .vectors import tangent_frames
     P = np.asarray(points, np.float64).reshape(-1, 3)
     N = np.asarray(normals, np.float64).reshape(-1, 3)
     F = np.zeros((len(P), len(surfaces)))
@@ -133,7 +133,6 @@ def surface_factors(points, normals, surfaces, two_sided=False):
 
 def _pieces_near(P, N, Nu, pieces, counts, geom, two_sided):
     """(n, p) factors of pieces: exact near the receiver, disks far from it."""
-    from .formfactor import polygon_form_factors
     ne, area, cen, rad = geom
     Ff, d, up, _ = _disks(P, Nu, cen, ne * area[:, None], area, two_sided)
     far = (d > FAR_PIECE * rad[None]) & (up > rad[None]) & (counts[None] >= 3)

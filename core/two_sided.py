@@ -27,6 +27,7 @@ import numpy as np
 from . import packed_keys
 from .bake_assembly import BakedTexels, fill_pages
 from .weld import connected_components
+from . import atlas as atlas_mod
 
 __all__ = ["SHARE", "open_faces", "two_sided_faces", "back_views", "with_back_faces",
            "back_result", "split"]
@@ -165,7 +166,6 @@ def split(bi, result, allowed=None, margin=2, atlas_size=4096, groups=None,
     the faces that need them (:func:`two_sided_faces`), all maps packed anew
     (``margin``, ``atlas_size``, ``groups`` (F,): as the layout packed them); the
     same ``bi``, ``result`` and no faces when none does (nothing changes)."""
-    from . import atlas as atlas_mod
     back_of = two_sided_faces(bi, result, allowed, share)
     if not len(back_of):
         return bi, result, back_of

@@ -36,8 +36,8 @@ _CHUNK = 1 << 14
 
 def _embree_modules():
     try:
-        from embreex import rtcore_scene
-        from embreex.mesh_construction import TriangleMesh
+        from embreex import rtcore_scene   # lazy: optional backend
+        from embreex.mesh_construction import TriangleMesh   # lazy: optional backend
     except Exception:          # ImportError, or a broken binary wheel
         return None
     return rtcore_scene, TriangleMesh

@@ -9,7 +9,7 @@ import time
 
 import bpy
 
-from ..addon import bake_session, estimates, scene_io
+from ..addon import bake_session, estimates, farm, scene_io
 
 #: Seconds between viewport updates of the indirect light.
 PREVIEW_SECONDS = 1.0
@@ -25,7 +25,6 @@ def one_line(error):
     text = (str(error).strip().splitlines() or [""])[0]
     if isinstance(error, bake_session.BakeError):
         return text
-    from ..addon import farm
     if isinstance(error, farm.FarmError):      # lost connection, worker error
         return f"Farm bake failed: {text}"
     return f"Bake failed: {type(error).__name__}: {text}" if text else \

@@ -395,7 +395,7 @@ def test_a_map_seen_small_and_obliquely_shows_no_light_of_the_next_chart(tmp_pat
     tree.links.new(tex.outputs["Color"], emission.inputs["Color"])
     tree.links.new(emission.outputs[0], out.inputs["Surface"])
 
-    hook_px, mask = _grazing_render(tmp_path, "Grazing hook", results._hook_material(image),
+    hook_px, mask = _grazing_render(tmp_path, "Grazing hook", results.hook_material(image),
                                     uv0, uv1)
     linear_px, linear_mask = _grazing_render(tmp_path, "Grazing linear", linear, uv0, uv1)
     assert mask.sum() > 40

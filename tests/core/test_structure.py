@@ -109,11 +109,30 @@ def test_the_checker_sees_a_circle_and_a_private_name():
     assert len(graph) > 80
 
 
-def test_no_import_circle_in_core():
+def test_no_import_circle():
+    """core/, addon/ and operators/: no circle, function-level imports included."""
     graph, _ = _graph()
-    core = {k: {d for d in v if d.startswith("core")} for k, v in graph.items()
-            if k.startswith("core")}
-    assert _circles(core) == []
+    assert _circles(graph) == []
+
+
+def test_function_level_imports_say_why():
+    """An import inside a function is only for lazy loading (bpy-free modules,
+    optional dependencies, the CLI's commands), and says so on its line."""
+    bare = []
+    for path in _modules().values():
+        tree = ast.parse(path.read_text())
+        lines = path.read_text().splitlines()
+        for fn in ast.walk(tree):
+            if not isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                continue
+            for node in ast.walk(fn):
+                if isinstance(node, (ast.Import, ast.ImportFrom)):
+                    line = lines[node.lineno - 1]
+                    if (isinstance(node, ast.ImportFrom) and node.level) or \
+                            "import bpy" not in line:
+                        if "#" not in line:
+                            bare.append(f"{path.relative_to(ROOT)}:{node.lineno}: {line.strip()}")
+    assert bare == []
 
 
 def test_no_module_uses_another_modules_private_names():
