@@ -254,6 +254,8 @@ def cmd_bake(args):
         settings.indirect, settings.indirect_bounces = args.bounces > 0, max(1, args.bounces)
     if args.unshot is not None:
         settings.indirect_threshold = args.unshot
+    if args.atlas is not None:
+        settings.atlas_scope = args.atlas.upper()
     if args.form_factors is not None:
         settings.form_factors = args.form_factors.upper()
     if args.maps is not None:
@@ -335,6 +337,33 @@ def cmd_bake(args):
         print(f"shadow_maps: preview -> {args.preview}")
 
 
+def cmd_export_gltf(args):
+    """A baked .blend as glTF 2.0 with its maps (``addon/gltf_export.py``)."""
+    _require(args.input, BLEND_EXTENSIONS)
+    if _ext(args.output) not in (".glb", ".gltf"):
+        raise CommandError(f"{args.output}: expected a .glb or .gltf output")
+    folder = os.path.dirname(os.path.abspath(args.output))
+    if not os.path.isdir(folder):
+        raise CommandError(f"{args.output}: the folder {folder} does not exist")
+    _open_input(args.input)
+    from . import gltf_export
+    try:
+        report = gltf_export.export_gltf(bpy.context, args.output, form=args.form.upper(),
+                                         exposure=args.exposure, hdr=args.hdr)
+    except gltf_export.ExportError as error:
+        raise CommandError(f"{args.input}: {error}") from None
+    for line in report["warnings"]:
+        print(f"shadow_maps: warning: {line}", flush=True)
+    for name, fraction in report["clipped"].items():
+        if fraction > 0.01:
+            print(f"shadow_maps: warning: '{name}': {100 * fraction:.1f} % of the texels "
+                  f"clip at exposure {args.exposure:g}", flush=True)
+    print(f"shadow_maps: {report['objects']} baked object(s), {report['images']} map "
+          f"image(s), form {args.form} -> {args.output}")
+    for path in report["hdr"]:
+        print(f"shadow_maps: HDR map -> {path}")
+
+
 def build_parser():
     parser = _Parser(
         prog="blender -b -c shadow_maps",
@@ -411,7 +440,25 @@ def build_parser():
                    help="allow network access for --scheduler (Blender's online access)")
     p.add_argument("--cache-dir", help="farm task cache folder (default: the user cache "
                    "folder, or $SHADOW_MAPS_CACHE)")
+    p.add_argument("--atlas", choices=("object", "scene"),
+                   help="one atlas per object, or the whole scene's maps in shared "
+                   "atlas images (default: the scene's)")
     p.set_defaults(func=cmd_bake)
+
+    p = sub.add_parser("export-gltf", help="a baked .blend as glTF 2.0 with its maps "
+                       "(docs/gltf.md)")
+    p.add_argument("input", help="baked .blend file")
+    p.add_argument("output", help=".glb (binary) or .gltf (JSON, files beside it)")
+    p.add_argument("--form", choices=("unlit", "lightmap"), default="unlit",
+                   help="unlit: the maps as base colour of KHR_materials_unlit materials "
+                   "(any viewer); lightmap: the materials kept, the maps as MOZ_lightmap "
+                   "(needs lighting maps); default unlit")
+    p.add_argument("--exposure", type=_number(float, -16.0, 16.0), default=0.0,
+                   help="stops the maps are scaled by before the 8-bit sRGB encoding "
+                   "(default 0)")
+    p.add_argument("--hdr", action="store_true",
+                   help="also write the float maps as OpenEXR files beside the output")
+    p.set_defaults(func=cmd_export_gltf)
     return parser
 
 

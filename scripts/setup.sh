@@ -40,3 +40,27 @@ make_env .venv requirements-dev.txt
 if [ "${SHADOW_MAPS_NO_BLENDER5:-0}" != "1" ]; then
   make_env .venv-blender5 requirements-blender5.txt
 fi
+
+# npm packages of the glTF tests (Khronos validator, three.js, playwright-core to drive
+# the system's Chromium) into .node/ (ignored); skipped when npm is missing or when
+# SHADOW_MAPS_NO_NODE=1. The tests skip, with the reason, when they are absent.
+npm_packages=(gltf-validator@2.0.0-dev.3.10 three@0.170.0 playwright-core@1.49.1)
+if [ "${SHADOW_MAPS_NO_NODE:-0}" != "1" ] && command -v npm >/dev/null 2>&1; then
+  missing=0
+  for spec in "${npm_packages[@]}"; do
+    name="${spec%@*}"; version="${spec##*@}"
+    manifest=".node/node_modules/$name/package.json"
+    if [ ! -f "$manifest" ] || ! grep -q "\"version\": \"$version\"" "$manifest"; then
+      missing=1
+    fi
+  done
+  if [ "$missing" = "1" ]; then
+    mkdir -p .node
+    npm install --silent --no-audit --no-fund --no-save --prefix .node "${npm_packages[@]}"
+    echo "setup: .node ready"
+  else
+    echo "setup: reusing .node"
+  fi
+  command -v chromium >/dev/null 2>&1 ||
+    echo "setup: chromium is not installed (apt-get install -y chromium): the three.js test will skip"
+fi
