@@ -264,3 +264,30 @@ def test_file_export_operator_writes_the_exposure_and_polls_for_a_bake(exported,
     bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
     bpy.ops.mesh.primitive_cube_add()
     assert not bpy.ops.export_scene.shadow_maps_gltf.poll()
+
+
+THREE_SIZE = 128
+
+
+def test_threejs_shows_the_unlit_glb_within_five_percent_of_eevee(exported, tmp_path):
+    """three.js's GLTFLoader, no code of ours in the page, renders the baked Cornell
+    box from its camera; compared with Eevee's render of the baked .blend over pixels
+    that show one flat, lit surface (not the light), both as displayed (clipped at 1)."""
+    from render_compare import comparison_mask, eevee_engine, relative_rmse, render_linear
+    from shadow_maps.core import map_encoding
+    shot = tmp_path / "three.png"
+    info = web_tools.render_three(exported["cornell"]["path"], shot, THREE_SIZE)
+    assert info["toneMapping"] == 0 and info["outputColorSpace"] == "srgb"
+    bpy.ops.wm.open_mainfile(filepath=str(exported["cornell_blend"]))
+    scene = bpy.context.scene
+    mask = comparison_mask(scene, THREE_SIZE, {"light"})
+    eevee, _ = render_linear(scene, eevee_engine(), THREE_SIZE, samples=16,
+                             filter_size=0.5)
+    image = bpy.data.images.load(str(shot))
+    px = gltf_export.map_pixels(image)[..., :3]       # sRGB codes, row 0 at the bottom
+    three = map_encoding.linear_from_srgb(px)
+    rmse, mean, count = relative_rmse(three, np.clip(eevee, 0.0, 1.0), mask)
+    print(f"\nthree.js r{info['revision']} vs Eevee over {count} flat lit pixels: "
+          f"RMSE {100 * rmse:.2f} %, mean {np.round(100 * mean, 2)} %")
+    assert count > 0.2 * THREE_SIZE ** 2
+    assert rmse < 0.05
