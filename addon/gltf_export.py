@@ -198,8 +198,6 @@ def check(scene, form, exposure):
         if form == 'LIGHTMAP' and results.image_mode(image) != 'LIGHTING':
             raise ExportError(f"'{obj.name}': the lightmap form needs lighting maps "
                               f"('{image.name}' holds radiance): bake with Maps = Lighting")
-        if obj.type != 'MESH':
-            continue                  # curves and texts: the exporter meshes them
         chosen[obj] = image
     return chosen
 
@@ -253,15 +251,42 @@ def _swap_mesh(obj, copy, changes):
     changes.add(back)
 
 
+def _show_user_materials(obj, changes):
+    """Put the user's materials on ``obj``'s slots for the export (not the hook's)."""
+    users = results.user_slot_materials(obj)
+    before = [(slot.link, _object_material(slot)) for slot in obj.material_slots]
+
+    def back():
+        for slot, (link, material) in zip(obj.material_slots, before):
+            slot.link = 'OBJECT'
+            slot.material = material
+            slot.link = link
+    changes.add(back)
+    for slot, user in zip(obj.material_slots, users):
+        slot.link = 'OBJECT'
+        slot.material = user
+
+
+def _object_material(slot):
+    link = slot.link
+    slot.link = 'OBJECT'
+    material = slot.material
+    slot.link = link
+    return material
+
+
 def _prepare(scene, chosen, form, exposure, hdr_uris, changes, warnings):
     """Give every chosen object its export mesh and materials; returns the clipped
     fraction per image."""
     encoded, clipped, made = {}, {}, {}
     intensity = math.pi * 2.0 ** -exposure
     for obj, image in chosen.items():
-        if display_mesh.helper_of(obj) is not None:
-            warnings.append(f"'{obj.name}': its modifiers change the topology; exported "
+        if obj.type != 'MESH' or display_mesh.helper_of(obj) is not None:
+            why = ("a curve or text" if obj.type != 'MESH'
+                   else "its modifiers change the topology")
+            warnings.append(f"'{obj.name}': {why}; exported with its own materials, "
                             "without its map")
+            _show_user_materials(obj, changes)
             continue
         if image not in encoded:
             encoded[image], clipped[image.name] = encoded_image(image, exposure)

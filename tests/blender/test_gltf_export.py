@@ -291,3 +291,46 @@ def test_threejs_shows_the_unlit_glb_within_five_percent_of_eevee(exported, tmp_
           f"RMSE {100 * rmse:.2f} %, mean {np.round(100 * mean, 2)} %")
     assert count > 0.2 * THREE_SIZE ** 2
     assert rmse < 0.05
+
+
+def test_objects_without_a_mesh_map_export_with_their_own_materials_and_a_warning(
+        tmp_path):
+    """A text object and a plane with a Subdivision modifier (their UVs on display
+    helpers) are exported with the user's materials, warned; the plain plane with
+    its map; the scene is left as it was."""
+    scene = bpy.context.scene
+    scene.world = None
+    user = bpy.data.materials.new("Paint")
+    for k, x in enumerate((-1.5, 1.5)):
+        bpy.ops.mesh.primitive_plane_add(size=2.0, location=(x, 0.0, 0.0))
+        plane = bpy.context.active_object
+        plane.name = f"plane{k}"
+        plane.data.materials.append(user)
+    bpy.data.objects["plane1"].modifiers.new("subdivide", 'SUBSURF').levels = 1
+    bpy.ops.object.text_add(location=(0.0, 1.5, 0.0))
+    text = bpy.context.active_object
+    text.data.materials.append(user)
+    light = bpy.data.lights.new("light", 'POINT')
+    light.energy = 200.0
+    lamp = bpy.data.objects.new("light", light)
+    lamp.location = (0.0, 0.0, 2.0)
+    scene.collection.objects.link(lamp)
+    s = scene.shadow_maps
+    s.objects, s.texel_size, s.atlas_scope, s.indirect = 'ALL', 0.25, 'SCENE', False
+    for o in scene.objects:
+        o.select_set(o.type in ('MESH', 'FONT'))
+    assert bpy.ops.shadow_maps.bake() == {'FINISHED'}
+    before = snapshot()
+    report = gltf_export.export_gltf(bpy.context, str(tmp_path / "mixed.glb"))
+    assert snapshot() == before
+    warned = " ".join(report["warnings"])
+    assert "'plane1'" in warned and f"'{text.name}'" in warned and "'plane0'" not in warned
+    data = glb_json(tmp_path / "mixed.glb")
+    by_node = {n["name"]: data["meshes"][n["mesh"]] for n in data["nodes"] if "mesh" in n}
+    assert set(by_node) == {"plane0", "plane1", text.name}
+    for name, mesh in by_node.items():
+        for prim in mesh["primitives"]:
+            material = data["materials"][prim["material"]]
+            assert material["name"] == "Paint"
+            unlit = "KHR_materials_unlit" in material.get("extensions", {})
+            assert unlit == (name == "plane0"), name
