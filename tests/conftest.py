@@ -54,6 +54,7 @@ SLOW = frozenset({
     "tests/core/test_back_faces.py::test_furnace_of_single_sided_planes_seen_from_both_sides",
     "tests/blender/test_two_sided.py",
     "tests/blender/test_gltf_export.py::test_threejs_shows_the_unlit_glb_within_five_percent_of_eevee",
+    "tests/blender/test_gltf_export.py::test_threejs_lightmap_route_shows_the_textured_floor_like_eevee",
 })
 
 

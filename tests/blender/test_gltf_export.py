@@ -79,7 +79,7 @@ def textured_scene():
     tree.links.new(nmap.outputs["Normal"], bsdf.inputs["Normal"])
     floor.data.materials.append(material)
     light = bpy.data.lights.new("light", 'AREA')
-    light.size, light.energy = 0.6, 150.0
+    light.size, light.energy = 0.6, 15.0      # lighting map below 1: no 8-bit clipping
     lamp = bpy.data.objects.new("light", light)
     lamp.location = (0.3, -0.2, 1.2)
     scene.collection.objects.link(lamp)
@@ -89,6 +89,7 @@ def textured_scene():
     camera.location = (0.0, 0.0, 3.0)
     scene.collection.objects.link(camera)
     scene.camera = camera
+    scene.render.resolution_x = scene.render.resolution_y = 128   # the camera's aspect
     s = scene.shadow_maps
     s.objects, s.texel_size, s.atlas_scope, s.indirect = 'ALL', 0.1, 'SCENE', False
     bake_selected_all(scene, 'LIGHTING')
@@ -148,6 +149,8 @@ def exported(tmp_path_factory):
                                      hdr=True)
     files["tiles"] = dict(path=out / "tiles.glb", before=before, after=snapshot(),
                           report=report)
+    bpy.ops.wm.save_as_mainfile(filepath=str(out / "tiles.blend"))
+    files["tiles_blend"] = out / "tiles.blend"
     return files
 
 
@@ -269,18 +272,23 @@ def test_file_export_operator_writes_the_exposure_and_polls_for_a_bake(exported,
 THREE_SIZE = 128
 
 
-def test_threejs_shows_the_unlit_glb_within_five_percent_of_eevee(exported, tmp_path):
-    """three.js's GLTFLoader, no code of ours in the page, renders the baked Cornell
-    box from its camera; compared with Eevee's render of the baked .blend over pixels
-    that show one flat, lit surface (not the light), both as displayed (clipped at 1)."""
+def three_vs_eevee(glb, blend, tmp_path, lightmap=False, emitters=None):
+    """(RMSE, mean, pixels, three.js report): three.js's render of ``glb`` against
+    Eevee's of the baked ``blend``, both as displayed (clipped at 1), over pixels that
+    show one flat, lit surface other than the ``emitters`` (``render_compare``'s
+    perspective rays); ``emitters`` None: an orthographic view filled by one
+    plane, every pixel but the border row."""
     from render_compare import comparison_mask, eevee_engine, relative_rmse, render_linear
-    from shadow_maps.core import map_encoding
     shot = tmp_path / "three.png"
-    info = web_tools.render_three(exported["cornell"]["path"], shot, THREE_SIZE)
+    info = web_tools.render_three(glb, shot, THREE_SIZE, lightmap=lightmap)
     assert info["toneMapping"] == 0 and info["outputColorSpace"] == "srgb"
-    bpy.ops.wm.open_mainfile(filepath=str(exported["cornell_blend"]))
+    bpy.ops.wm.open_mainfile(filepath=str(blend))
     scene = bpy.context.scene
-    mask = comparison_mask(scene, THREE_SIZE, {"light"})
+    if emitters is None:
+        mask = np.zeros((THREE_SIZE, THREE_SIZE), bool)
+        mask[1:-1, 1:-1] = True
+    else:
+        mask = comparison_mask(scene, THREE_SIZE, set(emitters))
     eevee, _ = render_linear(scene, eevee_engine(), THREE_SIZE, samples=16,
                              filter_size=0.5)
     image = bpy.data.images.load(str(shot))
@@ -289,8 +297,28 @@ def test_threejs_shows_the_unlit_glb_within_five_percent_of_eevee(exported, tmp_
     rmse, mean, count = relative_rmse(three, np.clip(eevee, 0.0, 1.0), mask)
     print(f"\nthree.js r{info['revision']} vs Eevee over {count} flat lit pixels: "
           f"RMSE {100 * rmse:.2f} %, mean {np.round(100 * mean, 2)} %")
+    return rmse, mean, count, info
+
+
+def test_threejs_shows_the_unlit_glb_within_five_percent_of_eevee(exported, tmp_path):
+    """three.js's GLTFLoader, no code of ours in the page, renders the baked Cornell
+    box from its camera, like Eevee's render of the baked .blend."""
+    rmse, mean, count, _ = three_vs_eevee(exported["cornell"]["path"],
+                                          exported["cornell_blend"], tmp_path,
+                                          emitters=("light",))
     assert count > 0.2 * THREE_SIZE ** 2
     assert rmse < 0.05
+
+
+def test_threejs_lightmap_route_shows_the_textured_floor_like_eevee(exported, tmp_path):
+    """The lightmap form with MOZ_lightmap put on three.js's lightMap (intensity pi):
+    the checker texture (nearest, as in Blender) times the lighting map, against the
+    Eevee display of the lighting bake (the same product)."""
+    rmse, mean, count, _ = three_vs_eevee(exported["tiles"]["path"],
+                                          exported["tiles_blend"], tmp_path,
+                                          lightmap=True)
+    assert count > 0.5 * THREE_SIZE ** 2
+    assert rmse < 0.05 and np.all(np.abs(mean) < 0.02)
 
 
 def test_objects_without_a_mesh_map_export_with_their_own_materials_and_a_warning(

@@ -55,11 +55,13 @@ def errors(report):
     return [m for m in report["issues"]["messages"] if m["severity"] == 0]
 
 
-def render_three(glb, png, size):
+def render_three(glb, png, size, lightmap=False):
     """Render ``glb``'s first camera with three.js in headless Chromium into ``png``
-    (``size`` x ``size``, no antialiasing, no tone mapping, sRGB output); returns the
-    page's report (three.js revision, colour space, console lines)."""
+    (``size`` x ``size``, no antialiasing, no tone mapping, sRGB output; ``lightmap``:
+    MOZ_lightmap put on the materials' lightMap); returns the page's report (three.js
+    revision, colour space, console lines)."""
     browser = chromium()
     _package("three")
     _package("playwright-core")
-    return json.loads(run_node("render.cjs", glb, png, size, browser, timeout=180))
+    extra = ["lightmap"] if lightmap else []
+    return json.loads(run_node("render.cjs", glb, png, size, browser, *extra, timeout=180))

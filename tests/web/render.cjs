@@ -1,13 +1,15 @@
-// Render a .glb's first camera with three.js (GLTFLoader, no custom material code)
-// in headless Chromium driven by playwright-core; write the canvas as a PNG.
-//   node tests/web/render.cjs model.glb out.png size chromium-path
+// Render a .glb's first camera with three.js (GLTFLoader) in headless Chromium driven
+// by playwright-core; write the canvas as a PNG.
+//   node tests/web/render.cjs model.glb out.png size chromium-path [lightmap]
+// Without "lightmap" the page has no material code at all (the unlit form); with it,
+// the few lines docs/gltf.md gives put each material's MOZ_lightmap on its lightMap.
 // Files are served to the page from memory (page.route): the page, three.js from
 // node_modules and the model; nothing listens on a socket.
 const fs = require("fs");
 const path = require("path");
 const { chromium } = require("playwright-core");
 
-const [glb, out, sizeText, executable] = process.argv.slice(2);
+const [glb, out, sizeText, executable, mode] = process.argv.slice(2);
 const size = parseInt(sizeText, 10);
 const threeRoot = (process.env.NODE_PATH || "").split(path.delimiter)
   .map((p) => path.join(p, "three")).find((p) => fs.existsSync(path.join(p, "package.json")));
@@ -23,7 +25,23 @@ renderer.setPixelRatio(1);
 renderer.setSize(size, size);
 renderer.setClearColor(0x000000, 1);
 document.body.appendChild(renderer.domElement);
-new GLTFLoader().load("/model.glb", (gltf) => {
+const lightmaps = ${mode === "lightmap"};
+new GLTFLoader().load("/model.glb", async (gltf) => {
+  if (lightmaps) {           // MOZ_lightmap -> three.js lightMap (docs/gltf.md)
+    const jobs = [];
+    gltf.scene.traverse((o) => {
+      const ext = o.isMesh && o.material.userData.gltfExtensions?.MOZ_lightmap;
+      if (!ext) return;
+      jobs.push(gltf.parser.getDependency("texture", ext.index).then((texture) => {
+        texture.channel = ext.texCoord;             // TEXCOORD_1 is three.js's uv1
+        texture.colorSpace = THREE.SRGBColorSpace;
+        o.material.lightMap = texture;
+        o.material.lightMapIntensity = ext.intensity;
+        o.material.needsUpdate = true;
+      }));
+    });
+    await Promise.all(jobs);
+  }
   const camera = gltf.cameras[0];
   camera.aspect = 1;
   camera.updateProjectionMatrix();
