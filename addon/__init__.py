@@ -9,9 +9,9 @@ draw)`` pairs); :func:`register_modules` registers them in one loop, for
 import bpy
 from bpy.props import PointerProperty
 
-from . import cli, panels, preferences, properties
+from . import cli, panel_state, panels, preferences, properties
 
-_modules = (properties, preferences, panels)
+_modules = (properties, preferences, panel_state, panels)
 
 
 def register_modules(modules):
@@ -49,9 +49,15 @@ def register():
     cli.register()
     bpy.app.handlers.depsgraph_update_post.append(_forget_stale)
     bpy.app.handlers.load_post.append(_forget_stale)
+    for kind, handler in panel_state.handlers:
+        getattr(bpy.app.handlers, kind).append(handler)
 
 
 def unregister():
+    for kind, handler in panel_state.handlers:
+        if handler in getattr(bpy.app.handlers, kind):
+            getattr(bpy.app.handlers, kind).remove(handler)
+    panel_state.disarm()
     for handlers in (bpy.app.handlers.depsgraph_update_post, bpy.app.handlers.load_post):
         if _forget_stale in handlers:
             handlers.remove(_forget_stale)

@@ -15,6 +15,7 @@ import bpy
 import numpy as np
 
 from . import directional as addon_directional
+from . import map_mode as map_modes
 from . import bake_snapshot, display_mesh, map_images, map_sampler, materials, results
 from . import scene_io
 from . import scene_lights, world
@@ -52,9 +53,9 @@ _RANGES = (
     ("texel_size", 1e-4, math.inf, "Texel Size (metres)"),
     ("shadow_quality", 0.1, 64.0, "Shadow Quality"),
     ("indirect_threshold", 1e-5, 0.5, "Unshot Light"),
-    ("cluster_angle", 0.0, 89.0, "Cluster Angle (degrees)"),
+    ("cluster_angle", 0.0, math.radians(89.0), "Cluster Angle (radians)"),
     ("cluster_epsilon", 0.0, math.inf, "Weld Distance"),
-    ("chart_angle", 0.0, 85.0, "Chart Angle (degrees)"),
+    ("chart_angle", 0.0, math.radians(85.0), "Chart Angle (radians)"),
 )
 
 
@@ -133,7 +134,7 @@ def _mesh_faces(mesh, settings):
     faces = mesh["faces"]
     if faces is None or len(faces) != len(mesh["offsets"]) - 1:
         faces = core_cluster.cluster_polygons(
-            mesh["points"], mesh["offsets"], mesh["indices"], settings.cluster_angle,
+            mesh["points"], mesh["offsets"], mesh["indices"], math.degrees(settings.cluster_angle),
             settings.cluster_epsilon, materials=mesh["material"],
             keep_materials=settings.keep_materials).face
     return faces
@@ -166,10 +167,12 @@ class BakeSession:
         check_settings(self.settings, self.objects)
         # where the maps go: files beside a saved .blend, else packed (``pack``: always)
         self.blend_filepath = '' if pack else bpy.data.filepath
-        self.directional = addon_directional.wanted(self.settings)
         # empties whose collection instances get maps (core/instances.py)
         if instancers is None:
             instancers = scene_io.target_instancers(context, self.settings.objects)
+        # what the maps hold: the Maps setting, Automatic decided by the materials
+        self.lighting = map_modes.resolve(self.settings, self.objects, instancers) == 'LIGHTING'
+        self.directional = addon_directional.wanted(self.settings, self.lighting)
         names = addon_directional.with_directions(self.directional, {
             image_name(self.settings, obj, self.scene) for obj in self.objects} | {
             block_image_name(self.settings, e.instance_collection, self.scene)
@@ -233,7 +236,6 @@ class BakeSession:
         self.run = None
         self.layout = None
         self._snapshot = None
-        self.lighting = getattr(self.settings, "map_mode", 'RADIANCE') == 'LIGHTING'
         self._live_specular = bool(getattr(self.settings, "live_specular", False))
         self.phase, self.unshot = 'LAYOUT', 1.0
         self.prepare_seconds = time.perf_counter() - t0
@@ -613,6 +615,7 @@ class BakeSession:
         settings = self.settings
         settings.last_bake_seconds = time.perf_counter() - self.started + self.prepare_seconds
         settings.last_bake_texels = int(result.texels)
+        settings.last_bake_map_mode = self.map_mode
         settings.last_bake_world_share = 0.0
         ind = getattr(self, "indirect", None)
         led = ind.solver.ledger() if ind is not None and hasattr(ind, "solver") else None

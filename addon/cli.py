@@ -165,7 +165,8 @@ def cmd_cluster(args):
         return
     _open_input(args.input)
     settings = bpy.context.scene.shadow_maps
-    settings.cluster_angle, settings.cluster_epsilon = args.angle, args.epsilon
+    settings.cluster_angle = math.radians(args.angle)       # degrees on the command line
+    settings.cluster_epsilon = args.epsilon
     settings.keep_materials = args.keep_materials
     _all_meshes_operator(bpy.ops.shadow_maps.cluster)
     _save_blend(output)

@@ -34,10 +34,13 @@ def direction_name(name):
     return name + SUFFIX
 
 
-def wanted(settings):
-    """True when a bake with ``settings`` (the scene's) makes direction images."""
-    return (getattr(settings, "map_mode", 'RADIANCE') == 'LIGHTING'
-            and bool(getattr(settings, "directional", False)))
+def wanted(settings, lighting=None):
+    """True when a bake with ``settings`` (the scene's) makes direction images;
+    ``lighting``: the bake makes lighting maps (default: the Maps setting says
+    Lighting; Automatic is resolved by the caller, addon/map_mode.py)."""
+    if lighting is None:
+        lighting = getattr(settings, "map_mode", 'RADIANCE') == 'LIGHTING'
+    return bool(lighting) and bool(getattr(settings, "directional", False))
 
 
 def with_directions(directional, names):

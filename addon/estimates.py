@@ -65,7 +65,7 @@ def laid_out_texels(obj, settings, depsgraph, compute=True):
     from ..core import cluster as core_cluster
     material = np.clip(material, 0, max(len(obj.material_slots), 1) - 1)
     faces = core_cluster.cluster_polygons(
-        points, offsets, indices, settings.cluster_angle, settings.cluster_epsilon,
+        points, offsets, indices, math.degrees(settings.cluster_angle), settings.cluster_epsilon,
         materials=material, keep_materials=settings.keep_materials).face
     layout, _ = scene_io.build_layout([obj], settings,
                                       arrays=[(points, offsets, indices, faces)])

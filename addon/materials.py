@@ -46,6 +46,7 @@ class _Reader:
     def __init__(self, material):
         self.material = material
         self.warnings = []
+        self.varies = False     # an albedo colour fed by a texture or another node
 
     def warn(self, node, text):
         self.warnings.append(f"material '{self.material.name}', node '{node.name}': {text}")
@@ -69,6 +70,8 @@ class _Reader:
         from_node, from_socket = source
         if from_node.type == 'RGB':
             return _value3(from_node.outputs[0]), None, ''
+        if allow_image:
+            self.varies = True
         if from_node.type == 'TEX_IMAGE' and from_node.image is not None:
             image = from_node.image
             if from_socket.identifier != 'Color':
@@ -182,18 +185,20 @@ def surface_of(material):
         ``albedo_factor`` float, multiplies the image's colours;
         ``uv_map`` str, the image's UV map ('' = the object's active render UV map);
         ``emission`` (3,) float64 linear RGB radiance;
+        ``varies`` bool, the albedo colour is fed by an image or another node (it
+        varies over the surface: Automatic maps are lighting maps, addon/map_mode.py);
         ``warning`` str, '' when the material was read exactly.
     """
     if material is None:
         return dict(albedo=np.array(DEFAULT_ALBEDO), albedo_image=None, albedo_factor=1.0,
-                    uv_map='', emission=np.zeros(3), warning='')
+                    uv_map='', emission=np.zeros(3), warning='', varies=False)
     uses_nodes = material.node_tree is not None
     if uses_nodes and bpy.app.version < (5, 0, 0):
         uses_nodes = material.use_nodes
     if not uses_nodes:
         return dict(albedo=np.asarray(material.diffuse_color[:3], np.float64),
                     albedo_image=None, albedo_factor=1.0, uv_map='', emission=np.zeros(3),
-                    warning='')
+                    warning='', varies=False)
     reader = _Reader(material)
     output = material.node_tree.get_output_node('CYCLES')
     if output is None:
@@ -205,7 +210,7 @@ def surface_of(material):
     return dict(albedo=np.asarray(result["albedo"], np.float64),
                 albedo_image=result["image"], albedo_factor=float(result["factor"]),
                 uv_map=result["uv"], emission=np.asarray(result["emission"], np.float64),
-                warning="; ".join(dict.fromkeys(reader.warnings)))
+                warning="; ".join(dict.fromkeys(reader.warnings)), varies=reader.varies)
 
 
 def object_materials(obj):

@@ -1,5 +1,7 @@
 """Scene and object settings (``scene.shadow_maps``, ``object.shadow_maps``)."""
 
+import math
+
 import bpy
 from bpy.props import (BoolProperty, EnumProperty, FloatProperty, FloatVectorProperty,
                        IntProperty, StringProperty)
@@ -10,17 +12,20 @@ class ShadowMapsSceneSettings(bpy.types.PropertyGroup):
 
     cluster_angle: FloatProperty(
         name="Cluster Angle", description="Neighbouring polygons whose normals differ by less "
-        "than this join one face (the report's htfclust -w)",
-        default=1.0, min=0.0, max=89.0, soft_max=45.0, precision=2, subtype='NONE', unit='NONE')
+        "than this join one face (the report's htfclust -w; stored in radians, the core "
+        "and the command line take degrees)", default=math.radians(1.0), min=0.0,
+        max=math.radians(89.0), soft_max=math.radians(45.0), precision=1, step=10,
+        subtype='ANGLE', unit='ROTATION')
     cluster_epsilon: FloatProperty(
         name="Weld Distance", description="Vertices closer than this count as shared "
-        "(the report's htfclust -e), in metres", default=1e-5, min=0.0, soft_max=0.01,
-        precision=6, subtype='DISTANCE', unit='LENGTH')
+        "(the report's htfclust -e), in the scene's length unit", default=1e-5, min=0.0,
+        soft_max=0.01, precision=5, step=0.001, subtype='DISTANCE', unit='LENGTH')
     chart_angle: FloatProperty(
         name="Chart Angle", description="Faces narrower than two texels join a neighbouring "
         "face's map while its polygons stay within this angle of its view: thin strips of "
         "curved objects share maps instead of costing two texel columns each; 0 keeps every "
-        "face apart", default=60.0, min=0.0, max=85.0, precision=1)
+        "face apart (stored in radians)", default=math.radians(60.0), min=0.0,
+        max=math.radians(85.0), precision=1, subtype='ANGLE', unit='ROTATION')
     keep_materials: BoolProperty(
         name="Keep Materials Apart", description="Polygons of different materials never "
         "share a face", default=False)
@@ -33,10 +38,10 @@ class ShadowMapsSceneSettings(bpy.types.PropertyGroup):
         soft_max=1.0, precision=4, subtype='DISTANCE', unit='LENGTH')
     max_resolution: IntProperty(
         name="Max Map Size", description="Largest map of one face, in texels along a side; "
-        "larger faces get coarser texels", default=2048, min=2, max=16384)
+        "larger faces get coarser texels", default=2048, min=2, max=16384, subtype='PIXEL')
     margin: IntProperty(
         name="Margin", description="Padding texels around each face's map in the atlas",
-        default=2, min=1, max=16)
+        default=2, min=1, max=16, subtype='PIXEL')
     atlas_scope: EnumProperty(
         name="Atlas", description="Which faces share an atlas image",
         items=(('OBJECT', "Per Object", "One atlas (or more) per object"),
@@ -44,11 +49,11 @@ class ShadowMapsSceneSettings(bpy.types.PropertyGroup):
         default='OBJECT')
     atlas_size: IntProperty(
         name="Atlas Size", description="Largest atlas image side in texels; more pages are "
-        "made when the maps do not fit", default=4096, min=64, max=16384)
+        "made when the maps do not fit", default=4096, min=64, max=16384, subtype='PIXEL')
     shadow_quality: FloatProperty(
         name="Shadow Quality", description="Scales the number of shadow rays in penumbrae "
         "(fully lit and fully hidden texels are exact at any quality)",
-        default=1.0, min=0.1, soft_max=8.0, max=64.0)
+        default=1.0, min=0.1, soft_max=8.0, max=64.0, precision=2)
     supersample: IntProperty(
         name="Texel Samples", description="Points per texel side: 1 bakes the radiance at "
         "each map vertex; 2 or more average points over the central half of each texel, "
@@ -61,13 +66,16 @@ class ShadowMapsSceneSettings(bpy.types.PropertyGroup):
         "value at the texel's centre everywhere", default=3, min=1, max=8)
     map_mode: EnumProperty(
         name="Maps", description="What the maps store and how the baked objects show them",
-        items=(('RADIANCE', "Radiance", "The light leaving the surface (albedo x light, "
+        items=(('AUTO', "Automatic", "Lighting maps when a baked object's material "
+                "colour varies over its surface (an image texture or any node feeding the "
+                "colour), Radiance maps when every colour is constant; the default"),
+               ('RADIANCE', "Radiance", "The light leaving the surface (albedo x light, "
                 "emission included), shown by an Emission material: textures finer than a "
-                "texel are blurred to it; the default"),
+                "texel are blurred to it"),
                ('LIGHTING', "Lighting", "The light arriving at the surface (irradiance / pi), "
                 "multiplied at display time with the material's own colour at full "
                 "resolution: its textures, UVs and nodes kept")),
-        default='RADIANCE')
+        default='AUTO')
     live_specular: BoolProperty(
         name="Live Specular", description="Lighting maps: keep the materials' specular, "
         "metallic, coat and sheen lobes live in Eevee (its lights and probes) on top of "
@@ -106,7 +114,7 @@ class ShadowMapsSceneSettings(bpy.types.PropertyGroup):
         default='AUTO')
     hemicube_resolution: IntProperty(
         name="Hemicube Resolution", description="Cells across the hemicube's top face "
-        "(3 res² rays per receiver)", default=32, min=8, max=256, step=2)
+        "(3 res² rays per receiver)", default=32, min=8, max=256, step=2, subtype='PIXEL')
     indirect_ambient: BoolProperty(
         name="Ambient Term", description="Spread the light the inter-reflection has not "
         "shot yet evenly over the scene, as much of it as the shots so far saw land and "
@@ -118,6 +126,9 @@ class ShadowMapsSceneSettings(bpy.types.PropertyGroup):
         "as it was before the bake", default=True)
     last_bake_seconds: FloatProperty(name="Last Bake Time", default=0.0, min=0.0,
                                      subtype='TIME_ABSOLUTE', unit='TIME_ABSOLUTE')
+    last_bake_map_mode: StringProperty(
+        name="Last Bake Maps", description="What the last bake's maps hold: 'RADIANCE' "
+        "or 'LIGHTING' (Automatic resolved)", default="")
     last_bake_texels: IntProperty(name="Last Bake Texels", default=0, min=0)
     last_bake_ledger: FloatVectorProperty(
         name="Energy Ledger", size=4, default=(0.0, 0.0, 0.0, 0.0),
@@ -125,7 +136,8 @@ class ShadowMapsSceneSettings(bpy.types.PropertyGroup):
         "received by surfaces, left into the world, met surfaces that were not baked, lost")
     last_bake_world_share: FloatProperty(name="World Share", description="Fraction of "
                                          "the last bake's direct light that came from "
-                                         "the world", default=0.0, min=0.0, max=1.0)
+                                         "the world", default=0.0, min=0.0, max=1.0,
+                                         subtype='FACTOR')
     objects: EnumProperty(
         name="Objects", description="Which mesh objects the operators work on",
         items=(('SELECTED', "Selected", "Selected mesh objects"),

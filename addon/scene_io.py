@@ -7,6 +7,8 @@ collection (:func:`collect_scene`). Every transfer is a bulk ``foreach_get`` /
 code never sees a Blender object. HTF/HPF files: :mod:`.htf_io`.
 """
 
+import math
+
 import numpy as np
 
 from .images import image_pixels
@@ -791,7 +793,7 @@ def build_layout(objects, settings, arrays=None):
         inputs["points"], inputs["offsets"], inputs["indices"], inputs["face"],
         settings.texel_size, max_resolution=settings.max_resolution, margin=settings.margin,
         atlas_size=settings.atlas_size, face_texel_size=inputs["face_texel_size"],
-        face_group=group, n_faces=inputs["n_faces"], chart_angle=settings.chart_angle,
+        face_group=group, n_faces=inputs["n_faces"], chart_angle=math.degrees(settings.chart_angle),
         epsilon=settings.cluster_epsilon, face_object=inputs["face_object"])
     face = result.face
     poly_object = inputs["face_object"][inputs["face"]]

@@ -1,5 +1,7 @@
 """Cluster polygons into faces (the report's ``htfclust``)."""
 
+import math
+
 import bpy
 from bpy.props import BoolProperty, FloatProperty
 
@@ -37,7 +39,7 @@ class SHADOW_MAPS_OT_cluster(bpy.types.Operator):
 
     def execute(self, context):
         settings = context.scene.shadow_maps
-        angle = settings.cluster_angle if self.angle < 0 else self.angle
+        angle = math.degrees(settings.cluster_angle) if self.angle < 0 else self.angle
         epsilon = settings.cluster_epsilon if self.epsilon < 0 else self.epsilon
         objects = scene_io.target_objects(context, settings.objects)
         show = self.show or settings.show_clusters
@@ -65,8 +67,9 @@ def settings_usable(operator, settings, objects):
 
 
 def cluster_objects(objects, settings, angle=None, epsilon=None, show=False):
-    """Write ``shadow_map_face`` on each object. Returns (faces, {name: degenerate count})."""
-    angle = settings.cluster_angle if angle is None else angle
+    """Write ``shadow_map_face`` on each object (``angle`` in degrees, default the
+    scene's). Returns (faces, {name: degenerate count})."""
+    angle = math.degrees(settings.cluster_angle) if angle is None else angle
     epsilon = settings.cluster_epsilon if epsilon is None else epsilon
     faces, degenerate = 0, {}
     for obj in objects:

@@ -1,5 +1,6 @@
 """Cluster and Views operators on real Blender meshes."""
 import json
+import math
 
 import bpy
 import numpy as np
@@ -75,7 +76,7 @@ def test_views_write_non_overlapping_uvs_at_the_requested_density(scope):
     sphere = bpy.context.active_object
     select_only(a, b, sphere)
     settings = bpy.context.scene.shadow_maps
-    settings.texel_size, settings.atlas_scope, settings.cluster_angle = 0.05, scope, 20.0
+    settings.texel_size, settings.atlas_scope, settings.cluster_angle = 0.05, scope, math.radians(20.0)
     assert bpy.ops.shadow_maps.views() == {'FINISHED'}   # clusters first: none had faces
     records = {o.name: json.loads(o.data[scene_io.LAYOUT_KEY]) for o in (a, b, sphere)}
     if scope == 'SCENE':

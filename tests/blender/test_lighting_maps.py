@@ -2,8 +2,9 @@
 
 A lighting map stores irradiance / pi; the display material (a copy of the user's,
 ``addon/display.py``) multiplies it with the material's own base colour at full
-resolution, optionally with the specular lobes live in Eevee. Radiance maps stay the
-default. Renders are small (128 px) to keep each test well under a minute.
+resolution, optionally with the specular lobes live in Eevee. *Automatic* maps (the
+default since issue 35) are lighting maps for textured materials. Renders are small
+(128 px) to keep each test well under a minute.
 """
 import bpy
 import numpy as np
@@ -130,12 +131,21 @@ def test_lighting_maps_keep_a_texture_finer_than_the_texels():
     bpy.ops.shadow_maps.live_lighting()
     bake(scene, 'RADIANCE')
     radiance = floor_figures(scene, cycles)
+    bpy.ops.shadow_maps.live_lighting()
+    default = scene.shadow_maps.bl_rna.properties["map_mode"].default
+    bake(scene, default)                          # the default: Automatic
+    auto = floor_figures(scene, cycles)
     print(f"\nchecker floor vs Cycles: lighting maps RMSE {100 * lighting[0]:.2f} % "
           f"(mean {np.round(100 * lighting[1], 2)} %), radiance maps RMSE "
-          f"{100 * radiance[0]:.2f} % (mean {np.round(100 * radiance[1], 2)} %)")
+          f"{100 * radiance[0]:.2f} % (mean {np.round(100 * radiance[1], 2)} %), "
+          f"default ({default}) RMSE {100 * auto[0]:.2f} %")
     assert lighting[0] < 0.03
     assert np.all(np.abs(lighting[1]) < 0.02)
     assert radiance[0] > 0.10
+    # the default keeps the texture: Automatic chose lighting maps for it
+    assert default == 'AUTO' and scene.shadow_maps.last_bake_map_mode == 'LIGHTING'
+    assert results.image_mode(results.baked_image(floor)) == 'LIGHTING'
+    assert auto[0] < 0.03
 
 
 def test_live_specular_brings_the_mean_within_two_percent_of_cycles():
@@ -438,5 +448,6 @@ def test_panel_shows_maps_and_live_specular_active_only_for_lighting_maps():
         fake = type("Panel", (), {})()
         fake.layout = _Layout(log)
         panels.RENDER_PT_shadow_maps.draw(fake, bpy.context)
+        panels.RENDER_PT_shadow_maps_maps.draw(fake, bpy.context)
         shown = dict(log)
         assert shown["map_mode"] is True and shown["live_specular"] is active
