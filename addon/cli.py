@@ -260,12 +260,12 @@ def cmd_bake(args):
     if args.maps is not None:
         settings.map_mode = args.maps.upper()
     if args.live_specular:
-        if settings.map_mode != 'LIGHTING':
+        if settings.map_mode == 'RADIANCE':
             raise CommandError("--live-specular: only with lighting maps (--maps lighting; "
                                f"{args.input} bakes radiance maps)")
         settings.live_specular = True
     if args.directional:
-        if settings.map_mode != 'LIGHTING':
+        if settings.map_mode == 'RADIANCE':
             raise CommandError("--directional: only with lighting maps (--maps lighting; "
                                f"{args.input} bakes radiance maps)")
         settings.directional = True
@@ -284,10 +284,10 @@ def cmd_bake(args):
                            "raise --texel-size, or pass --yes to bake anyway")
     if args.save and not bpy.data.filepath:
         raise CommandError("--save needs a .blend input")
-    from . import bake_session, directional, map_images, results
+    from . import bake_session, directional, map_images, map_mode, results
     from ..core import map_files
     names = {bake_session.image_name(settings, obj, bpy.context.scene) for obj in objects}
-    if settings.map_mode == 'LIGHTING' and settings.directional:
+    if map_mode.resolve(settings, objects) == 'LIGHTING' and settings.directional:
         names |= {directional.direction_name(name) for name in names}
     out_folder = None
     if args.out:
@@ -384,10 +384,11 @@ def build_parser():
                    "this fraction of the first bounce's, 0.00001 to 0.5 (default 0.01)")
     p.add_argument("--form-factors", choices=("auto", "analytic", "hemicube"),
                    help="how bounced light finds its receivers (default: the scene's)")
-    p.add_argument("--maps", choices=("radiance", "lighting"),
+    p.add_argument("--maps", choices=("auto", "radiance", "lighting"),
                    help="what the maps store: radiance (the light leaving the surfaces, "
-                   "shown as it is) or lighting (the light arriving, multiplied with the "
-                   "materials' own colours at display time); default: the scene's")
+                   "shown as it is), lighting (the light arriving, multiplied with the "
+                   "materials' own colours at display time) or auto (lighting where a "
+                   "material's colour is textured, else radiance); default: the scene's")
     p.add_argument("--live-specular", action="store_true",
                    help="lighting maps: keep the materials' specular lobes live in Eevee")
     p.add_argument("--directional", action="store_true",

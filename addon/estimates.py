@@ -38,30 +38,33 @@ LONG_BAKE = 3600.0
 
 #: Texel counts of evaluated meshes laid out for an estimate, by geometry and settings.
 _LAID_OUT = {}
-_LAID_OUT_MAX = 64
+_LAID_OUT_MAX = 4096
 
 
 def laid_out_texels(obj, settings, depsgraph, compute=True):
-    """The exact texel count of an object whose modifiers change its topology (its
-    evaluated mesh clustered and laid out as the bake will: faces, charts, views),
-    or None for other objects (and, with ``compute`` False, when not laid out yet).
+    """The exact texel count of an object (its evaluated mesh clustered and laid out
+    as the bake will: faces, charts, views, each face's grid with its border row and
+    column), or None (not a mesh; with ``compute`` False, not laid out yet).
 
-    A surface of many small polygons (Subdivision + Displace) gets many small charts,
-    each at least a few texels plus its border: area / texel² undercounts it up to
-    10 × (docs/bake.md, Before the bake). Remembered per geometry and settings."""
+    Area / texel² misses the grids' borders: +31 % on the Cornell box at 5 cm
+    (small faces); a surface of many small polygons (Subdivision + Displace) gets
+    many small charts, each at least a few texels plus its border: up to 10 ×
+    (docs/bake.md, Before the bake). Remembered per geometry and settings; laying
+    out the 50 objects of the atrium (50k polygons) takes about 5 s."""
     evaluated = obj.evaluated_get(depsgraph)
-    if evaluated.type != 'MESH' or scene_io.same_topology(obj.data, evaluated.data):
+    if evaluated.type != 'MESH':
         return None
+    key = (quick_digest(evaluated.data, evaluated.matrix_world),
+           scene_io.object_texel_size(obj), len(obj.material_slots),
+           *(getattr(settings, name) for name in (
+               "texel_size", "max_resolution", "cluster_angle", "cluster_epsilon",
+               "keep_materials", "chart_angle", "margin", "atlas_size")))
+    if key in _LAID_OUT or not compute:
+        return _LAID_OUT.get(key)
     points, offsets, indices, material = scene_io.mesh_arrays(evaluated.data,
                                                               evaluated.matrix_world)
     if not len(offsets) > 1 or not np.isfinite(points).all():
         return None
-    key = (scene_io.geometry_digest(points, offsets, indices), scene_io.object_texel_size(obj),
-           *(getattr(settings, name) for name in (
-               "texel_size", "max_resolution", "cluster_angle", "cluster_epsilon",
-               "keep_materials", "chart_angle")))
-    if key in _LAID_OUT or not compute:
-        return _LAID_OUT.get(key)
     from ..core import cluster as core_cluster
     material = np.clip(material, 0, max(len(obj.material_slots), 1) - 1)
     faces = core_cluster.cluster_polygons(
@@ -75,43 +78,97 @@ def laid_out_texels(obj, settings, depsgraph, compute=True):
     return layout.n_texels
 
 
+def _attribute(mesh, name, dtype, width=1, prop="value"):
+    attribute = mesh.attributes.get(name)
+    if attribute is None:
+        return None
+    out = np.empty(len(attribute.data) * width, dtype)
+    attribute.data.foreach_get(prop, out)
+    return out
+
+
+def quick_digest(mesh, matrix):
+    """SHA-1 of a mesh's positions, corners, polygon starts, materials and transform,
+    read through the attributes' fast paths (about 10 ms for 100k triangles, a
+    fifth of :func:`scene_io.mesh_arrays`): the key of :func:`laid_out_texels`."""
+    import hashlib
+    digest = hashlib.sha1()
+    corners = _attribute(mesh, ".corner_vert", np.int32)
+    if corners is None:
+        corners = np.empty(len(mesh.loops), np.int32)
+        mesh.loops.foreach_get("vertex_index", corners)
+    starts = np.empty(len(mesh.polygons), np.int32)
+    mesh.polygons.foreach_get("loop_start", starts)
+    for array in (_attribute(mesh, "position", np.float32, 3, "vector"), corners, starts,
+                  _attribute(mesh, "material_index", np.int32),
+                  np.array(matrix, np.float64)):
+        digest.update(b"-" if array is None else array.tobytes())
+    return digest.hexdigest()
+
+
 def estimate_texels(objects, settings, depsgraph=None, cached=False, exact=False):
-    """Texels the objects will need: the stored layout when it was made with the
-    current texel size for the geometry as it is now; else, for objects whose
-    modifiers change the topology, their evaluated mesh laid out
-    (:func:`laid_out_texels`: with ``exact``, else only when done before); else the
-    surface area of the evaluated mesh (deforming modifiers applied) over the texel
-    size squared.
+    """:func:`estimate_counts`' first figure: the texels of the direct pass."""
+    return estimate_counts(objects, settings, depsgraph, cached, exact)[0]
+
+
+def has_boundary(obj, depsgraph):
+    """True when ``obj``'s evaluated mesh has an edge of one polygon only (an open
+    surface: a plane, a room of planes; its faces may get back faces)."""
+    with scene_io.evaluated_mesh(obj, depsgraph) as (mesh, _):
+        if mesh is None or not len(mesh.polygons):
+            return False
+        edges = _attribute(mesh, ".corner_edge", np.int32)
+        if edges is None:
+            edges = np.empty(len(mesh.loops), np.int32)
+            mesh.loops.foreach_get("edge_index", edges)
+        return bool((np.bincount(edges, minlength=len(mesh.edges)) == 1).any())
+
+
+def estimate_counts(objects, settings, depsgraph=None, cached=False, exact=False):
+    """(texels, open texels): the map vertices the bake's direct pass computes, and
+    those of them on objects with open surfaces. Faces of open surfaces lit and seen
+    on both sides get a back face, a second map of as many texels (core/two_sided.py),
+    so the maps hold from ``texels`` to ``texels + open`` (the sun room of the
+    samples, lit inside and out: 9,990 and 19,314). Each object's count: the
+    stored layout when it was made with the current texel size for the geometry as
+    it is now; else the evaluated mesh laid out (:func:`laid_out_texels`: with
+    ``exact``, else only when done before); else the surface area of the evaluated
+    mesh (deforming modifiers applied) over the texel size squared.
 
     ``depsgraph``: the evaluated view layer (default the context's); ``cached``: the
     staleness test may reuse its answer (the panel, :func:`scene_io.is_stale`)."""
     if depsgraph is None:
         import bpy
         depsgraph = bpy.context.evaluated_depsgraph_get()
-    total = 0
+    total = open_total = 0
     for obj in objects:
-        texel = scene_io.object_texel_size(obj) or settings.texel_size
-        if not (math.isfinite(texel) and texel > 0):
-            continue        # the bake refuses it, naming the setting
-        stored = _stored_texels(scene_io.layout_mesh(obj).get(scene_io.LAYOUT_KEY),
-                                settings.texel_size, texel)
-        if stored is not None and not scene_io.is_stale(obj, depsgraph, cached):
-            total += stored
-            continue
-        laid_out = laid_out_texels(obj, settings, depsgraph, compute=exact)
-        if laid_out is not None:
-            total += laid_out
-            continue
-        with scene_io.evaluated_mesh(obj, depsgraph) as (mesh, _):
-            if mesh is None:
-                continue
-            areas = np.empty(len(mesh.polygons), dtype=np.float32)
-            mesh.polygons.foreach_get("area", areas)
-        scale = abs(np.linalg.det(np.array(obj.matrix_world)[:3, :3])) ** (2.0 / 3.0)
-        texels = GRID_OVERHEAD * float(areas.sum()) * scale / (texel * texel)
-        if math.isfinite(texels):    # NaN coordinates: the bake refuses, naming the object
-            total += int(texels)
-    return total
+        texels = _object_texels(obj, settings, depsgraph, cached, exact)
+        total += texels
+        if texels and has_boundary(obj, depsgraph):
+            open_total += texels
+    return total, open_total
+
+
+def _object_texels(obj, settings, depsgraph, cached, exact):
+    texel = scene_io.object_texel_size(obj) or settings.texel_size
+    if not (math.isfinite(texel) and texel > 0):
+        return 0            # the bake refuses it, naming the setting
+    stored = _stored_texels(scene_io.layout_mesh(obj).get(scene_io.LAYOUT_KEY),
+                            settings.texel_size, texel)
+    if stored is not None and not scene_io.is_stale(obj, depsgraph, cached):
+        return stored
+    laid_out = laid_out_texels(obj, settings, depsgraph, compute=exact)
+    if laid_out is not None:
+        return laid_out
+    with scene_io.evaluated_mesh(obj, depsgraph) as (mesh, _):
+        if mesh is None:
+            return 0
+        areas = np.empty(len(mesh.polygons), dtype=np.float32)
+        mesh.polygons.foreach_get("area", areas)
+    scale = abs(np.linalg.det(np.array(obj.matrix_world)[:3, :3])) ** (2.0 / 3.0)
+    texels = GRID_OVERHEAD * float(areas.sum()) * scale / (texel * texel)
+    # NaN coordinates: the bake refuses, naming the object
+    return int(texels) if math.isfinite(texels) else 0
 
 
 def _stored_texels(record, texel_size, texel):
@@ -184,11 +241,12 @@ def human_seconds(s):
 def summary(objects, settings, workers=0, depsgraph=None, cached=False, exact=False):
     """(texels, seconds, bytes, one line of text); ``depsgraph``, ``cached``, ``exact``
     as in :func:`estimate_texels` (the Bake button and the command line: exact)."""
-    texels = estimate_texels(objects, settings, depsgraph, cached, exact)
+    texels, open_texels = estimate_counts(objects, settings, depsgraph, cached, exact)
     seconds = estimate_seconds(texels, settings, workers)
     nbytes = estimate_bytes(texels)
-    return texels, seconds, nbytes, (f"≈ {texels:,} texels, ≈ {human_seconds(seconds)}, "
-                                     f"≈ {human_bytes(nbytes)}")
+    back = f" (+ up to {open_texels:,} on back faces)" if open_texels else ""
+    return texels, seconds, nbytes, (f"≈ {texels:,} texels{back}, ≈ {human_seconds(seconds)}"
+                                     f", ≈ {human_bytes(nbytes)}")
 
 
 def warning(seconds, nbytes, budget=None):

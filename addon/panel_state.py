@@ -5,7 +5,10 @@ big scenes. Instead a ``depsgraph_update_post`` handler counts the updates
 (objects, modifiers, selection, settings) in ``window_manager.shadow_maps_panel``
 and arms a timer; the timer waits until the updates have paused for
 :data:`SETTLE` seconds, then computes the figures once and stores them there.
-The panel only reads them. Nothing is kept in module globals.
+The panel only reads them. The texel count is first the fast one (area over
+texel size squared, or an object's layout already counted); the timer then lays
+out the objects not counted yet, one per tick, until the figure is the bake's
+exact count (``exact``). Nothing is kept in module globals.
 """
 
 import time
@@ -45,6 +48,8 @@ class ShadowMapsPanelState(bpy.types.PropertyGroup):
     n_stale: IntProperty(default=0)
     refresh_ms: FloatProperty(name="Refresh Time", description="Milliseconds the last "
                               "refresh took", default=0.0)
+    exact: BoolProperty(name="Exact", description="Every object's texels counted by "
+                        "its layout (else some by area)", default=False)
     auto_mode: StringProperty(name="Automatic Maps", description="What Automatic maps "
                               "would make for these objects: 'RADIANCE' or 'LIGHTING'")
 
@@ -88,10 +93,31 @@ def refresh(context=None):
     st.n_stale = len(stale)
     st.stale = ", ".join(o.name for o in stale[:3]) + (", ..." if len(stale) > 3 else "")
     st.auto_mode = map_mode.resolve(settings, objects) if settings.map_mode == 'AUTO' else ""
+    st.exact = not uncounted(objects, settings, depsgraph)
     st.computed_at, st.key = st.updates, settings_key(settings)
     st.refresh_ms = 1000.0 * (time.perf_counter() - t0)
     _redraw(context)
     return st
+
+
+def uncounted(objects, settings, depsgraph):
+    """The mesh objects whose exact texel count is not known yet."""
+    from . import estimates
+    return [o for o in objects if o.type == 'MESH'
+            and estimates.laid_out_texels(o, settings, depsgraph, compute=False) is None]
+
+
+def count_one(context=None):
+    """Lay out one object not counted yet (its exact texels, remembered); returns
+    False when none was left."""
+    from . import estimates
+    context = context or bpy.context
+    settings = context.scene.shadow_maps
+    depsgraph = context.evaluated_depsgraph_get()
+    todo = uncounted(_targets(context, settings), settings, depsgraph)
+    if todo:
+        estimates.laid_out_texels(todo[0], settings, depsgraph, compute=True)
+    return bool(todo)
 
 
 def _redraw(context):
@@ -110,6 +136,11 @@ def _timer():
     if st.armed_at != st.updates or (progress is not None and progress.running):
         st.armed_at = st.updates               # still changing (or baking): wait
         return SETTLE
+    if not st.current(bpy.context.scene):
+        refresh()                              # the fast figures first
+        return None if st.exact else 0.05
+    if count_one():                            # then the exact count, object by object
+        return 0.05
     refresh()
     return None
 

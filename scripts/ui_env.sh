@@ -18,11 +18,20 @@ if [ ! -f "$root/.rootfs" ]; then
         trixie "$dir" >&2
     touch "$root/.rootfs"
 fi
-# xatlas and embreex for Debian's Python 3.13 (cp313 wheels from PyPI), into the
-# root's site-packages; numpy stays Debian's.
+# xatlas and embreex for Debian's Python 3.13: the manifest's versions as cp313
+# wheels from PyPI, fetched by this machine's pip (its certificates) into
+# .ui-root/wheels, installed in the root offline; numpy stays Debian's.
 if ! chroot "$dir" python3 -c "import xatlas, embreex" 2>/dev/null; then
-    chroot "$dir" python3 -m pip install --break-system-packages --no-deps \
-        --only-binary=:all: xatlas embreex >&2
+    pip=(python3 -m pip)
+    [ -x "$here/.venv/bin/python" ] && pip=("$here/.venv/bin/python" -m pip)
+    "${pip[@]}" download --only-binary=:all: --no-deps --python-version 3.13 \
+        --implementation cp --abi cp313 --platform manylinux_2_28_x86_64 \
+        --platform manylinux_2_17_x86_64 -d "$root/wheels" \
+        xatlas==0.0.11 embreex==4.4.0.post1 >&2
+    mkdir -p "$dir/tmp/wheels"
+    cp "$root"/wheels/*cp313*.whl "$dir/tmp/wheels/"
+    chroot "$dir" sh -c 'python3 -m pip install --break-system-packages --no-deps \
+        --no-index /tmp/wheels/*.whl' >&2
 fi
 touch "$root/.done"
 echo "$dir"

@@ -53,6 +53,8 @@ SLOW = frozenset({
     "tests/core/test_indirect.py::test_shots_land_where_the_rays_land",
     "tests/core/test_back_faces.py::test_furnace_of_single_sided_planes_seen_from_both_sides",
     "tests/blender/test_two_sided.py",
+    "tests/blender/test_estimate_texels.py::test_atrium_estimate_is_the_direct_pass_texel_count_within_ten_percent",
+    "tests/blender/test_estimate_texels.py::test_estimate_is_the_baked_texel_count_within_ten_percent",
 })
 
 
