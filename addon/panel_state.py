@@ -18,6 +18,10 @@ from bpy.props import BoolProperty, FloatProperty, IntProperty, StringProperty
 
 #: Seconds without a new update before the figures are computed again.
 SETTLE = 0.25
+#: Objects of more polygons are not laid out by the panel (a 100k-triangle plane
+#: takes about 5 s, too long a pause for the UI): their texels stay estimated from
+#: their area until the Bake button or the command line counts them.
+COUNT_POLYGONS = 20000
 #: The scene settings the figures depend on: a change of one is seen at the next
 #: redraw even where Blender sends no depsgraph update (a script setting a value).
 KEYED = ("objects", "texel_size", "map_mode", "supersample", "shadow_quality", "indirect",
@@ -50,6 +54,8 @@ class ShadowMapsPanelState(bpy.types.PropertyGroup):
                               "refresh took", default=0.0)
     exact: BoolProperty(name="Exact", description="Every object's texels counted by "
                         "its layout (else some by area)", default=False)
+    counting: BoolProperty(name="Counting", description="Objects are left that the "
+                           "panel lays out to count their texels", default=False)
     auto_mode: StringProperty(name="Automatic Maps", description="What Automatic maps "
                               "would make for these objects: 'RADIANCE' or 'LIGHTING'")
 
@@ -93,7 +99,9 @@ def refresh(context=None):
     st.n_stale = len(stale)
     st.stale = ", ".join(o.name for o in stale[:3]) + (", ..." if len(stale) > 3 else "")
     st.auto_mode = map_mode.resolve(settings, objects) if settings.map_mode == 'AUTO' else ""
-    st.exact = not uncounted(objects, settings, depsgraph)
+    todo = uncounted(objects, settings, depsgraph)
+    st.exact = not todo
+    st.counting = any(_countable(o) for o in todo)
     st.computed_at, st.key = st.updates, settings_key(settings)
     st.refresh_ms = 1000.0 * (time.perf_counter() - t0)
     _redraw(context)
@@ -107,14 +115,20 @@ def uncounted(objects, settings, depsgraph):
             and estimates.laid_out_texels(o, settings, depsgraph, compute=False) is None]
 
 
-def count_one(context=None):
-    """Lay out one object not counted yet (its exact texels, remembered); returns
-    False when none was left."""
+def _countable(obj):
+    return len(obj.data.polygons) <= COUNT_POLYGONS
+
+
+def count_one(context=None, limit=True):
+    """Lay out one object not counted yet (its exact texels, remembered; with
+    ``limit``, one of at most :data:`COUNT_POLYGONS` polygons); returns False when
+    none was left."""
     from . import estimates
     context = context or bpy.context
     settings = context.scene.shadow_maps
     depsgraph = context.evaluated_depsgraph_get()
-    todo = uncounted(_targets(context, settings), settings, depsgraph)
+    todo = [o for o in uncounted(_targets(context, settings), settings, depsgraph)
+            if not limit or _countable(o)]
     if todo:
         estimates.laid_out_texels(todo[0], settings, depsgraph, compute=True)
     return bool(todo)
@@ -138,7 +152,7 @@ def _timer():
         return SETTLE
     if not st.current(bpy.context.scene):
         refresh()                              # the fast figures first
-        return None if st.exact else 0.05
+        return 0.05 if st.counting else None
     if count_one():                            # then the exact count, object by object
         return 0.05
     refresh()

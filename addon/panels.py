@@ -60,9 +60,11 @@ def _draw_estimate(layout, context, st):
         return
     box.label(text=f"{st.n_objects} object(s): {st.text}",
               icon='ERROR' if st.warning else 'INFO')
-    if not st.exact:
+    if st.counting:
         box.label(text="Counting the texels object by object...")
         panel_state.arm()
+    elif not st.exact:
+        box.label(text="Big objects estimated from their area (Bake counts them exactly)")
     if st.warning:
         box.label(text=f"The bake {st.warning}")
 

@@ -55,6 +55,7 @@ SLOW = frozenset({
     "tests/blender/test_two_sided.py",
     "tests/blender/test_estimate_texels.py::test_atrium_estimate_is_the_direct_pass_texel_count_within_ten_percent",
     "tests/blender/test_estimate_texels.py::test_estimate_is_the_baked_texel_count_within_ten_percent",
+    "tests/blender/test_ui_window.py",
 })
 
 
