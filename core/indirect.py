@@ -599,8 +599,11 @@ class Indirect:
         return self._reach_all[np.asarray(ms, np.int64)]
 
     def close(self):
-        """Release the worker-side files (also done when the object is collected)."""
-        self.pool.close()
+        """Release the worker-side files (also done when the object is collected);
+        nothing to release before the set-up made them (Esc during the set-up)."""
+        pool = getattr(self, "pool", None)
+        if pool is not None:
+            pool.close()
 
     def texel_radiance(self, gather=True):
         """(N,3) indirect outgoing radiance ``albedo E / pi`` at every texel."""

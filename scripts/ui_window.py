@@ -179,7 +179,7 @@ class UI:
     # ------------------------------------------------------------ the steps
     def steps(self):
         st = self.wait("Blender up, the panel's figures computed",
-                       lambda s: s["panel"]["current"], timeout=240)
+                       lambda s: s["panel"].get("stable"), timeout=240)
         self.send(do="scroll_bottom")
         panel = self.shot("01_panel")
         words = self.words(panel)
@@ -187,24 +187,29 @@ class UI:
         missing = [lab for lab in PANEL_LABELS if lab not in text]
         self.check("panel labels on screen", not missing, f"missing {missing}: {text}")
 
-        # a slow bake (2 cm) started from the button, its progress, then Esc
-        self.send(do="set", values=dict(texel_size=0.02))
-        self.wait("estimate of the new texel size", lambda s: s["panel"]["current"])
+        # a slow bake (2 mm) started from the button, its progress, then Esc during
+        # the direct pass: it cancels, the scene as it was
+        self.send(do="set", values=dict(texel_size=0.002))
+        self.wait("estimate of the new texel size", lambda s: s["panel"].get("stable"))
         words = self.words(self.shot("02_before_bake"))
         if self.click(words, "Bake Shadow Maps"):
-            st = self.wait("bake running", lambda s: s["progress"]["running"], timeout=60)
-            time.sleep(2.0)
-            words = self.words(self.shot("02_progress"))
-            self.check("progress bar shown", "Esc" in self.text(words) or
-                       "texels" in self.text(words), self.text(words))
+            st = self.wait("direct pass running", lambda s: s["progress"]["running"]
+                           and s["progress"]["phase"] == 'DIRECT' and s["progress"]["done"] > 0,
+                           timeout=120)
+            progress = self.shot("02_progress")
+            phase = self.state()["progress"]["phase"]
             self.chroot("xdotool", "key", "Escape")
             st = self.wait("Esc ends the bake", lambda s: not s["progress"]["running"])
             self.shot("03_cancelled")
-            self.check("Esc leaves no bake", st["has_bake"] == 0, st)
+            words = self.words(progress)
+            self.check("progress bar shown", "Esc" in self.text(words) and
+                       "texels" in self.text(words), self.text(words))
+            self.check("Esc during the direct pass leaves no bake",
+                       phase == 'DIRECT' and st["has_bake"] == 0, (phase, st))
 
         # the whole bake at 5 cm
         self.send(do="set", values=dict(texel_size=0.05))
-        self.wait("estimate of 5 cm", lambda s: s["panel"]["current"])
+        self.wait("estimate of 5 cm", lambda s: s["panel"].get("stable"))
         live_before = self.shot("04_live_before")
         words = self.words(live_before)
         if self.click(words, "Bake Shadow Maps"):
@@ -217,6 +222,8 @@ class UI:
             self.check("last bake line", "Last bake" in text, text)
             self.check("viewport changed from live to baked",
                        self.rmse(live_before, baked) > CHANGED, self.rmse(live_before, baked))
+            self.check("Automatic chose radiance maps (untextured)",
+                       st["last_bake_map_mode"] == 'RADIANCE', st)
             if self.click(self.words(baked), "Live"):
                 st = self.wait("live lighting", lambda s: s["is_baked"] == 0)
                 live = self.shot("06_live")

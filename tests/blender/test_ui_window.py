@@ -31,7 +31,8 @@ def test_panel_bake_progress_esc_live_baked_clear_in_a_real_window(tmp_path):
     failed = [c for c in report["checks"] if not c["ok"]]
     assert not failed, failed
     names = {c["check"] for c in report["checks"]}
-    for step in ("panel labels on screen", "progress bar shown", "Esc leaves no bake",
+    for step in ("panel labels on screen", "progress bar shown",
+                 "Esc during the direct pass leaves no bake",
                  "viewport changed from live to baked", "Live: the view as before the bake",
                  "Baked: the baked view again", "Clear: live view, no bake left",
                  "no Python error in the window", "no error in the window's reports"):

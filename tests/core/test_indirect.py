@@ -578,3 +578,20 @@ def test_texels_inside_geometry_show_the_light_of_a_neighbour_that_looks_out():
     np.testing.assert_allclose(tx.radiance0[seam, 0].mean(), tx.radiance0[row, 0].mean(), rtol=0.05)
     ind, Ei = solve(bi, res, tr)
     np.testing.assert_array_equal(Ei[idx], Ei[donor])
+
+
+def test_close_at_any_point_of_the_set_up():
+    """Esc while the indirect pass is being set up (found in a real window, issue 35):
+    closing before, during and after the set-up leaves no error."""
+    tris = scenes.closed_box(n=1).triangles
+    emission = np.zeros((len(tris), 3))
+    emission[tris.mean(axis=1)[:, 2] > 0.999] = 1.0
+    bi, res = prepare(tris, 0.25, 0.5, emission=emission)
+    tr = visibility.build(tris)
+    for stop in range(4):
+        ind = indirect.Indirect(bi, res, tr, lazy=True)
+        steps = ind.setup_steps()
+        for _ in range(stop):
+            next(steps, None)
+        ind.close()
+        assert stop < 3 or hasattr(ind, "texels")

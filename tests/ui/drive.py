@@ -109,7 +109,8 @@ def state():
                       total=progress.total),
         has_bake=sum(results.has_bake(o) for o in meshes),
         is_baked=sum(results.is_baked(o) for o in meshes), meshes=len(meshes),
-        panel=dict(text=panel.text, current=panel.current(scene), exact=panel.exact),
+        panel=dict(text=panel.text, current=panel.current(scene), exact=panel.exact,
+                   stable=panel.current(scene) and not panel.counting),
         last_bake_texels=scene.shadow_maps.last_bake_texels,
         last_bake_map_mode=scene.shadow_maps.last_bake_map_mode,
         errors=list(ERRORS), reports=reports())
