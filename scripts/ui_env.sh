@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
-# Builds (once) a Debian trixie root with Blender 4.3, Xvfb and ImageMagick for the
-# real-window UI test (tests/blender/test_ui_window.py), cached in .ui-root/ beside
-# the venvs. Idempotent: a finished root (.ui-root/.done) is reused as it is.
+# Builds (once) a Debian trixie root with Blender 4.3, Xvfb, ImageMagick, xdotool and
+# tesseract for the real-window UI test (scripts/ui_window.py,
+# tests/blender/test_ui_window.py), cached in .ui-root/ beside the venvs (about
+# 1.5 GB). Idempotent: each step checks what is there; a finished root
+# (.ui-root/.done) is reused as it is.
 # Needs root and Debian's package mirror; installs mmdebstrap with apt-get if missing.
 # Usage: bash scripts/ui_env.sh            -> prints the root's path
 set -euo pipefail
@@ -14,9 +16,14 @@ mkdir -p "$root"
 if [ ! -f "$root/.rootfs" ]; then
     rm -rf "$dir"
     mmdebstrap --variant=apt \
-        --include=blender,xvfb,imagemagick,xdotool,python3-numpy,python3-pip,x11-utils \
+        --include=blender,xvfb,imagemagick,xdotool,tesseract-ocr,python3-numpy,python3-pip \
         trixie "$dir" >&2
     touch "$root/.rootfs"
+fi
+# a root made before tesseract was in the list
+if ! chroot "$dir" sh -c "command -v tesseract" >/dev/null; then
+    chroot "$dir" sh -c "apt-get update && apt-get install -y --no-install-recommends \
+        tesseract-ocr" >&2
 fi
 # xatlas and embreex for Debian's Python 3.13: the manifest's versions as cp313
 # wheels from PyPI, fetched by this machine's pip (its certificates) into

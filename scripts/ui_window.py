@@ -32,8 +32,12 @@ SCREEN = (1600, 1000)
 #: Labels the panel must show, closed sub-panels included (read by OCR).
 PANEL_LABELS = ("Shadow Maps", "Texel Size", "Maps", "Bake Shadow Maps", "Faces", "Light",
                 "Indirect", "Farm", "Files", "Baked", "Live", "Clear", "texels")
-#: Relative RMSE of the 3D view between live and baked lighting, at least / at most.
-CHANGED, SAME = 0.03, 0.01
+#: Relative RMSE of the 3D view between live and baked lighting, at least / at most
+#: (measured: live to baked 0.089; the same lighting again 0.004-0.012, Eevee's
+#: viewport samples still accumulating).
+CHANGED, SAME = 0.03, 0.02
+#: The Properties region's redraw with the panel open on a 100k-triangle scene, ms.
+REDRAW_MS = 5.0
 
 
 class UI:
@@ -118,7 +122,10 @@ class UI:
         for i in range(len(words) - len(parts) + 1):
             if all(words[i + k][0].strip(".,:;|") == parts[k] for k in range(len(parts))):
                 _, x, y = words[i]
-                self.chroot("xdotool", "mousemove", str(int(x)), str(int(y)), "click", "1")
+                # move first, let Blender see the button under the pointer, then click
+                self.chroot("xdotool", "mousemove", str(int(x) - 20), str(int(y)), "sleep",
+                            "0.3", "mousemove", str(int(x)), str(int(y)), "sleep", "0.5",
+                            "click", "1")
                 return True
         self.check(f"button '{label}' found on screen", False, self.text(words))
         return False
@@ -240,6 +247,16 @@ class UI:
                         self.check("Clear: live view, no bake left",
                                    self.rmse(live_before, cleared) < SAME,
                                    self.rmse(live_before, cleared))
+        # the panel's redraw (Blender's redraw timer, the whole Properties region):
+        # the Cornell box, then with a 100k-triangle plane added
+        self.send(do="redraw_ms", label="cornell")
+        self.send(do="add_grid", n=224)
+        self.wait("estimate with the big plane", lambda s: s["panel"].get("stable"))
+        st = self.send(do="redraw_ms", label="cornell + 100k triangles")
+        ms = st.get("redraw_ms", {})
+        self.shot("09_big_scene")
+        self.check("redraw under 5 ms with 100k triangles",
+                   ms.get("cornell + 100k triangles", 1e9) < REDRAW_MS, ms)
         st = self.state() or {}
         self.check("no Python error in the window", not st.get("errors"), st.get("errors"))
         bad = [r for r in st.get("reports", []) if "Error" in r or "Traceback" in r]
@@ -270,14 +287,24 @@ def main(argv=None):
     ui.check("no Python traceback in Blender's output", "Traceback" not in log,
              log[-2000:])
     os.makedirs(args.out, exist_ok=True)
+    docs = os.path.join(ROOT, "docs", "ui")
     for shot in ui.shots:
         shutil.copy(shot, args.out)
+        name = os.path.basename(shot)
         if args.docs:
-            os.makedirs(os.path.join(ROOT, "docs", "ui"), exist_ok=True)
+            os.makedirs(docs, exist_ok=True)
             ui.chroot("convert", "/" + os.path.relpath(shot, root), "-resize", "50%",
-                      "-colors", "96", "PNG8:/" + WORK + "/small.png")
-            shutil.copy(os.path.join(ui.work, "small.png"),
-                        os.path.join(ROOT, "docs", "ui", os.path.basename(shot)))
+                      "+dither", "-colors", "128", "PNG8:/" + WORK + "/small.png")
+            shutil.copy(os.path.join(ui.work, "small.png"), os.path.join(docs, name))
+        view = (state or {}).get("areas", {}).get("VIEW_3D")
+        if args.docs and view and name in ("04_live_before.png", "05_baked.png"):
+            x, y, w, h = view                  # the camera's frame, at the view's centre
+            side = min(w, h, 260)
+            ui.chroot("convert", "/" + os.path.relpath(shot, root), "-crop",
+                      f"{side}x{side}+{x + (w - side) // 2}+{y + (h - side) // 2 + 12}",
+                      "+repage", "PNG24:/" + WORK + "/view.png")
+            shutil.copy(os.path.join(ui.work, "view.png"), os.path.join(
+                docs, "viewport_" + ("live.png" if name.startswith("04") else "baked.png")))
     shutil.copy(os.path.join(ui.work, "blender.log"), args.out) if log else None
     result = dict(checks=ui.checks, seconds=round(time.time() - t0, 1), state=state,
                   shots=[os.path.basename(s) for s in ui.shots])

@@ -35,7 +35,8 @@ def test_panel_bake_progress_esc_live_baked_clear_in_a_real_window(tmp_path):
                  "Esc during the direct pass leaves no bake",
                  "viewport changed from live to baked", "Live: the view as before the bake",
                  "Baked: the baked view again", "Clear: live view, no bake left",
-                 "no Python error in the window", "no error in the window's reports"):
+                 "no Python error in the window", "no error in the window's reports",
+                 "redraw under 5 ms with 100k triangles"):
         assert step in names, step
     assert result.returncode == 0
     assert len(report["shots"]) >= 8

@@ -25,6 +25,7 @@ import bpy
 ARGS = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else []
 MODULE = "bl_ext.user_default.shadow_maps"
 ERRORS = []
+REDRAW_MS = {}
 
 
 def _hook(kind, value, tb):
@@ -113,7 +114,7 @@ def state():
                    stable=panel.current(scene) and not panel.counting),
         last_bake_texels=scene.shadow_maps.last_bake_texels,
         last_bake_map_mode=scene.shadow_maps.last_bake_map_mode,
-        errors=list(ERRORS), reports=reports())
+        errors=list(ERRORS), reports=reports(), redraw_ms=dict(REDRAW_MS))
 
 
 def reports():
@@ -139,6 +140,19 @@ def run(command):
             area.tag_redraw()
     elif name == "scroll_bottom":
         scroll_bottom()
+    elif name == "add_grid":            # 2 n² triangles, out of the camera's view
+        n = command.get("n", 224)
+        bpy.ops.mesh.primitive_grid_add(x_subdivisions=n, y_subdivisions=n, size=10.0,
+                                        location=(0.0, 0.0, -20.0))
+    elif name == "redraw_ms":           # Blender's own redraw timer, the Properties region
+        props = _area('PROPERTIES')
+        n = command.get("iterations", 20)
+        with bpy.context.temp_override(window=bpy.context.window, area=props,
+                                       region=_region(props)):
+            import time
+            t0 = time.perf_counter()
+            bpy.ops.wm.redraw_timer(type='DRAW', iterations=n)
+            REDRAW_MS[command["label"]] = 1000.0 * (time.perf_counter() - t0) / n
     elif name == "quit":
         bpy.ops.wm.quit_blender()
 
