@@ -9,7 +9,7 @@ draw)`` pairs); :func:`register_modules` registers them in one loop, for
 import bpy
 from bpy.props import PointerProperty
 
-from . import cli, panel_state, panels, preferences, properties
+from . import cli, panel_state, panels, preferences, properties, versioning
 
 _modules = (properties, preferences, panel_state, panels)
 
@@ -49,12 +49,12 @@ def register():
     cli.register()
     bpy.app.handlers.depsgraph_update_post.append(_forget_stale)
     bpy.app.handlers.load_post.append(_forget_stale)
-    for kind, handler in panel_state.handlers:
+    for kind, handler in panel_state.handlers + versioning.handlers:
         getattr(bpy.app.handlers, kind).append(handler)
 
 
 def unregister():
-    for kind, handler in panel_state.handlers:
+    for kind, handler in panel_state.handlers + versioning.handlers:
         if handler in getattr(bpy.app.handlers, kind):
             getattr(bpy.app.handlers, kind).remove(handler)
     panel_state.disarm()

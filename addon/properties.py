@@ -138,6 +138,9 @@ class ShadowMapsSceneSettings(bpy.types.PropertyGroup):
                                          "the last bake's direct light that came from "
                                          "the world", default=0.0, min=0.0, max=1.0,
                                          subtype='FACTOR')
+    settings_version: IntProperty(
+        name="Settings Version", description="How the settings are stored (1: angles in "
+        "radians; addon/versioning.py)", default=0, min=0)
     objects: EnumProperty(
         name="Objects", description="Which mesh objects the operators work on",
         items=(('SELECTED', "Selected", "Selected mesh objects"),

@@ -13,7 +13,8 @@ from test_lighting_maps import _Layout, checker_image, principled_material
 #: Float settings that are plain numbers: ratios and multipliers with no unit.
 UNITLESS = {"shadow_quality"}
 #: Integer settings that are counts (samples, bounces): no unit.
-COUNTS = {"supersample", "edge_samples", "indirect_bounces", "last_bake_texels"}
+COUNTS = {"supersample", "edge_samples", "indirect_bounces", "last_bake_texels",
+          "settings_version"}
 
 
 def test_sub_panels_hang_under_the_main_panel_closed():
@@ -130,3 +131,24 @@ def test_automatic_maps_follow_the_materials():
     settings.map_mode = 'RADIANCE'
     assert map_mode.resolve(settings, [textured]) == 'RADIANCE'
     assert properties is not None
+
+
+def test_angles_of_older_files_are_read_as_degrees(tmp_path):
+    """A file of an earlier version stored Cluster Angle 20 and Chart Angle 45 as
+    degrees: loaded, they are 20° and 45° in radians; saved and loaded again by this
+    version they stay so (not converted twice); unset angles keep their defaults."""
+    from shadow_maps.addon import versioning
+    settings = bpy.context.scene.shadow_maps
+    settings["cluster_angle"], settings["chart_angle"] = 20.0, 45.0   # as stored before
+    settings.settings_version = 0
+    assert versioning.upgrade(bpy.context.scene)
+    assert settings.cluster_angle == pytest.approx(math.radians(20.0), rel=1e-6)
+    assert settings.chart_angle == pytest.approx(math.radians(45.0), rel=1e-6)
+    path = str(tmp_path / "new.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    settings = bpy.context.scene.shadow_maps
+    assert settings.settings_version == versioning.VERSION
+    assert settings.cluster_angle == pytest.approx(math.radians(20.0), rel=1e-6)
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+    assert bpy.context.scene.shadow_maps.cluster_angle == pytest.approx(math.radians(1.0))
