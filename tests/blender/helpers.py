@@ -339,3 +339,19 @@ def principled_material(name, base=(0.8, 0.8, 0.8), image=None, specular=0.5,
         tree.links.new(uv.outputs["UV"], tex.inputs["Vector"])
         tree.links.new(tex.outputs["Color"], bsdf.inputs["Base Color"])
     return material
+
+
+class RecordingLayout:
+    """Records what a panel draws (every call returns a sub-layout)."""
+
+    def __init__(self, log, parent=None):
+        self.log, self.parent = log, parent
+        self.active = True
+
+    def __getattr__(self, name):
+        def call(*args, **kwargs):
+            if name == "prop":
+                self.log.append((args[1], self.active and (self.parent is None
+                                                           or self.parent.active)))
+            return RecordingLayout(self.log, self)
+        return call

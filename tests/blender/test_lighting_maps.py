@@ -2,8 +2,9 @@
 
 A lighting map stores irradiance / pi; the display material (a copy of the user's,
 ``addon/display.py``) multiplies it with the material's own base colour at full
-resolution, optionally with the specular lobes live in Eevee. Radiance maps stay the
-default. Renders are small (128 px) to keep each test well under a minute.
+resolution, optionally with the specular lobes live in Eevee. *Automatic* maps (the
+default since issue 35) are lighting maps for textured materials. Renders are small
+(128 px) to keep each test well under a minute.
 """
 import bpy
 import numpy as np
@@ -11,7 +12,7 @@ import pytest
 
 from shadow_maps.addon import map_images, results, scene_io
 from render_compare import eevee_engine, relative_rmse, render_linear
-from helpers import EEVEE_FILTER, SIZE, TEXEL, bake_scene, build_cube, checker_image, data_state, image_bytes, lighting_image, lit_plane, new_session, ok, one_error, principled_material, run_cli, run_until, slot_state, snapshot, tree, user_scene
+from helpers import EEVEE_FILTER, SIZE, TEXEL, RecordingLayout, bake_scene, build_cube, checker_image, data_state, image_bytes, lighting_image, lit_plane, new_session, ok, one_error, principled_material, run_cli, run_until, slot_state, snapshot, tree, user_scene
 
 
 def floor_scene(material, texel=0.05):
@@ -59,12 +60,21 @@ def test_lighting_maps_keep_a_texture_finer_than_the_texels():
     bpy.ops.shadow_maps.live_lighting()
     bake_scene(scene, 'RADIANCE')
     radiance = floor_figures(scene, cycles)
+    bpy.ops.shadow_maps.live_lighting()
+    default = scene.shadow_maps.bl_rna.properties["map_mode"].default
+    bake_scene(scene, default)                    # the default: Automatic
+    auto = floor_figures(scene, cycles)
     print(f"\nchecker floor vs Cycles: lighting maps RMSE {100 * lighting[0]:.2f} % "
           f"(mean {np.round(100 * lighting[1], 2)} %), radiance maps RMSE "
-          f"{100 * radiance[0]:.2f} % (mean {np.round(100 * radiance[1], 2)} %)")
+          f"{100 * radiance[0]:.2f} % (mean {np.round(100 * radiance[1], 2)} %), "
+          f"default ({default}) RMSE {100 * auto[0]:.2f} %")
     assert lighting[0] < 0.03
     assert np.all(np.abs(lighting[1]) < 0.02)
     assert radiance[0] > 0.10
+    # the default keeps the texture: Automatic chose lighting maps for it
+    assert default == 'AUTO' and scene.shadow_maps.last_bake_map_mode == 'LIGHTING'
+    assert results.image_mode(results.baked_image(floor)) == 'LIGHTING'
+    assert auto[0] < 0.03
 
 
 @pytest.mark.slow
@@ -274,22 +284,6 @@ def test_a_lighting_preview_rolled_back_restores_a_radiance_or_lighting_bake():
         bpy.ops.shadow_maps.live_lighting()
 
 
-class _Layout:
-    """Records what a panel draws (every call returns a sub-layout)."""
-
-    def __init__(self, log, parent=None):
-        self.log, self.parent = log, parent
-        self.active = True
-
-    def __getattr__(self, name):
-        def call(*args, **kwargs):
-            if name == "prop":
-                self.log.append((args[1], self.active and (self.parent is None
-                                                           or self.parent.active)))
-            return _Layout(self.log, self)
-        return call
-
-
 def test_panel_shows_maps_and_live_specular_active_only_for_lighting_maps():
     from shadow_maps.addon import panels
     scene = bpy.context.scene
@@ -297,7 +291,8 @@ def test_panel_shows_maps_and_live_specular_active_only_for_lighting_maps():
         scene.shadow_maps.map_mode = mode
         log = []
         fake = type("Panel", (), {})()
-        fake.layout = _Layout(log)
+        fake.layout = RecordingLayout(log)
         panels.RENDER_PT_shadow_maps.draw(fake, bpy.context)
+        panels.RENDER_PT_shadow_maps_maps.draw(fake, bpy.context)
         shown = dict(log)
         assert shown["map_mode"] is True and shown["live_specular"] is active

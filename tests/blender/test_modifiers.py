@@ -7,7 +7,7 @@ import bpy
 import numpy as np
 import pytest
 
-from shadow_maps.addon import bake_session, display_mesh, estimates, panels, scene_io
+from shadow_maps.addon import bake_session, display_mesh, estimates, panel_state, scene_io
 from shadow_maps.core import executors
 from helpers import diffuse, mesh_state, stack_state
 
@@ -136,10 +136,10 @@ def test_maps_are_stale_after_a_modifier_edit(empty_scene):
     assert bpy.ops.shadow_maps.bake() == {'FINISHED'}
     graph = bpy.context.evaluated_depsgraph_get
     assert not any(scene_io.is_stale(o, graph()) for o in objects)
-    assert panels.stale_objects(bpy.context, graph()) == []
+    assert panel_state.stale_objects(bpy.context, graph()) == []
     box.modifiers["Array"].count = 4
     assert scene_io.is_stale(box, graph())
-    assert panels.stale_objects(bpy.context, graph()) == [box]
+    assert panel_state.stale_objects(bpy.context, graph()) == [box]
     box.modifiers["Array"].count = 3
     assert not scene_io.is_stale(box, graph())
     box.modifiers["Array"].show_render = box.modifiers["Array"].show_viewport = False
