@@ -16,6 +16,7 @@ import numpy as np
 
 from . import directional as addon_directional
 from . import bake_snapshot, display_mesh, map_images, map_sampler, materials, results
+from . import light_groups
 from . import scene_io
 from . import scene_lights, world
 from ..core import bake as core_bake
@@ -28,6 +29,7 @@ from ..core import map_files
 from ..core import texels as core_texels
 from ..core import layout as core_layout
 from ..core import instances as core_instances
+from ..core import light_groups as core_light_groups
 from ..core import two_sided as core_two_sided
 
 
@@ -205,10 +207,16 @@ class BakeSession:
         self._instance_entries = data["instances"]
         self._helpers, self._old_helpers = {}, None
         emitters = scene_lights.scene_emitters(depsgraph)
+        groups = [light_groups.light_group(depsgraph, e.name) for e in emitters]
         emissive = np.any(data["tri_emission"] > 0.0, axis=1)
+        self._tri_group = light_groups.split_labels(data["tri_lightgroup"],
+                                                    data["tri_emission"])
         if emissive.any():
-            emitters += scene_lights.mesh_emitters(data["triangles"][emissive],
-                                                   data["tri_emission"][emissive])
+            ems, gs = light_groups.mesh_emitters_by_group(
+                scene_lights.mesh_emitters, data["triangles"][emissive],
+                data["tri_emission"][emissive], self._tri_group[emissive])
+            emitters += ems
+            groups += gs
         self.world_seconds = 0.0
         if self.settings.use_world:                # last: lamps keep their salts
             t_world = time.perf_counter()
@@ -216,6 +224,9 @@ class BakeSession:
             self.world_seconds = time.perf_counter() - t_world
             if environment is not None:
                 emitters.append(environment)
+                groups.append(light_groups.world_group(self.scene))
+        self._emitter_group = groups
+        self.group_pages = None
         if not emitters:
             raise BakeError("no emitters: the scene has no light, no emissive material "
                             "and no world light")
@@ -385,6 +396,7 @@ class BakeSession:
         self._two_sided()
         if not self.settings.indirect:
             yield from self._visible_steps()
+            yield from self._group_steps()
             self.phase = 'DONE'
             return
         self.phase = 'PREPARE'
@@ -414,7 +426,73 @@ class BakeSession:
         self.phase_started = time.perf_counter()
         for fraction in self.indirect.texel_steps():
             yield int(1000 * fraction), 1000
+        yield from self._group_steps()
         self.phase = 'DONE'
+
+    def group_labels(self):
+        """The light groups of this bake's emitters (sorted labels; '' for none)."""
+        bi = self._group_base[0] if getattr(self, "_group_base", None) else self.bake_input
+        return core_light_groups.labels(bi, self._emitter_group, self._tri_group)
+
+    def _group_steps(self):
+        """Light groups (``core/light_groups.py``): with two or more, every group is
+        baked again on this bake's layout (direct pass, then what this bake did after
+        it) and the groups' pages normalized to add up to this bake's; yields
+        (group, groups) in phase ``'GROUPS'``."""
+        settings = self.settings
+        if not getattr(settings, "bake_light_groups", False) or self.run.cancelled:
+            return
+        labels = self.group_labels()
+        if len(labels) < 2:
+            return
+        if self.lighting or self.blocks or self.directional:
+            self.warnings.append("light groups are baked for radiance maps of objects "
+                                 "only (not lighting maps, directional maps or collection "
+                                 "instances): one map set was baked")
+            return
+        self.phase = 'GROUPS'
+        self.phase_started = time.perf_counter()
+        yield 0, len(labels)
+        t0 = time.perf_counter()
+        executor = getattr(self.run, "_executor", None)
+        tracer = self._context().tracer
+        quality = settings.shadow_quality
+
+        def direct(gi):
+            return core_bake.Bake(gi, executor, quality=quality).run()
+
+        def finish(gi, result):
+            if not settings.indirect:
+                gen = core_texels.texels_steps(gi, result, tracer, faces=None, gap=False,
+                                               quality=quality)
+                try:
+                    while True:
+                        next(gen)
+                except StopIteration as stop:
+                    tx = stop.value
+                return core_indirect.add_to_pages(gi, result.pages, tx.keys,
+                                                  core_indirect.hidden_shift(tx))
+            ind = core_indirect.Indirect(
+                gi, result, tracer, threshold=settings.indirect_threshold,
+                bounces=settings.indirect_bounces, ambient=settings.indirect_ambient,
+                executor=self.indirect._options["executor"], quality=quality,
+                form_factors=settings.form_factors.lower(),
+                hemicube_res=2 * (settings.hemicube_resolution // 2))
+            for _ in ind.steps():
+                pass
+            for _ in ind.texel_steps():
+                pass
+            return ind.pages()
+        base_input, base_result = self._group_base
+        back = (self.direct_input, self.back_of) if len(self.back_of) else None
+        got = yield from core_light_groups.bake_groups(
+            base_input, base_result, self._emitter_group, self._tri_group, direct, finish,
+            back=back)
+        full = self.pages(final=True)
+        pages, self.group_stats = core_light_groups.normalize(full, [got[g] for g in labels])
+        self.group_labels_baked = labels
+        self.group_pages = pages
+        self.group_seconds = time.perf_counter() - t0
 
     def _two_sided(self):
         """Faces lit on both sides that can be seen from both get a back face with its
@@ -426,6 +504,8 @@ class BakeSession:
         if getattr(self, "_split_done", False):
             return
         self._split_done = True
+        # the light groups' bakes start from the input and result before back faces
+        self._group_base = (self.direct_input, self.run.result())
         if self.blocks:            # the blocks' copies keep their places: no repacking
             return
         settings, inputs = self.settings, self.inputs
@@ -671,6 +751,8 @@ class BakeSession:
                     images[name][map_sampler.TWO_SIDED_KEY] = 1
                 if dir_data is not None:     # beside it, stored and renamed with it
                     addon_directional.add_image(images, name, sizes, dir_data, pages, final)
+                if final and self.group_pages is not None:
+                    self._group_images(images, name, sizes, pages)
             if final:
                 map_images.store_images(images, self.blend_filepath, self.scene.name)
         except BaseException as error:
@@ -714,6 +796,22 @@ class BakeSession:
                     addon_directional.remove_image(old)
                 image.name = name
                 results.rename_materials(image)
+
+    def _group_images(self, images, name, sizes, pages):
+        """The light groups' images beside the bake's image ``name`` (same pages),
+        recorded on it (`light_groups.attach`); the scene's group settings synced."""
+        labels = self.group_labels_baked
+        made = []
+        for k, label in enumerate(labels):
+            gname = light_groups.image_name(name, label)
+            images[gname] = map_images.new_atlas_image(
+                gname + " (new)", sizes, [self.group_pages[k][p] for p in pages])
+            images[gname][results.IMAGE_MODE_KEY] = self.map_mode
+            if getattr(self.layout, "loop_uv_back", None) is not None:
+                images[gname][map_sampler.TWO_SIDED_KEY] = 1
+            made.append(images[gname])
+        light_groups.attach(images[name], made, labels, self.scene)
+        light_groups.sync_settings(self.settings, labels)
 
     def _prototypes(self):
         """The objects of the instanced collections whose instances get maps."""

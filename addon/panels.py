@@ -58,6 +58,16 @@ class RENDER_PT_shadow_maps(bpy.types.Panel):
         col.prop(settings, "supersample")
         col.prop(settings, "edge_samples")
         col.prop(settings, "use_world")
+        col.prop(settings, "bake_light_groups")
+        if settings.light_groups:
+            box = layout.box()
+            box.use_property_split = False
+            box.label(text="Light Groups (display, animatable)", icon='LIGHT')
+            for item in settings.light_groups:
+                row = box.row(align=True)
+                row.label(text=item.name)
+                row.prop(item, "color", text="")
+                row.prop(item, "intensity")
         col = layout.column(heading="Indirect")
         col.prop(settings, "indirect", text="Bounce Light")
         sub = col.column()

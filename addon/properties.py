@@ -1,8 +1,20 @@
 """Scene and object settings (``scene.shadow_maps``, ``object.shadow_maps``)."""
 
 import bpy
-from bpy.props import (BoolProperty, EnumProperty, FloatProperty, FloatVectorProperty,
-                       IntProperty, StringProperty)
+from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProperty,
+                       FloatVectorProperty, IntProperty, StringProperty)
+
+
+class ShadowMapsLightGroup(bpy.types.PropertyGroup):
+    """One light group's map set in the display (``name``: Blender's light group;
+    '' for the emitters in none).  Animatable: the display's nodes are driven by it."""
+
+    color: FloatVectorProperty(
+        name="Colour", description="Tint of this group's baked light in the display",
+        size=3, subtype='COLOR', default=(1.0, 1.0, 1.0), min=0.0, soft_max=1.0)
+    intensity: FloatProperty(
+        name="Intensity", description="Scale of this group's baked light in the display "
+        "(0 switches it off; no rebake)", default=1.0, min=0.0, soft_max=10.0)
 
 
 class ShadowMapsSceneSettings(bpy.types.PropertyGroup):
@@ -126,6 +138,12 @@ class ShadowMapsSceneSettings(bpy.types.PropertyGroup):
     last_bake_world_share: FloatProperty(name="World Share", description="Fraction of "
                                          "the last bake's direct light that came from "
                                          "the world", default=0.0, min=0.0, max=1.0)
+    bake_light_groups: BoolProperty(
+        name="Light Groups", description="Bake one map set per light group (the Light "
+        "Group of lights, emissive objects and the world, as Cycles uses them) beside the "
+        "full bake: the display sums them with a colour and intensity per group. Costs "
+        "one more bake per group", default=True)
+    light_groups: CollectionProperty(type=ShadowMapsLightGroup, name="Light Groups")
     objects: EnumProperty(
         name="Objects", description="Which mesh objects the operators work on",
         items=(('SELECTED', "Selected", "Selected mesh objects"),
@@ -153,7 +171,7 @@ class ShadowMapsProgress(bpy.types.PropertyGroup):
     unshot: FloatProperty(default=1.0)
 
 
-classes = (ShadowMapsSceneSettings, ShadowMapsObjectSettings, ShadowMapsProgress)
+classes = (ShadowMapsLightGroup, ShadowMapsSceneSettings, ShadowMapsObjectSettings, ShadowMapsProgress)
 pointers = ((bpy.types.Scene, "shadow_maps", ShadowMapsSceneSettings),
             (bpy.types.Object, "shadow_maps", ShadowMapsObjectSettings),
             (bpy.types.WindowManager, "shadow_maps_progress", ShadowMapsProgress))

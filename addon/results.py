@@ -37,7 +37,10 @@ def _hook_material(image):
     material[HOOK_IMAGE_KEY] = image
     tree = material.node_tree
     tree.nodes.clear()
-    colour = map_sampler.add_bilinear(tree, image, (-450.0, 0.0))
+    from . import light_groups            # the groups' sum, driven by the scene's settings
+    colour = light_groups.add_sum(tree, image, (-1100.0, 0.0))
+    if colour is None:
+        colour = map_sampler.add_bilinear(tree, image, (-450.0, 0.0))
     emission = tree.nodes.new("ShaderNodeEmission")
     emission.inputs["Strength"].default_value = 1.0
     emission.location = (-150, 0)

@@ -572,6 +572,7 @@ def collect_scene(depsgraph, receivers, material_reader, instancers=()):
         modifiers keep the original's polygons and corners, else the evaluated mesh's
         :func:`_raw_arrays` for its display helper), ``warnings`` list of str;
         ``tri_instance`` (T,) int64 index into ``instances`` (-1: none),
+        ``tri_lightgroup`` (T,) object array of str, its object's light group,
         ``instances`` list of dicts (``empty``, ``object`` the prototype, ``matrix``
         (4, 4), ``points``, ``offsets``, ``indices``, ``faces``, ``material``,
         ``evaluated``: as a receiver's) of the collection instances of ``instancers``
@@ -684,7 +685,9 @@ def collect_scene(depsgraph, receivers, material_reader, instancers=()):
             parts.append(dict(triangles=tris, albedo=albedo, emission=emission, texture=tex,
                               uv=tri_uv, receiver=np.full(len(tris), k, np.int64),
                               polygon=poly, normals=tri_normals,
-                              instance=np.full(len(tris), -1, np.int64)))
+                              instance=np.full(len(tris), -1, np.int64),
+                              lightgroup=np.full(len(tris), getattr(original, "lightgroup",
+                                                                    ""), object)))
         finally:
             if ob.type != 'MESH':
                 ob.to_mesh_clear()
@@ -733,6 +736,7 @@ def collect_scene(depsgraph, receivers, material_reader, instancers=()):
                 textures=textures, tri_receiver=cat("receiver", (0,), np.int64),
                 tri_polygon=cat("polygon", (0,), np.int64), receiver_mesh=receiver_mesh,
                 tri_instance=cat("instance", (0,), np.int64), instances=entries,
+                tri_lightgroup=cat("lightgroup", (0,), object),
                 blocks=blocks,
                 warnings=list(dict.fromkeys(warnings)))
 

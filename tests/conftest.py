@@ -23,6 +23,7 @@ alias_checkout()
 #: built zip and the Blender 5.0 run, the Blender farm bake) and single tests
 #: that take over ~5 s on a shared 2-core machine. Node ids without parameters.
 SLOW = frozenset({
+    "tests/blender/test_light_groups.py",
     "tests/core/test_light_groups.py",
     "tests/blender/test_bake_operator.py",
     "tests/blender/test_covered_texels.py",

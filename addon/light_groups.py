@@ -1,0 +1,158 @@
+"""Light groups in Blender: which group each emitter belongs to, the scene's group
+settings (colour, intensity: animatable), the group images beside a bake's image,
+and the display nodes that sum them, driven by those settings (no rebake).
+
+The bake itself is ``core/light_groups.py``; docs: ``docs/bake.md`` (Light groups).
+"""
+
+import json
+
+import bpy
+import numpy as np
+
+from . import map_sampler
+
+#: on a baked image: JSON list of its groups' labels (Blender light group names)
+GROUPS_KEY = "shadow_maps_groups"
+#: on a baked image: ``GROUP_IMAGE_KEY + str(k)`` is group k's image
+GROUP_IMAGE_KEY = "shadow_maps_group "
+#: on a baked image: the scene whose settings drive its groups' display
+GROUP_SCENE_KEY = "shadow_maps_group_scene"
+#: the settings entry of the emitters in no light group
+UNGROUPED = "Ungrouped"
+
+
+def entry_name(label):
+    """The settings entry (and image suffix) of light group ``label``."""
+    return label if label else UNGROUPED
+
+
+def light_group(depsgraph, emitter_name):
+    """The light group of the light emitter named ``emitter_name`` (its object's
+    name, ``parent/object`` for an instance; '' when none or not found)."""
+    ob = bpy.data.objects.get(emitter_name.split("/")[-1])
+    return getattr(ob, "lightgroup", "") if ob is not None else ""
+
+
+def world_group(scene):
+    world = scene.world
+    return getattr(world, "lightgroup", "") if world is not None else ""
+
+
+def mesh_emitters_by_group(make, triangles, emission, tri_group):
+    """``make(triangles, emission)`` per light group of the emissive triangles (one
+    call when they share one, as before groups): (emitters, their groups)."""
+    labels = sorted(set(tri_group.tolist()))
+    out, groups = [], []
+    for g in labels:
+        sel = tri_group == g
+        ems = make(triangles[sel], emission[sel])
+        out += ems
+        groups += [g] * len(ems)
+    return out, groups
+
+
+def sync_settings(settings, labels):
+    """Give ``settings.light_groups`` an entry per group label (kept when it has
+    one: its colour and intensity stay)."""
+    have = {item.name for item in settings.light_groups}
+    for label in labels:
+        name = entry_name(label)
+        if name not in have:
+            item = settings.light_groups.add()
+            item.name = name
+
+
+def image_name(name, label):
+    """The image of light group ``label`` beside the bake's image ``name``."""
+    return f"{name} [{entry_name(label)}]"
+
+
+def attach(image, group_images, labels, scene):
+    """Record on the bake's ``image`` its groups' images (one per label)."""
+    image[GROUPS_KEY] = json.dumps(list(labels))
+    image[GROUP_SCENE_KEY] = scene
+    for k, gi in enumerate(group_images):
+        image[GROUP_IMAGE_KEY + str(k)] = gi
+
+
+def group_images(image):
+    """[(label, group image)] recorded on ``image`` ([] for a bake without groups)."""
+    raw = image.get(GROUPS_KEY)
+    if not raw:
+        return []
+    out = []
+    for k, label in enumerate(json.loads(raw)):
+        gi = image.get(GROUP_IMAGE_KEY + str(k))
+        if gi is None:
+            return []
+        out.append((label, gi))
+    return out
+
+
+def _drive(tree, node, scene, path, index=-1):
+    """Drive ``node.outputs[0].default_value`` [index] by the scene property ``path``."""
+    target = f'nodes["{node.name}"].outputs[0].default_value'
+    fc = tree.driver_add(target, index)
+    drv = fc.driver
+    drv.type = 'SUM'
+    var = drv.variables.new()
+    var.name = "v"
+    var.type = 'SINGLE_PROP'
+    var.targets[0].id_type = 'SCENE'
+    var.targets[0].id = scene
+    var.targets[0].data_path = path if index < 0 else f"{path}[{index}]"
+
+
+def add_sum(tree, image, location=(-450.0, 0.0)):
+    """The colour socket of ``sum_g colour_g * intensity_g * map_g`` over the groups
+    recorded on ``image``, each factor driven by ``scene.shadow_maps.light_groups``;
+    None when ``image`` has no groups."""
+    groups = group_images(image)
+    scene = image.get(GROUP_SCENE_KEY)
+    if not groups or scene is None:
+        return None
+    x, y = location
+    total = None
+    for k, (label, gi) in enumerate(groups):
+        yk = y - 300.0 * k
+        colour = map_sampler.add_bilinear(tree, gi, (x - 250.0, yk), label=entry_name(label))
+        base = f'shadow_maps.light_groups["{entry_name(label)}"]'
+        rgb = tree.nodes.new("ShaderNodeRGB")
+        rgb.name = rgb.label = f"Light Group {entry_name(label)} Colour"
+        rgb.location = (x, yk - 120.0)
+        value = tree.nodes.new("ShaderNodeValue")
+        value.name = value.label = f"Light Group {entry_name(label)} Intensity"
+        value.location = (x, yk - 220.0)
+        item = scene.shadow_maps.light_groups.get(entry_name(label))
+        rgb.outputs[0].default_value = (*(item.color if item else (1.0, 1.0, 1.0)), 1.0)
+        value.outputs[0].default_value = item.intensity if item else 1.0
+        for i in range(3):
+            _drive(tree, rgb, scene, base + ".color", i)
+        _drive(tree, value, scene, base + ".intensity")
+        tinted = tree.nodes.new("ShaderNodeVectorMath")
+        tinted.operation = 'MULTIPLY'
+        tinted.location = (x + 200.0, yk)
+        tree.links.new(colour, tinted.inputs[0])
+        tree.links.new(rgb.outputs[0], tinted.inputs[1])
+        scaled = tree.nodes.new("ShaderNodeVectorMath")
+        scaled.operation = 'SCALE'
+        scaled.location = (x + 400.0, yk)
+        tree.links.new(tinted.outputs[0], scaled.inputs[0])
+        tree.links.new(value.outputs[0], scaled.inputs["Scale"])
+        if total is None:
+            total = scaled.outputs[0]
+        else:
+            add = tree.nodes.new("ShaderNodeVectorMath")
+            add.operation = 'ADD'
+            add.location = (x + 600.0, yk)
+            tree.links.new(total, add.inputs[0])
+            tree.links.new(scaled.outputs[0], add.inputs[1])
+            total = add.outputs[0]
+    return total
+
+
+def split_labels(tri_group, tri_emission):
+    """(T,) object array of the triangles' labels as str, '' where not emissive."""
+    lit = np.any(np.asarray(tri_emission) != 0, axis=1)
+    return np.where(lit, np.asarray(tri_group, object).astype(str), "").astype(object)

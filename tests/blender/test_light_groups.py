@@ -1,0 +1,115 @@
+"""Light groups in real Blender: a room lit by a lamp (group 'lamp') and by the sky
+through a window (the world's group 'sky'); each group's maps against a Cycles render
+of its light alone, the groups' sum against the full bake, the display's intensity
+against Eevee, linear and without a rebake."""
+import math
+import pathlib
+import sys
+import time
+
+import bpy
+import numpy as np
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT / "tests" / "blender"))
+sys.path.insert(0, str(ROOT / "sample_blends"))
+import render_compare as rc  # noqa: E402
+from test_world import set_world, slab  # noqa: E402
+import build_samples as bs  # noqa: E402
+
+SIZE = 32
+
+
+def room(scene):
+    """The window room of test_world (3 x 3 x 2.4 m, 1 x 1 m window) under a uniform
+    sky, with a 150 W point lamp inside; 0.1 m texels."""
+    w = set_world(scene, (0.6, 0.7, 0.9), 1.0)
+    w.lightgroup = "sky"
+    white = bs.diffuse_material("White", (0.75, 0.75, 0.75))
+    t = 0.1
+    slab("Floor", (-1.5 - t, -1.5 - t, -t), (1.5 + t, 1.5 + t, 0.0), white, scene)
+    slab("Ceiling", (-1.5 - t, -1.5 - t, 2.4), (1.5 + t, 1.5 + t, 2.4 + t), white, scene)
+    slab("Wall -x", (-1.5 - t, -1.5 - t, 0.0), (-1.5, 1.5 + t, 2.4), white, scene)
+    slab("Wall -y", (-1.5, -1.5 - t, 0.0), (1.5, -1.5, 2.4), white, scene)
+    slab("Wall +y", (-1.5, 1.5, 0.0), (1.5, 1.5 + t, 2.4), white, scene)
+    x0, x1 = 1.5, 1.5 + t
+    slab("Wall +x a", (x0, -1.5 - t, 0.0), (x1, -0.9, 2.4), white, scene)
+    slab("Wall +x b", (x0, 0.1, 0.0), (x1, 1.5 + t, 2.4), white, scene)
+    slab("Wall +x c", (x0, -0.9, 0.0), (x1, 0.1, 0.9), white, scene)
+    slab("Wall +x d", (x0, -0.9, 1.9), (x1, 0.1, 2.4), white, scene)
+    data = bpy.data.lights.new("Lamp", 'POINT')
+    data.energy = 150.0
+    data.color = (1.0, 0.8, 0.6)
+    data.shadow_soft_size = 0.1
+    lamp = bpy.data.objects.new("Lamp", data)
+    lamp.location = (-0.6, 0.6, 1.8)
+    lamp.lightgroup = "lamp"
+    scene.collection.objects.link(lamp)
+    bs.add_camera(scene, (-1.2, 1.2, 2.2), (0.2, -0.6, 0.0), lens=18.0, sensor=36.0)
+    scene.shadow_maps.objects = 'ALL'
+    scene.shadow_maps.texel_size = 0.1
+    scene.shadow_maps.indirect = True
+    return scene
+
+
+def _pixels(image):
+    a = np.empty(len(image.pixels), np.float32)
+    image.pixels.foreach_get(a)
+    return a.reshape(-1, 4)
+
+
+def _eevee(scene, lamp, sky):
+    groups = scene.shadow_maps.light_groups
+    groups["lamp"].intensity, groups["sky"].intensity = lamp, sky
+    return rc.render_linear(scene, rc.eevee_engine(), SIZE, samples=16)[0]
+
+
+def test_two_light_groups_sum_dim_and_match_cycles(empty_scene):
+    scene = room(empty_scene)
+    t0 = time.perf_counter()
+    assert bpy.ops.shadow_maps.bake() == {'FINISHED'}
+    seconds = time.perf_counter() - t0
+    groups = scene.shadow_maps.light_groups
+    assert sorted(g.name for g in groups) == ["lamp", "sky"]
+    floor = bpy.data.objects["Floor"]
+    image = next(i for i in bpy.data.images if i.name.startswith("ShadowMap")
+                 and floor.name in i.name and "[" not in i.name)
+    from shadow_maps.addon import light_groups
+    parts = light_groups.group_images(image)
+    assert [label for label, _ in parts] == ["lamp", "sky"]
+    # (1) the groups at intensity 1 add up to the full bake (float32 rounding)
+    full = _pixels(image)
+    total = sum(_pixels(gi).astype(np.float64) for _, gi in parts)
+    np.testing.assert_allclose(total[:, :3], full[:, :3], rtol=1e-6, atol=1e-7)
+    lamp_px, sky_px = (_pixels(gi)[:, :3].sum() for _, gi in parts)
+    assert lamp_px > 0.05 * full[:, :3].sum() and sky_px > 0.05 * full[:, :3].sum()
+    # (2) the display: linear in each group's intensity, no rebake
+    mask = rc.comparison_mask(scene, SIZE, set())
+    both = _eevee(scene, 1.0, 1.0)
+    lamp_only = _eevee(scene, 1.0, 0.0)
+    sky_only = _eevee(scene, 0.0, 1.0)
+    lamp_double = _eevee(scene, 2.0, 1.0)
+    np.testing.assert_allclose(lamp_only[mask] + sky_only[mask], both[mask], rtol=2e-3,
+                               atol=1e-5)
+    np.testing.assert_allclose(lamp_double[mask], both[mask] + lamp_only[mask], rtol=2e-3,
+                               atol=1e-5)
+    groups["lamp"].intensity = groups["sky"].intensity = 1.0
+    # (3) each group against Cycles with that group's light alone
+    bpy.ops.shadow_maps.live_lighting()
+    lamp_obj = bpy.data.objects["Lamp"]
+    bg = scene.world.node_tree.nodes["Background"].inputs["Strength"]
+    bg.default_value = 0.0
+    cyc_lamp = rc.render_linear(scene, 'CYCLES', SIZE, samples=1024, max_bounces=64)[0]
+    bg.default_value = 1.0
+    lamp_obj.hide_render = True
+    cyc_sky = rc.render_linear(scene, 'CYCLES', SIZE, samples=1024, max_bounces=64)[0]
+    lamp_obj.hide_render = False
+    out = {}
+    for name, ours, ref in (("lamp", lamp_only, cyc_lamp), ("sky", sky_only, cyc_sky)):
+        out[name] = rc.relative_rmse(ours, ref, mask)
+    print(f"\nbake with two groups {seconds:.1f} s; Eevee vs Cycles 1024 spp, {SIZE} px: "
+          + "; ".join(f"{k} RMSE {100 * v[0]:.2f} % mean {np.round(100 * v[1], 2)} % "
+                      f"over {v[2]} px" for k, v in out.items()))
+    for name, (rmse, mean, count) in out.items():
+        assert count > 100
+        assert np.all(np.abs(mean) < 0.03), (name, mean)
