@@ -396,7 +396,7 @@ class BakeSession:
         self._two_sided()
         if not self.settings.indirect:
             yield from self._visible_steps()
-            yield from self._group_steps()
+            yield from self._group_steps(timeout)
             self.phase = 'DONE'
             return
         self.phase = 'PREPARE'
@@ -426,7 +426,7 @@ class BakeSession:
         self.phase_started = time.perf_counter()
         for fraction in self.indirect.texel_steps():
             yield int(1000 * fraction), 1000
-        yield from self._group_steps()
+        yield from self._group_steps(timeout)
         self.phase = 'DONE'
 
     def group_labels(self):
@@ -434,7 +434,7 @@ class BakeSession:
         bi = self._group_base[0] if getattr(self, "_group_base", None) else self.bake_input
         return core_light_groups.labels(bi, self._emitter_group, self._tri_group)
 
-    def _group_steps(self):
+    def _group_steps(self, timeout=None):
         """Light groups (``core/light_groups.py``): with two or more, every group is
         baked again on this bake's layout (direct pass, then what this bake did after
         it) and the groups' pages normalized to add up to this bake's; yields
@@ -459,17 +459,16 @@ class BakeSession:
         quality = settings.shadow_quality
 
         def direct(gi):
-            return core_bake.Bake(gi, executor, quality=quality).run()
+            self.group_at = (self.group_at[0] + 1, len(labels))
+            run = core_bake.Bake(gi, executor, quality=quality)
+            yield from run.steps(timeout=timeout)
+            return run.result()
 
         def finish(gi, result):
             if not settings.indirect:
                 gen = core_texels.texels_steps(gi, result, tracer, faces=None, gap=False,
                                                quality=quality)
-                try:
-                    while True:
-                        next(gen)
-                except StopIteration as stop:
-                    tx = stop.value
+                tx = yield from gen
                 return core_indirect.add_to_pages(gi, result.pages, tx.keys,
                                                   core_indirect.hidden_shift(tx))
             ind = core_indirect.Indirect(
@@ -478,16 +477,27 @@ class BakeSession:
                 executor=self.indirect._options["executor"], quality=quality,
                 form_factors=settings.form_factors.lower(),
                 hemicube_res=2 * (settings.hemicube_resolution // 2))
+            # the full bake's form factors (same elements and patches): not computed again
+            self.groups_shared_factors += int(core_light_groups.share_factors(ind,
+                                                                              self.indirect))
             for _ in ind.steps():
-                pass
+                yield 0, 1
             for _ in ind.texel_steps():
-                pass
+                yield 0, 1
             return ind.pages()
+        self.groups_shared_factors = 0
         base_input, base_result = self._group_base
         back = (self.direct_input, self.back_of) if len(self.back_of) else None
-        got = yield from core_light_groups.bake_groups(
+        self.group_at = (0, len(labels))
+        gen = core_light_groups.bake_groups(
             base_input, base_result, self._emitter_group, self._tri_group, direct, finish,
             back=back)
+        try:
+            while True:
+                next(gen)
+                yield self.group_at
+        except StopIteration as stop:
+            got = stop.value
         full = self.pages(final=True)
         pages, self.group_stats = core_light_groups.normalize(full, [got[g] for g in labels])
         self.group_labels_baked = labels
@@ -596,6 +606,8 @@ class BakeSession:
                 return None
             elapsed = time.perf_counter() - self.phase_started
             return elapsed * math.log(u / goal) / math.log(u0 / u)
+        if phase == 'GROUPS':
+            return None
         if phase in ('GATHER', 'PREPARE', 'VISIBLE'):
             elapsed = time.perf_counter() - self.phase_started
             return None if done <= 0 else elapsed * (1000 - done) / done
@@ -693,6 +705,7 @@ class BakeSession:
         settings = self.settings
         settings.last_bake_seconds = time.perf_counter() - self.started + self.prepare_seconds
         settings.last_bake_texels = int(result.texels)
+        settings.last_bake_group_seconds = getattr(self, "group_seconds", 0.0)
         settings.last_bake_world_share = 0.0
         ind = getattr(self, "indirect", None)
         led = ind.solver.ledger() if ind is not None and hasattr(ind, "solver") else None

@@ -95,6 +95,9 @@ class RENDER_PT_shadow_maps(bpy.types.Panel):
             elif progress.phase == 'PREPARE':
                 col.progress(factor=progress.done / max(progress.total, 1),
                              text=f"Indirect: preparing{eta} (Esc stops)")
+            elif progress.phase == 'GROUPS':
+                col.progress(factor=progress.done / max(progress.total, 1),
+                             text=f"Light group {progress.done} of {progress.total}")
             elif progress.phase == 'LAYOUT':
                 col.progress(factor=progress.done / max(progress.total, 1),
                              text="Preparing the maps (Esc cancels)")

@@ -131,6 +131,10 @@ class ShadowMapsSceneSettings(bpy.types.PropertyGroup):
     last_bake_seconds: FloatProperty(name="Last Bake Time", default=0.0, min=0.0,
                                      subtype='TIME_ABSOLUTE', unit='TIME_ABSOLUTE')
     last_bake_texels: IntProperty(name="Last Bake Texels", default=0, min=0)
+    last_bake_group_seconds: FloatProperty(
+        name="Light Groups Time", description="Seconds of the last bake spent on its light "
+        "groups' bakes (part of Last Bake Time)", default=0.0, min=0.0,
+        subtype='TIME_ABSOLUTE', unit='TIME_ABSOLUTE')
     last_bake_ledger: FloatVectorProperty(
         name="Energy Ledger", size=4, default=(0.0, 0.0, 0.0, 0.0),
         description="Where the last bake's bounced light went, shares of the power shot: "

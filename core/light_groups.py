@@ -21,7 +21,7 @@ import numpy as np
 from . import sampling
 from .bake_assembly import fill_pages
 
-__all__ = ["labels", "group_input", "with_sides", "normalize", "bake_groups"]
+__all__ = ["labels", "group_input", "with_sides", "normalize", "bake_groups", "share_factors"]
 
 
 def labels(bi, emitter_group, tri_group):
@@ -153,3 +153,35 @@ def _run(value):
     if hasattr(value, "send") and hasattr(value, "__next__"):
         return (yield from value)
     return value
+
+
+def share_factors(ind, full):
+    """Give ``ind`` (an :class:`.indirect.Indirect` of one group, set up, no factors
+    yet) the factors of ``full`` (the full bake's, prepared): its factor matrix or
+    cached columns, landing, transfer and world shares, row gains; then run the
+    group's own source split (its light).  The elements and patches must be the
+    same (they are on the same layout and sides); returns False (nothing changed)
+    when they are not, and ``ind`` computes its own factors."""
+    from . import source_split
+    a, b, sa, sb = ind.elements, full.elements, ind.solver, full.solver
+    if (not full._prepared or ind._prepared or len(a) != len(b)
+            or sa.n_patches != sb.n_patches or not np.array_equal(a.points, b.points)
+            or not np.array_equal(sa.patch_of, sb.patch_of)):
+        return False
+    ind.form_factors = full.form_factors
+    if sb.matrix is not None:        # shared: the group only reads it (all columns known)
+        sa.matrix, sa._columns = sb.matrix, {}
+    else:
+        sa.matrix, sa._columns, sa._cache_left = None, dict(sb._columns), sb._cache_left
+    sa.have = sb.have.copy()
+    sa.transfer = sb.transfer.copy()
+    sa.escape, sa.absorb = sb.escape.copy(), sb.absorb.copy()
+    sa.set_landing(sb.landing)
+    for name in ("row_shares", "row_gain", "_hc_columns", "exact_patches", "_reach_all"):
+        setattr(ind, name, getattr(full, name))
+    ind._prepared = True
+    if ind.split and ind._options["bounces"] != 0:
+        E = source_split.split_correction(ind)
+        sa.irradiance += E
+        sa.B += a.albedo * E / np.pi
+    return True

@@ -117,6 +117,9 @@ class SHADOW_MAPS_OT_bake(bpy.types.Operator):
         elif phase == 'INDIRECT':
             key = (phase, int(-4 * math.log10(max(session.unshot, 1e-9))))
             text = f"indirect light: {100 * session.unshot:.2f} % unshot{left}"
+        elif phase == 'GROUPS':
+            key = (phase, done)
+            text = f"light group {done} of {total}"
         else:
             key = (phase, done // 250)
             text = f"indirect light: refining texels {done / 10:.0f}%{left}"

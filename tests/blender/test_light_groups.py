@@ -94,22 +94,34 @@ def test_two_light_groups_sum_dim_and_match_cycles(empty_scene):
     np.testing.assert_allclose(lamp_double[mask], both[mask] + lamp_only[mask], rtol=2e-3,
                                atol=1e-5)
     groups["lamp"].intensity = groups["sky"].intensity = 1.0
-    # (3) each group against Cycles with that group's light alone
+    # (3) each group against Cycles with that group's light alone, two seeds each: the
+    # reference's own noise (their difference / 2, relative) bounds what a 3 % RMSE
+    # criterion can see at these sample counts
     bpy.ops.shadow_maps.live_lighting()
     lamp_obj = bpy.data.objects["Lamp"]
     bg = scene.world.node_tree.nodes["Background"].inputs["Strength"]
+
+    def cycles(samples):
+        a, b = (rc.render_linear(scene, 'CYCLES', SIZE, samples=samples, max_bounces=64,
+                                 seed=s)[0] for s in (0, 1))
+        noise = rc.relative_rmse(a, b, mask)[0] / 2.0      # of their mean
+        return 0.5 * (a + b), noise
     bg.default_value = 0.0
-    cyc_lamp = rc.render_linear(scene, 'CYCLES', SIZE, samples=1024, max_bounces=64)[0]
+    cyc_lamp = cycles(1024)
     bg.default_value = 1.0
     lamp_obj.hide_render = True
-    cyc_sky = rc.render_linear(scene, 'CYCLES', SIZE, samples=1024, max_bounces=64)[0]
+    cyc_sky = cycles(4096)
     lamp_obj.hide_render = False
     out = {}
-    for name, ours, ref in (("lamp", lamp_only, cyc_lamp), ("sky", sky_only, cyc_sky)):
-        out[name] = rc.relative_rmse(ours, ref, mask)
-    print(f"\nbake with two groups {seconds:.1f} s; Eevee vs Cycles 1024 spp, {SIZE} px: "
-          + "; ".join(f"{k} RMSE {100 * v[0]:.2f} % mean {np.round(100 * v[1], 2)} % "
-                      f"over {v[2]} px" for k, v in out.items()))
-    for name, (rmse, mean, count) in out.items():
+    for name, ours, (ref, noise) in (("lamp", lamp_only, cyc_lamp), ("sky", sky_only, cyc_sky)):
+        out[name] = rc.relative_rmse(ours, ref, mask) + (noise,)
+    settings = scene.shadow_maps
+    print(f"\nbake {seconds:.1f} s, of which the light groups {settings.last_bake_group_seconds:.1f} s; "
+          f"Eevee vs Cycles (mean of 2 seeds), {SIZE} px: "
+          + "; ".join(f"{k} RMSE {100 * v[0]:.2f} % (reference noise {100 * v[3]:.2f} %) "
+                      f"mean {np.round(100 * v[1], 2)} % over {v[2]} px"
+                      for k, v in out.items()))
+    for name, (rmse, mean, count, noise) in out.items():
         assert count > 100
         assert np.all(np.abs(mean) < 0.03), (name, mean)
+        assert rmse ** 2 < 0.03 ** 2 + noise ** 2, (name, rmse, noise)

@@ -35,15 +35,20 @@ def _room(texel=0.1):
     return bi, emitter_group, tri_group
 
 
-def _full(bi, tracer, ex):
+def _full(bi, tracer, ex, keep=None):
     res = bake.bake(bi, ex)
-    return res, _indirect_pages(bi, res, tracer)
+    return res, _indirect_pages(bi, res, tracer, keep=keep)
 
 
-def _indirect_pages(bi, res, tracer):
+def _indirect_pages(bi, res, tracer, full=None, keep=None):
+    """The indirect pass's pages; ``full``: share its factors (`share_factors`)."""
     ind = indirect.Indirect(bi, res, tracer, threshold=0.01)
+    if full is not None:
+        assert light_groups.share_factors(ind, full)
     for _ in ind.steps():
         pass
+    if keep is not None:
+        keep.append(ind)
     return ind.pages()
 
 
@@ -52,11 +57,12 @@ def test_groups_add_up_to_the_full_bake_and_each_is_its_own_light():
     tracer = visibility.build(bi.triangles)
     with executors.SerialExecutor() as ex:
         t0 = time.perf_counter()
-        res, full = _full(bi, tracer, ex)
+        keep = []
+        res, full = _full(bi, tracer, ex, keep)
         t_full = time.perf_counter() - t0
         gen = light_groups.bake_groups(
             bi, res, eg, tg, lambda gi: bake.bake(gi, ex),
-            lambda gi, r: _indirect_pages(gi, r, tracer))
+            lambda gi, r: _indirect_pages(gi, r, tracer, full=keep[0]))
         t0 = time.perf_counter()
         try:
             while True:
