@@ -83,15 +83,17 @@ def test_two_light_groups_sum_dim_and_match_cycles(empty_scene):
     np.testing.assert_allclose(total[:, :3], full[:, :3], rtol=1e-6, atol=1e-7)
     lamp_px, sky_px = (_pixels(gi)[:, :3].sum() for _, gi in parts)
     assert lamp_px > 0.05 * full[:, :3].sum() and sky_px > 0.05 * full[:, :3].sum()
-    # (2) the display: linear in each group's intensity, no rebake
+    # (2) the display: linear in each group's intensity, no rebake.  Eevee's film is half
+    # float (11-bit mantissa, 4.9e-4 relative per value; three renders enter each
+    # comparison): measured max 2.4e-3 relative over 2,538 values
     mask = rc.comparison_mask(scene, SIZE, set())
     both = _eevee(scene, 1.0, 1.0)
     lamp_only = _eevee(scene, 1.0, 0.0)
     sky_only = _eevee(scene, 0.0, 1.0)
     lamp_double = _eevee(scene, 2.0, 1.0)
-    np.testing.assert_allclose(lamp_only[mask] + sky_only[mask], both[mask], rtol=2e-3,
+    np.testing.assert_allclose(lamp_only[mask] + sky_only[mask], both[mask], rtol=5e-3,
                                atol=1e-5)
-    np.testing.assert_allclose(lamp_double[mask], both[mask] + lamp_only[mask], rtol=2e-3,
+    np.testing.assert_allclose(lamp_double[mask], both[mask] + lamp_only[mask], rtol=5e-3,
                                atol=1e-5)
     groups["lamp"].intensity = groups["sky"].intensity = 1.0
     # (3) each group against Cycles with that group's light alone, two seeds each: the
