@@ -316,7 +316,17 @@ def drop_if_unused(material):
     if material.users == 0:
         bpy.data.materials.remove(material)
     if image is not None and image.users == 0:
-        directional.remove_image(image)
+        _remove_image(image)
+
+
+def _remove_image(image):
+    """Remove a bake's image, then its light groups' images nothing else uses."""
+    from . import light_groups
+    parts = [gi for _, gi in light_groups.group_images(image)]
+    directional.remove_image(image)
+    for gi in parts:
+        if alive(gi) and gi.users == 0:
+            directional.remove_image(gi)
 
 
 def _drop_default_settings(obj):
@@ -351,7 +361,7 @@ def clear(obj):
     for material in shown or ():
         drop_if_unused(material)
     if image is not None and alive(image) and image.users == 0:
-        directional.remove_image(image)
+        _remove_image(image)
     if _drop_default_settings(obj):
         changed = True
     if display_mesh.remove(obj):

@@ -127,3 +127,55 @@ def test_two_light_groups_sum_dim_and_match_cycles(empty_scene):
         assert count > 100
         assert np.all(np.abs(mean) < 0.03), (name, mean)
         assert rmse ** 2 < 0.03 ** 2 + noise ** 2, (name, rmse, noise)
+
+
+def _lamp(scene, name, location, energy, group):
+    data = bpy.data.lights.new(name, 'POINT')
+    data.energy = energy
+    ob = bpy.data.objects.new(name, data)
+    ob.location = location
+    ob.lightgroup = group
+    scene.collection.objects.link(ob)
+    return ob
+
+
+def test_group_settings_drivers_and_clear(empty_scene):
+    """Direct light on a slab from two lamps in groups 'a' and ''; the settings get an
+    entry per group, the display's factors are driven by them, an intensity keyframe
+    reaches the node, a second bake keeps the user's intensity, and Clear removes the
+    group images with the bake's."""
+    scene = empty_scene
+    grey = bs.diffuse_material("Grey", (0.5, 0.5, 0.5))
+    slab("Ground", (-1, -1, -0.1), (1, 1, 0.0), grey, scene)
+    _lamp(scene, "A", (-0.5, 0, 1), 50.0, "a")
+    _lamp(scene, "B", (0.5, 0, 1), 50.0, "")
+    s = scene.shadow_maps
+    s.objects, s.texel_size, s.indirect, s.use_world = 'ALL', 0.2, False, False
+    assert bpy.ops.shadow_maps.bake() == {'FINISHED'}
+    assert sorted(g.name for g in s.light_groups) == ["Ungrouped", "a"]
+    s.light_groups["a"].intensity = 0.25
+    s.light_groups["a"].keyframe_insert("intensity", frame=1)
+    s.light_groups["a"].intensity = 3.0
+    s.light_groups["a"].keyframe_insert("intensity", frame=10)
+    scene.frame_set(10)
+    from shadow_maps.addon import light_groups, results
+    ground = bpy.data.objects["Ground"]
+    image = results.baked_image(ground)
+    parts = light_groups.group_images(image)
+    assert [label for label, _ in parts] == ["", "a"]
+    mat = next(m for m in bpy.data.materials if m.get(results.HOOK_IMAGE_KEY) == image)
+    node = mat.node_tree.nodes["Light Group a Intensity"]
+    drivers = {d.data_path for d in mat.node_tree.animation_data.drivers}
+    assert f'nodes["{node.name}"].outputs[0].default_value' in drivers
+    assert abs(node.outputs[0].default_value - 3.0) < 1e-6
+    scene.frame_set(1)
+    assert abs(node.outputs[0].default_value - 0.25) < 1e-6
+    # a second bake keeps the user's settings
+    assert bpy.ops.shadow_maps.bake() == {'FINISHED'}
+    assert abs(s.light_groups["a"].intensity - 0.25) < 1e-6
+    names = {gi.name for _, gi in light_groups.group_images(results.baked_image(ground))}
+    assert len(names) == 2
+    ground.select_set(True)
+    bpy.context.view_layer.objects.active = ground
+    assert bpy.ops.shadow_maps.clear() == {'FINISHED'}
+    assert not names & {i.name for i in bpy.data.images}
