@@ -15,8 +15,9 @@ from ..addon import bake_session, estimates, scene_io
 PREVIEW_SECONDS = 1.0
 #: A progress line is printed at least this often (seconds) while the bake runs.
 LINE_SECONDS = 5.0
-#: Phases of the indirect pass: Esc there keeps the maps so far (Keep Partial Bake).
-KEEPS = ('PREPARE', 'INDIRECT', 'GATHER')
+#: Phases of the indirect pass: Esc there keeps the maps so far (Keep Partial Bake);
+#: in the light groups' bakes it keeps the full bake, without groups.
+KEEPS = ('PREPARE', 'INDIRECT', 'GATHER', 'GROUPS')
 
 
 def one_line(error):

@@ -179,3 +179,24 @@ def test_group_settings_drivers_and_clear(empty_scene):
     bpy.context.view_layer.objects.active = ground
     assert bpy.ops.shadow_maps.clear() == {'FINISHED'}
     assert not names & {i.name for i in bpy.data.images}
+
+
+def test_lighting_maps_bake_one_map_set_and_say_so(empty_scene):
+    """Light groups are radiance maps' only: a lighting-maps bake of a grouped scene
+    makes no group images and reports it."""
+    scene = empty_scene
+    slab("Ground", (-1, -1, -0.1), (1, 1, 0.0), bs.diffuse_material("G", (0.5,) * 3), scene)
+    _lamp(scene, "A", (-0.5, 0, 1), 50.0, "a")
+    _lamp(scene, "B", (0.5, 0, 1), 50.0, "b")
+    s = scene.shadow_maps
+    s.objects, s.texel_size, s.indirect, s.use_world = 'ALL', 0.2, False, False
+    s.map_mode = 'LIGHTING'
+    from shadow_maps.addon import bake_session, light_groups, results
+    session = bake_session.BakeSession(bpy.context, [bpy.data.objects["Ground"]])
+    for _ in session.steps():
+        pass
+    session.finish()
+    assert session.group_pages is None
+    assert any("light groups" in w for w in session.warnings)
+    assert light_groups.group_images(results.baked_image(bpy.data.objects["Ground"])) == []
+    assert len(s.light_groups) == 0
