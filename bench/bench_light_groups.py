@@ -19,19 +19,33 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 from test_light_groups import _room  # noqa: E402
 
 
+#: seconds per part of the groups' indirect passes (set-up, factors or the shared
+#: factors with the group's split, solve, texel stage), summed
+PARTS = {}
+
+
 def _solve(bi, res, tracer, full=None):
+    t = time.perf_counter()
     ind = indirect.Indirect(bi, res, tracer, threshold=0.01, lazy=True)
     for _ in ind.setup_steps():
         pass
+    t1 = time.perf_counter()
     if full is not None:
         assert light_groups.share_factors(ind, full)
-    t = time.perf_counter()
     for _ in ind.factor_steps():
         pass
-    factors = time.perf_counter() - t
+    t2 = time.perf_counter()
     for _ in ind.steps():
         pass
-    return ind, ind.pages(), factors
+    t3 = time.perf_counter()
+    pages = ind.pages()
+    t4 = time.perf_counter()
+    key = "shared" if full is not None else "own"
+    for name, dt in zip(("setup", "factors+split", "solve", "texels"),
+                        (t1 - t, t2 - t1, t3 - t2, t4 - t3)):
+        PARTS.setdefault(key, {}).setdefault(name, 0.0)
+        PARTS[key][name] += dt
+    return ind, pages, t2 - t1
 
 
 def _groups(bi, res, eg, tg, ex, tracer, full):
@@ -65,6 +79,8 @@ def main():
           f"(direct {t_direct:.2f} s, factors {t_factors:.2f} s); groups with the full "
           f"bake's factors {t_shared:.2f} s, with their own {t_own:.2f} s; plain sum vs full "
           f"rms {100 * stats['rms_ratio_error']:.2f} %, max {100 * stats['max_ratio_error']:.1f} %")
+    for key, parts in PARTS.items():
+        print(key, ", ".join(f"{k} {v:.2f} s" for k, v in parts.items()))
 
 
 if __name__ == "__main__":
