@@ -435,74 +435,8 @@ class BakeSession:
         return core_light_groups.labels(bi, self._emitter_group, self._tri_group)
 
     def _group_steps(self, timeout=None):
-        """Light groups (``core/light_groups.py``): with two or more, every group is
-        baked again on this bake's layout (direct pass, then what this bake did after
-        it) and the groups' pages normalized to add up to this bake's; yields
-        (group, groups) in phase ``'GROUPS'``."""
-        settings = self.settings
-        if not getattr(settings, "bake_light_groups", False) or self.run.cancelled:
-            return
-        labels = self.group_labels()
-        if len(labels) < 2:
-            return
-        if self.lighting or self.blocks or self.directional:
-            self.warnings.append("light groups are baked for radiance maps of objects "
-                                 "only (not lighting maps, directional maps or collection "
-                                 "instances): one map set was baked")
-            return
-        self.phase = 'GROUPS'
-        self.phase_started = time.perf_counter()
-        yield 0, len(labels)
-        t0 = time.perf_counter()
-        executor = getattr(self.run, "_executor", None)
-        tracer = self._context().tracer
-        quality = settings.shadow_quality
-
-        def direct(gi):
-            self.group_at = (self.group_at[0] + 1, len(labels))
-            run = core_bake.Bake(gi, executor, quality=quality)
-            yield from run.steps(timeout=timeout)
-            return run.result()
-
-        def finish(gi, result):
-            if not settings.indirect:
-                gen = core_texels.texels_steps(gi, result, tracer, faces=None, gap=False,
-                                               quality=quality)
-                tx = yield from gen
-                return core_indirect.add_to_pages(gi, result.pages, tx.keys,
-                                                  core_indirect.hidden_shift(tx))
-            ind = core_indirect.Indirect(
-                gi, result, tracer, threshold=settings.indirect_threshold,
-                bounces=settings.indirect_bounces, ambient=settings.indirect_ambient,
-                executor=self.indirect._options["executor"], quality=quality,
-                form_factors=settings.form_factors.lower(),
-                hemicube_res=2 * (settings.hemicube_resolution // 2))
-            # the full bake's form factors (same elements and patches): not computed again
-            self.groups_shared_factors += int(core_light_groups.share_factors(ind,
-                                                                              self.indirect))
-            for _ in ind.steps():
-                yield 0, 1
-            for _ in ind.texel_steps():
-                yield 0, 1
-            return ind.pages()
-        self.groups_shared_factors = 0
-        base_input, base_result = self._group_base
-        back = (self.direct_input, self.back_of) if len(self.back_of) else None
-        self.group_at = (0, len(labels))
-        gen = core_light_groups.bake_groups(
-            base_input, base_result, self._emitter_group, self._tri_group, direct, finish,
-            back=back)
-        try:
-            while True:
-                next(gen)
-                yield self.group_at
-        except StopIteration as stop:
-            got = stop.value
-        full = self.pages(final=True)
-        pages, self.group_stats = core_light_groups.normalize(full, [got[g] for g in labels])
-        self.group_labels_baked = labels
-        self.group_pages = pages
-        self.group_seconds = time.perf_counter() - t0
+        """The light groups' bakes (`light_groups.session_steps`)."""
+        return light_groups.session_steps(self, timeout)
 
     def _two_sided(self):
         """Faces lit on both sides that can be seen from both get a back face with its
@@ -765,7 +699,7 @@ class BakeSession:
                 if dir_data is not None:     # beside it, stored and renamed with it
                     addon_directional.add_image(images, name, sizes, dir_data, pages, final)
                 if final and self.group_pages is not None:
-                    self._group_images(images, name, sizes, pages)
+                    light_groups.add_images(self, images, name, sizes, pages)
             if final:
                 map_images.store_images(images, self.blend_filepath, self.scene.name)
         except BaseException as error:
@@ -809,22 +743,6 @@ class BakeSession:
                     addon_directional.remove_image(old)
                 image.name = name
                 results.rename_materials(image)
-
-    def _group_images(self, images, name, sizes, pages):
-        """The light groups' images beside the bake's image ``name`` (same pages),
-        recorded on it (`light_groups.attach`); the scene's group settings synced."""
-        labels = self.group_labels_baked
-        made = []
-        for k, label in enumerate(labels):
-            gname = light_groups.image_name(name, label)
-            images[gname] = map_images.new_atlas_image(
-                gname + " (new)", sizes, [self.group_pages[k][p] for p in pages])
-            images[gname][results.IMAGE_MODE_KEY] = self.map_mode
-            if getattr(self.layout, "loop_uv_back", None) is not None:
-                images[gname][map_sampler.TWO_SIDED_KEY] = 1
-            made.append(images[gname])
-        light_groups.attach(images[name], made, labels, self.scene)
-        light_groups.sync_settings(self.settings, labels)
 
     def _prototypes(self):
         """The objects of the instanced collections whose instances get maps."""

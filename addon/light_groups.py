@@ -7,10 +7,16 @@ The bake itself is ``core/light_groups.py``; docs: ``docs/bake.md`` (Light group
 
 import json
 
+import time
+
 import bpy
 import numpy as np
 
-from . import map_sampler
+from . import map_images, map_sampler, results
+from ..core import bake as core_bake
+from ..core import indirect as core_indirect
+from ..core import light_groups as core_light_groups
+from ..core import texels as core_texels
 
 #: on a baked image: JSON list of its groups' labels (Blender light group names)
 GROUPS_KEY = "shadow_maps_groups"
@@ -156,3 +162,93 @@ def split_labels(tri_group, tri_emission):
     """(T,) object array of the triangles' labels as str, '' where not emissive."""
     lit = np.any(np.asarray(tri_emission) != 0, axis=1)
     return np.where(lit, np.asarray(tri_group, object).astype(str), "").astype(object)
+
+
+def session_steps(session, timeout=None):
+    """Generator of the light groups' bakes of a :class:`.bake_session.BakeSession`
+    (``core/light_groups.py``): with two or more groups, every group is baked again
+    on its layout (direct pass, then what the session did after it) and the groups'
+    pages normalized to add up to the session's; yields (group, groups) in phase
+    ``'GROUPS'``; sets ``session.group_pages``."""
+    settings = session.settings
+    if not getattr(settings, "bake_light_groups", False) or session.run.cancelled:
+        return
+    labels = session.group_labels()
+    if len(labels) < 2:
+        return
+    if session.lighting or session.blocks or session.directional:
+        session.warnings.append("light groups are baked for radiance maps of objects "
+                                "only (not lighting maps, directional maps or collection "
+                                "instances): one map set was baked")
+        return
+    session.phase = 'GROUPS'
+    session.phase_started = time.perf_counter()
+    yield 0, len(labels)
+    t0 = time.perf_counter()
+    executor = getattr(session.run, "_executor", None)
+    tracer = session._context().tracer
+    quality = settings.shadow_quality
+
+    def direct(gi):
+        session.group_at = (session.group_at[0] + 1, len(labels))
+        run = core_bake.Bake(gi, executor, quality=quality)
+        yield from run.steps(timeout=timeout)
+        return run.result()
+
+    def finish(gi, result):
+        if not settings.indirect:
+            gen = core_texels.texels_steps(gi, result, tracer, faces=None, gap=False,
+                                           quality=quality)
+            tx = yield from gen
+            return core_indirect.add_to_pages(gi, result.pages, tx.keys,
+                                              core_indirect.hidden_shift(tx))
+        ind = core_indirect.Indirect(
+            gi, result, tracer, threshold=settings.indirect_threshold,
+            bounces=settings.indirect_bounces, ambient=settings.indirect_ambient,
+            executor=session.indirect._options["executor"], quality=quality,
+            form_factors=settings.form_factors.lower(),
+            hemicube_res=2 * (settings.hemicube_resolution // 2))
+        # the full bake's form factors (same elements and patches): not computed again
+        shared = core_light_groups.share_factors(ind, session.indirect)
+        session.groups_shared_factors += int(shared)
+        for _ in ind.steps():
+            yield 0, 1
+        for _ in ind.texel_steps():
+            yield 0, 1
+        return ind.pages()
+
+    session.groups_shared_factors = 0
+    base_input, base_result = session._group_base
+    back = (session.direct_input, session.back_of) if len(session.back_of) else None
+    session.group_at = (0, len(labels))
+    gen = core_light_groups.bake_groups(
+        base_input, base_result, session._emitter_group, session._tri_group, direct, finish,
+        back=back)
+    try:
+        while True:
+            next(gen)
+            yield session.group_at
+    except StopIteration as stop:
+        got = stop.value
+    full = session.pages(final=True)
+    pages, session.group_stats = core_light_groups.normalize(full, [got[g] for g in labels])
+    session.group_labels_baked = labels
+    session.group_pages = pages
+    session.group_seconds = time.perf_counter() - t0
+
+
+def add_images(session, images, name, sizes, pages):
+    """The light groups' images of ``session`` beside its image ``name`` (same pages),
+    recorded on it (`attach`); the scene's group settings synced."""
+    labels = session.group_labels_baked
+    made = []
+    for k, label in enumerate(labels):
+        gname = image_name(name, label)
+        images[gname] = map_images.new_atlas_image(
+            gname + " (new)", sizes, [session.group_pages[k][p] for p in pages])
+        images[gname][results.IMAGE_MODE_KEY] = session.map_mode
+        if getattr(session.layout, "loop_uv_back", None) is not None:
+            images[gname][map_sampler.TWO_SIDED_KEY] = 1
+        made.append(images[gname])
+    attach(images[name], made, labels, session.scene)
+    sync_settings(session.settings, labels)

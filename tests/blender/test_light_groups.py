@@ -118,7 +118,8 @@ def test_two_light_groups_sum_dim_and_match_cycles(empty_scene):
     for name, ours, (ref, noise) in (("lamp", lamp_only, cyc_lamp), ("sky", sky_only, cyc_sky)):
         out[name] = rc.relative_rmse(ours, ref, mask) + (noise,)
     settings = scene.shadow_maps
-    print(f"\nbake {seconds:.1f} s, of which the light groups {settings.last_bake_group_seconds:.1f} s; "
+    print(f"\nbake {seconds:.1f} s, of which the light groups "
+          f"{settings.last_bake_group_seconds:.1f} s; "
           f"Eevee vs Cycles (mean of 2 seeds), {SIZE} px: "
           + "; ".join(f"{k} RMSE {100 * v[0]:.2f} % (reference noise {100 * v[3]:.2f} %) "
                       f"mean {np.round(100 * v[1], 2)} % over {v[2]} px"
