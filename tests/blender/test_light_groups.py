@@ -201,3 +201,25 @@ def test_lighting_maps_bake_one_map_set_and_say_so(empty_scene):
     assert any("light groups" in w for w in session.warnings)
     assert light_groups.group_images(results.baked_image(bpy.data.objects["Ground"])) == []
     assert len(s.light_groups) == 0
+
+
+def test_gltf_export_writes_the_sum(empty_scene, tmp_path):
+    """docs/gltf.md: a grouped bake exports one map per object, the full bake's pixels
+    (the groups' sum), not one per group."""
+    import json as json_mod
+    from shadow_maps.addon import gltf_export, results
+    scene = empty_scene
+    slab("Ground", (-1, -1, -0.1), (1, 1, 0.0), bs.diffuse_material("G", (0.5,) * 3), scene)
+    _lamp(scene, "A", (-0.5, 0, 1), 50.0, "a")
+    _lamp(scene, "B", (0.5, 0, 1), 50.0, "b")
+    s = scene.shadow_maps
+    s.objects, s.texel_size, s.indirect, s.use_world = 'ALL', 0.2, False, False
+    s.atlas_scope = 'SCENE'
+    assert bpy.ops.shadow_maps.bake() == {'FINISHED'}
+    image = results.baked_image(bpy.data.objects["Ground"])
+    report = gltf_export.export_gltf(bpy.context, str(tmp_path / "groups.glb"))
+    data = (tmp_path / "groups.glb").read_bytes()
+    length = int.from_bytes(data[12:16], "little")
+    doc = json_mod.loads(data[20:20 + length])
+    assert report["images"] == 1 and len(doc["images"]) == 1
+    assert image.name in report["clipped"]
