@@ -18,6 +18,7 @@ from . import directional as addon_directional
 from . import map_mode as map_modes
 from . import bake_snapshot, display_mesh, map_images, map_sampler, materials, results
 from . import farm as addon_farm
+from . import light_groups
 from . import scene_io
 from . import scene_lights, world
 from ..core import bake as core_bake
@@ -30,6 +31,7 @@ from ..core import map_files
 from ..core import texels as core_texels
 from ..core import layout as core_layout
 from ..core import instances as core_instances
+from ..core import light_groups as core_light_groups
 from ..core import two_sided as core_two_sided
 
 
@@ -209,10 +211,16 @@ class BakeSession:
         self._instance_entries = data["instances"]
         self._helpers, self._old_helpers = {}, None
         emitters = scene_lights.scene_emitters(depsgraph)
+        groups = [light_groups.light_group(depsgraph, e.name) for e in emitters]
         emissive = np.any(data["tri_emission"] > 0.0, axis=1)
+        self._tri_group = light_groups.split_labels(data["tri_lightgroup"],
+                                                    data["tri_emission"])
         if emissive.any():
-            emitters += scene_lights.mesh_emitters(data["triangles"][emissive],
-                                                   data["tri_emission"][emissive])
+            ems, gs = light_groups.mesh_emitters_by_group(
+                scene_lights.mesh_emitters, data["triangles"][emissive],
+                data["tri_emission"][emissive], self._tri_group[emissive])
+            emitters += ems
+            groups += gs
         self.world_seconds = 0.0
         if self.settings.use_world:                # last: lamps keep their salts
             t_world = time.perf_counter()
@@ -220,6 +228,9 @@ class BakeSession:
             self.world_seconds = time.perf_counter() - t_world
             if environment is not None:
                 emitters.append(environment)
+                groups.append(light_groups.world_group(self.scene))
+        self._emitter_group = groups
+        self.group_pages = None
         if not emitters:
             raise BakeError("no emitters: the scene has no light, no emissive material "
                             "and no world light")
@@ -387,6 +398,7 @@ class BakeSession:
         self._two_sided()
         if not self.settings.indirect:
             yield from self._visible_steps()
+            yield from self._group_steps(timeout)
             self.phase = 'DONE'
             return
         self.phase = 'PREPARE'
@@ -416,7 +428,17 @@ class BakeSession:
         self.phase_started = time.perf_counter()
         for fraction in self.indirect.texel_steps():
             yield int(1000 * fraction), 1000
+        yield from self._group_steps(timeout)
         self.phase = 'DONE'
+
+    def group_labels(self):
+        """The light groups of this bake's emitters (sorted labels; '' for none)."""
+        bi = self._group_base[0] if getattr(self, "_group_base", None) else self.bake_input
+        return core_light_groups.labels(bi, self._emitter_group, self._tri_group)
+
+    def _group_steps(self, timeout=None):
+        """The light groups' bakes (`light_groups.session_steps`)."""
+        return light_groups.session_steps(self, timeout)
 
     def _two_sided(self):
         """Faces lit on both sides that can be seen from both get a back face with its
@@ -428,6 +450,8 @@ class BakeSession:
         if getattr(self, "_split_done", False):
             return
         self._split_done = True
+        # the light groups' bakes start from the input and result before back faces
+        self._group_base = (self.direct_input, self.run.result())
         if self.blocks:            # the blocks' copies keep their places: no repacking
             return
         settings, inputs = self.settings, self.inputs
@@ -518,6 +542,8 @@ class BakeSession:
                 return None
             elapsed = time.perf_counter() - self.phase_started
             return elapsed * math.log(u / goal) / math.log(u0 / u)
+        if phase == 'GROUPS':
+            return None
         if phase in ('GATHER', 'PREPARE', 'VISIBLE'):
             elapsed = time.perf_counter() - self.phase_started
             return None if done <= 0 else elapsed * (1000 - done) / done
@@ -616,6 +642,7 @@ class BakeSession:
         settings.last_bake_seconds = time.perf_counter() - self.started + self.prepare_seconds
         settings.last_bake_texels = int(result.texels)
         settings.last_bake_map_mode = self.map_mode
+        settings.last_bake_group_seconds = getattr(self, "group_seconds", 0.0)
         settings.last_bake_world_share = 0.0
         ind = getattr(self, "indirect", None)
         led = ind.solver.ledger() if ind is not None and hasattr(ind, "solver") else None
@@ -674,6 +701,8 @@ class BakeSession:
                     images[name][map_sampler.TWO_SIDED_KEY] = 1
                 if dir_data is not None:     # beside it, stored and renamed with it
                     addon_directional.add_image(images, name, sizes, dir_data, pages, final)
+                if final and self.group_pages is not None:
+                    light_groups.add_images(self, images, name, sizes, pages)
             if final:
                 map_images.store_images(images, self.blend_filepath, self.scene.name)
         except BaseException as error:

@@ -99,6 +99,8 @@ def progress_text(progress):
         return f"Indirect: preparing{eta} (Esc stops)"
     if phase == 'LAYOUT':
         return "Preparing the maps (Esc cancels)"
+    if phase == 'GROUPS':
+        return f"Light group {progress.done} of {progress.total} (Esc keeps the full bake)"
     return f"{progress.done:,} / {progress.total:,} texels{eta} (Esc cancels)"
 
 
@@ -174,6 +176,15 @@ class RENDER_PT_shadow_maps_light(_Sub, bpy.types.Panel):
         col.prop(settings, "shadow_quality")
         col.prop(settings, "supersample")
         col.prop(settings, "edge_samples")
+        col.prop(settings, "bake_light_groups")
+        if settings.light_groups:
+            box = self.layout.box()
+            box.label(text="Light Groups (display, animatable)", icon='LIGHT')
+            for item in settings.light_groups:
+                row = box.row(align=True)
+                row.label(text=item.name)
+                row.prop(item, "color", text="")
+                row.prop(item, "intensity")
 
 
 class RENDER_PT_shadow_maps_indirect(_Sub, bpy.types.Panel):

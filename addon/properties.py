@@ -3,8 +3,20 @@
 import math
 
 import bpy
-from bpy.props import (BoolProperty, EnumProperty, FloatProperty, FloatVectorProperty,
-                       IntProperty, StringProperty)
+from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProperty,
+                       FloatVectorProperty, IntProperty, StringProperty)
+
+
+class ShadowMapsLightGroup(bpy.types.PropertyGroup):
+    """One light group's map set in the display (``name``: Blender's light group;
+    '' for the emitters in none).  Animatable: the display's nodes are driven by it."""
+
+    color: FloatVectorProperty(
+        name="Colour", description="Tint of this group's baked light in the display",
+        size=3, subtype='COLOR', default=(1.0, 1.0, 1.0), min=0.0, soft_max=1.0)
+    intensity: FloatProperty(
+        name="Intensity", description="Scale of this group's baked light in the display "
+        "(0 switches it off; no rebake)", default=1.0, min=0.0, soft_max=10.0)
 
 
 class ShadowMapsSceneSettings(bpy.types.PropertyGroup):
@@ -130,6 +142,10 @@ class ShadowMapsSceneSettings(bpy.types.PropertyGroup):
         name="Last Bake Maps", description="What the last bake's maps hold: 'RADIANCE' "
         "or 'LIGHTING' (Automatic resolved)", default="")
     last_bake_texels: IntProperty(name="Last Bake Texels", default=0, min=0)
+    last_bake_group_seconds: FloatProperty(
+        name="Light Groups Time", description="Seconds of the last bake spent on its light "
+        "groups' bakes (part of Last Bake Time)", default=0.0, min=0.0,
+        subtype='TIME_ABSOLUTE', unit='TIME_ABSOLUTE')
     last_bake_ledger: FloatVectorProperty(
         name="Energy Ledger", size=4, default=(0.0, 0.0, 0.0, 0.0),
         description="Where the last bake's bounced light went, shares of the power shot: "
@@ -141,6 +157,12 @@ class ShadowMapsSceneSettings(bpy.types.PropertyGroup):
     settings_version: IntProperty(
         name="Settings Version", description="How the settings are stored (1: angles in "
         "radians; addon/versioning.py)", default=0, min=0)
+    bake_light_groups: BoolProperty(
+        name="Light Groups", description="Bake one map set per light group (the Light "
+        "Group of lights, emissive objects and the world, as Cycles uses them) beside the "
+        "full bake: the display sums them with a colour and intensity per group. Costs "
+        "one more bake per group", default=True)
+    light_groups: CollectionProperty(type=ShadowMapsLightGroup, name="Light Groups")
     objects: EnumProperty(
         name="Objects", description="Which mesh objects the operators work on",
         items=(('SELECTED', "Selected", "Selected mesh objects"),
@@ -168,7 +190,7 @@ class ShadowMapsProgress(bpy.types.PropertyGroup):
     unshot: FloatProperty(default=1.0)
 
 
-classes = (ShadowMapsSceneSettings, ShadowMapsObjectSettings, ShadowMapsProgress)
+classes = (ShadowMapsLightGroup, ShadowMapsSceneSettings, ShadowMapsObjectSettings, ShadowMapsProgress)
 pointers = ((bpy.types.Scene, "shadow_maps", ShadowMapsSceneSettings),
             (bpy.types.Object, "shadow_maps", ShadowMapsObjectSettings),
             (bpy.types.WindowManager, "shadow_maps_progress", ShadowMapsProgress))

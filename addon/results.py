@@ -10,7 +10,7 @@ Eevee's picture: ``docs/bake.md`` (Maps in Blender).
 
 import bpy
 
-from . import directional, display, display_mesh, map_sampler, materials, scene_io
+from . import directional, display, display_mesh, light_groups, map_sampler, materials, scene_io
 from .baked_state import (  # noqa: F401  (the record's read side, also results' API)
     DISPLAY_KIND_KEY, DISPLAY_SOURCE_KEY, DISPLAY_SPECULAR_KEY, HOOK_IMAGE_KEY, HOOK_KEY,
     HOOK_PREFIX, IMAGE_MODE_KEY, MODES, baked_image, has_bake, hook_record, image_mode,
@@ -31,7 +31,9 @@ def hook_material(image):
     material[HOOK_IMAGE_KEY] = image
     tree = material.node_tree
     tree.nodes.clear()
-    colour = map_sampler.add_bilinear(tree, image, (-450.0, 0.0))
+    colour = light_groups.add_sum(tree, image, (-1100.0, 0.0))
+    if colour is None:
+        colour = map_sampler.add_bilinear(tree, image, (-450.0, 0.0))
     emission = tree.nodes.new("ShaderNodeEmission")
     emission.inputs["Strength"].default_value = 1.0
     emission.location = (-150, 0)
@@ -241,7 +243,16 @@ def drop_if_unused(material):
     if material.users == 0:
         bpy.data.materials.remove(material)
     if image is not None and image.users == 0:
-        directional.remove_image(image)
+        _remove_image(image)
+
+
+def _remove_image(image):
+    """Remove a bake's image, then its light groups' images nothing else uses."""
+    parts = [gi for _, gi in light_groups.group_images(image)]
+    directional.remove_image(image)
+    for gi in parts:
+        if alive(gi) and gi.users == 0:
+            directional.remove_image(gi)
 
 
 def _drop_default_settings(obj):
@@ -276,7 +287,7 @@ def clear(obj):
     for material in shown or ():
         drop_if_unused(material)
     if image is not None and alive(image) and image.users == 0:
-        directional.remove_image(image)
+        _remove_image(image)
     if _drop_default_settings(obj):
         changed = True
     if display_mesh.remove(obj):

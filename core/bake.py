@@ -1,7 +1,7 @@
 """The bake: radiosity at every map vertex, as independent tasks.
 
 Data flow (report §4.3): every map vertex ``r_ij`` of every baked face is
-turned into a surface point (:mod:`.sampling`), the irradiance there is
+turned into a surface point (:mod:`.map_points`), the irradiance there is
 evaluated on both sides of the surface (:mod:`.direct`), and the outgoing
 radiance ``emission + albedo * E / pi`` of the chosen side is written to the
 face's texel ``offset_f + (i, j)`` of its atlas page.  The remaining texels

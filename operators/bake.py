@@ -15,8 +15,9 @@ from ..addon import bake_session, estimates, farm, scene_io
 PREVIEW_SECONDS = 1.0
 #: A progress line is printed at least this often (seconds) while the bake runs.
 LINE_SECONDS = 5.0
-#: Phases of the indirect pass: Esc there keeps the maps so far (Keep Partial Bake).
-KEEPS = ('PREPARE', 'INDIRECT', 'GATHER')
+#: Phases of the indirect pass: Esc there keeps the maps so far (Keep Partial Bake);
+#: in the light groups' bakes it keeps the full bake, without groups.
+KEEPS = ('PREPARE', 'INDIRECT', 'GATHER', 'GROUPS')
 
 
 def one_line(error):
@@ -116,6 +117,9 @@ class SHADOW_MAPS_OT_bake(bpy.types.Operator):
         elif phase == 'INDIRECT':
             key = (phase, int(-4 * math.log10(max(session.unshot, 1e-9))))
             text = f"indirect light: {100 * session.unshot:.2f} % unshot{left}"
+        elif phase == 'GROUPS':
+            key = (phase, done)
+            text = f"light group {done} of {total}"
         else:
             key = (phase, done // 250)
             text = f"indirect light: refining texels {done / 10:.0f}%{left}"

@@ -14,6 +14,9 @@ import numpy as np
 
 from shadow_maps.addon import bake_session, map_images, results, scene_io
 
+import build_samples as bs
+import scenes
+
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 
 
@@ -355,3 +358,8 @@ class RecordingLayout:
                                                            or self.parent.active)))
             return RecordingLayout(self.log, self)
         return call
+
+
+def slab(name, lo, hi, mat, scene):
+    """A box object from corner ``lo`` to ``hi`` (metres) with material ``mat``."""
+    return bs.mesh_object(name, scenes.box(lo, hi), mat, scene.collection)

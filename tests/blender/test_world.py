@@ -17,14 +17,9 @@ from shadow_maps.core import environment as env_mod
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 import render_compare as rc  # noqa: E402
 import build_samples as bs  # noqa: E402
-import scenes  # noqa: E402
-from helpers import hdri_image, set_world
+from helpers import hdri_image, set_world, slab
 
 GREY = (0.5, 0.5, 0.5)
-
-
-def slab(name, lo, hi, mat, scene):
-    return bs.mesh_object(name, scenes.box(lo, hi), mat, scene.collection)
 
 
 def counts_of_data():
