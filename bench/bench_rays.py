@@ -1,6 +1,6 @@
 """Rays per second by phase of a bake of the atrium, against Embree's own rate.
 
-    .venv/bin/python bench/bench_rays.py [--texel 0.23] [--albedo rho]
+    .venv/bin/python bench/bench_rays.py [--texel 0.23] [--albedo rho] [--profile FILE]
 
 One bake of the procedural atrium (``sample_blends/atrium.py``) at texel size
 ``--texel``, run in this process (a serial executor: no worker pool), with every
@@ -74,6 +74,8 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--texel", type=float, default=0.23)
     ap.add_argument("--albedo", type=float, default=None)
+    ap.add_argument("--profile", metavar="FILE", help="also write cProfile stats of the bake "
+                    "to FILE and print its 25 largest cumulative entries")
     args = ap.parse_args()
     import _path  # noqa: F401  (the checkout as package shadow_maps)
     import bpy
@@ -89,6 +91,11 @@ def main():
                                        executor=executors.SerialExecutor())
     session._indirect_executor = lambda: None          # the indirect pass here too
     seconds = dict.fromkeys(PHASES, 0.0)
+    profiler = None
+    if args.profile:
+        import cProfile
+        profiler = cProfile.Profile()
+        profiler.enable()
     t0 = t_phase = time.perf_counter()
     last = t0
     for _ in session.steps():
@@ -99,6 +106,11 @@ def main():
             print(f"  ... {session.phase} after {now - t0:.0f} s", file=sys.stderr, flush=True)
             last = now
     seconds[counts.phase] += time.perf_counter() - t_phase
+    if profiler is not None:
+        import pstats
+        profiler.disable()
+        profiler.dump_stats(args.profile)
+        pstats.Stats(profiler).sort_stats("cumulative").print_stats(25)
     texels = session.bake_input.n_texels()
     triangles = session.bake_input.triangles
     session.cancel()
