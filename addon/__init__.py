@@ -9,9 +9,9 @@ draw)`` pairs); :func:`register_modules` registers them in one loop, for
 import bpy
 from bpy.props import PointerProperty
 
-from . import cli, panels, preferences, properties
+from . import cli, panel_state, panels, preferences, properties, scene_io, versioning
 
-_modules = (properties, preferences, panels)
+_modules = (properties, preferences, panel_state, panels)
 
 
 def register_modules(modules):
@@ -40,7 +40,6 @@ def unregister_modules(modules):
 def _forget_stale(*args):
     """Geometry or transform updates (and file loads) drop the panel's cached
     staleness of the maps (``scene_io.is_stale``)."""
-    from . import scene_io
     scene_io.forget_stale(None, args[1] if len(args) > 1 else None)
 
 
@@ -49,9 +48,15 @@ def register():
     cli.register()
     bpy.app.handlers.depsgraph_update_post.append(_forget_stale)
     bpy.app.handlers.load_post.append(_forget_stale)
+    for kind, handler in panel_state.handlers + versioning.handlers:
+        getattr(bpy.app.handlers, kind).append(handler)
 
 
 def unregister():
+    for kind, handler in panel_state.handlers + versioning.handlers:
+        if handler in getattr(bpy.app.handlers, kind):
+            getattr(bpy.app.handlers, kind).remove(handler)
+    panel_state.disarm()
     for handlers in (bpy.app.handlers.depsgraph_update_post, bpy.app.handlers.load_post):
         if _forget_stale in handlers:
             handlers.remove(_forget_stale)

@@ -16,7 +16,10 @@ import numpy as np
 
 from . import limits
 from . import directional as addon_directional
+from . import map_mode as map_modes
 from . import bake_snapshot, display_mesh, map_images, map_sampler, materials, results
+from . import farm as addon_farm
+from . import light_groups
 from . import scene_io
 from . import scene_lights, world
 from ..core import bake as core_bake
@@ -24,11 +27,12 @@ from ..core import cluster as core_cluster
 from ..core import environment as core_environment
 from ..core import executors
 from ..core import indirect as core_indirect
-from ..core import lighting as core_lighting
+from ..core import lighting_maps as core_lighting
 from ..core import map_files
 from ..core import texels as core_texels
 from ..core import layout as core_layout
 from ..core import instances as core_instances
+from ..core import light_groups as core_light_groups
 from ..core import two_sided as core_two_sided
 
 
@@ -52,7 +56,7 @@ def check_settings(settings, objects):
     setting of :data:`.limits.SCENE`, whatever stored it (the panel, the CLI, a file,
     a script writing the ID property past the UI's clamp)."""
     for name in limits.SCENE:
-        text = limits.problem(name, _stored(settings, name))
+        text = limits.stored_problem(name, _stored(settings, name))
         if text:
             raise BakeError(text)
     for obj in objects:
@@ -132,7 +136,7 @@ def _mesh_faces(mesh, settings):
     faces = mesh["faces"]
     if faces is None or len(faces) != len(mesh["offsets"]) - 1:
         faces = core_cluster.cluster_polygons(
-            mesh["points"], mesh["offsets"], mesh["indices"], settings.cluster_angle,
+            mesh["points"], mesh["offsets"], mesh["indices"], math.degrees(settings.cluster_angle),
             settings.cluster_epsilon, materials=mesh["material"],
             keep_materials=settings.keep_materials).face
     return faces
@@ -169,10 +173,12 @@ class BakeSession:
         check_settings(self.settings, self.objects)
         # where the maps go: files beside a saved .blend, else packed (``pack``: always)
         self.blend_filepath = '' if pack else bpy.data.filepath
-        self.directional = addon_directional.wanted(self.settings)
         # empties whose collection instances get maps (core/instances.py)
         if instancers is None:
             instancers = scene_io.target_instancers(context, self.settings.objects)
+        # what the maps hold: the Maps setting, Automatic decided by the materials
+        self.lighting = map_modes.resolve(self.settings, self.objects, instancers) == 'LIGHTING'
+        self.directional = addon_directional.wanted(self.settings, self.lighting)
         names = addon_directional.with_directions(self.directional, {
             image_name(self.settings, obj, self.scene) for obj in self.objects} | {
             block_image_name(self.settings, e.instance_collection, self.scene)
@@ -208,10 +214,16 @@ class BakeSession:
         self._instance_entries = data["instances"]
         self._helpers, self._old_helpers = {}, None
         emitters = scene_lights.scene_emitters(depsgraph)
+        groups = [light_groups.light_group(depsgraph, e.name) for e in emitters]
         emissive = np.any(data["tri_emission"] > 0.0, axis=1)
+        self._tri_group = light_groups.split_labels(data["tri_lightgroup"],
+                                                    data["tri_emission"])
         if emissive.any():
-            emitters += scene_lights.mesh_emitters(data["triangles"][emissive],
-                                                   data["tri_emission"][emissive])
+            ems, gs = light_groups.mesh_emitters_by_group(
+                scene_lights.mesh_emitters, data["triangles"][emissive],
+                data["tri_emission"][emissive], self._tri_group[emissive])
+            emitters += ems
+            groups += gs
         self.world_seconds = 0.0
         if self.settings.use_world:                # last: lamps keep their salts
             t_world = time.perf_counter()
@@ -219,6 +231,9 @@ class BakeSession:
             self.world_seconds = time.perf_counter() - t_world
             if environment is not None:
                 emitters.append(environment)
+                groups.append(light_groups.world_group(self.scene))
+        self._emitter_group = groups
+        self.group_pages = None
         if not emitters:
             raise BakeError("no emitters: the scene has no light, no emissive material "
                             "and no world light")
@@ -227,7 +242,6 @@ class BakeSession:
         self._own_executor = None
         self._executor = executor
         if executor is None and farm is not None:
-            from . import farm as addon_farm
             try:
                 self._executor = self.farm = addon_farm.connect(farm)
             except addon_farm.FarmError as error:
@@ -236,7 +250,6 @@ class BakeSession:
         self.run = None
         self.layout = None
         self._snapshot = None
-        self.lighting = getattr(self.settings, "map_mode", 'RADIANCE') == 'LIGHTING'
         self._live_specular = bool(getattr(self.settings, "live_specular", False))
         self.phase, self.unshot = 'LAYOUT', 1.0
         self.prepare_seconds = time.perf_counter() - t0
@@ -289,7 +302,7 @@ class BakeSession:
             tri_normals=data["tri_normals"], supersample=settings.supersample, edge_samples=settings.edge_samples,
             face_group=inputs["face_object"])
         self._data = None
-        # lighting maps: the direct pass bakes E / pi on white surfaces (core/lighting.py)
+        # lighting maps: the direct pass bakes E / pi on white surfaces (core/lighting_maps.py)
         self.direct_input = (core_lighting.white_input(self.bake_input) if self.lighting
                              else self.bake_input)
         if self.directional:          # the white bake's light vectors (core/directional.py)
@@ -388,6 +401,7 @@ class BakeSession:
         self._two_sided()
         if not self.settings.indirect:
             yield from self._visible_steps()
+            yield from self._group_steps(timeout)
             self.phase = 'DONE'
             return
         self.phase = 'PREPARE'
@@ -417,7 +431,17 @@ class BakeSession:
         self.phase_started = time.perf_counter()
         for fraction in self.indirect.texel_steps():
             yield int(1000 * fraction), 1000
+        yield from self._group_steps(timeout)
         self.phase = 'DONE'
+
+    def group_labels(self):
+        """The light groups of this bake's emitters (sorted labels; '' for none)."""
+        bi = self._group_base[0] if getattr(self, "_group_base", None) else self.bake_input
+        return core_light_groups.labels(bi, self._emitter_group, self._tri_group)
+
+    def _group_steps(self, timeout=None):
+        """The light groups' bakes (`light_groups.session_steps`)."""
+        return light_groups.session_steps(self, timeout)
 
     def _two_sided(self):
         """Faces lit on both sides that can be seen from both get a back face with its
@@ -429,6 +453,8 @@ class BakeSession:
         if getattr(self, "_split_done", False):
             return
         self._split_done = True
+        # the light groups' bakes start from the input and result before back faces
+        self._group_base = (self.direct_input, self.run.result())
         if self.blocks:            # the blocks' copies keep their places: no repacking
             return
         settings, inputs = self.settings, self.inputs
@@ -484,7 +510,7 @@ class BakeSession:
     def direct_result(self):
         """The direct pass's result in radiance terms (the indirect pass's start):
         the bake's own, or in lighting mode the radiance made of the white bake
-        (`core.lighting.radiance_result`)."""
+        (`core.lighting_maps.radiance_result`)."""
         if not self.lighting:
             return self.run.result()
         if self._direct_result is None:
@@ -519,6 +545,8 @@ class BakeSession:
                 return None
             elapsed = time.perf_counter() - self.phase_started
             return elapsed * math.log(u / goal) / math.log(u0 / u)
+        if phase == 'GROUPS':
+            return None
         if phase in ('GATHER', 'PREPARE', 'VISIBLE'):
             elapsed = time.perf_counter() - self.phase_started
             return None if done <= 0 else elapsed * (1000 - done) / done
@@ -616,6 +644,8 @@ class BakeSession:
         settings = self.settings
         settings.last_bake_seconds = time.perf_counter() - self.started + self.prepare_seconds
         settings.last_bake_texels = int(result.texels)
+        settings.last_bake_map_mode = self.map_mode
+        settings.last_bake_group_seconds = getattr(self, "group_seconds", 0.0)
         settings.last_bake_world_share = 0.0
         ind = getattr(self, "indirect", None)
         led = ind.solver.ledger() if ind is not None and hasattr(ind, "solver") else None
@@ -680,6 +710,8 @@ class BakeSession:
                     images[name][map_sampler.TWO_SIDED_KEY] = 1
                 if dir_data is not None:     # beside it, stored and renamed with it
                     addon_directional.add_image(images, name, sizes, dir_data, pages, final)
+                if final and self.group_pages is not None:
+                    light_groups.add_images(self, images, name, sizes, pages)
             if final:
                 map_images.store_images(images, self.blend_filepath, self.scene.name)
         except BaseException as error:

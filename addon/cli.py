@@ -15,6 +15,8 @@ import sys
 
 import bpy
 
+from .limits import SCENE
+
 CLI_ID = "shadow_maps"
 BLEND_EXTENSIONS = (".blend",)
 HTF_EXTENSIONS = (".htf", ".hpf")
@@ -57,7 +59,6 @@ def _number(kind, low=None, high=None, low_open=False):
 def _setting(name, kind=None, low=None):
     """:func:`_number` with the limits of scene setting ``name`` (``addon/limits.py``);
     ``low`` replaces the lowest value (``--bounces 0``: direct only)."""
-    from .limits import SCENE
     lim = SCENE[name]
     kind = kind or (int if lim.integer else float)
     high = lim.high if math.isfinite(lim.high) else None
@@ -65,7 +66,6 @@ def _setting(name, kind=None, low=None):
 
 
 def _limit(name):
-    from .limits import SCENE
     return SCENE[name]
 
 
@@ -172,7 +172,7 @@ def _require(path, extensions):
 
 
 def _load_htf(path):
-    from ..core import htf
+    from ..core import htf   # lazy: what this command needs
     try:
         return htf.load(path)
     except htf.HTFError as error:
@@ -191,7 +191,7 @@ def cmd_cluster(args):
     output = args.output or args.input
     _check_target("cluster: the output", output)
     if _ext(args.input) in HTF_EXTENSIONS:
-        from ..core import cluster, htf
+        from ..core import cluster, htf   # lazy: what this command needs
         soup = _load_htf(args.input)
         result = cluster.cluster_polygons(
             soup.points, soup.poly_offsets, soup.poly_indices, args.angle, args.epsilon,
@@ -205,7 +205,8 @@ def cmd_cluster(args):
         return
     _open_input(args.input)
     settings = bpy.context.scene.shadow_maps
-    settings.cluster_angle, settings.cluster_epsilon = args.angle, args.epsilon
+    settings.cluster_angle = math.radians(args.angle)       # degrees on the command line
+    settings.cluster_epsilon = args.epsilon
     settings.keep_materials = args.keep_materials
     _all_meshes_operator(bpy.ops.shadow_maps.cluster)
     _save_blend(output)
@@ -216,7 +217,7 @@ def cmd_views(args):
     """htffac: one view per face, written as <input>.fac (HTF) or into the .blend."""
     _require(args.input, HTF_EXTENSIONS + BLEND_EXTENSIONS)
     if _ext(args.input) in HTF_EXTENSIONS:
-        from ..core import fac, views
+        from ..core import fac, views   # lazy: what this command needs
         output = args.output or os.path.splitext(args.input)[0] + ".fac"
         _check_target("views: the output", output)     # a planted link, before the work
         soup = _load_htf(args.input)
@@ -278,7 +279,7 @@ def _check_preview(path):
 
 
 def _check_target(option, path):
-    from ..core import safe_write
+    from ..core import safe_write   # lazy: what this command needs
     try:
         safe_write.check_target(path)
     except OSError as error:
@@ -302,8 +303,8 @@ def cmd_bake(args):
     args.signals.check()
     if not args.save:
         return _bake(args)
-    from . import cli_guard
-    from ..core import map_files
+    from . import cli_guard   # lazy: what this command needs
+    from ..core import map_files   # lazy: what this command needs
     signals = args.signals
     path = bpy.data.filepath
     try:
@@ -341,21 +342,23 @@ def _bake(args, after=None):
         settings.indirect, settings.indirect_bounces = args.bounces > 0, max(1, args.bounces)
     if args.unshot is not None:
         settings.indirect_threshold = args.unshot
+    if args.atlas is not None:
+        settings.atlas_scope = args.atlas.upper()
     if args.form_factors is not None:
         settings.form_factors = args.form_factors.upper()
     if args.maps is not None:
         settings.map_mode = args.maps.upper()
     if args.live_specular:
-        if settings.map_mode != 'LIGHTING':
+        if settings.map_mode == 'RADIANCE':
             raise CommandError("--live-specular: only with lighting maps (--maps lighting; "
                                f"{args.input} bakes radiance maps)")
         settings.live_specular = True
     if args.directional:
-        if settings.map_mode != 'LIGHTING':
+        if settings.map_mode == 'RADIANCE':
             raise CommandError("--directional: only with lighting maps (--maps lighting; "
                                f"{args.input} bakes radiance maps)")
         settings.directional = True
-    from . import estimates, scene_io
+    from . import estimates, scene_io   # lazy: what this command needs
     bpy.context.window_manager.shadow_maps_progress.cancel = False
     args.signals.check()
     objects = scene_io.target_objects(bpy.context, 'ALL', bakeable=True)
@@ -372,10 +375,10 @@ def _bake(args, after=None):
                            "raise --texel-size, or pass --yes to bake anyway")
     if args.save and not bpy.data.filepath:
         raise CommandError("--save needs a .blend input")
-    from . import bake_session, directional, map_images, results
-    from ..core import map_files
+    from . import bake_session, directional, map_images, map_mode, results   # lazy: what this command needs
+    from ..core import map_files   # lazy: what this command needs
     names = {bake_session.image_name(settings, obj, bpy.context.scene) for obj in objects}
-    if settings.map_mode == 'LIGHTING' and settings.directional:
+    if map_mode.resolve(settings, objects) == 'LIGHTING' and settings.directional:
         names |= {directional.direction_name(name) for name in names}
     out_folder = None
     if args.out:
@@ -385,7 +388,7 @@ def _bake(args, after=None):
         except map_files.MapFileError as error:
             raise CommandError(f"--out: {error}") from None
     if args.scheduler:
-        from ..core import task_cache
+        from ..core import task_cache   # lazy: what this command needs
         if args.online_mode and not bpy.app.online_access_override:
             bpy.context.preferences.system.use_online_access = True
         if not bpy.app.online_access:
@@ -426,6 +429,33 @@ def _bake(args, after=None):
     if args.preview:
         render_preview(args.preview)
         print(f"shadow_maps: preview -> {args.preview}")
+
+
+def cmd_export_gltf(args):
+    """A baked .blend as glTF 2.0 with its maps (``addon/gltf_export.py``)."""
+    _require(args.input, BLEND_EXTENSIONS)
+    if _ext(args.output) not in (".glb", ".gltf"):
+        raise CommandError(f"{args.output}: expected a .glb or .gltf output")
+    folder = os.path.dirname(os.path.abspath(args.output))
+    if not os.path.isdir(folder):
+        raise CommandError(f"{args.output}: the folder {folder} does not exist")
+    _open_input(args.input)
+    from . import gltf_export   # lazy: what this command needs
+    try:
+        report = gltf_export.export_gltf(bpy.context, args.output, form=args.form.upper(),
+                                         exposure=args.exposure, hdr=args.hdr)
+    except gltf_export.ExportError as error:
+        raise CommandError(f"{args.input}: {error}") from None
+    for line in report["warnings"]:
+        print(f"shadow_maps: warning: {line}", flush=True)
+    for name, fraction in report["clipped"].items():
+        if fraction > 0.01:
+            print(f"shadow_maps: warning: '{name}': {100 * fraction:.1f} % of the texels "
+                  f"clip at exposure {args.exposure:g}", flush=True)
+    print(f"shadow_maps: {report['objects']} baked object(s), {report['images']} map "
+          f"image(s), form {args.form} -> {args.output}")
+    for path in report["hdr"]:
+        print(f"shadow_maps: HDR map -> {path}")
 
 
 def build_parser():
@@ -479,10 +509,11 @@ def build_parser():
                    f" to {_limit('indirect_threshold').high:g} (default 0.01)")
     p.add_argument("--form-factors", choices=("auto", "analytic", "hemicube"),
                    help="how bounced light finds its receivers (default: the scene's)")
-    p.add_argument("--maps", choices=("radiance", "lighting"),
+    p.add_argument("--maps", choices=("auto", "radiance", "lighting"),
                    help="what the maps store: radiance (the light leaving the surfaces, "
-                   "shown as it is) or lighting (the light arriving, multiplied with the "
-                   "materials' own colours at display time); default: the scene's")
+                   "shown as it is), lighting (the light arriving, multiplied with the "
+                   "materials' own colours at display time) or auto (lighting where a "
+                   "material's colour is textured, else radiance); default: the scene's")
     p.add_argument("--live-specular", action="store_true",
                    help="lighting maps: keep the materials' specular lobes live in Eevee")
     p.add_argument("--directional", action="store_true",
@@ -507,13 +538,31 @@ def build_parser():
                    help="allow network access for --scheduler (Blender's online access)")
     p.add_argument("--cache-dir", help="farm task cache folder (default: the user cache "
                    "folder, or $SHADOW_MAPS_CACHE)")
+    p.add_argument("--atlas", choices=("object", "scene"),
+                   help="one atlas per object, or the whole scene's maps in shared "
+                   "atlas images (default: the scene's)")
     p.set_defaults(func=cmd_bake)
+
+    p = sub.add_parser("export-gltf", help="a baked .blend as glTF 2.0 with its maps "
+                       "(docs/gltf.md)")
+    p.add_argument("input", help="baked .blend file")
+    p.add_argument("output", help=".glb (binary) or .gltf (JSON, files beside it)")
+    p.add_argument("--form", choices=("unlit", "lightmap"), default="unlit",
+                   help="unlit: the maps as base colour of KHR_materials_unlit materials "
+                   "(any viewer); lightmap: the materials kept, the maps as MOZ_lightmap "
+                   "(needs lighting maps); default unlit")
+    p.add_argument("--exposure", type=_number(float, -16.0, 16.0), default=0.0,
+                   help="stops the maps are scaled by before the 8-bit sRGB encoding "
+                   "(default 0)")
+    p.add_argument("--hdr", action="store_true",
+                   help="also write the float maps as OpenEXR files beside the output")
+    p.set_defaults(func=cmd_export_gltf)
     return parser
 
 
 def main(argv):
     """Run one command. Returns the process exit code."""
-    from .cli_guard import Cancelled, Signals
+    from .cli_guard import Cancelled, Signals   # lazy: what this command needs
     parser = build_parser()
     args = None
     signals = Signals()

@@ -136,7 +136,7 @@ def bake_lock(blend_path):
                                      f"({error.strerror or error})") from None
     try:
         try:
-            import fcntl
+            import fcntl                 # lazy: POSIX only
         except ImportError:              # Windows: no lock (docs/faults.md)
             fcntl = None
         if fcntl is not None:

@@ -10,7 +10,8 @@ scene texel size's limits.
 import math
 from typing import NamedTuple
 
-__all__ = ["Limit", "SCENE", "NO_OVERRIDE", "bounds", "problem", "override_problem"]
+__all__ = ["Limit", "SCENE", "NO_OVERRIDE", "bounds", "problem", "stored_problem",
+           "override_problem"]
 
 
 class Limit(NamedTuple):
@@ -20,12 +21,14 @@ class Limit(NamedTuple):
     label: str
     unit: str = ""
     integer: bool = False
+    #: Stored in radians (the panel shows degrees), given in degrees on the CLI.
+    angle: bool = False
 
 
 SCENE = {
-    "cluster_angle": Limit(0.0, 89.0, "Cluster Angle", "degrees"),
+    "cluster_angle": Limit(0.0, 89.0, "Cluster Angle", "degrees", angle=True),
     "cluster_epsilon": Limit(0.0, math.inf, "Weld Distance", "metres"),
-    "chart_angle": Limit(0.0, 85.0, "Chart Angle", "degrees"),
+    "chart_angle": Limit(0.0, 85.0, "Chart Angle", "degrees", angle=True),
     "texel_size": Limit(1e-4, math.inf, "Texel Size", "metres"),
     "max_resolution": Limit(2, 16384, "Max Map Size", "texels", True),
     "margin": Limit(1, 16, "Margin", "texels", True),
@@ -44,10 +47,21 @@ NO_OVERRIDE = 0.0
 def bounds(name):
     """``min`` / ``max`` keyword arguments of a Blender property for setting ``name``."""
     lim = SCENE[name]
-    out = {"min": lim.low}
+    scale = math.radians if lim.angle else float
+    out = {"min": scale(lim.low)}
     if lim.high != math.inf:
-        out["max"] = lim.high
+        out["max"] = scale(lim.high)
     return out
+
+
+def stored_problem(name, stored):
+    """:func:`problem` for the value a property stores (angles in radians)."""
+    if SCENE[name].angle:
+        try:
+            stored = math.degrees(float(stored))
+        except (TypeError, ValueError, OverflowError):
+            pass
+    return problem(name, stored)
 
 
 def _range_text(lim):

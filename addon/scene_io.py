@@ -7,9 +7,15 @@ collection (:func:`collect_scene`). Every transfer is a bulk ``foreach_get`` /
 code never sees a Blender object. HTF/HPF files: :mod:`.htf_io`.
 """
 
+import hashlib
+import json
+import math
+
 import numpy as np
 
 from .images import image_pixels
+from ..core import instances as core_instances
+from ..core import layout as layout_mod
 
 FACE_ATTRIBUTE = "shadow_map_face"
 RADIOSITY_ATTRIBUTE = "radiosity"
@@ -197,7 +203,6 @@ def write_uv_map(mesh, loop_uv, name=UV_MAP):
 def geometry_digest(points, offsets, indices):
     """SHA-256 (hex) of world-space polygons as :func:`mesh_arrays` gives them: what
     a bake's maps were made for (the evaluated mesh: modifiers, transform)."""
-    import hashlib
     digest = hashlib.sha256()
     for array in (points, offsets, indices):
         digest.update(np.ascontiguousarray(array).tobytes())
@@ -208,14 +213,13 @@ def layout_mesh(obj):
     """The mesh that holds ``obj``'s ``ShadowMap`` UVs, faces and layout record: its
     display helper's when its modifiers change the topology (addon/display_mesh.py),
     else its own."""
-    from . import display_mesh
+    from . import display_mesh          # lazy: it needs bpy, this module loads without
     helper = display_mesh.helper_of(obj)
     return helper.data if helper is not None else obj.data
 
 
 def layout_of(obj):
     """The layout record (dict) of ``obj``'s last layout, or None (none, or not one)."""
-    import json
     text = layout_mesh(obj).get(LAYOUT_KEY)
     if not text or not isinstance(text, str):
         return None
@@ -336,7 +340,6 @@ def layout_inputs(objects, face_texel=None, arrays=None):
     per object into the merged loops, ``digests`` per object (of its polygons and
     faces), ``geometries`` per object (:func:`geometry_digest`).
     """
-    import hashlib
     points, sizes, indices, faces, face_object, face_texel_size = [], [], [], [], [], []
     loop_ranges, digests, geometries, poly_start = [], [], [], [0]
     n_points = n_faces = n_loops = 0
@@ -495,7 +498,6 @@ def _instance_blocks(entries, warnings):
     instance's transform relative to the first. An empty whose instances cannot be
     a moved copy of the first (nested instances, shear, non-uniform scale or mirror
     against the first) is left out, warned."""
-    from ..core import instances as core_instances
     by_collection = {}
     for j, e in enumerate(entries):
         c = e["empty"].instance_collection
@@ -572,6 +574,7 @@ def collect_scene(depsgraph, receivers, material_reader, instancers=()):
         modifiers keep the original's polygons and corners, else the evaluated mesh's
         :func:`_raw_arrays` for its display helper), ``warnings`` list of str;
         ``tri_instance`` (T,) int64 index into ``instances`` (-1: none),
+        ``tri_lightgroup`` (T,) object array of str, its object's light group,
         ``instances`` list of dicts (``empty``, ``object`` the prototype, ``matrix``
         (4, 4), ``points``, ``offsets``, ``indices``, ``faces``, ``material``,
         ``evaluated``: as a receiver's) of the collection instances of ``instancers``
@@ -684,7 +687,9 @@ def collect_scene(depsgraph, receivers, material_reader, instancers=()):
             parts.append(dict(triangles=tris, albedo=albedo, emission=emission, texture=tex,
                               uv=tri_uv, receiver=np.full(len(tris), k, np.int64),
                               polygon=poly, normals=tri_normals,
-                              instance=np.full(len(tris), -1, np.int64)))
+                              instance=np.full(len(tris), -1, np.int64),
+                              lightgroup=np.full(len(tris), getattr(original, "lightgroup",
+                                                                    ""), object)))
         finally:
             if ob.type != 'MESH':
                 ob.to_mesh_clear()
@@ -733,6 +738,7 @@ def collect_scene(depsgraph, receivers, material_reader, instancers=()):
                 textures=textures, tri_receiver=cat("receiver", (0,), np.int64),
                 tri_polygon=cat("polygon", (0,), np.int64), receiver_mesh=receiver_mesh,
                 tri_instance=cat("instance", (0,), np.int64), instances=entries,
+                tri_lightgroup=cat("lightgroup", (0,), object),
                 blocks=blocks,
                 warnings=list(dict.fromkeys(warnings)))
 
@@ -784,14 +790,13 @@ def build_layout(objects, settings, arrays=None):
     (``face``, ``face_object``, ``face_texel_size``, ``n_faces``, and per object
     ``object_faces``). Returns (core ``Layout``, the inputs dict).
     """
-    from ..core import layout as layout_mod
     inputs = layout_inputs(objects, object_texel_size, arrays=arrays)
     group = inputs["face_object"] if settings.atlas_scope == 'OBJECT' else None
     result = layout_mod.build_layout(
         inputs["points"], inputs["offsets"], inputs["indices"], inputs["face"],
         settings.texel_size, max_resolution=settings.max_resolution, margin=settings.margin,
         atlas_size=settings.atlas_size, face_texel_size=inputs["face_texel_size"],
-        face_group=group, n_faces=inputs["n_faces"], chart_angle=settings.chart_angle,
+        face_group=group, n_faces=inputs["n_faces"], chart_angle=math.degrees(settings.chart_angle),
         epsilon=settings.cluster_epsilon, face_object=inputs["face_object"])
     face = result.face
     poly_object = inputs["face_object"][inputs["face"]]

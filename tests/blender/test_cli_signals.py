@@ -21,6 +21,8 @@ import pytest
 from shadow_maps.addon import results, scene_io
 from shadow_maps.core import map_files
 
+pytestmark = pytest.mark.slow      # the whole file: out of the fast tier
+
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 NAMES = ("A", "B", "C")
 

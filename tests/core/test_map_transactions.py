@@ -6,7 +6,6 @@ Interruptions are real: a child process doing the write is killed with SIGKILL
 after its k-th file operation (counted through ``os.replace``), k over every step.
 """
 import hashlib
-import json
 import os
 import stat
 import subprocess
@@ -70,6 +69,7 @@ def consistent(folder, version):
 
 
 @pytest.mark.parametrize("saved", [False, True], ids=["own", "with-blend-save"])
+@pytest.mark.slow
 def test_a_write_killed_at_any_step_leaves_all_old_or_all_new(tmp_path, saved):
     """Findings 3 and 4: SIGKILL after each file operation of a rebake, then the next
     run: the maps and the record are all the old or all the new, matching what the
