@@ -47,7 +47,7 @@ NO_OVERRIDE = 0.0
 def bounds(name):
     """``min`` / ``max`` keyword arguments of a Blender property for setting ``name``."""
     lim = SCENE[name]
-    scale = math.radians if lim.angle else float
+    scale = math.radians if lim.angle else (int if lim.integer else float)
     out = {"min": scale(lim.low)}
     if lim.high != math.inf:
         out["max"] = scale(lim.high)

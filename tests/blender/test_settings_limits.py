@@ -32,9 +32,12 @@ def scene_with_cube(path=None):
 def test_the_panels_limits_are_the_tables():
     rna = bpy.types.Scene.bl_rna.properties["shadow_maps"].fixed_type.properties
     for name, lim in limits.SCENE.items():
-        assert rna[name].hard_min == pytest.approx(lim.low), name
+        want = limits.bounds(name)                 # angles: the table's degrees in radians
+        assert rna[name].hard_min == pytest.approx(want["min"]), name
         if math.isfinite(lim.high):
-            assert rna[name].hard_max == pytest.approx(lim.high), name
+            assert rna[name].hard_max == pytest.approx(want["max"]), name
+        if lim.angle:
+            assert rna[name].hard_max == pytest.approx(math.radians(lim.high)), name
 
 
 @pytest.mark.parametrize("name", sorted(limits.SCENE))
@@ -45,7 +48,7 @@ def test_a_value_stored_past_the_limit_is_refused_naming_the_setting(name):
     lim = limits.SCENE[name]
     bad = (int(lim.high) * 1000 + 1 if lim.integer else lim.high * 10) \
         if math.isfinite(lim.high) else (lim.low / 10 if lim.low > 0 else -1.0)
-    settings[name] = bad
+    settings[name] = math.radians(bad) if lim.angle else bad   # angles are stored in radians
     n_images = len(bpy.data.images)
     with pytest.raises(RuntimeError) as err:
         bpy.ops.shadow_maps.bake()
