@@ -156,3 +156,10 @@ def test_the_run_order_names_tests_that_exist():
             tree = ast.parse(source.read_text())
             names = {n.name for n in ast.walk(tree) if isinstance(n, ast.FunctionDef)}
             assert name in names, nid
+
+
+def test_test_files_have_names_of_their_own():
+    """tests/core and tests/blender are not packages: two test files of one name
+    collide when pytest imports them (the whole run stops with 'import file mismatch')."""
+    names = [p.name for p in (ROOT / "tests").rglob("*.py") if p.name != "conftest.py"]
+    assert sorted({n for n in names if names.count(n) > 1}) == []
