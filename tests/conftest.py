@@ -29,6 +29,8 @@ alias_checkout()
 FIRST = (
     "tests/blender/test_indirect_bake.py::test_atrium_render_matches_path_tracing",
     "tests/blender/test_world.py::test_window_room_lit_by_an_hdri_matches_cycles",
+    "tests/blender/test_light_groups.py::test_two_light_groups_sum_dim_and_match_cycles",
+    "tests/blender/test_ui_window.py",
     "tests/blender/test_world.py::test_ground_under_the_sky_texture_matches_cycles",
     "tests/blender/test_indirect_bake.py::test_atrium_furnace_keeps_its_energy_at_every_albedo",
     "tests/blender/test_indirect_bake.py::"
