@@ -123,28 +123,23 @@ def _map_texture(tree, image, location):
 
 def unlit_material(user, encoded, factor, extras):
     """The *Unlit* export material: the map's texture into the Material Output."""
-    hooks = gltf_hooks
     material = _new_material(TEMP_PREFIX + "unlit")
     tree = material.node_tree
     tree.nodes.clear()
     tex = _map_texture(tree, encoded, (-200, 0))
     output = tree.nodes.new("ShaderNodeOutputMaterial")
     tree.links.new(tex.outputs["Color"], output.inputs["Surface"])
-    material[hooks.NAME_KEY] = user.name if user is not None else "ShadowMaps"
+    material[gltf_hooks.NAME_KEY] = user.name if user is not None else "ShadowMaps"
     if factor is not None:
-        material[hooks.FACTOR_KEY] = [float(c) for c in factor]
-    material[hooks.EXTRAS_KEY] = json.dumps(extras)
+        material[gltf_hooks.FACTOR_KEY] = [float(c) for c in factor]
+    material[gltf_hooks.EXTRAS_KEY] = json.dumps(extras)
     return material
 
 
 def lightmap_material(user, encoded, intensity, extras):
     """The *Lightmap* export material: the user's material with the map on a dangling
     node for the hooks' ``MOZ_lightmap``."""
-    hooks = gltf_hooks
-    uses_nodes = user is not None and user.node_tree is not None
-    if uses_nodes and bpy.app.version < (5, 0, 0):
-        uses_nodes = user.use_nodes
-    if uses_nodes:
+    if materials.uses_nodes(user):
         material = user.copy()
         material.use_fake_user = False
     else:
@@ -158,10 +153,10 @@ def lightmap_material(user, encoded, intensity, extras):
     sink.name = SINK_NODE
     sink.location = (-300, -600)
     tree.links.new(tex.outputs["Color"], sink.inputs["Color"])
-    material[hooks.NAME_KEY] = user.name if user is not None else "ShadowMaps"
-    material[hooks.SINK_KEY] = SINK_NODE
-    material[hooks.INTENSITY_KEY] = float(intensity)
-    material[hooks.EXTRAS_KEY] = json.dumps(extras)
+    material[gltf_hooks.NAME_KEY] = user.name if user is not None else "ShadowMaps"
+    material[gltf_hooks.SINK_KEY] = SINK_NODE
+    material[gltf_hooks.INTENSITY_KEY] = float(intensity)
+    material[gltf_hooks.EXTRAS_KEY] = json.dumps(extras)
     return material
 
 

@@ -173,6 +173,14 @@ class _Reader:
 
 # ---------------------------------------------------------------- public
 
+def uses_nodes(material):
+    """True when ``material`` (None: no) is shaded by its node tree (Blender 5.0 has no
+    ``use_nodes``: a tree is always used)."""
+    if material is None or material.node_tree is None:
+        return False
+    return bpy.app.version >= (5, 0, 0) or bool(material.use_nodes)
+
+
 def surface_of(material):
     """How Cycles shades ``material`` as a diffuse reflector plus emitter (docs/bake.md).
 
@@ -192,10 +200,7 @@ def surface_of(material):
     if material is None:
         return dict(albedo=np.array(DEFAULT_ALBEDO), albedo_image=None, albedo_factor=1.0,
                     uv_map='', emission=np.zeros(3), warning='', varies=False)
-    uses_nodes = material.node_tree is not None
-    if uses_nodes and bpy.app.version < (5, 0, 0):
-        uses_nodes = material.use_nodes
-    if not uses_nodes:
+    if not uses_nodes(material):
         return dict(albedo=np.asarray(material.diffuse_color[:3], np.float64),
                     albedo_image=None, albedo_factor=1.0, uv_map='', emission=np.zeros(3),
                     warning='', varies=False)

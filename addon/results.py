@@ -91,10 +91,7 @@ def display_material(user, image, specular=False, warnings=None, index=None):
         return found
     label = "(no material)" if user is None else user.name
     material = None
-    uses_nodes = user is not None and user.node_tree is not None
-    if uses_nodes and bpy.app.version < (5, 0, 0):
-        uses_nodes = user.use_nodes
-    if uses_nodes:
+    if materials.uses_nodes(user):
         material = user.copy()
         material.use_fake_user = False
         try:

@@ -110,32 +110,24 @@ def big_file(mb):
     n = int(mb * 1e6) // 2
     data = b"1 0\n" + b"1 " * n
     for name in ("big.htf", "big.hpf"):
-        tracemalloc.start()
-        t = time.perf_counter()
-        try:
-            htf.loads(data, name)
-            what = "accepted"
-        except htf.HTFError as err:
-            what = f"rejected: {err}"
-        _, peak = tracemalloc.get_traced_memory()
-        tracemalloc.stop()
-        print(f"{name}: {len(data) / 1e6:.0f} MB on one line, {time.perf_counter() - t:.1f} s, "
-              f"peak {peak / 1e6:.0f} MB ({peak / len(data):.1f}x the file), {what[:90]}",
-              flush=True)
-    text = "0 " * n
+        _one_line(name, data, htf.loads, htf.HTFError)
+    _one_line("big.fac", "0 " * n, fac.loads, fac.FacError)
+
+
+def _one_line(name, data, read, error):
+    """Read one big one-line file ``data`` with ``read``; print its time and peak memory."""
     tracemalloc.start()
     t = time.perf_counter()
     try:
-        fac.loads(text, "big.fac")
+        read(data, name)
         what = "accepted"
-    except fac.FacError as err:
+    except error as err:
         what = f"rejected: {err}"
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
-    print(f"big.fac: {len(text) / 1e6:.0f} MB on one line, {time.perf_counter() - t:.1f} s, "
-          f"peak {peak / 1e6:.0f} MB ({peak / len(text):.1f}x the file), {what[:90]}",
+    print(f"{name}: {len(data) / 1e6:.0f} MB on one line, {time.perf_counter() - t:.1f} s, "
+          f"peak {peak / 1e6:.0f} MB ({peak / len(data):.1f}x the file), {what[:90]}",
           flush=True)
-
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])

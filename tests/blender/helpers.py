@@ -363,3 +363,22 @@ class RecordingLayout:
 def slab(name, lo, hi, mat, scene):
     """A box object from corner ``lo`` to ``hi`` (metres) with material ``mat``."""
     return bs.mesh_object(name, scenes.box(lo, hi), mat, scene.collection)
+
+
+def window_room_shell(scene):
+    """The window room's shell: a 3 x 3 x 2.4 m room of 0.1 m white (0.75) slabs with
+    a 1 x 1 m window in its +x wall (y in [-0.9, 0.1], z in [0.9, 1.9])."""
+    white = bs.diffuse_material("White", (0.75, 0.75, 0.75))
+    t = 0.1
+    slab("Floor", (-1.5 - t, -1.5 - t, -t), (1.5 + t, 1.5 + t, 0.0), white, scene)
+    slab("Ceiling", (-1.5 - t, -1.5 - t, 2.4), (1.5 + t, 1.5 + t, 2.4 + t), white, scene)
+    slab("Wall -x", (-1.5 - t, -1.5 - t, 0.0), (-1.5, 1.5 + t, 2.4), white, scene)
+    slab("Wall -y", (-1.5, -1.5 - t, 0.0), (1.5, -1.5, 2.4), white, scene)
+    slab("Wall +y", (-1.5, 1.5, 0.0), (1.5, 1.5 + t, 2.4), white, scene)
+    # +x wall with a window y in [-0.9, 0.1], z in [0.9, 1.9]
+    x0, x1 = 1.5, 1.5 + t
+    slab("Wall +x a", (x0, -1.5 - t, 0.0), (x1, -0.9, 2.4), white, scene)
+    slab("Wall +x b", (x0, 0.1, 0.0), (x1, 1.5 + t, 2.4), white, scene)
+    slab("Wall +x c", (x0, -0.9, 0.0), (x1, 0.1, 0.9), white, scene)
+    slab("Wall +x d", (x0, -0.9, 1.9), (x1, 0.1, 2.4), white, scene)
+    return white

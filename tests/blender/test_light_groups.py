@@ -10,7 +10,7 @@ import numpy as np
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 import render_compare as rc  # noqa: E402
-from helpers import set_world, slab  # noqa: E402
+from helpers import set_world, slab, window_room_shell  # noqa: E402
 import build_samples as bs  # noqa: E402
 import pytest
 
@@ -24,18 +24,7 @@ def room(scene):
     sky, with a 150 W point lamp inside; 0.1 m texels."""
     w = set_world(scene, (0.6, 0.7, 0.9), 1.0)
     w.lightgroup = "sky"
-    white = bs.diffuse_material("White", (0.75, 0.75, 0.75))
-    t = 0.1
-    slab("Floor", (-1.5 - t, -1.5 - t, -t), (1.5 + t, 1.5 + t, 0.0), white, scene)
-    slab("Ceiling", (-1.5 - t, -1.5 - t, 2.4), (1.5 + t, 1.5 + t, 2.4 + t), white, scene)
-    slab("Wall -x", (-1.5 - t, -1.5 - t, 0.0), (-1.5, 1.5 + t, 2.4), white, scene)
-    slab("Wall -y", (-1.5, -1.5 - t, 0.0), (1.5, -1.5, 2.4), white, scene)
-    slab("Wall +y", (-1.5, 1.5, 0.0), (1.5, 1.5 + t, 2.4), white, scene)
-    x0, x1 = 1.5, 1.5 + t
-    slab("Wall +x a", (x0, -1.5 - t, 0.0), (x1, -0.9, 2.4), white, scene)
-    slab("Wall +x b", (x0, 0.1, 0.0), (x1, 1.5 + t, 2.4), white, scene)
-    slab("Wall +x c", (x0, -0.9, 0.0), (x1, 0.1, 0.9), white, scene)
-    slab("Wall +x d", (x0, -0.9, 1.9), (x1, 0.1, 2.4), white, scene)
+    window_room_shell(scene)
     data = bpy.data.lights.new("Lamp", 'POINT')
     data.energy = 150.0
     data.color = (1.0, 0.8, 0.6)
@@ -181,15 +170,22 @@ def test_group_settings_drivers_and_clear(empty_scene):
     assert not names & {i.name for i in bpy.data.images}
 
 
-def test_lighting_maps_bake_one_map_set_and_say_so(empty_scene):
-    """Light groups are radiance maps' only: a lighting-maps bake of a grouped scene
-    makes no group images and reports it."""
-    scene = empty_scene
+def _two_lamps_over_ground(scene):
+    """A 2 m ground lit by two 50 W lamps in groups 'a' and 'b', direct light only at
+    0.2 m texels; returns the scene's settings."""
     slab("Ground", (-1, -1, -0.1), (1, 1, 0.0), bs.diffuse_material("G", (0.5,) * 3), scene)
     _lamp(scene, "A", (-0.5, 0, 1), 50.0, "a")
     _lamp(scene, "B", (0.5, 0, 1), 50.0, "b")
     s = scene.shadow_maps
     s.objects, s.texel_size, s.indirect, s.use_world = 'ALL', 0.2, False, False
+    return s
+
+
+def test_lighting_maps_bake_one_map_set_and_say_so(empty_scene):
+    """Light groups are radiance maps' only: a lighting-maps bake of a grouped scene
+    makes no group images and reports it."""
+    scene = empty_scene
+    s = _two_lamps_over_ground(scene)
     s.map_mode = 'LIGHTING'
     from shadow_maps.addon import bake_session, light_groups, results
     session = bake_session.BakeSession(bpy.context, [bpy.data.objects["Ground"]])
@@ -208,11 +204,7 @@ def test_gltf_export_writes_the_sum(empty_scene, tmp_path):
     import json as json_mod
     from shadow_maps.addon import gltf_export, results
     scene = empty_scene
-    slab("Ground", (-1, -1, -0.1), (1, 1, 0.0), bs.diffuse_material("G", (0.5,) * 3), scene)
-    _lamp(scene, "A", (-0.5, 0, 1), 50.0, "a")
-    _lamp(scene, "B", (0.5, 0, 1), 50.0, "b")
-    s = scene.shadow_maps
-    s.objects, s.texel_size, s.indirect, s.use_world = 'ALL', 0.2, False, False
+    s = _two_lamps_over_ground(scene)
     s.atlas_scope = 'SCENE'
     assert bpy.ops.shadow_maps.bake() == {'FINISHED'}
     image = results.baked_image(bpy.data.objects["Ground"])

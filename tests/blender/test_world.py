@@ -17,7 +17,7 @@ from shadow_maps.core import environment as env_mod
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 import render_compare as rc  # noqa: E402
 import build_samples as bs  # noqa: E402
-from helpers import hdri_image, set_world, slab
+from helpers import hdri_image, set_world, slab, window_room_shell
 
 GREY = (0.5, 0.5, 0.5)
 
@@ -97,19 +97,7 @@ def window_room_scene(scene):
     tree.links.new(coords.outputs["Generated"], mapping.inputs["Vector"])
     tree.links.new(mapping.outputs["Vector"], tex.inputs["Vector"])
     tree.links.new(tex.outputs["Color"], tree.nodes["Background"].inputs["Color"])
-    white = bs.diffuse_material("White", (0.75, 0.75, 0.75))
-    t = 0.1
-    slab("Floor", (-1.5 - t, -1.5 - t, -t), (1.5 + t, 1.5 + t, 0.0), white, scene)
-    slab("Ceiling", (-1.5 - t, -1.5 - t, 2.4), (1.5 + t, 1.5 + t, 2.4 + t), white, scene)
-    slab("Wall -x", (-1.5 - t, -1.5 - t, 0.0), (-1.5, 1.5 + t, 2.4), white, scene)
-    slab("Wall -y", (-1.5, -1.5 - t, 0.0), (1.5, -1.5, 2.4), white, scene)
-    slab("Wall +y", (-1.5, 1.5, 0.0), (1.5, 1.5 + t, 2.4), white, scene)
-    # +x wall with a window y in [-0.9, 0.1], z in [0.9, 1.9]
-    x0, x1 = 1.5, 1.5 + t
-    slab("Wall +x a", (x0, -1.5 - t, 0.0), (x1, -0.9, 2.4), white, scene)
-    slab("Wall +x b", (x0, 0.1, 0.0), (x1, 1.5 + t, 2.4), white, scene)
-    slab("Wall +x c", (x0, -0.9, 0.0), (x1, 0.1, 0.9), white, scene)
-    slab("Wall +x d", (x0, -0.9, 1.9), (x1, 0.1, 2.4), white, scene)
+    window_room_shell(scene)
     bs.add_camera(scene, (-1.2, 1.2, 2.2), (0.2, -0.6, 0.0), lens=18.0, sensor=36.0)
     scene.shadow_maps.objects = 'ALL'
     scene.shadow_maps.texel_size = 0.05
