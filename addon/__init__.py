@@ -9,9 +9,10 @@ draw)`` pairs); :func:`register_modules` registers them in one loop, for
 import bpy
 from bpy.props import PointerProperty
 
-from . import cli, panel_state, panels, preferences, properties, scene_io, versioning
+from . import (cli, estimates, mesh_layout, panel_state, panels, preferences, properties,
+               versioning)
 
-_modules = (properties, preferences, panel_state, panels)
+_modules = (properties, preferences, mesh_layout, estimates, panel_state, panels)
 
 
 def register_modules(modules):
@@ -39,8 +40,8 @@ def unregister_modules(modules):
 @bpy.app.handlers.persistent
 def _forget_stale(*args):
     """Geometry or transform updates (and file loads) drop the panel's cached
-    staleness of the maps (``scene_io.is_stale``)."""
-    scene_io.forget_stale(None, args[1] if len(args) > 1 else None)
+    staleness of the maps (``mesh_layout.is_stale``)."""
+    mesh_layout.forget_stale(None, args[1] if len(args) > 1 else None)
 
 
 def register():

@@ -4,7 +4,7 @@
 import bpy
 import numpy as np
 
-from . import display_mesh, results, scene_io
+from . import display_mesh, mesh_layout, results, scene_io
 
 
 class Snapshot:
@@ -53,7 +53,7 @@ class Snapshot:
                 helper.use_fake_user = True
             self.entries.append(dict(face=face, uv=uv, back_uv=back_uv,
                                      uv_active=mesh.uv_layers.active_index if mesh else -1,
-                                     layout=mesh.get(scene_io.LAYOUT_KEY) if mesh else None,
+                                     layout=mesh.get(mesh_layout.LAYOUT_KEY) if mesh else None,
                                      hook=hook,
                                      helper=helper))
 
@@ -133,7 +133,7 @@ class Snapshot:
         if 0 <= entry["uv_active"] < len(mesh.uv_layers):
             mesh.uv_layers.active_index = entry["uv_active"]
         if entry["layout"] is None:
-            mesh.pop(scene_io.LAYOUT_KEY, None)
+            mesh.pop(mesh_layout.LAYOUT_KEY, None)
         else:
-            mesh[scene_io.LAYOUT_KEY] = entry["layout"]
+            mesh[mesh_layout.LAYOUT_KEY] = entry["layout"]
         mesh.update()

@@ -10,9 +10,11 @@ import json
 import math
 import os
 
+import bpy
 import numpy as np
+from bpy.props import CollectionProperty, IntProperty
 
-from . import scene_io
+from . import mesh_layout, scene_io, wm_state
 from ..core import cluster as core_cluster
 from . import world as world_mod
 
@@ -38,9 +40,31 @@ WORLD_MAP_SECONDS = 4.0
 LONG_BAKE = 3600.0
 
 
-#: Texel counts of evaluated meshes laid out for an estimate, by geometry and settings.
-_LAID_OUT = {}
-_LAID_OUT_MAX = 4096
+#: Laid-out texel counts kept at most (then forgotten all at once).
+LAID_OUT_MAX = 4096
+
+
+class ShadowMapsLaidOutCount(bpy.types.PropertyGroup):
+    """One laid-out texel count; ``name`` is the digest of its key (geometry,
+    transform and the layout's settings: :func:`laid_out_texels`)."""
+
+    texels: IntProperty(name="Texels", default=0, min=0)
+
+
+class ShadowMapsLaidOut(bpy.types.PropertyGroup):
+    """The texel counts of evaluated meshes laid out for an estimate.
+
+    Kept on the window manager (``window_manager.shadow_maps_laid_out``), which
+    lives as long as Blender runs and is never saved, not in a module global:
+    a reloaded add-on or a new file starts from what Blender holds. Laying out
+    an object is slow (the atrium's 50 objects: about 5 s), so the panel counts
+    one object per timer tick and asks here first."""
+
+    counts: CollectionProperty(type=ShadowMapsLaidOutCount)
+
+
+classes = (ShadowMapsLaidOutCount, ShadowMapsLaidOut)
+pointers = ((bpy.types.WindowManager, "shadow_maps_laid_out", ShadowMapsLaidOut),)
 
 
 def laid_out_texels(obj, settings, depsgraph, compute=True):
@@ -57,12 +81,15 @@ def laid_out_texels(obj, settings, depsgraph, compute=True):
     if evaluated.type != 'MESH':
         return None
     key = (quick_digest(evaluated.data, evaluated.matrix_world),
-           scene_io.object_texel_size(obj), len(obj.material_slots),
+           mesh_layout.object_texel_size(obj), len(obj.material_slots),
            *(getattr(settings, name) for name in (
                "texel_size", "max_resolution", "cluster_angle", "cluster_epsilon",
                "keep_materials", "chart_angle", "margin", "atlas_size")))
-    if key in _LAID_OUT or not compute:
-        return _LAID_OUT.get(key)
+    name = hashlib.sha1(repr(key).encode()).hexdigest()
+    counts = wm_state.collection("shadow_maps_laid_out", "counts")
+    known = counts.get(name) if counts is not None else None
+    if known is not None or not compute:
+        return known.texels if known is not None else None
     points, offsets, indices, material = scene_io.mesh_arrays(evaluated.data,
                                                               evaluated.matrix_world)
     if not len(offsets) > 1 or not np.isfinite(points).all():
@@ -71,11 +98,13 @@ def laid_out_texels(obj, settings, depsgraph, compute=True):
     faces = core_cluster.cluster_polygons(
         points, offsets, indices, math.degrees(settings.cluster_angle), settings.cluster_epsilon,
         materials=material, keep_materials=settings.keep_materials).face
-    layout, _ = scene_io.build_layout([obj], settings,
+    layout, _ = mesh_layout.build_layout([obj], settings,
                                       arrays=[(points, offsets, indices, faces)])
-    if len(_LAID_OUT) >= _LAID_OUT_MAX:
-        _LAID_OUT.clear()
-    _LAID_OUT[key] = layout.n_texels
+    if counts is not None:
+        if len(counts) >= LAID_OUT_MAX:
+            counts.clear()
+        item = counts.add()
+        item.name, item.texels = name, int(layout.n_texels)
     return layout.n_texels
 
 
@@ -124,7 +153,8 @@ def has_boundary(obj, depsgraph):
         return bool((np.bincount(edges, minlength=len(mesh.edges)) == 1).any())
 
 
-def estimate_counts(objects, settings, depsgraph=None, cached=False, exact=False):
+def estimate_counts(objects, settings, depsgraph=None, cached=False, exact=False,
+                    progress=None):
     """(texels, open texels): the map vertices the bake's direct pass computes, and
     those of them on objects with open surfaces. Faces of open surfaces lit and seen
     on both sides get a back face, a second map of as many texels (core/two_sided.py),
@@ -136,26 +166,30 @@ def estimate_counts(objects, settings, depsgraph=None, cached=False, exact=False
     mesh (deforming modifiers applied) over the texel size squared.
 
     ``depsgraph``: the evaluated view layer (default the context's); ``cached``: the
-    staleness test may reuse its answer (the panel, :func:`scene_io.is_stale`)."""
+    staleness test may reuse its answer (the panel, :func:`mesh_layout.is_stale`);
+    ``progress(done, total)``: called after each object."""
     if depsgraph is None:
-        import bpy
         depsgraph = bpy.context.evaluated_depsgraph_get()
     total = open_total = 0
-    for obj in objects:
+    for k, obj in enumerate(objects):
         texels = _object_texels(obj, settings, depsgraph, cached, exact)
         total += texels
         if texels and has_boundary(obj, depsgraph):
             open_total += texels
+        if progress is not None:
+            progress(k + 1, len(objects))
     return total, open_total
 
 
 def _object_texels(obj, settings, depsgraph, cached, exact):
-    texel = scene_io.object_texel_size(obj) or settings.texel_size
+    texel = mesh_layout.object_texel_size(obj)
+    if texel is None:
+        texel = settings.texel_size
     if not (math.isfinite(texel) and texel > 0):
         return 0            # the bake refuses it, naming the setting
-    stored = _stored_texels(scene_io.layout_mesh(obj).get(scene_io.LAYOUT_KEY),
+    stored = _stored_texels(mesh_layout.layout_mesh(obj).get(mesh_layout.LAYOUT_KEY),
                             settings.texel_size, texel)
-    if stored is not None and not scene_io.is_stale(obj, depsgraph, cached):
+    if stored is not None and not mesh_layout.is_stale(obj, depsgraph, cached):
         return stored
     laid_out = laid_out_texels(obj, settings, depsgraph, compute=exact)
     if laid_out is not None:
@@ -238,10 +272,13 @@ def human_seconds(s):
     return f"{s / 3600:.1f} h"
 
 
-def summary(objects, settings, workers=0, depsgraph=None, cached=False, exact=False):
-    """(texels, seconds, bytes, one line of text); ``depsgraph``, ``cached``, ``exact``
-    as in :func:`estimate_texels` (the Bake button and the command line: exact)."""
-    texels, open_texels = estimate_counts(objects, settings, depsgraph, cached, exact)
+def summary(objects, settings, workers=0, depsgraph=None, cached=False, exact=False,
+            progress=None):
+    """(texels, seconds, bytes, one line of text); ``depsgraph``, ``cached``, ``exact``,
+    ``progress`` as in :func:`estimate_counts` (the Bake button and the command line:
+    exact)."""
+    texels, open_texels = estimate_counts(objects, settings, depsgraph, cached, exact,
+                                          progress)
     seconds = estimate_seconds(texels, settings, workers)
     nbytes = estimate_bytes(texels)
     back = f" (+ up to {open_texels:,} on back faces)" if open_texels else ""

@@ -185,8 +185,8 @@ def session_steps(session, timeout=None):
     session.phase_started = time.perf_counter()
     yield 0, len(labels)
     t0 = time.perf_counter()
-    executor = getattr(session.run, "_executor", None)
-    tracer = session._context().tracer
+    executor = getattr(session.run, "executor", None)
+    tracer = session.bake_context().tracer
     quality = settings.shadow_quality
 
     def direct(gi):
@@ -205,7 +205,7 @@ def session_steps(session, timeout=None):
         ind = core_indirect.Indirect(
             gi, result, tracer, threshold=settings.indirect_threshold,
             bounces=settings.indirect_bounces, ambient=settings.indirect_ambient,
-            executor=session.indirect._options["executor"], quality=quality,
+            executor=session.indirect.executor, quality=quality,
             form_factors=settings.form_factors.lower(),
             hemicube_res=2 * (settings.hemicube_resolution // 2))
         # the full bake's form factors (same elements and patches): not computed again
@@ -218,11 +218,11 @@ def session_steps(session, timeout=None):
         return ind.pages()
 
     session.groups_shared_factors = 0
-    base_input, base_result = session._group_base
+    base_input, base_result = session.group_base
     back = (session.direct_input, session.back_of) if len(session.back_of) else None
     session.group_at = (0, len(labels))
     gen = core_light_groups.bake_groups(
-        base_input, base_result, session._emitter_group, session._tri_group, direct, finish,
+        base_input, base_result, session.emitter_group, session.tri_group, direct, finish,
         back=back)
     try:
         while True:

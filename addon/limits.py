@@ -1,11 +1,12 @@
 """The settings' limits in one table: the properties (``addon/properties.py``), the
 command line (``addon/cli.py``) and the bake's check of what a file or a script
-stored (``addon/bake_session.py``) all read :data:`SCENE` (issue 32 item 7, issue 36
+stored (``addon/bake_checks.py``) all read :data:`SCENE` (issue 32 item 7, issue 36
 item 6).  No ``bpy`` here.
 
 An object's texel size override is stored as :data:`NO_OVERRIDE` (0) when it has
-none; read back it is None (``scene_io.object_texel_size``); a set one obeys the
-scene texel size's limits.
+none; read back it is None (``mesh_layout.object_texel_size``, the one conversion:
+every Python API spells "no override" None, per-face arrays hold the scene's
+texel size); a set one obeys the scene texel size's limits.
 """
 import math
 from typing import NamedTuple
@@ -88,9 +89,9 @@ def problem(name, value):
 
 
 def override_problem(value):
-    """:func:`problem` for an object's texel size override (None or :data:`NO_OVERRIDE`
-    is fine: the scene's)."""
-    if value is None or value == NO_OVERRIDE:
+    """:func:`problem` for an object's texel size override as
+    ``mesh_layout.object_texel_size`` reads it (None is fine: the scene's)."""
+    if value is None:
         return None
     text = problem("texel_size", value)
     return None if text is None else text[:-1].replace(

@@ -8,6 +8,7 @@ or leaves them packed; :func:`write_images` writes them into a folder (the CLI's
 ``--out``).
 """
 
+import contextlib
 import os
 import shutil
 import tempfile
@@ -21,6 +22,18 @@ from .baked_state import baked_image
 FIRST_TILE = 1001
 
 
+def image_name(settings, obj, scene):
+    """The map image of ``obj``: the scene's (*Whole Scene* atlas) or its own."""
+    return f"ShadowMap {scene.name}" if settings.atlas_scope == 'SCENE' else f"ShadowMap {obj.name}"
+
+
+def block_image_name(settings, collection, scene):
+    """The image of a collection's instances (its blocks): the scene's, or with
+    *Per Object* one per instanced collection."""
+    return (f"ShadowMap {scene.name}" if settings.atlas_scope == 'SCENE'
+            else f"ShadowMap {collection.name} (instances)")
+
+
 def _check_page(k, size, pixels):
     width, height = (int(v) for v in size)
     array = np.asarray(pixels, np.float32)
@@ -30,6 +43,78 @@ def _check_page(k, size, pixels):
     return width, height, array
 
 
+#: scratch scenes made in this process (one per write of many pages, not one per page)
+scratch_scenes = 0
+
+
+class _Scratch:
+    """A scratch scene (its image settings write the EXRs), page images by size and a
+    temporary folder, shared by the pages written inside :func:`scratch`."""
+
+    def __init__(self):
+        global scratch_scenes
+        scratch_scenes += 1
+        self.scene = bpy.data.scenes.new("shadow_maps scratch scene")
+        settings = self.scene.render.image_settings
+        settings.file_format = 'OPEN_EXR'
+        settings.color_mode = 'RGBA'
+        settings.color_depth = '32'
+        settings.exr_codec = 'ZIP'
+        self.pages = {}
+        self.folder = tempfile.mkdtemp(prefix="shadow_maps_")
+
+    def page(self, width, height):
+        page = self.pages.get((width, height))
+        if page is None:
+            page = self.pages[width, height] = bpy.data.images.new(
+                "shadow_maps scratch page", width, height, alpha=True, float_buffer=True)
+        return page
+
+    def close(self):
+        for page in self.pages.values():
+            bpy.data.images.remove(page)
+        bpy.data.scenes.remove(self.scene)
+        shutil.rmtree(self.folder, ignore_errors=True)
+
+
+_scratch = None
+
+
+class _Handle:
+    def __init__(self, own):
+        self._own = own
+
+    def close(self):
+        global _scratch
+        if self._own and _scratch is not None:
+            made, _scratch = _scratch, None
+            made.close()
+        self._own = False
+
+
+def open_scratch():
+    """Start :func:`scratch` until the handle's ``close()`` (inside another: a handle
+    that closes nothing)."""
+    global _scratch
+    if _scratch is not None:
+        return _Handle(False)
+    _scratch = _Scratch()
+    return _Handle(True)
+
+
+@contextlib.contextmanager
+def scratch():
+    """The pages written inside (:func:`new_atlas_image`, :func:`write_exr`) share one
+    scratch scene, one page image per size and one temporary folder. Blender's removal
+    of a data-block walks the whole file for its users: a scene and an image made and
+    removed per page made writing the maps of N objects quadratic (issue 32, finding 12)."""
+    handle = open_scratch()
+    try:
+        yield _scratch
+    finally:
+        handle.close()
+
+
 def _write_exr(width, height, array, path):
     """Write one page as a linear float32 RGBA OpenEXR (ZIP) file.
 
@@ -37,20 +122,10 @@ def _write_exr(width, height, array, path):
     EXR (and flips the image to 'sRGB'), so ``save_render`` with a scratch scene's
     image settings is used instead: it writes scene-linear float32.
     """
-    page = bpy.data.images.new("shadow_maps scratch page", width, height, alpha=True,
-                               float_buffer=True)
-    scratch = bpy.data.scenes.new("shadow_maps scratch scene")
-    try:
-        settings = scratch.render.image_settings
-        settings.file_format = 'OPEN_EXR'
-        settings.color_mode = 'RGBA'
-        settings.color_depth = '32'
-        settings.exr_codec = 'ZIP'
+    with scratch() as work:
+        page = work.page(width, height)
         page.pixels.foreach_set(array.ravel())
-        page.save_render(path, scene=scratch)
-    finally:
-        bpy.data.scenes.remove(scratch)
-        bpy.data.images.remove(page)
+        page.save_render(path, scene=work.scene)
 
 
 write_exr = _write_exr  # public: one page to a float32 linear EXR file
@@ -74,7 +149,11 @@ def new_atlas_image(name, pages, pixels):
         raise ValueError("one pixel array per page is needed, and at least one page")
     checked = [_check_page(k, size, px) for k, (size, px) in enumerate(zip(pages, pixels))]
     tiled = len(checked) > 1
-    folder = tempfile.mkdtemp(prefix="shadow_maps_")
+    with scratch() as work:
+        return _load_pages(name, checked, tiled, work.folder)
+
+
+def _load_pages(name, checked, tiled, folder):
     stem = map_files.safe_filename(name)
     try:
         for k, (width, height, array) in enumerate(checked):
@@ -96,7 +175,10 @@ def new_atlas_image(name, pages, pixels):
             raise
         return image
     finally:
-        shutil.rmtree(folder, ignore_errors=True)
+        for k in range(len(checked)):
+            with contextlib.suppress(OSError):
+                os.unlink(os.path.join(folder, f"{stem}.{FIRST_TILE + k}.exr" if tiled
+                                       else f"{stem}.exr"))
 
 
 def _is_packed(image):
@@ -136,10 +218,11 @@ def _file_pattern(image, stem):
     return f"{stem}.<UDIM>.exr" if image.source == 'TILED' else f"{stem}.exr"
 
 
-def write_images(folder, images):
+def write_images(folder, images, progress=None):
     """Write {name: image} into a :class:`~..core.map_files.MapFolder` (names as
-    planned); returns {name: (stem, paths)}."""
-    return folder.write_maps(images, lambda name, stem: image_files(images[name], stem))
+    planned; ``progress(done, total)`` after each file); returns {name: (stem, paths)}."""
+    return folder.write_maps(images, lambda name, stem: image_files(images[name], stem),
+                             progress)
 
 
 def own_map_files():
@@ -179,12 +262,14 @@ def check_store(blend_filepath, scene_name, names):
     maps_folder(blend_filepath, scene_name).check_names(names)
 
 
-def store_images(images, blend_filepath, scene_name):
+def store_images(images, blend_filepath, scene_name, progress=None):
     """Keep {name: image} with the .blend: EXR files next to a saved one, else packed.
 
     The packed EXR data (from ``new_atlas_image``) is written out byte for byte, so
     the files are exactly the float32 linear pages; all files are written (or none,
     MapFileError / OSError) before any image changes.
+
+    ``progress(done, total)``: called after each file is written.
 
     Returns {name: the image's (relative) file path, or '' when packed}.
     """
@@ -201,7 +286,7 @@ def store_images(images, blend_filepath, scene_name):
             out[name] = ''
         return out
     folder = maps_folder(blend_filepath, scene_name)
-    written = write_images(folder, images)
+    written = write_images(folder, images, progress)
     out = {}
     for name, image in images.items():
         path = os.path.join(folder.folder, _file_pattern(image, written[name][0]))

@@ -10,6 +10,8 @@ reach further than one texel: the margin covers it.  ``docs/bake.md`` (Maps in
 Blender).
 """
 
+import contextlib
+
 from . import scene_io
 
 #: Pages of different sizes (UDIM tiles) get one size comparison each, up to this
@@ -24,10 +26,90 @@ def _page_sizes(image):
     return [(0, int(image.size[0]), int(image.size[1]))]
 
 
+class _Param(float):
+    """A constant of the lookup that depends on the image's pages (a page's size or
+    tile offset); ``key`` names it in :func:`_values`."""
+
+    def __new__(cls, value, key):
+        obj = float.__new__(cls, value)
+        obj.key = key
+        return obj
+
+
+class Sampler:
+    """One lookup :func:`add_bilinear` made: its image, the names of its image nodes and
+    of the sockets that hold its image's page constants ((node, input, key))."""
+
+    def __init__(self, image, textures, params):
+        self.image, self.textures, self.params = image, textures, params
+        self.values = _values(_page_sizes(image)) if params else {}
+
+
+#: the samplers made inside :func:`recording` (None: not recording)
+_records = None
+#: how many lookups :func:`add_bilinear` has built in this process (each is about 33
+#: node edits; a bake's writing builds one per shape, not one per object)
+built = 0
+
+
+@contextlib.contextmanager
+def recording():
+    """Collect the :class:`Sampler` of every :func:`add_bilinear` call inside."""
+    global _records
+    outer, _records = _records, []
+    try:
+        yield _records
+    finally:
+        _records = outer
+
+
+def _fallback(pages):
+    return len(pages) > MAX_PAGES or any(w <= 0 or h <= 0 for _, w, h in pages)
+
+
+def shape(image):
+    """What decides the nodes of an image's lookup (not their values): two images of
+    the same shape get lookups that differ only in their images and page constants."""
+    pages = _page_sizes(image)
+    form = ('LINEAR',) if _fallback(pages) else (
+        len(pages), len({p[1] for p in pages}) == 1, len({p[2] for p in pages}) == 1)
+    return (bool(image.get(TWO_SIDED_KEY)), bool(image.get(INSTANCED_KEY))) + form
+
+
+def _values(pages):
+    """{key: value} of the page constants of a lookup of ``pages`` (:class:`_Param`)."""
+    out = {}
+    for axis in (0, 1):
+        out['size', axis] = float(pages[0][1 + axis])
+    for i, (k, *wh) in enumerate(pages):
+        out['tile', i] = float(k)
+        for axis in (0, 1):
+            out['page', i, axis] = float(wh[axis])
+    return out
+
+
+def retarget(tree, samplers, images):
+    """Point the lookups ``samplers`` (made in ``tree`` or in the tree it was copied
+    from) at ``images`` ({old image's ``as_pointer()``: new image} of the same
+    :func:`shape`): their image nodes and page constants; a few edits instead of
+    building the nodes again."""
+    for sampler in samplers:
+        image = images[sampler.image.as_pointer()]
+        values = _values(_page_sizes(image))
+        nodes = tree.nodes
+        for name in sampler.textures:
+            nodes[name].image = image
+        for name, k, key in sampler.params:
+            if sampler.values.get(key) != values[key]:     # (unchanged: no edit)
+                nodes[name].inputs[k].default_value = values[key]
+        sampler.image, sampler.values = image, values
+
+
 class _Nodes:
     def __init__(self, tree, x, y):
         self.tree, self.x, self.y = tree, x, y
         self.count = 0
+        self.textures, self.params = [], []
 
     def new(self, kind, **props):
         n = self.tree.nodes.new(kind)
@@ -45,6 +127,8 @@ class _Nodes:
                 continue
             if isinstance(v, (int, float)):
                 n.inputs[k].default_value = float(v)
+                if isinstance(v, _Param):
+                    self.params.append((n.name, k, v.key))
             else:
                 self.tree.links.new(v, n.inputs[k])
         return n.outputs[0]
@@ -53,12 +137,12 @@ class _Nodes:
         """The page size along ``axis`` (0: width) of the tile index ``tile``."""
         sizes = [p[1 + axis] for p in pages]
         if len(set(sizes)) == 1 or tile is None:
-            return float(sizes[0])
+            return _Param(sizes[0], ('size', axis))
         out = None
-        for k, *wh in pages:
-            is_k = self.math('COMPARE', tile, float(k))        # 1 where tile == k
+        for i, (k, *wh) in enumerate(pages):
+            is_k = self.math('COMPARE', tile, _Param(k, ('tile', i)))   # 1 where tile == k
             is_k.node.inputs[2].default_value = 0.5
-            term = self.math('MULTIPLY', is_k, float(wh[axis]))
+            term = self.math('MULTIPLY', is_k, _Param(wh[axis], ('page', i, axis)))
             out = term if out is None else self.math('ADD', out, term)
         return out
 
@@ -75,9 +159,19 @@ UV_SHIFT = "shadow_maps_uv_shift"
 
 def add_bilinear(tree, image, location=(-700.0, 0.0), label="Shadow Maps"):
     """Add to ``tree`` a bilinear, unfiltered lookup of ``image`` on the
-    ``ShadowMap`` UVs; returns its colour output socket (linear RGB)."""
+    ``ShadowMap`` UVs; returns its colour output socket (linear RGB). Inside
+    :func:`recording` its :class:`Sampler` is recorded (for :func:`retarget`)."""
+    global built
+    built += 1
     x, y = location
     b = _Nodes(tree, x, y)
+    colour = _build(b, tree, image, label)
+    if _records is not None:
+        _records.append(Sampler(image, b.textures, b.params))
+    return colour
+
+
+def _build(b, tree, image, label):
     uv = b.new("ShaderNodeUVMap", uv_map=scene_io.UV_MAP)
     if image.get(TWO_SIDED_KEY):
         # faces baked on both sides: the back's chart where Eevee sees the back
@@ -101,9 +195,10 @@ def add_bilinear(tree, image, location=(-700.0, 0.0), label="Shadow Maps"):
         tree.links.new(shift.outputs["Vector"], add.inputs[1])
         uv_out = add.outputs[0]
     pages = _page_sizes(image)
-    if len(pages) > MAX_PAGES or any(w <= 0 or h <= 0 for _, w, h in pages):
+    if _fallback(pages):
         tex = b.new("ShaderNodeTexImage", image=image, interpolation='Linear',
                     extension='EXTEND', label=label)
+        b.textures.append(tex.name)
         tree.links.new(uv_out, tex.inputs["Vector"])
         tree.nodes.active = tex
         return tex.outputs["Color"]
@@ -126,6 +221,7 @@ def add_bilinear(tree, image, location=(-700.0, 0.0), label="Shadow Maps"):
             tree.links.new(sv, comb.inputs[1])
             tex = b.new("ShaderNodeTexImage", image=image, interpolation='Closest',
                         extension='EXTEND', label=label)
+            b.textures.append(tex.name)
             tree.links.new(comb.outputs[0], tex.inputs["Vector"])
             colours[dx, dy] = tex.outputs["Color"]
             if dx == dy == 0:

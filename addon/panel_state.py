@@ -16,7 +16,7 @@ import time
 import bpy
 from bpy.props import BoolProperty, FloatProperty, IntProperty, StringProperty
 
-from . import baked_state, estimates, map_mode, scene_io
+from . import baked_state, estimates, map_mode, mesh_layout, scene_io, wm_state
 
 #: Seconds without a new update before the figures are computed again.
 SETTLE = 0.25
@@ -68,8 +68,8 @@ class ShadowMapsPanelState(bpy.types.PropertyGroup):
 
 
 def state(context=None):
-    wm = (context or bpy.context).window_manager
-    return getattr(wm, "shadow_maps_panel", None) if wm is not None else None
+    """The panel's figures (``window_manager.shadow_maps_panel``), or None."""
+    return wm_state.group("shadow_maps_panel", context)
 
 
 def _targets(context, settings):
@@ -191,4 +191,4 @@ handlers = (("depsgraph_update_post", on_update), ("load_post", on_update))
 def stale_objects(context, depsgraph):
     """The scene's baked mesh objects whose maps no longer fit their evaluated mesh."""
     return [o for o in context.scene.objects if o.type in scene_io.BAKEABLE and baked_state.has_bake(o)
-            and scene_io.is_stale(o, depsgraph, cached=True)]
+            and mesh_layout.is_stale(o, depsgraph, cached=True)]

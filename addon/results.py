@@ -10,7 +10,8 @@ Eevee's picture: ``docs/bake.md`` (Maps in Blender).
 
 import bpy
 
-from . import directional, display, display_mesh, light_groups, map_sampler, materials, scene_io
+from . import (bake_scene, directional, display, display_mesh, light_groups, map_sampler,
+               materials, mesh_layout, scene_io)
 from .baked_state import (  # noqa: F401  (the record's read side, also results' API)
     DISPLAY_KIND_KEY, DISPLAY_SOURCE_KEY, DISPLAY_SPECULAR_KEY, HOOK_IMAGE_KEY, HOOK_KEY,
     HOOK_PREFIX, IMAGE_MODE_KEY, MODES, baked_image, has_bake, hook_record, image_mode,
@@ -32,11 +33,91 @@ class MaterialIndex:
             if image is not None:
                 self.add(image, material)
 
+        #: (kind, shapes...) -> [template material, its samplers, the images they show,
+        #: the links cut from its outputs] or the exception its build raised
+        self._templates = {}
+        self._drops = []
+
     def of(self, image):
         return list(self._by_image.get(image.as_pointer(), ()))
 
+    def made_like(self, key, images, build):
+        """A new material for ``images`` (the map image first): the first call of a
+        ``key`` and images' shapes (:func:`.map_sampler.shape`) builds a private
+        template with ``build()`` (a material showing ``images``; what it raises is
+        raised again for every later call of the same key), every call returns a copy
+        of it, its lookups pointed at ``images`` first (:func:`.map_sampler.retarget`).
+
+        Blender updates a node tree after each edit made from Python at a cost that
+        grows with the materials in the file: building each of N materials' nodes
+        made the writing quadratic (issue 32, finding 12); a copy and a few edits
+        of one template do not."""
+        full = (key,) + tuple(map_sampler.shape(i) for i in images)
+        entry = self._templates.get(full)
+        if isinstance(entry, Exception):
+            raise entry
+        if entry is None:
+            try:
+                with map_sampler.recording() as samplers:
+                    template = build()
+            except Exception as error:
+                self._templates[full] = error
+                raise
+            template.name = TEMPLATE_NAME
+            entry = self._templates[full] = [template, samplers, list(images),
+                                             _cut_outputs(template.node_tree)]
+        template, samplers, shown, cut = entry
+        if [i.as_pointer() for i in shown] != [i.as_pointer() for i in images]:
+            map_sampler.retarget(template.node_tree, samplers,
+                                 {old.as_pointer(): new for old, new in zip(shown, images)})
+            entry[2] = list(images)
+        material = template.copy()
+        material.use_fake_user = False
+        tree = material.node_tree
+        for from_node, k, to_node, j in cut:        # one update of the new tree each
+            tree.links.new(tree.nodes[from_node].outputs[k], tree.nodes[to_node].inputs[j])
+        return material
+
+    def drop(self, material):
+        """:func:`drop_if_unused` of ``material`` at :meth:`release`, with the others."""
+        self._drops.append(material)
+
+    def release(self):
+        """At the end of a write: remove the templates of :meth:`made_like`, then the
+        materials :meth:`drop` was given that nothing uses, and then their images
+        nothing uses, all in one pass each (Blender's removal of one data-block walks
+        the whole file: one removal per object made a rebake of N objects quadratic)."""
+        templates = [e[0] for e in self._templates.values()
+                     if not isinstance(e, Exception) and alive(e[0])]
+        self._templates = {}
+        drops, self._drops = self._drops, []
+        materials = {m.as_pointer(): m for m in drops
+                     if m is not None and alive(m) and is_hook_material(m) and m.users == 0}
+        images = [m.get(HOOK_IMAGE_KEY) for m in materials.values()]
+        bpy.data.batch_remove(templates + list(materials.values()))
+        _remove_unused_images([i for i in images if i is not None])
+
     def add(self, image, material):
         self._by_image.setdefault(image.as_pointer(), []).append(material)
+
+
+def _cut_outputs(tree):
+    """Remove the links into ``tree``'s material outputs; returns them as [(from node
+    name, output index, to node name, input index)]. Blender's update after an edit
+    of a tree whose output it changes walks every node tree of the file (its cost
+    grows with the materials); with nothing reaching the output it stays in the tree."""
+    def index(sockets, socket):
+        return [s.as_pointer() for s in sockets].index(socket.as_pointer())
+    links = [l for l in tree.links if l.to_node.type == 'OUTPUT_MATERIAL']
+    cut = [(l.from_node.name, index(l.from_node.outputs, l.from_socket), l.to_node.name,
+            index(l.to_node.inputs, l.to_socket)) for l in links]
+    for link in links:
+        tree.links.remove(link)
+    return cut
+
+
+#: the name of :meth:`MaterialIndex.made_like`'s private templates (removed after a write)
+TEMPLATE_NAME = "shadow_maps template"
 
 
 def _candidates(image, index):
@@ -48,12 +129,22 @@ def hook_material(image, index=None):
     for material in _candidates(image, index):
         if material.get(HOOK_IMAGE_KEY) == image and material.node_tree is not None:
             return material
-    material = bpy.data.materials.new(HOOK_PREFIX + image.name)
+    if index is not None and not light_groups.group_images(image):
+        material = index.made_like(('HOOK',), [image], lambda: _new_hook(image))
+    else:
+        material = _new_hook(image)
+    material.name = HOOK_PREFIX + image.name
     if index is not None:
         index.add(image, material)
+    material[HOOK_IMAGE_KEY] = image
+    return material
+
+
+def _new_hook(image):
+    """A new material showing ``image`` as emission (no hook record on it)."""
+    material = bpy.data.materials.new(HOOK_PREFIX + image.name)
     if bpy.app.version < (5, 0, 0):
         material.use_nodes = True
-    material[HOOK_IMAGE_KEY] = image
     tree = material.node_tree
     tree.nodes.clear()
     colour = light_groups.add_sum(tree, image, (-1100.0, 0.0))
@@ -91,22 +182,28 @@ def display_material(user, image, specular=False, warnings=None, index=None):
         return found
     label = "(no material)" if user is None else user.name
     material = None
+    images = [image] + [d for d in (directional.direction_image(image),) if d is not None]
+    templated = index is not None and not light_groups.group_images(image)
     if materials.uses_nodes(user):
-        material = user.copy()
-        material.use_fake_user = False
         try:
-            display.convert(material, image, specular)
+            if templated:
+                material = index.made_like(('COPY', user.as_pointer(), bool(specular)),
+                                           images, lambda: _converted(user, image, specular))
+            else:
+                material = _converted(user, image, specular)
             kind = 'COPY'
         except display.Unsupported as error:
-            bpy.data.materials.remove(material)
-            material = None
             where = f", node '{error.node.name}'" if error.node is not None else ""
             if warnings is not None:
                 warnings.append(f"material '{user.name}'{where}: {error.reason}; its "
                                 "lighting map is shown with its mean colour")
     if material is None:
-        material = bpy.data.materials.new("shadow_maps display")
-        display.build_mean(material, image, materials.surface_of(user)["albedo"])
+        albedo = tuple(float(c) for c in materials.surface_of(user)["albedo"])
+        if templated:
+            material = index.made_like(('MEAN', albedo), images,
+                                       lambda: _mean(image, albedo))
+        else:
+            material = _mean(image, albedo)
         kind = 'MEAN'
     material.name = f"{HOOK_PREFIX}{image.name} {label}"
     material[HOOK_IMAGE_KEY] = image
@@ -116,6 +213,26 @@ def display_material(user, image, specular=False, warnings=None, index=None):
         material[DISPLAY_SOURCE_KEY] = user
     if index is not None:
         index.add(image, material)
+    return material
+
+
+def _converted(user, image, specular):
+    """A copy of the user's material showing the lighting ``image`` (:func:`.display.convert`;
+    Unsupported: nothing is left)."""
+    material = user.copy()
+    material.use_fake_user = False
+    try:
+        display.convert(material, image, specular)
+    except display.Unsupported:
+        bpy.data.materials.remove(material)
+        raise
+    return material
+
+
+def _mean(image, albedo):
+    """A material showing the lighting ``image`` times the colour ``albedo``."""
+    material = bpy.data.materials.new("shadow_maps display")
+    display.build_mean(material, image, albedo)
     return material
 
 
@@ -203,7 +320,10 @@ def hook_up(obj, image, mode=None, specular=False, warnings=None, index=None):
         slot.material = material
     for material in old:
         if material not in shown:
-            drop_if_unused(material)
+            if index is not None:
+                index.drop(material)           # removed with the others at its release
+            else:
+                drop_if_unused(material)
     display_mesh.attach(obj)        # modifiers that change the topology: the helper's UVs
     return shown[0] if shown else None
 
@@ -271,6 +391,19 @@ def drop_if_unused(material):
         _remove_image(image)
 
 
+def _remove_unused_images(images):
+    """:func:`_remove_image` of every image of ``images`` that nothing uses, in one
+    pass (then their direction and light group images nothing uses, in another)."""
+    unused = {i.as_pointer(): i for i in images if alive(i) and i.users == 0}
+    parts = []
+    for image in unused.values():
+        parts += [gi for _, gi in light_groups.group_images(image)]
+        parts.append(directional.direction_image(image))
+    bpy.data.batch_remove(list(unused.values()))
+    parts = {p.as_pointer(): p for p in parts if p is not None and alive(p)}
+    bpy.data.batch_remove([p for p in parts.values() if p.users == 0])
+
+
 def _remove_image(image):
     """Remove a bake's image, then its light groups' images nothing else uses."""
     parts = [gi for _, gi in light_groups.group_images(image)]
@@ -317,7 +450,7 @@ def clear(obj):
         changed = True
     if display_mesh.remove(obj):
         changed = True
-    if obj.type == 'MESH' and scene_io.remove_layout_data(obj.data):
+    if obj.type == 'MESH' and mesh_layout.remove_layout_data(obj.data):
         changed = True
     return changed
 
@@ -326,7 +459,7 @@ def clear_instancer(empty):
     """Remove what a bake of its collection instances put on an instancing empty
     (its UV shift and the collection record). Returns True if anything was there."""
     changed = False
-    for key in (map_sampler.UV_SHIFT, scene_io.INSTANCER_KEY):
+    for key in (map_sampler.UV_SHIFT, bake_scene.INSTANCER_KEY):
         if key in empty.keys():
             del empty[key]
             changed = True
@@ -338,7 +471,7 @@ def clear_instancer(empty):
 def has_shadow_maps_data(obj):
     """True when ``clear`` would remove something from ``obj``."""
     if obj.type == 'EMPTY':
-        return any(k in obj.keys() for k in (map_sampler.UV_SHIFT, scene_io.INSTANCER_KEY))
+        return any(k in obj.keys() for k in (map_sampler.UV_SHIFT, bake_scene.INSTANCER_KEY))
     if hook_record(obj) is not None or display_mesh.helper_of(obj) is not None:
         return True
     if display_mesh.modifiers_of(obj):
@@ -349,6 +482,6 @@ def has_shadow_maps_data(obj):
     return (mesh.uv_layers.get(scene_io.UV_MAP) is not None
             or mesh.attributes.get(scene_io.FACE_ATTRIBUTE) is not None
             or mesh.color_attributes.get(scene_io.CLUSTER_COLOR_ATTRIBUTE) is not None
-            or scene_io.LAYOUT_KEY in mesh.keys())
+            or mesh_layout.LAYOUT_KEY in mesh.keys())
 
 

@@ -80,16 +80,16 @@ def main():
     import _path  # noqa: F401  (the checkout as package shadow_maps)
     import bpy
     import shadow_maps
-    from bench_scale import _scene
+    from bench_scale import atrium_scene
     from shadow_maps.addon import bake_session, scene_io
     from shadow_maps.core import executors, visibility
     shadow_maps.register()
-    _scene(args.texel, 1, args.albedo)
+    atrium_scene(args.texel, 1, args.albedo)
     counts = _Counts(visibility)
     objects = scene_io.target_objects(bpy.context, 'ALL')
     session = bake_session.BakeSession(bpy.context, objects,
                                        executor=executors.SerialExecutor())
-    session._indirect_executor = lambda: None          # the indirect pass here too
+    session.indirect_executor = lambda: None          # the indirect pass here too
     seconds = dict.fromkeys(PHASES, 0.0)
     profiler = None
     if args.profile:

@@ -22,7 +22,9 @@ sampled every 0.25 s over the process tree, the figure the 4 GB target is about)
 images of our maps' sizes, the same margin) at each ``--spp``; every set of
 maps is shown the same way (our images and Emission display, their pixels
 replaced by Cycles', rendered by Eevee from the scene camera) and compared with
-a path-traced Cycles render of the live scene (``--reference-spp``), all with
+a path-traced Cycles render of the live scene (``--reference-spp``, rendered as
+two halves of seeds 0 and 1: their mean, and half their difference as the
+reference's own noise, printed with our error net of it), all with
 ``--bounces`` diffuse bounces, over the pixels that show one flat face of one
 object (``tests/blender/render_compare.py``): relative RMSE and mean per
 channel.  Timings are the bakes' own (ours the operator from the scene to its
@@ -85,7 +87,9 @@ class _TreePeak:
         return max(self.peak, _tree_rss_mb())
 
 
-def _scene(texel, workers, albedo=None):
+def atrium_scene(texel, workers, albedo=None):
+    """The atrium built fresh in this Blender, every object baked at ``texel``
+    (``albedo``: every surface that grey); also bench_rays.py's scene."""
     import bpy  # noqa: F401
     import build_samples
     scene = build_samples.build_atrium()
@@ -107,7 +111,7 @@ def bake_once(texel, workers):
     import shadow_maps
     from shadow_maps.addon import bake_session, scene_io
     shadow_maps.register()
-    scene = _scene(texel, workers)
+    scene = atrium_scene(texel, workers)
     objects = scene_io.target_objects(bpy.context, 'ALL')
     n_tris = sum(len(o.data.polygons) for o in objects)
     t0 = time.perf_counter()
@@ -203,7 +207,7 @@ def compare(texel, spp_list, reference_spp, size, workers, bounces, albedo=None)
     import render_compare as rc
     from shadow_maps.addon import results
     shadow_maps.register()
-    scene = _scene(texel, workers, albedo)
+    scene = atrium_scene(texel, workers, albedo)
     scene.shadow_maps.indirect_bounces = bounces
     objects = [o for o in scene.objects if o.type == 'MESH']
     t0 = time.perf_counter()
@@ -221,8 +225,13 @@ def compare(texel, spp_list, reference_spp, size, workers, bounces, albedo=None)
     mask = rc.comparison_mask(scene, size, set())
     ours_img, _ = rc.render_linear(scene, rc.eevee_engine(), size, samples=16)
     bpy.ops.shadow_maps.live_lighting()
-    reference, ref_seconds = rc.render_linear(scene, 'CYCLES', size, samples=reference_spp,
-                                              max_bounces=bounces)
+    # the reference in two halves of other seeds: their mean, and its own noise (half
+    # their difference: what a reference of this many samples adds to every error)
+    halves = [rc.render_linear(scene, 'CYCLES', size, samples=max(1, reference_spp // 2),
+                               max_bounces=bounces, seed=seed) for seed in (0, 1)]
+    reference = 0.5 * (halves[0][0] + halves[1][0])
+    ref_seconds = halves[0][1] + halves[1][1]
+    ref_noise = 0.5 * rc.relative_rmse(halves[0][0], halves[1][0], mask)[0]
     rows = [("ours", ours_seconds) + rc.relative_rmse(ours_img, reference, mask)]
     baked = []
     for spp in spp_list:
@@ -237,7 +246,7 @@ def compare(texel, spp_list, reference_spp, size, workers, bounces, albedo=None)
         img, _ = rc.render_linear(scene, rc.eevee_engine(), size, samples=16)
         rows.append((f"Cycles {spp} spp", seconds) + rc.relative_rmse(img, reference, mask))
     return dict(texel=texel, texels=int(texels), size=size, reference_spp=reference_spp,
-                bounces=bounces, reference_seconds=ref_seconds,
+                bounces=bounces, reference_seconds=ref_seconds, reference_noise=ref_noise,
                 rows=[dict(name=r[0], seconds=r[1], rmse=r[2], mean=list(map(float, r[3])),
                            pixels=r[4]) for r in rows])
 
@@ -313,6 +322,10 @@ def main():
             print(f"  {row['name']:18s} {row['seconds']:8.1f} s   relative RMSE "
                   f"{100 * row['rmse']:5.2f} %   mean {mean} %   ({row['pixels']} px)")
         ours, cycles = r["rows"][0], r["rows"][1:]
+        noise = r["reference_noise"]
+        net = max(0.0, ours["rmse"] ** 2 - noise ** 2) ** 0.5
+        print(f"  the reference's own noise {100 * noise:.2f} % (half the RMSE between its two "
+              f"halves, seeds 0 and 1); ours net of it {100 * net:.2f} %")
         seconds, how = time_to_error(ours["rmse"], [(c["seconds"], c["rmse"]) for c in cycles])
         print(f"  Cycles' time to reach our error ({100 * ours['rmse']:.2f} %): "
               f"{seconds:.1f} s ({how}); ratio to our time: {seconds / ours['seconds']:.2f}",

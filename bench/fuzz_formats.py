@@ -4,9 +4,9 @@ Usage::
 
     nice -n 19 .venv/bin/python bench/fuzz_formats.py [--inputs 1000000] [--seed 0]
 
-Inputs are the test suite's generators (``tests/core/test_htf.py``,
-``tests/core/test_fac.py``): valid files, mutated valid files (line, token and
-byte edits), token soups and random bytes. Each HTF/HPF input is read as
+Inputs are the test suite's generators (``tests/core/format_mutations.py``,
+also used by ``test_htf.py`` and ``test_fac.py``): valid files, mutated valid
+files (line, token and byte edits), token soups and random bytes. Each HTF/HPF input is read as
 ``.htf`` and as ``.hpf``; the reader's result (soup, or HTFError line and
 message) must equal the line-by-line reference parser's, an accepted soup must
 round-trip, an error must be one line naming the file and a line of the input.
@@ -34,10 +34,10 @@ import _path  # noqa: E402,F401  (registers the package ``shadow_maps``)
 
 import numpy as np  # noqa: E402
 
-import test_fac as tf  # noqa: E402
+import format_mutations as fm  # noqa: E402
 import htf_reference  # noqa: E402
-import test_htf as th  # noqa: E402
-from shadow_maps.core import fac, htf, htf_check  # noqa: E402
+from shadow_maps.core import fac, htf  # noqa: E402
+from shadow_maps.core.htf import check as htf_check  # noqa: E402
 
 
 def long_digits(rng, data):
@@ -51,34 +51,30 @@ def long_digits(rng, data):
 
 def htf_input(rng):
     if rng.random() < 0.125:
-        data, _ = th._valid_file(rng)
+        data, _ = fm.valid_htf(rng)
         return long_digits(rng, data)
     kind = rng.integers(0, 6)
     if kind == 0:
         return bytes(rng.integers(0, 256, int(rng.integers(0, 120)), dtype=np.uint8))
     if kind == 1:
-        n = int(rng.integers(0, 40))
-        text = "".join(str(t) + str(s) for t, s in zip(rng.choice(th._TOKENS, n),
-                                                      rng.choice(th._SEPS, n)))
+        text = fm.token_text(rng, fm.HTF_TOKENS, fm.HTF_SEPS)
         if rng.random() < 0.5:
             text = str(rng.choice(["3 1\n", "4 2\n", "0 0\n", "1 0\n"])) + text
         return text.encode("utf-8", "surrogatepass")
-    data, _ = th._valid_file(rng)
-    return data if kind == 5 else th._mutate(rng, data)
+    data, _ = fm.valid_htf(rng)
+    return data if kind == 5 else fm.mutate_htf(rng, data)
 
 
 def fac_input(rng):
     if rng.random() < 0.125:
-        return long_digits(rng, tf.valid_fac(rng).encode("utf-8"))
+        return long_digits(rng, fm.valid_fac(rng).encode("utf-8"))
     kind = rng.integers(0, 5)
     if kind == 0:
         return bytes(rng.integers(0, 256, int(rng.integers(0, 120)), dtype=np.uint8))
     if kind == 1:
-        n = int(rng.integers(0, 40))
-        return "".join(str(t) + str(s) for t, s in zip(rng.choice(tf.FAC_TOKENS, n),
-                                                      rng.choice(tf.FAC_SEPS, n))).encode()
-    text = tf.valid_fac(rng)
-    return (text if kind == 4 else tf.mutate_fac(rng, text)).encode("utf-8")
+        return fm.token_text(rng, fm.FAC_TOKENS, fm.FAC_SEPS).encode()
+    text = fm.valid_fac(rng)
+    return (text if kind == 4 else fm.mutate_fac(rng, text)).encode("utf-8")
 
 
 def check_htf_case(data, name):
@@ -162,7 +158,7 @@ def main(argv=None):
         c = counts["fac"]
         c["inputs"] += 1
         try:
-            c[tf.check_fac_case(data)] += 1
+            c[fm.check_fac_case(data)] += 1
         except Exception:
             c["anything else"] += 1
             if len(examples) < 10:

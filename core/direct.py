@@ -29,7 +29,7 @@ import math
 
 import numpy as np
 
-from . import directional as _directional
+from . import light_vectors as _light_vectors
 from . import environment as _env
 from . import light_irradiance as _li
 from . import packed_keys
@@ -166,7 +166,7 @@ def direct_irradiance(points, normals, emitters, tracer=None, quality=1.0, spaci
     first_stage : bool
         Also return the irradiance before the ring's second look.
     directions : bool
-        Also return each side's summed light vectors (`directional.light_vector`
+        Also return each side's summed light vectors (`light_vectors.light_vector`
         of every emitter with a direction, its final irradiance).
 
     Returns
@@ -220,11 +220,11 @@ def direct_irradiance(points, normals, emitters, tracer=None, quality=1.0, spaci
                     if world:
                         if part == "sun" and sun_dir is not None:
                             l = np.broadcast_to(sun_dir, P.shape)
-                            dirs[side] += _directional.light_vector(E, l, Ns)
+                            dirs[side] += _light_vectors.light_vector(E, l, Ns)
                     else:
-                        l = _directional.emitter_directions(em, P)
+                        l = _light_vectors.emitter_directions(em, P)
                         if l is not None:
-                            dirs[side] += _directional.light_vector(E, l, Ns)
+                            dirs[side] += _light_vectors.light_vector(E, l, Ns)
                 first[side] += got_first
                 out[side] += got
     extra = tuple(dirs) if dirs is not None else ()

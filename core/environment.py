@@ -72,7 +72,7 @@ SKY_FIRST = 64
 SKY_RAYS = 4
 #: A receiver whose first sky rays are all blocked takes this many times as many
 #: before it is taken as seeing no sky (`_fraction`): the direct pass's edge test
-#: (`bake_tasks.abrupt_texels`) reads a receiver that missed a window among others
+#: (`bake.tasks.abrupt_texels`) reads a receiver that missed a window among others
 #: that saw it as a light edge, and its texel mean takes first-stage rays only.
 SKY_DARK = 4
 #: Sky blocks of the E0 sum (rows, columns) at most.
@@ -114,6 +114,15 @@ class Environment:
             if R.ndim != 3 or R.shape[2] != 3 or R.shape[0] < 1 or R.shape[1] < 1:
                 raise ValueError("radiance must be an (H, W, 3) map")
             self.radiance = np.ascontiguousarray(R)
+
+    def parts(self):
+        """The sun and sky split of this world (:class:`_Parts`), made once and made
+        again when ``radiance`` or ``color`` change (kept on the object, not a field)."""
+        p = getattr(self, "_parts", None)
+        if p is None or p[0] is not self.radiance or not np.array_equal(p[1], self.color):
+            p = (self.radiance, self.color.copy(), _Parts(self))
+            object.__setattr__(self, "_parts", p)
+        return p[2]
 
     def mean_radiance(self):
         """(3,) mean radiance over the sphere (solid-angle weighted)."""
@@ -212,11 +221,8 @@ class _Parts:
 
 
 def parts_of(env):
-    p = getattr(env, "_parts", None)
-    if p is None or p[0] is not env.radiance or not np.array_equal(p[1], env.color):
-        p = (env.radiance, env.color.copy(), _Parts(env))
-        object.__setattr__(env, "_parts", p)
-    return p[2]
+    """``env``'s sun and sky split (:meth:`Environment.parts`)."""
+    return env.parts()
 
 
 def _per_normal(fn, N):

@@ -113,6 +113,9 @@ def _hemicube_worker(ref, points, normals, items, n_items, res, shares=False):
 
 
 # -- factor batches, here or in worker processes ---------------------------------
+# A worker process's own cache: tracers by the triangles' content hash (and backend),
+# two at most. The key names immutable data, so an entry never goes out of date;
+# nothing outside the process reads or resets it (a new process starts empty).
 _TRACERS = {}          # worker side: triangles hash -> tracer (two at most)
 
 

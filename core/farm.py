@@ -34,7 +34,7 @@ from . import map_points
 from . import packed_keys
 from . import task_cache as task_cache_mod
 from . import visibility
-from .bake_tasks import TaskResult
+from .bake.tasks import TaskResult
 from .farm_worker import (FarmError, check_environment, core_digest, core_zip, environment,
                           face_task, verified, worker_info, worker_stats)
 

@@ -12,6 +12,7 @@ Nothing here imports Dask or Blender.
 from __future__ import annotations
 
 import collections
+import functools
 import hashlib
 import importlib.metadata
 import importlib.resources
@@ -30,9 +31,9 @@ from . import executors as executors_mod
 from . import farm_trust
 from . import plain as plain_mod
 from . import views as views_mod
-from .bake_input import BakeInput
-from .bake_tasks import Context, Task, run_task
-from .bake_worker import result_fields
+from .bake.input import BakeInput
+from .bake.tasks import Context, Task, run_task
+from .bake.worker import result_fields
 from . import visibility
 
 __all__ = ["FarmError", "core_digest", "core_zip", "environment", "check_environment",
@@ -44,30 +45,40 @@ class FarmError(RuntimeError):
 
 
 # --------------------------------------------------------- environment ---
-_DIGEST = []
-_ENV = []
 
 
 def _sources():
-    """``[(name, bytes)]`` of this package's ``*.py`` files, sorted by name."""
-    root = importlib.resources.files(__package__)
-    return sorted((p.name, p.read_bytes()) for p in root.iterdir()
-                  if p.name.endswith(".py") and p.is_file())
+    """``[(path, bytes)]`` of this package's ``*.py`` files and its subpackages'
+    (directories with an ``__init__.py``, at any depth), ``path`` relative with
+    ``/``, sorted: the same list on every machine."""
+    out = []
+
+    def walk(folder, prefix):
+        for p in folder.iterdir():
+            if p.is_file() and p.name.endswith(".py"):
+                out.append((prefix + p.name, p.read_bytes()))
+            elif p.is_dir() and p.joinpath("__init__.py").is_file():
+                walk(p, prefix + p.name + "/")
+
+    walk(importlib.resources.files(__package__), "")
+    return sorted(out)
 
 
+@functools.lru_cache(maxsize=None)
 def core_digest():
-    """SHA-1 (hex) of this core package's sources, as loaded in this process."""
-    if not _DIGEST:
-        h = hashlib.sha1()
-        for name, data in _sources():
-            h.update(name.encode() + b"\0" + hashlib.sha1(data).digest())
-        _DIGEST.append(h.hexdigest())
-    return _DIGEST[0]
+    """SHA-1 (hex) of this core package's sources (subpackages included: the
+    relative path and content of every file :func:`core_zip` ships), as loaded
+    in this process (computed once)."""
+    h = hashlib.sha1()
+    for name, data in _sources():
+        h.update(name.encode() + b"\0" + hashlib.sha1(data).digest())
+    return h.hexdigest()
 
 
 def core_zip():
-    """This core's ``*.py`` as package :data:`.executors.ALIAS`, zip bytes
-    (deterministic: fixed timestamps, sorted names)."""
+    """This core's ``*.py``, subpackages included, as package
+    :data:`.executors.ALIAS`, zip bytes (deterministic: fixed timestamps, sorted
+    names)."""
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
         for name, data in _sources():
@@ -91,13 +102,17 @@ def environment():
     ``numpy``, ``distributed``, ``backends`` (usable visibility backends),
     ``embreex`` (version or None), plus ``host`` and ``pid``.
     """
-    if not _ENV:
-        _ENV.append({"core": core_digest(), "core_version": CORE_VERSION,
-                     "python": "%d.%d" % sys.version_info[:2], "numpy": np.__version__,
-                     "distributed": _version("distributed"),
-                     "backends": visibility.available_backends(),
-                     "embreex": _version("embreex"), "host": platform.node()})
-    return dict(_ENV[0], pid=os.getpid())
+    return dict(_process_environment(), pid=os.getpid())
+
+
+@functools.lru_cache(maxsize=None)
+def _process_environment():
+    """:func:`environment` less the pid, found once per process (callers copy it)."""
+    return {"core": core_digest(), "core_version": CORE_VERSION,
+            "python": "%d.%d" % sys.version_info[:2], "numpy": np.__version__,
+            "distributed": _version("distributed"),
+            "backends": visibility.available_backends(),
+            "embreex": _version("embreex"), "host": platform.node()}
 
 
 def check_environment(want, have):
@@ -138,6 +153,11 @@ def _decode(blob):
 
 
 # ---------------------------------------------------------- worker side ---
+# Process-local caches of a farm worker: scenes and face contexts keyed by content
+# hash (a key names immutable data, so a cached entry is never out of date), a few
+# at most, and counters of this process's work (`worker_stats`). They are the
+# worker process's own, not state of the add-on: nothing outside the worker reads
+# or resets them, and a new process starts empty.
 _W_LOCK = threading.Lock()
 _SCENES = collections.OrderedDict()     # scene hash -> [plain dict, tracer]
 _FACES = collections.OrderedDict()      # (scene, face, irradiance, quality) -> context
@@ -215,7 +235,7 @@ def face_task(blob, scene_hash, specs, face_hashes, rows, quality, irradiance, e
     """Worker entry: one task's values (docs/farm.md, How a task travels), its faces numbered
     0..k-1 in task order and its triangles as the sub-input's.
 
-    Returns the :class:`.bake_tasks.TaskResult` fields after ``index`` (texel keys and
+    Returns the :class:`.bake.tasks.TaskResult` fields after ``index`` (texel keys and
     triangles local to the task: the client maps them back), then their
     :func:`.farm_trust.tag` under ``nonce`` and ``key`` (the client's check)."""
     with _W_LOCK:

@@ -2,10 +2,12 @@
 
 Three levels, all made of map vertices: **texels** (every baked map vertex,
 :mod:`.texels`: what the maps finally hold), **elements** (on each face a grid of map
-vertices every ``stride`` texels: the receivers of :class:`.radiosity.Solver`) and
+vertices every ``stride`` texels, :func:`.element_grid.build_elements`: the receivers
+of :class:`.radiosity.Solver`) and
 **patches** (blocks of ``patch`` x ``patch`` elements: the shooters, :mod:`.patches`).
 :class:`Indirect` builds them, solves with occluded analytic or hemicube factors
-(:mod:`.factor_pool`), and gives every texel's indirect irradiance ((N, 3) linear RGB,
+(:mod:`.factor_pool`; the rows computed before the first shot: :mod:`.factor_rows`),
+and gives every texel's indirect irradiance ((N, 3) linear RGB,
 W/m^2; :mod:`.texel_stage`) and the direct bake's pages with it added.  Deterministic,
 whatever the executor.  What it computes, why, and its cost: ``docs/bake.md``,
 "Inter-reflection".
@@ -22,14 +24,16 @@ from . import patches as patches_mod
 from . import radiosity
 from . import map_points
 from . import cover
+from . import lighting_maps
+from . import factor_rows
 from . import source_split
 from . import texels as texels_mod
 from . import texel_stage
-from .element_grid import axis_nodes, nearest_node
+from .element_grid import BURIAL_PROBE, build_elements
 from .factor_pool import FactorPool, HitItems
 
-__all__ = ["Indirect", "add_to_pages", "hidden_shift", "choose_stride", "balance_rows",
-           "REACH_CLIP", "BALANCE_GAIN"]
+__all__ = ["Indirect", "add_to_pages", "bake_pages", "hidden_shift", "choose_stride",
+           "REACH_CLIP"]
 
 #: Largest gain on what elements pass on of a shot (its measured reach over the
 #: factors' sum; a shot is never passed on above what lands, however small the sum).
@@ -37,27 +41,6 @@ REACH_CLIP = 1.5
 #: ``form_factors='auto'`` takes analytic factors up to this many element x patch
 #: pairs, the hemicube beyond (docs/bake.md: where each is faster).
 ANALYTIC_PAIRS = 10_000_000
-#: An element's node that sees more than this fraction of its test rays meet the
-#: unlit side of surfaces is hidden: the element receives at another of its texels.
-HIDDEN = 0.5
-#: Test rays per node (and per candidate texel) of that check.
-BURIAL_PROBE = 16
-#: The hemicube's patches that carry the first :data:`EXACT_SHARE` of the first
-#: bounce's power (at most :data:`EXACT_PATCHES` of them) get analytic factors
-#: (`Indirect._exact_steps`).
-EXACT_SHARE = 0.9
-EXACT_PATCHES = 256
-#: ... from receivers farther than this many patch radii (nearer ones, beside a
-#: junction, keep the hemicube's: it resolves a near patch well, and point
-#: factors there miss light that goes into the corner).
-EXACT_NEAR = 4.0
-#: Largest gain (and 1 / the largest loss) :func:`balance_rows` gives a row.
-BALANCE_GAIN = 4.0
-#: Hemicube resolution of the shares analytic rows are balanced to.
-BALANCE_RES = 16
-#: World share of a hemicube beyond which analytic rows keep their own sum
-#: (plus what the hemicube sees lost), see :func:`balance_rows`.
-BALANCE_OPEN = 0.02
 
 
 def choose_stride(n_texels, max_elements):
@@ -128,7 +111,7 @@ class Indirect:
         0: off.
     balance : bool
         Balance every element's row of factors to the share of its hemisphere
-        that meets baked surfaces (:func:`balance_rows`): light the factors drop
+        that meets baked surfaces (:func:`.factor_rows.balance_rows`): light the factors drop
         at junctions and cracks is not lost.
     split : bool
         Shoot the first bounce of patches whose texels' light is not uniform
@@ -159,13 +142,13 @@ class Indirect:
         self.split = bool(split)
         self.balance = bool(balance)
         #: (Ne, 3) elements' hemicube shares (world, other, lost) and (Ne,) the
-        #: gains :func:`balance_rows` gave their rows; None before the factors
+        #: gains :func:`.factor_rows.balance_rows` gave their rows; None before the factors
         self.row_shares = None
         self.row_gain = None
         #: counts of :func:`.source_split.split_correction` (patches split, element x
         #: patch pairs given occluded factors); None before it ran
         self.split_stats = None
-        #: patches given analytic factors among the hemicube's (`_exact_steps`)
+        #: patches given analytic factors among the hemicube's (`factor_rows.exact_steps`)
         self.exact_patches = 0
         self._reach_all = None                  # (M,) patch_reach of every patch, once
         self.input = bake_input
@@ -244,7 +227,7 @@ class Indirect:
             return
         self._prepared = True
         rc, sv = self.elements, self.solver
-        split = self.split and self._options["bounces"] != 0
+        split = self.splits
         part = 0.8 if split else 1.0          # of the progress: factors, then the split
         if self.form_factors == "hemicube":
             items = self._hit_items()
@@ -259,8 +242,11 @@ class Indirect:
                 yield 0.9 * part * b / len(rc)
             self._set_shares(shares)
             if self.balance:
-                self.row_gain = balance_rows(rows, shares, dead=self._dead_patches())
-            yield from texels_mod.within(self._exact_steps(rows), 0.9 * part, part)
+                self.row_gain = factor_rows.balance_rows(
+                    rows, shares, dead=factor_rows.dead_patches(sv, rc))
+            self.exact_patches = yield from texels_mod.within(factor_rows.exact_steps(
+                rows, sv, rc, self.pool, self.solver_polygons, self.patch_contours),
+                0.9 * part, part)
             self._hc_columns = rows
             sv.set_matrix(rows)
             sv.set_landing((rc.area @ rows) / sv.patch_area)
@@ -268,10 +254,12 @@ class Indirect:
             if self.balance and sv.matrix is not None:
                 # every column now (the solve would shoot nearly every patch), rows
                 # balanced to what a hemicube at each element sees of the surfaces
-                yield from texels_mod.within(self._analytic_steps(), 0.0, part)
+                self.row_shares, self.row_gain = yield from texels_mod.within(
+                    factor_rows.analytic_steps(sv, rc, self.pool, self._hit_items()),
+                    0.0, part)
                 sv.set_landing((rc.area @ sv.matrix) / sv.patch_area)
             elif self.reach_rays > 0:
-                sv.set_landing(self._reach(np.arange(sv.n_patches)))
+                sv.set_landing(self.patch_reach(np.arange(sv.n_patches)))
             yield part
         if split:
             # first bounce of patches across sun / shadow edges from their quadrants
@@ -283,156 +271,21 @@ class Indirect:
 
     def _set_shares(self, shares):
         """Keep the elements' hemicube shares (world, other, lost; (Ne, 3)) and give
-        the solver each patch's world and other shares (its elements' area-weighted
-        means: a patch's light leaves as its elements' hemispheres see), for the
-        ledger."""
-        rc, sv = self.elements, self.solver
+        the solver each patch's (:func:`.factor_rows.patch_shares`)."""
         self.row_shares = shares
-        A = np.bincount(sv.patch_of, rc.area, minlength=sv.n_patches)
-        for k, name in enumerate(("escape", "absorb")):
-            num = np.bincount(sv.patch_of, rc.area * shares[:, k], minlength=sv.n_patches)
-            setattr(sv, name, np.where(A > 0, num / np.where(A > 0, A, 1.0), 0.0))
-
-    def _dead_patches(self):
-        """(M,) bool: patches whose elements hold no area (they never shoot)."""
-        sv = self.solver
-        return np.bincount(sv.patch_of, self.elements.area, minlength=sv.n_patches) <= 0
-
-    def _analytic_steps(self, chunk=64):
-        """Generator (yields the fraction done): every patch's analytic column into
-        the solver's matrix, then the rows balanced (:func:`balance_rows`) to the
-        shares a coarse hemicube (:data:`BALANCE_RES`) at each element sees."""
-        rc, sv = self.elements, self.solver
-        items = self._hit_items()
-        shares = np.zeros((len(rc), 3))
-        coarse = np.zeros((len(rc), sv.n_patches), np.float32)
-        step = max(64, (len(rc) + 9) // 10)
-        for a in range(0, len(rc), step):
-            b = min(len(rc), a + step)
-            coarse[a:b], shares[a:b] = self.pool.rows(rc.points[a:b], rc.normals[a:b], items,
-                                                      sv.n_patches, BALANCE_RES, shares=True)
-            yield 0.2 * b / len(rc)
-        self._set_shares(shares)
-        every = np.arange(sv.n_patches)
-        for a in range(0, len(every), chunk):
-            sv.factors_to(every[a:a + chunk])
-            yield 0.2 + 0.8 * min(1.0, (a + chunk) / len(every))
-        # a receiving point whose analytic factors see almost nothing of what its
-        # hemicube sees (every shadow ray blocked at a contact) takes the hemicube's row
-        want = 1.0 - shares[:, 0] - shares[:, 1]
-        blind = np.flatnonzero((sv.matrix.sum(axis=1) < 0.5 * want) & (want > 0.05))
-        if len(blind):
-            sv.matrix[blind] = coarse[blind]
-        del coarse
-        self.row_gain = balance_rows(sv.matrix, shares, dead=self._dead_patches(), exact=True)
-        sv.transfer[:] = 1.0        # balanced rows: what lands is what they receive
-
-    def _exact_steps(self, rows, chunk=32):
-        """Generator (yields the fraction done) giving the first bounce's brightest
-        patches occluded analytic columns in the hemicube's ``rows`` (Ne, M), in place:
-        those carrying the first :data:`EXACT_SHARE` of its power that lands on a
-        receiver (:data:`EXACT_PATCHES` at most), from receivers beyond
-        :data:`EXACT_NEAR` patch radii.  Each row keeps the hemicube's sum (the solid
-        angle it sees, exact in a closed room): the rest of the row takes up the
-        difference.  A 32-pixel hemicube aliases a small bright source seen from afar
-        (a sun patch seen from a wall): a room lit through a window had its walls
-        2-3 % off a gather of the same maps, either way (``docs/bake.md``)."""
-        sv, rc = self.solver, self.elements
-        power = np.bincount(sv.patch_of, (rc.radiance0 @ radiosity.LUMA) * rc.area,
-                            minlength=sv.n_patches)
-        power *= (rc.area @ rows) / sv.patch_area           # the share that lands
-        if power.sum() <= 0 or EXACT_PATCHES <= 0:
-            return
-        order = np.lexsort((np.arange(sv.n_patches), -power))
-        order = order[power[order] > 0]
-        upto = np.searchsorted(np.cumsum(power[order]), EXACT_SHARE * power.sum()) + 1
-        ms = np.sort(order[:min(upto, EXACT_PATCHES)])
-        poly = self.solver_polygons[ms]
-        centre = poly.mean(axis=1)
-        radius = np.linalg.norm(poly - centre[:, None], axis=2).max(axis=1)
-        jobs, cols = [], []
-        for a in range(0, len(ms), chunk):
-            part = [(int(m), np.flatnonzero(np.linalg.norm(rc.points - centre[a + k], axis=1)
-                                            > EXACT_NEAR * radius[a + k]))
-                    for k, m in enumerate(ms[a:a + chunk].tolist())]
-            cols += self.pool.factors(rc.points, rc.normals, self.solver_polygons, part,
-                                      self.patch_contours)
-            jobs += part
-            yield min(1.0, (a + chunk) / len(ms))
-        total = rows.sum(axis=1, dtype=np.float64)
-        old = np.zeros(len(rc))
-        new = np.zeros(len(rc))
-        for (m, far), c in zip(jobs, cols):
-            old[far] += rows[far, m]
-            new[far] += c
-        rest = total - old
-        scale = np.where(rest > 1e-6, (total - new) / np.where(rest > 1e-6, rest, 1.0), 1.0)
-        rows *= np.clip(scale, 0.0, 2.0).astype(rows.dtype)[:, None]
-        for (m, far), c in zip(jobs, cols):
-            rows[far, m] = c
-        self.exact_patches = len(ms)
+        factor_rows.patch_shares(self.solver, self.elements, shares)
 
     # -- levels ---------------------------------------------------------------
     def _build_elements(self):
-        """Elements: the texels on each face's grid nodes (vectorized over faces)."""
-        tx = self.texels
+        """Elements: the texels on each face's grid nodes (:func:`.element_grid.build_elements`)."""
         res = np.asarray(self.input.views.resolution, np.int64).reshape(-1, 2)
-        self.node_axes_u = axis_nodes(res[:, 0], self.stride)
-        self.node_axes_v = axis_nodes(res[:, 1], self.stride)
-        (ou, pu), (ov, pv) = self.node_axes_u, self.node_axes_v
-        a = nearest_node(ou, pu, tx.face, tx.i)
-        b = nearest_node(ov, pv, tx.face, tx.j)
-        el_key = packed_keys.pack(tx.face, a, b)            # (face, a, b) of the nearest node
-        on_node = (pu[ou[tx.face] + a] == tx.i) & (pv[ov[tx.face] + b] == tx.j)
-        nodes = np.flatnonzero(on_node)
-        nodes = nodes[np.argsort(el_key[nodes], kind="stable")]
-        keys = el_key[nodes]
-        at = packed_keys.find_keys(keys, el_key)
-        of = at.copy()
-        # texels whose node has no texel: the nearest element of their face
-        lost = np.flatnonzero(at < 0)
-        if len(lost):
-            nf = tx.face[nodes]
-            lo = np.searchsorted(nf, tx.face[lost], side="left")
-            hi = np.searchsorted(nf, tx.face[lost], side="right")
-            cnt = hi - lo
-            has = cnt > 0
-            lost, lo, cnt = lost[has], lo[has], cnt[has]
-            if len(lost):
-                owner = np.repeat(np.arange(len(lost)), cnt)
-                cand = np.repeat(lo - np.concatenate([[0], np.cumsum(cnt)[:-1]]), cnt) \
-                    + np.arange(cnt.sum())
-                d = ((tx.i[lost[owner]] - tx.i[nodes[cand]]) ** 2
-                     + (tx.j[lost[owner]] - tx.j[nodes[cand]]) ** 2)
-                best = np.lexsort((cand, d, owner))
-                head = np.r_[True, owner[best][1:] != owner[best][:-1]]
-                of[lost[owner[best][head]]] = cand[best][head]
-        keep = of >= 0
-        # an element whose node has no area (buried under an object, off the face)
-        # or looks out from inside geometry (most rays meet the unlit side of
-        # surfaces: a floor under a wall of abutting boxes) receives at its texel
-        # that looks out best instead, of largest area, nearest the node on ties:
-        # a hidden point would receive nothing for the visible area it stands for,
-        # and everything looking at that area would see it black
-        nodes = nodes.copy()
-        hidden = self._hidden_fraction(nodes)
-        dead = np.flatnonzero((tx.area[nodes] <= 0) | (hidden > HIDDEN))
-        if len(dead):
-            is_dead = np.zeros(len(nodes), bool)
-            is_dead[dead] = True
-            mine = np.flatnonzero(keep & (tx.area > 0) & is_dead[np.maximum(of, 0)])
-            if len(mine):
-                e = of[mine]
-                d2 = (tx.i[mine] - tx.i[nodes[e]]) ** 2 + (tx.j[mine] - tx.j[nodes[e]]) ** 2
-                h = np.round(self._hidden_fraction(mine) * BURIAL_PROBE)
-                order = np.lexsort((d2, -tx.area[mine], h, e))    # per element: best first
-                first = np.r_[True, e[order][1:] != e[order][:-1]]
-                nodes[e[order][first]] = mine[order][first]
-        self.element_texel = nodes                  # (Ne,) texel index of each element
-        self.element_of_texel = of                  # (N,) element of each texel, -1: none
-        self.element_ab = np.stack(packed_keys.unpack(keys)[1:], 1)
-        self.element_key = keys                     # (Ne,) (face, a, b), ascending
-        self.texel_ok = keep
+        el = build_elements(self.texels, res, self.stride, self._hidden_fraction)
+        self.node_axes_u, self.node_axes_v = el.axes_u, el.axes_v
+        self.element_texel = el.texel               # (Ne,) texel index of each element
+        self.element_of_texel = el.of_texel         # (N,) element of each texel, -1: none
+        self.element_ab = el.ab
+        self.element_key = el.key                   # (Ne,) (face, a, b), ascending
+        self.texel_ok = el.texel_ok
 
     def _hidden_fraction(self, idx):
         """(k,) :func:`.cover.hidden_fraction` at texels ``idx`` (0 without a tracer)."""
@@ -443,7 +296,7 @@ class Indirect:
             self._lit = cover.lit_normals(self.input, self.result.side)
         return cover.hidden_fraction(tx.points[idx], tx.normals[idx], self.tracer,
                                      self._lit, cover.scene_scale(self.input),
-                                          rays=BURIAL_PROBE)
+                                     rays=BURIAL_PROBE)
 
     def _sum(self, x):
         of, ok = self.element_of_texel, self.texel_ok
@@ -469,6 +322,43 @@ class Indirect:
             self.input, self.faces, self.texels, self.texel_ok, self.element_texel,
             self.element_of_texel, self.element_ab, self.texels.face[self.element_texel],
             lambda *a: radiosity.patch_rectangles(rc, *a), q, self.frames, self.planar)
+
+    @property
+    def prepared(self):
+        """True once the factors are computed (:meth:`factor_steps` ran) or taken
+        from another bake's (:meth:`take_factors`)."""
+        return self._prepared
+
+    @property
+    def splits(self):
+        """True when the factors get the source split's correction
+        (:func:`.source_split.split_correction`): ``split`` on and ``bounces`` not 0."""
+        return self.split and self._options["bounces"] != 0
+
+    @property
+    def executor(self):
+        """Where the factor batches run (the ``executor`` passed in; None: here)."""
+        return self._options["executor"]
+
+    def factor_share(self):
+        """What another :class:`Indirect` of the same elements and patches can reuse
+        of this one's factors (prepared), for its :meth:`take_factors`: a dict."""
+        return dict(form_factors=self.form_factors, solver=self.solver.factor_share(),
+                    row_shares=self.row_shares, row_gain=self.row_gain,
+                    hc_columns=self._hc_columns, exact_patches=self.exact_patches,
+                    reach_all=self._reach_all)
+
+    def take_factors(self, share):
+        """Use another bake's factors (its :meth:`factor_share`; same elements and
+        patches) instead of computing them: the factor matrix or cached columns,
+        landing, transfer and world shares, row gains. Marks this one prepared; the
+        source split, which depends on this bake's light, is left to the caller."""
+        self.form_factors = share["form_factors"]
+        self.solver.take_factors(share["solver"])
+        self.row_shares, self.row_gain = share["row_shares"], share["row_gain"]
+        self._hc_columns, self.exact_patches = share["hc_columns"], share["exact_patches"]
+        self._reach_all = share["reach_all"]
+        self._prepared = True
 
     # -- running ----------------------------------------------------------------
     @property
@@ -580,12 +470,12 @@ class Indirect:
         # that really lands on a receiving surface (rays)
         ms = np.asarray(ms, np.int64)
         got = np.array([rc.area @ c for c in cols]) / self.solver.patch_area[ms]
-        want = self._reach(ms)
+        want = self.patch_reach(ms)
         scale = np.where(got > 0, want / np.where(got > 0, got, 1.0), 1.0)
         self.solver.transfer[ms] = np.minimum(scale, REACH_CLIP)
         return cols
 
-    def _reach(self, ms):
+    def patch_reach(self, ms):
         """(k,) share of the light of patches ``ms`` that lands on a receiving
         surface (:func:`.factor_pool.patch_reach`); every patch's at the first
         call, in one batch over the executor's workers (a step's few new patches
@@ -616,36 +506,6 @@ class Indirect:
                             self.texel_radiance(gather) + hidden_shift(tx))
 
 
-def balance_rows(matrix, shares, gain=None, dead=None, exact=False):
-    """Scale each receiver's row of ``matrix`` (Ne, M), in place, so that it sums to
-    the share of its hemisphere that meets baked surfaces: ``1 - world - other``
-    of its hemicube ``shares`` (Ne, 3).  The hemicube's *lost* cells (the back of a
-    surface, a map vertex without an element: a receiving point at a junction, a
-    crack between abutting boxes) then stand for the light of the rest of the row,
-    not for black; a closed furnace is exact at the elements.  The gain is clipped
-    to [1 / ``gain``, ``gain``] (:data:`BALANCE_GAIN`); rows summing to 0 stay.
-    ``dead`` (M,) bool: patches that hold no area (every texel of theirs buried):
-    what a row gives them is lost too, their columns are emptied.  ``exact``: the
-    rows are analytic factors.  Where the hemicube sees no world, its cells tell
-    exactly how much of the hemisphere is surface; where the world shows, a coarse
-    hemicube's share of it aliases (about 1 % of a unit square's factor at 16 cells)
-    and the analytic row is exact but for what the hemicube sees lost: the target
-    goes from the first to ``row + lost`` as the world's share grows to
-    :data:`BALANCE_OPEN`.  Returns the (Ne,) gains applied."""
-    gain = BALANCE_GAIN if gain is None else float(gain)
-    if dead is not None and np.any(dead):
-        matrix[:, np.flatnonzero(dead)] = 0
-    total = np.asarray(matrix.sum(axis=1, dtype=np.float64)).reshape(-1)
-    want = np.clip(1.0 - shares[:, 0] - shares[:, 1], 0.0, 1.0)
-    if exact:
-        w = np.clip(1.0 - (shares[:, 0] + shares[:, 1]) / BALANCE_OPEN, 0.0, 1.0)
-        want = w * want + (1.0 - w) * (total + shares[:, 2])
-    g = np.where(total > 1e-9, want / np.where(total > 1e-9, total, 1.0), 1.0)
-    g = np.clip(g, 1.0 / gain, gain)
-    matrix *= g.astype(matrix.dtype)[:, None]
-    return g
-
-
 def hidden_shift(tx):
     """(N,3) what texels whose map vertex looks out from inside geometry add to
     their direct light to show their neighbour's (`cover.hidden_donors`; zero
@@ -662,3 +522,26 @@ def add_to_pages(bake_input, pages, keys, radiance):
     margins dilated per face as the direct bake fills them."""
     faces = np.unique(packed_keys.unpack(keys)[0])
     return bake_mod.fill_pages(bake_input, faces, keys, radiance, pages=pages, add=True)
+
+
+def bake_pages(bake_input, result, ind=None, visible=None, lighting=False, final=True):
+    """The pages a bake writes: the direct bake's ``result``, plus the indirect light
+    of ``ind`` (an :class:`Indirect`) when it ran (``final=False``: the light shot so
+    far, interpolated), or with direct light only the hidden texels' neighbours'
+    light (``visible``: `texels.texels_steps`' texels).  ``lighting``: lighting maps,
+    irradiance / pi (:func:`.lighting_maps.pages`; ``result`` is the white bake)."""
+    if lighting:
+        if ind is None:
+            return (lighting_maps.pages(bake_input, result, visible) if visible is not None
+                    else result.pages)
+        if not hasattr(ind, "solver"):
+            return result.pages
+        gather = final and ind.final_irradiance is not None
+        return lighting_maps.pages(bake_input, result, ind.texels, ind.texel_irradiance(gather))
+    if ind is None and visible is not None:
+        return add_to_pages(bake_input, result.pages, visible.keys, hidden_shift(visible))
+    if ind is None or not hasattr(ind, "solver"):       # stopped before its first shot
+        return result.pages
+    if final and ind.final_irradiance is not None:
+        return ind.pages()
+    return ind.pages(gather=False)

@@ -83,7 +83,8 @@ def build_layout(points, poly_offsets, poly_indices, face, texel_size, *,
     atlas_size : int
         Largest page side in texels.
     face_texel_size : (F,) float, optional
-        Per-face texel size (``nan`` = ``texel_size``).
+        Per-face texel size, every entry set (None: ``texel_size`` for all;
+        `views.compute_views`).
     face_group : (F,) int, optional
         Faces of different groups (objects) never share a page.
     up : (3,) float
@@ -143,7 +144,7 @@ def _charts(points, offsets, indices, face, texel_size, face_texel_size, face_gr
         m = int(labels.max()) + 1
         ft = None
         if tex is not None:
-            ft = np.full(m, np.nan)
+            ft = np.full(m, float(texel_size))       # labels no polygon has keep the scene's
             ft[labels] = poly_tex
         v = views_mod.compute_views(points, offsets, indices, labels, texel_size,
                                     max_resolution=max_resolution, face_texel_size=ft,

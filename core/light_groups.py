@@ -19,7 +19,7 @@ import dataclasses
 import numpy as np
 
 from . import packed_keys, source_split, two_sided
-from .bake_assembly import fill_pages
+from .bake.assembly import fill_pages
 
 __all__ = ["labels", "group_input", "with_sides", "normalize", "bake_groups", "share_factors"]
 
@@ -162,23 +162,12 @@ def share_factors(ind, full):
     same (they are on the same layout and sides); returns False (nothing changed)
     when they are not, and ``ind`` computes its own factors."""
     a, b, sa, sb = ind.elements, full.elements, ind.solver, full.solver
-    if (not full._prepared or ind._prepared or len(a) != len(b)
+    if (not full.prepared or ind.prepared or len(a) != len(b)
             or sa.n_patches != sb.n_patches or not np.array_equal(a.points, b.points)
             or not np.array_equal(sa.patch_of, sb.patch_of)):
         return False
-    ind.form_factors = full.form_factors
-    if sb.matrix is not None:        # shared: the group only reads it (all columns known)
-        sa.matrix, sa._columns = sb.matrix, {}
-    else:
-        sa.matrix, sa._columns, sa._cache_left = None, dict(sb._columns), sb._cache_left
-    sa.have = sb.have.copy()
-    sa.transfer = sb.transfer.copy()
-    sa.escape, sa.absorb = sb.escape.copy(), sb.absorb.copy()
-    sa.set_landing(sb.landing)
-    for name in ("row_shares", "row_gain", "_hc_columns", "exact_patches", "_reach_all"):
-        setattr(ind, name, getattr(full, name))
-    ind._prepared = True
-    if ind.split and ind._options["bounces"] != 0:
+    ind.take_factors(full.factor_share())
+    if ind.splits:
         E = source_split.split_correction(ind)
         sa.irradiance += E
         sa.B += a.albedo * E / np.pi

@@ -32,7 +32,7 @@ import numpy as np
 from . import map_points
 
 from . import packed_keys
-from .bake_assembly import fill_pages
+from .bake.assembly import fill_pages
 
 __all__ = ["RADIANCE", "LIGHTING", "MODES", "white_input", "radiance_result", "pages",
            "donor_shift"]
@@ -52,7 +52,7 @@ def white_input(bi):
 
 
 def radiance_result(bi, result):
-    """The radiance bake's :class:`~.bake_assembly.BakeResult` from a bake of
+    """The radiance bake's :class:`~.bake.assembly.BakeResult` from a bake of
     :func:`white_input` (``result``): every map vertex's radiance is its cell's mean
     albedo times the baked ``E / pi``, plus its emission (pages left as they are:
     the indirect pass reads ``baked`` and ``side`` only)."""

@@ -34,7 +34,8 @@ import hashlib
 import json
 import os
 import secrets
-import tempfile
+
+from .safe_write import TEMP_PREFIX, TEMP_SUFFIX, write_bytes, write_temp
 
 #: The record of the files Shadow Maps wrote into a folder (hidden, JSON): file name
 #: -> {"blend": .blend file name ('' never saved), "image": image name, "stem", "sha256"}.
@@ -42,7 +43,6 @@ MANIFEST = ".shadow_maps.json"
 MANIFEST_FORMAT = "shadow_maps files"
 #: The open transaction of a folder (hidden, JSON; see the module doc).
 JOURNAL = ".shadow_maps.journal"
-TEMP_PREFIX, TEMP_SUFFIX = ".shadow_maps_", ".tmp"
 BACKUP_PREFIX = ".shadow_maps_old_"
 
 
@@ -99,32 +99,9 @@ def _sha256(path):
     return h.hexdigest()
 
 
-def _umask():
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-def _make_readable(fd):
-    """Give a file ``mkstemp`` made (0600) the mode a plain ``open`` would (0666 & ~umask)."""
-    with contextlib.suppress(OSError, AttributeError):
-        os.fchmod(fd, 0o666 & ~_umask())
-
-
-def _write_json(folder, path, data):
-    """``data`` as JSON at ``path`` atomically (temporary file in ``folder``, replace)."""
-    fd, temp = tempfile.mkstemp(prefix=TEMP_PREFIX, suffix=TEMP_SUFFIX, dir=folder)
-    try:
-        _make_readable(fd)
-        with os.fdopen(fd, "w", encoding="utf-8") as handle:
-            json.dump(data, handle, indent=1)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(temp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(temp)
-        raise
+def _write_json(path, data):
+    """``data`` as JSON at ``path``, whole (:func:`.safe_write.write_bytes`)."""
+    write_bytes(path, json.dumps(data, indent=1).encode("utf-8"))
 
 
 def _no_link(path):
@@ -285,7 +262,7 @@ class MapFolder:
         os.makedirs(self.folder, exist_ok=True)
         self.recover()
         generation = generation or secrets.token_hex(8)
-        _write_json(self.folder, self._journal_path(),
+        _write_json(self._journal_path(),
                     {"generation": generation, "pid": os.getpid(), "record": None,
                      "files": {}})
         self.generation = generation
@@ -357,10 +334,11 @@ class MapFolder:
         os.unlink(self._journal_path())
 
     # -- writing
-    def write(self, files):
+    def write(self, files, progress=None):
         """Write ``files`` [(file name, bytes, image name)] (all or none: temporary
         files first, then each moved into place), then the record, in a transaction
-        (its own, committed here, or the one :meth:`begin` opened). Returns the paths."""
+        (its own, committed here, or the one :meth:`begin` opened). Returns the paths.
+        ``progress(done, total)``, when given, is called after each file is staged."""
         self._check_folder()
         os.makedirs(self.folder, exist_ok=True)
         journal = self.journal()
@@ -371,14 +349,10 @@ class MapFolder:
         staged = []
         try:
             for filename, data, image in files:
-                fd, temp = tempfile.mkstemp(prefix=TEMP_PREFIX, suffix=TEMP_SUFFIX,
-                                            dir=self.folder)
+                temp = write_temp(self.folder, data)
                 staged.append((temp, filename, image, hashlib.sha256(data).hexdigest()))
-                _make_readable(fd)
-                with os.fdopen(fd, "wb") as handle:
-                    handle.write(data)
-                    handle.flush()
-                    os.fsync(handle.fileno())
+                if progress is not None:
+                    progress(len(staged), len(files))
         except BaseException:
             for temp, *_ in staged:
                 with contextlib.suppress(OSError):
@@ -400,7 +374,7 @@ class MapFolder:
                 "entry": {"blend": self.blend, "image": image, "stem": stem_of(filename),
                           "sha256": digest}}
             paths.append(path)
-        _write_json(self.folder, self._journal_path(), journal)   # before anything moves
+        _write_json(self._journal_path(), journal)   # before anything moves
         record = dict(journal["record"])
         for temp, filename, image, digest in staged:
             path = os.path.join(self.folder, filename)
@@ -416,11 +390,11 @@ class MapFolder:
         return paths
 
     def _write_manifest(self, record):
-        _write_json(self.folder, self._manifest_path(),
+        _write_json(self._manifest_path(),
                     {"format": MANIFEST_FORMAT, "version": 1,
                      "files": dict(sorted(record.items()))})
 
-    def write_maps(self, names, files_of):
+    def write_maps(self, names, files_of, progress=None):
         """Write the maps ``names`` here under their planned stems.
 
         Parameters
@@ -429,6 +403,8 @@ class MapFolder:
             Image names.
         files_of : callable
             ``files_of(name, stem)`` -> [(file name, bytes)] of one map.
+        progress : callable, optional
+            ``progress(done, total)`` after each file is staged (:meth:`write`).
 
         Returns
         -------
@@ -439,7 +415,7 @@ class MapFolder:
         stems = self.plan(names)
         files = [(filename, data, name) for name in names
                  for filename, data in files_of(name, stems[name])]
-        paths = self.write(files)
+        paths = self.write(files, progress)
         by_name = {name: (stems[name], []) for name in names}
         for (_, _, name), path in zip(files, paths):
             by_name[name][1].append(path)

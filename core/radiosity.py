@@ -273,7 +273,9 @@ class Solver:
             out[..., c] = np.bincount(key, w[..., c].ravel(), minlength=t * M).reshape(t, M)
         return np.pi * out
 
-    def _unshot_power(self):
+    def unshot_power(self):
+        """(3,) power not shot yet [W]: pi x unshot radiance x area, summed over the
+        receivers (what is absorbed, escaped and unshot adds up to ``initial``)."""
         return np.pi * np.einsum("gnc,n->c", self.unshot[:self._top], self.rc.area)
 
     def set_landing(self, share):
@@ -390,6 +392,29 @@ class Solver:
         self.matrix = np.asarray(matrix)
         self.have[:] = True
         self._columns = {}
+
+    def factor_share(self):
+        """What another solver on the same receivers and patches can reuse of this
+        one's factors, for its :meth:`take_factors`: a dict of the matrix (or the
+        cached columns and the cache left), which columns are known, the transfer,
+        escape and absorb shares and the landing (arrays not copied)."""
+        return dict(matrix=self.matrix, columns=self._columns, cache_left=self._cache_left,
+                    have=self.have, transfer=self.transfer, escape=self.escape,
+                    absorb=self.absorb, landing=self.landing)
+
+    def take_factors(self, share):
+        """Use another solver's factors (its :meth:`factor_share`; same receivers and
+        patches): its matrix shared (only read: every column is known), else a copy
+        of its cached columns; copies of the rest."""
+        if share["matrix"] is not None:
+            self.matrix, self._columns = share["matrix"], {}
+        else:
+            self.matrix, self._columns = None, dict(share["columns"])
+            self._cache_left = share["cache_left"]
+        self.have = share["have"].copy()
+        self.transfer = share["transfer"].copy()
+        self.escape, self.absorb = share["escape"].copy(), share["absorb"].copy()
+        self.set_landing(share["landing"])
 
     def column(self, m):
         """(N,) factor column of patch ``m`` (None if not known yet)."""
@@ -509,7 +534,7 @@ class Solver:
             self.shots += int(sel.size)
             st = Step(patches=sel, shot=shot_t, received=received,
                       absorbed=received - reflected, reflected=reflected,
-                      escaped=shot_t - received, unshot=self._unshot_power(),
+                      escaped=shot_t - received, unshot=self.unshot_power(),
                       shots=self.shots, dropped=dropped, world=world)
             self.history.append(st)
             if self.progress is not None:

@@ -12,7 +12,8 @@ import contextlib
 import os
 import tempfile
 
-__all__ = ["LinkError", "write_bytes", "check_target"]
+__all__ = ["LinkError", "write_bytes", "write_temp", "check_target", "TEMP_PREFIX",
+           "TEMP_SUFFIX"]
 
 
 class LinkError(OSError):
@@ -33,12 +34,14 @@ def check_target(path):
         raise OSError(f"{folder} is not writable: name a file in a folder you can write")
 
 
-def write_bytes(path, data):
-    """Write ``data`` (bytes) at ``path`` whole (see the module doc)."""
-    path = os.fspath(path)
-    check_target(path)
-    folder = os.path.dirname(os.path.abspath(path))
-    fd, temp = tempfile.mkstemp(prefix=".shadow_maps_", suffix=".tmp", dir=folder)
+#: Temporary files' names: ``.shadow_maps_<random>.tmp`` beside the file they become.
+TEMP_PREFIX, TEMP_SUFFIX = ".shadow_maps_", ".tmp"
+
+
+def write_temp(folder, data):
+    """``data`` (bytes) in a new temporary file in ``folder``, flushed to disk,
+    mode ``0666 & ~umask``; returns its path (the caller moves it into place)."""
+    fd, temp = tempfile.mkstemp(prefix=TEMP_PREFIX, suffix=TEMP_SUFFIX, dir=folder)
     try:
         mask = os.umask(0)
         os.umask(mask)
@@ -48,6 +51,19 @@ def write_bytes(path, data):
             fh.write(data)
             fh.flush()
             os.fsync(fh.fileno())
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(temp)
+        raise
+    return temp
+
+
+def write_bytes(path, data):
+    """Write ``data`` (bytes) at ``path`` whole (see the module doc)."""
+    path = os.fspath(path)
+    check_target(path)
+    temp = write_temp(os.path.dirname(os.path.abspath(path)), data)
+    try:
         os.replace(temp, path)
     except BaseException:
         with contextlib.suppress(OSError):

@@ -149,7 +149,7 @@ def texel_steps(ind, chunk=64):
     ends = np.r_[starts[1:], len(pm)]
     ms = pm[starts]
     own = np.maximum(ind.element_of_texel, 0)
-    # the elements' rows were balanced (`indirect.balance_rows`): an exact factor
+    # the elements' rows were balanced (`factor_rows.balance_rows`): an exact factor
     # stands in for their share of the lost light too, as their own factors do
     gain = None
     if getattr(ind, "row_gain", None) is not None:

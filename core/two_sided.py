@@ -25,7 +25,7 @@ import numpy as np
 
 
 from . import packed_keys
-from .bake_assembly import BakedTexels, fill_pages
+from .bake.assembly import BakedTexels, fill_pages
 from .weld import connected_components
 from . import atlas as atlas_mod
 

@@ -139,7 +139,9 @@ def compute_views(points, poly_offsets, poly_indices, face, texel_size,
     max_resolution : int
         Largest number of map vertices along either axis (>= 2).
     face_texel_size : (F,) float, optional
-        Per-face texel size; ``nan`` entries use ``texel_size``.
+        Per-face texel size, every entry finite and > 0 (None: ``texel_size``
+        for every face; a face without an override of its own gets
+        ``texel_size`` from the caller, no placeholder).
     up : (3,) float
         World up direction (the report: Y).
     view_distance : float or (F,) float, optional
@@ -307,10 +309,9 @@ def compute_views(points, poly_offsets, poly_indices, face, texel_size,
         ft = np.asarray(face_texel_size, np.float64).ravel()
         if ft.size != F:
             raise ValueError(f"face_texel_size must have {F} entries, got {ft.size}")
-        use = np.isfinite(ft)
-        if np.any(ft[use] <= 0):
-            raise ValueError("face_texel_size entries must be > 0 (or nan)")
-        tex[use] = ft[use]
+        if not np.all(np.isfinite(ft) & (ft > 0)):
+            raise ValueError("face_texel_size entries must be finite and > 0")
+        tex[:] = ft
     res = _resolution(extent, tex)
     capped = res.max(axis=1) > max_res
     if capped.any():

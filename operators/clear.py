@@ -2,7 +2,7 @@
 
 import bpy
 
-from ..addon import results, scene_io
+from ..addon import bake_scene, results, scene_io
 
 
 def _targets(context, scope):
@@ -39,7 +39,7 @@ class SHADOW_MAPS_OT_clear(bpy.types.Operator):
         empties = [o for o in objects if o.type == 'EMPTY']
         # the objects of the collections whose instances were baked: their hook-up
         known = {o.name for o in objects}
-        objects += [o for o in scene_io.instanced_prototypes(empties) if o.name not in known]
+        objects += [o for o in bake_scene.instanced_prototypes(empties) if o.name not in known]
         count = sum(results.clear_instancer(o) if o.type == 'EMPTY' else results.clear(o)
                     for o in objects)
         self.report({'INFO'}, f"Cleared {count} object(s)")

@@ -5,7 +5,7 @@ import math
 import bpy
 from bpy.props import BoolProperty, FloatProperty
 
-from ..addon import bake_session, scene_io
+from ..addon import bake_checks, scene_io
 from ..core import cluster
 
 
@@ -59,8 +59,8 @@ def settings_usable(operator, settings, objects):
     """False, with the reason reported as an error, when the settings or the objects
     hold values no clustering or layout can use (NaN settings, NaN coordinates)."""
     try:
-        bake_session.check_settings(settings, objects)
-    except bake_session.BakeError as error:
+        bake_checks.check_settings(settings, objects)
+    except bake_checks.BakeError as error:
         operator.report({'ERROR'}, str(error))
         return False
     return True

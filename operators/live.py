@@ -2,7 +2,7 @@
 
 import bpy
 
-from ..addon import results, scene_io
+from ..addon import bake_scene, results, scene_io
 
 
 def _scene_objects(context):
@@ -10,7 +10,7 @@ def _scene_objects(context):
     whose instances its empties had baked (they need not be in the scene)."""
     own = [o for o in context.scene.objects if o.type in scene_io.BAKEABLE]
     known = {o.name for o in own}
-    return own + [o for o in scene_io.instanced_prototypes(context.scene.objects)
+    return own + [o for o in bake_scene.instanced_prototypes(context.scene.objects)
                   if o.name not in known]
 
 

@@ -4,7 +4,7 @@ import json
 
 import bpy
 
-from ..addon import scene_io
+from ..addon import mesh_layout, scene_io
 from .cluster import cluster_objects, settings_usable
 
 
@@ -32,15 +32,15 @@ class SHADOW_MAPS_OT_views(bpy.types.Operator):
         if missing:  # views need faces: cluster those without, with the scene settings
             cluster_objects(missing, settings)
         try:
-            result, inputs = scene_io.build_layout(objects, settings)
+            result, inputs = mesh_layout.build_layout(objects, settings)
         except ValueError as error:
             self.report({'ERROR'}, str(error))
             return {'CANCELLED'}
         for k, obj in enumerate(objects):
             start, stop = inputs["loop_ranges"][k]
             scene_io.write_uv_map(obj.data, result.loop_uv[start:stop])
-            record = scene_io.layout_record(result, inputs, k, settings)
-            obj.data[scene_io.LAYOUT_KEY] = json.dumps(record)
+            record = mesh_layout.layout_record(result, inputs, k, settings)
+            obj.data[mesh_layout.LAYOUT_KEY] = json.dumps(record)
             obj.data.update()
         sizes = ", ".join(f"{w}×{h}" for w, h in result.atlas.page_sizes.tolist())
         capped = int(result.views.capped.sum())

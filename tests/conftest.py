@@ -39,6 +39,9 @@ FIRST = (
     "tests/core/test_indirect.py::"
     "test_no_light_under_a_resting_box_and_deterministic_whatever_the_executor",
     "tests/blender/test_extension_package.py",
+    "tests/core/test_furnace.py",
+    "tests/blender/test_two_sided.py",
+    "tests/blender/test_cli_signals.py",
     "tests/blender/test_covered_texels.py::test_wall_lamp_shows_no_ring_against_cycles",
     "tests/blender/test_world.py::test_open_box_under_a_uniform_world_matches_cycles",
     "tests/blender/test_directional_maps.py::"

@@ -15,7 +15,7 @@ import time
 import bpy
 import numpy as np
 
-from shadow_maps.addon import scene_io
+from shadow_maps.addon import bake_scene, scene_io
 from shadow_maps.core import visibility
 
 
@@ -210,7 +210,7 @@ def instance_labels(scene, size, emitter_names=()):
         if ob.type != 'MESH' or ob.original.hide_render:
             continue
         name = ob.original.name
-        if instance.is_instance and not scene_io._own_mesh(instance):
+        if instance.is_instance and not bake_scene.own_mesh(instance):
             name = f"{name}@{instance.parent.original.name}#{instance.persistent_id[0]}"
         points, offsets, indices, _ = scene_io.mesh_arrays(ob.data, instance.matrix_world)
         if len(offsets) < 2:

@@ -6,7 +6,7 @@ import bpy
 import numpy as np
 import pytest
 
-from shadow_maps.addon import bake_session, results, scene_io
+from shadow_maps.addon import bake_session, mesh_layout, results, scene_io
 from shadow_maps.core import executors
 from helpers import image_bytes, snapshot
 
@@ -74,7 +74,7 @@ def test_baking_one_object_leaves_the_others_maps_intact(cornell):
     bpy.context.scene.shadow_maps.objects = 'SELECTED'
     bpy.context.scene.shadow_maps.texel_size = 0.02
     assert bpy.ops.shadow_maps.bake() == {'FINISHED'}
-    assert json.loads(floor.data[scene_io.LAYOUT_KEY])["texel_size"] == pytest.approx(0.02)
+    assert json.loads(floor.data[mesh_layout.LAYOUT_KEY])["texel_size"] == pytest.approx(0.02)
     for name, data in others.items():
         assert image_bytes(results.baked_image(bpy.data.objects[name])) == data
 

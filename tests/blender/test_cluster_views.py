@@ -6,7 +6,7 @@ import bpy
 import numpy as np
 import pytest
 
-from shadow_maps.addon import scene_io
+from shadow_maps.addon import mesh_layout, scene_io
 from shadow_maps.core import uv_raster
 
 
@@ -78,7 +78,7 @@ def test_views_write_non_overlapping_uvs_at_the_requested_density(scope):
     settings = bpy.context.scene.shadow_maps
     settings.texel_size, settings.atlas_scope, settings.cluster_angle = 0.05, scope, math.radians(20.0)
     assert bpy.ops.shadow_maps.views() == {'FINISHED'}   # clusters first: none had faces
-    records = {o.name: json.loads(o.data[scene_io.LAYOUT_KEY]) for o in (a, b, sphere)}
+    records = {o.name: json.loads(o.data[mesh_layout.LAYOUT_KEY]) for o in (a, b, sphere)}
     if scope == 'SCENE':
         assert len({tuple(map(tuple, r["pages"])) for r in records.values()}) == 1
     for obj in (a, b, sphere):
@@ -124,7 +124,7 @@ def test_views_of_two_objects_keep_rectangles_apart_in_a_shared_atlas():
     select_only(a, b)
     bpy.context.scene.shadow_maps.atlas_scope = 'SCENE'
     bpy.ops.shadow_maps.views()
-    (page, w, h), = json.loads(a.data[scene_io.LAYOUT_KEY])["pages"]
+    (page, w, h), = json.loads(a.data[mesh_layout.LAYOUT_KEY])["pages"]
     tris = []
     for obj in (a, b):
         uv = uv_layout(obj) * [w, h]
@@ -145,7 +145,7 @@ def test_panel_estimate_matches_the_layout_texel_count():
     before = estimates.estimate_texels([obj], settings)  # from the surface area
     bpy.ops.shadow_maps.views()
     after = estimates.estimate_texels([obj], settings)   # from the stored layout
-    assert after == json.loads(obj.data[scene_io.LAYOUT_KEY])["texels"] == 6 * 41 * 41
+    assert after == json.loads(obj.data[mesh_layout.LAYOUT_KEY])["texels"] == 6 * 41 * 41
     # area / texel² x the grid's overhead (1.15): a 2 m cube at 5 cm has 41 map
     # vertices per 40 texels of side (1.05 per side)
     assert 0.9 * after < before < 1.15 * after

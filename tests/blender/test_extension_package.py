@@ -20,11 +20,19 @@ def test_zip_contains_the_extension_and_wheels_but_no_tests(built_zip):
     manifest = tomllib.loads((ROOT / "blender_manifest.toml").read_text())
     names = zipfile.ZipFile(built_zip).namelist()
     assert "blender_manifest.toml" in names and "__init__.py" in names
-    assert "core/htf.py" in names and "operators/htf_io.py" in names
+    assert "operators/htf_io.py" in names
+    # every core module, the subpackages' (core/htf/, core/bake/) included
+    core = sorted(p.relative_to(ROOT).as_posix() for p in (ROOT / "core").rglob("*.py")
+                  if "__pycache__" not in p.parts)
+    assert "core/htf/__init__.py" in core and "core/bake/runner.py" in core
+    assert [n for n in core if n not in names] == []
     for wheel in manifest["wheels"]:
         assert wheel.removeprefix("./") in names
     assert not [n for n in names if n.startswith(("tests/", "bench/", "sample_blends/", ".ci/"))]
     assert not [n for n in names if "__pycache__" in n or n.endswith(".pyc")]
+    # nothing of the working tree's hidden folders (environments, the UI test's root)
+    assert not [n for n in names if n.startswith(".")], sorted({n.split("/")[0] for n in names
+                                                                if n.startswith(".")})
 
 
 def test_zip_installs_into_fresh_user_dir_and_imports_htf(built_zip, cube_htf, tmp_path):

@@ -171,7 +171,7 @@ def test_atrium_furnace_keeps_its_energy_at_every_albedo():
     are not recognised; a loss eps per bounce shows as rho eps / (1 - rho).  Bounds
     (the issue's): 0.3 / 0.5 / 1.5 %.  Measured at 0.5 m texels: -0.04 / -0.10 /
     -0.30 % (bench/bench_furnace.py); before the factor rows were balanced
-    (`indirect.balance_rows`) and flush faces buried, -1.79 / -3.04 / -8.61 %."""
+    (`factor_rows.balance_rows`) and flush faces buried, -1.79 / -3.04 / -8.61 %."""
     import build_samples
     from furnace import furnace_indirect, texel_mean, with_albedo
     from shadow_maps.core import bake as core_bake

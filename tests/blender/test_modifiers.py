@@ -7,7 +7,8 @@ import bpy
 import numpy as np
 import pytest
 
-from shadow_maps.addon import bake_session, display_mesh, estimates, panel_state, scene_io
+from shadow_maps.addon import (bake_session, display_mesh, estimates, mesh_layout, panel_state,
+                               scene_io)
 from shadow_maps.core import executors
 from helpers import diffuse, mesh_state, stack_state
 
@@ -135,25 +136,25 @@ def test_maps_are_stale_after_a_modifier_edit(empty_scene):
     box, plain = objects[1], objects[0]
     assert bpy.ops.shadow_maps.bake() == {'FINISHED'}
     graph = bpy.context.evaluated_depsgraph_get
-    assert not any(scene_io.is_stale(o, graph()) for o in objects)
+    assert not any(mesh_layout.is_stale(o, graph()) for o in objects)
     assert panel_state.stale_objects(bpy.context, graph()) == []
     box.modifiers["Array"].count = 4
-    assert scene_io.is_stale(box, graph())
+    assert mesh_layout.is_stale(box, graph())
     assert panel_state.stale_objects(bpy.context, graph()) == [box]
     box.modifiers["Array"].count = 3
-    assert not scene_io.is_stale(box, graph())
+    assert not mesh_layout.is_stale(box, graph())
     box.modifiers["Array"].show_render = box.modifiers["Array"].show_viewport = False
-    assert scene_io.is_stale(box, graph())
+    assert mesh_layout.is_stale(box, graph())
     box.modifiers["Array"].show_render = box.modifiers["Array"].show_viewport = True
     z = plain.data.vertices[0].co.z
     plain.data.vertices[0].co.z = z + 0.01                # the mesh under the Subdivision
     plain.data.update()
-    assert scene_io.is_stale(plain, graph())
+    assert mesh_layout.is_stale(plain, graph())
     plain.data.vertices[0].co.z = z
     plain.data.update()
-    assert not scene_io.is_stale(plain, graph())
+    assert not mesh_layout.is_stale(plain, graph())
     box.location.x += 0.1
-    assert scene_io.is_stale(box, graph())
+    assert mesh_layout.is_stale(box, graph())
 
 
 def test_displace_estimate_within_a_factor_two_of_the_texels_made(empty_scene):
@@ -180,7 +181,7 @@ def test_displace_estimate_within_a_factor_two_of_the_texels_made(empty_scene):
     panel = estimates.estimate_texels(objects, settings)          # remembered since
     with executors.SerialExecutor() as executor:
         session = bake_session.BakeSession(bpy.context, objects, executor=executor)
-        for _ in session._layout_steps():
+        for _ in session.layout_steps():
             pass
         made = session.total
         session.cancel()

@@ -5,7 +5,7 @@ import bpy
 import numpy as np
 import pytest
 
-from shadow_maps.addon import map_images, materials, results, scene_io
+from shadow_maps.addon import map_images, materials, mesh_layout, results, scene_io
 from shadow_maps.core import map_files
 from shadow_maps.operators import clear as clear_ops
 from shadow_maps.operators import live as live_ops
@@ -232,7 +232,7 @@ def test_operators_toggle_and_clear_to_the_state_before_any_operator():
     bpy.context.view_layer.objects.active = cube
     assert bpy.ops.shadow_maps.cluster(show=True) == {'FINISHED'}
     assert bpy.ops.shadow_maps.views() == {'FINISHED'}
-    assert scene_io.LAYOUT_KEY in cube.data.keys()
+    assert mesh_layout.LAYOUT_KEY in cube.data.keys()
     image = map_images.new_atlas_image("Cube", [(8, 8), (4, 4)],
                                     [gradient(8, 8), gradient(4, 4)])
     map_images.store_image(image, bpy.data.filepath, "Scene", "Cube")

@@ -11,7 +11,7 @@ import sys
 import bpy
 import pytest
 
-from shadow_maps.addon import cli, limits
+from shadow_maps.addon import cli, cli_common, limits
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 
@@ -78,7 +78,7 @@ def test_cli_refuses_edge_samples_stored_in_the_blend(tmp_path):
 ])
 def test_one_line_reasons_keep_the_error_class_whole(text, want):
     """Finding 9: "ValueError: face 0" was shown as "Valueface 0"."""
-    assert cli._first_line(RuntimeError(text)) == want
+    assert cli_common.first_line(RuntimeError(text)) == want
 
 
 def run_cli(*args):

@@ -155,10 +155,10 @@ def test_open_box_under_a_uniform_world_matches_cycles(empty_scene):
     scene = open_box_scene(empty_scene)
     session = bake_session.BakeSession(bpy.context, scene_io.target_objects(bpy.context, 'ALL'))
     try:
-        tracer = visibility.build(session._data["triangles"])
+        tracer = visibility.build(session.scene_data["triangles"])
         rng = np.random.default_rng(0)
         P = np.column_stack([1e-3 * rng.normal(size=(64, 2)), np.zeros(64)])
-        E = direct.direct_irradiance(P, np.tile([0.0, 0.0, 1.0], (64, 1)), session._emitters,
+        E = direct.direct_irradiance(P, np.tile([0.0, 0.0, 1.0], (64, 1)), session.emitters,
                                      tracer)[0]
     finally:
         session.cancel()

@@ -1,14 +1,14 @@
 """The line-by-line reference HTF/HPF reader (tests only).
 
 :func:`parse_reference` defines what the format accepts and which error comes
-first; the product's readers (``core/htf_read.py``, ``core/htf_check.py``)
+first; the product's readers (``core/htf/read.py``, ``core/htf/check.py``)
 must give the same soup or the same error (line, message).
 """
 import numpy as np
 
-from shadow_maps.core.htf_check import (FACE_HEADER, SECTIONS, check_face_header, check_header,
+from shadow_maps.core.htf.check import (FACE_HEADER, SECTIONS, check_face_header, check_header,
                                         check_point, check_polygon, want_int)
-from shadow_maps.core.htf_soup import HTFError, PolygonSoup
+from shadow_maps.core.htf.soup import HTFError, PolygonSoup
 
 
 class _Lines:
@@ -53,7 +53,7 @@ def parse_reference(raw, filename, tri):
     """Reference line-by-line reader: returns the soup or raises HTFError.
 
     The definition of what the format accepts and which error comes first;
-    ``htf_check.parse_checked`` gives the same result faster (checked by the
+    ``htf.check.parse_checked`` gives the same result faster (checked by the
     tests).
     """
     src = _Lines(raw, filename)

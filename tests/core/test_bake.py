@@ -356,7 +356,7 @@ def test_steps_generator_progress_and_cancel():
     gen = run3.steps()
     next(gen), next(gen)
     run3.cancel()
-    assert list(gen) == [] and len(run3._results) == 1 and run3.cancelled
+    assert list(gen) == [] and run3.results_in == 1 and run3.cancelled
 
 
 def test_bake_input_npz_round_trip(tmp_path):

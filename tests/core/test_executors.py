@@ -6,7 +6,8 @@ import time
 import numpy as np
 import pytest
 
-from shadow_maps.core import bake, bake_worker, cluster, executors, layout
+from shadow_maps.core import bake, cluster, executors, layout
+from shadow_maps.core.bake import worker as bake_worker
 
 import scenes
 
@@ -62,7 +63,7 @@ def test_serial_executor_interface():
 
 def test_portable_maps_core_functions_to_the_alias():
     fn = executors.portable(bake_worker.worker_run)
-    assert fn.__module__ == executors.ALIAS + ".bake_worker"
+    assert fn.__module__ == executors.ALIAS + ".bake.worker"
     assert executors.portable(square) is square
     assert executors.core_alias().__name__ == executors.ALIAS
 
@@ -118,14 +119,14 @@ def test_cancel_midway_leaves_no_worker_processes():
     gen = run.steps()
     pids = []
     for k, (done, total) in enumerate(gen):
-        pids = run._executor.pids() or pids
+        pids = run.executor.pids() or pids
         if k == 3:
             break
     gen.close()
     assert run.cancelled and 0 < done < total
     assert pids and wait_gone(pids) == []
     assert multiprocessing.active_children() == []
-    assert run._tmp is None
+    assert run.input_dir is None
     with pytest.raises(RuntimeError):
         run.result()
 
@@ -140,7 +141,7 @@ def test_cancel_with_a_shared_pool_keeps_the_pool():
                 break
         assert run.cancelled
         assert ex.submit(executors.probe).result()["package"]  # pool still works
-        assert all(f.done() for f in run._pending) or not run._pending
+        assert all(f.done() for f in run.pending) or not run.pending
         pids = ex.pids()
     assert wait_gone(pids) == []
 

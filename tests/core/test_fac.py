@@ -9,6 +9,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from format_mutations import FAC_SEPS, FAC_TOKENS, check_fac_case, mutate_fac, token_text, valid_fac
 from shadow_maps.core import cluster, fac, htf, views
 
 DATA = pathlib.Path(__file__).resolve().parents[3] / "shared" / "data"
@@ -161,78 +162,6 @@ def test_crlf_and_blank_separators():
 
 # ------------------------------------------------------------------ fuzzing
 
-FAC_TOKENS = ["0", "1", "-1", "+2", "1.0", "-0.0", "2.5e-05", "1e", "nan", "inf", "1e999",
-              str(2 ** 63), str(-2 ** 63), "99999999999999999999", "0x10", "1_0", ".", "#",
-              "abc", "\u00e9", "\x00", "\x1c", "\x85", "1.5.2", "", "00", "0.95", "122"]
-FAC_SEPS = [" ", "  ", "\t", "\n", "\r\n", "\n\n", "\x0b", "\x0c", "\r", "\x1c", "\x85",
-            "\n# c\n"]
-
-
-def valid_fac(rng):
-    """A small valid .fac text (random records)."""
-    k = int(rng.integers(0, 5))
-    rec = fac.FacRecord(index=rng.permutation(20)[:k],
-                        reference=rng.normal(size=(k, 3)) * 10.0 ** rng.integers(-5, 5),
-                        view_point=rng.normal(size=(k, 3)), up=rng.normal(size=(k, 3)),
-                        focus=rng.random(k), resolution=rng.integers(1, 5000, k))
-    return fac.dumps(rec)
-
-
-def mutate_fac(rng, text):
-    """Up to 3 line / token / byte edits of a .fac text."""
-    lines = text.split("\n")
-    for _ in range(int(rng.integers(1, 4))):
-        op = int(rng.integers(0, 7))
-        i = int(rng.integers(0, len(lines)))
-        if op == 0 and len(lines) > 1:
-            del lines[i]
-        elif op == 1:
-            lines.insert(i, lines[i])
-        elif op in (2, 3):
-            toks = lines[i].split(" ")
-            toks[int(rng.integers(0, len(toks)))] = str(rng.choice(FAC_TOKENS))
-            lines[i] = " ".join(toks)
-        elif op == 4:
-            flat = "\n".join(lines)
-            lines = flat[:int(rng.integers(0, len(flat) + 1))].split("\n")
-        elif op == 5:
-            flat = "\n".join(lines)
-            k = int(rng.integers(0, len(flat) + 1))
-            junk = "".join(chr(int(c)) for c in rng.integers(0, 256, int(rng.integers(1, 4))))
-            lines = (flat[:k] + junk + flat[k:]).split("\n")
-        else:
-            lines[i] += str(rng.choice(FAC_SEPS))
-    return "\n".join(lines)
-
-
-def check_fac_case(data, name="fuzz.fac"):
-    """Read `data` (bytes) as a file would be; 'accepted' or 'rejected', else raise.
-
-    Accepted records must write and read back exactly; a FacError must be one
-    line, start with the name and a line number of `data` (counted at b'\\n')
-    holding something that is not blank or a comment (or the non-ASCII byte).
-    """
-    try:
-        rec = fac.loads(fac._decode(data, name), name)
-    except fac.FacError as err:
-        msg = str(err)
-        assert msg.startswith(name + ":") and "\n" not in msg, msg
-        line = int(msg[len(name) + 1:].split(":", 1)[0])
-        lines = data.split(b"\n")
-        assert 1 <= line <= len(lines), msg
-        text = lines[line - 1]
-        if "not ASCII" in msg:
-            assert not text.isascii(), msg
-        else:
-            assert text.strip(b" \t\r\x0b\x0c") and not text.strip(
-                b" \t\r\x0b\x0c").startswith(b"#"), msg
-        return "rejected"
-    back = fac.loads(fac.dumps(rec))
-    for k in ("index", "reference", "view_point", "up", "focus", "resolution"):
-        assert getattr(back, k).tobytes() == getattr(rec, k).tobytes(), k
-    return "accepted"
-
-
 @st.composite
 def fac_inputs(draw):
     kind = draw(st.sampled_from(["bytes", "tokens", "mutant", "mutant", "valid"]))
@@ -240,9 +169,7 @@ def fac_inputs(draw):
         return draw(st.binary(max_size=120))
     rng = np.random.default_rng(draw(st.integers(0, 2 ** 32 - 1)))
     if kind == "tokens":
-        n = int(rng.integers(0, 40))
-        return "".join(str(t) + str(s) for t, s in zip(rng.choice(FAC_TOKENS, n),
-                                                      rng.choice(FAC_SEPS, n))).encode()
+        return token_text(rng, FAC_TOKENS, FAC_SEPS).encode()
     text = valid_fac(rng)
     return (text if kind == "valid" else mutate_fac(rng, text)).encode("utf-8")
 

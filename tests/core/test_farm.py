@@ -6,13 +6,16 @@ Task executions are counted on the workers (``farm.worker_stats`` read back
 with ``client.run``), not assumed.
 """
 import importlib.util
+import io
 import os
+import pathlib
 import re
 import signal
 import socket
 import sys
 import threading
 import time
+import zipfile
 
 import numpy as np
 import pytest
@@ -280,6 +283,47 @@ def test_the_farm_runs_with_nothing_of_the_project(executor, cluster_, full, loc
     listening = dask_farm.listening_addresses(cluster_.pids())
     assert len(listening) >= 3                     # scheduler + two workers (+ HTTP)
     assert {ip for ip, _ in listening} == {"127.0.0.1"}
+
+
+def shipped_modules():
+    """The module names of the core the client ships (:func:`farm.core_zip`)."""
+    with zipfile.ZipFile(io.BytesIO(farm.core_zip())) as z:
+        names = z.namelist()
+    mods = []
+    for name in names:
+        assert name.startswith(executors.ALIAS + "/") and name.endswith(".py"), name
+        parts = name[:-3].split("/")
+        mods.append(".".join(parts[:-1] if parts[-1] == "__init__" else parts))
+    return mods
+
+
+def test_the_shipped_core_is_every_core_module():
+    """The zip and the digest walk the subpackages: every ``core/**/*.py`` of the
+    checkout, nothing else, in a fixed order."""
+    core_dir = pathlib.Path(executors.CORE_DIR)
+    want = sorted(p.relative_to(core_dir).as_posix() for p in core_dir.rglob("*.py")
+                  if "__pycache__" not in p.parts)
+    with zipfile.ZipFile(io.BytesIO(farm.core_zip())) as z:
+        got = [n[len(executors.ALIAS) + 1:] for n in z.namelist()]
+    assert got == want
+    assert any("/" in n for n in got)               # subpackages (core/htf/, core/bake/)
+    assert farm.core_zip() == farm.core_zip()
+
+
+def test_a_bare_worker_imports_every_shipped_module(executor):
+    """Workers have nothing of the project on their path: every module of the
+    shipped core, subpackages' included, imports there from the uploaded zip
+    (the expression runs through the builtin ``eval``: no project code pickled)."""
+    mods = shipped_modules()
+    assert any(m.count(".") >= 2 for m in mods)     # a subpackage's module
+    expr = ("[(m.__name__, m.__file__) for m in "
+            f"[__import__('importlib').import_module(n) for n in {mods!r}]]")
+    got = executor.client.run(eval, expr)
+    assert len(got) == 2
+    for rows in got.values():
+        assert [n for n, _ in rows] == mods
+        assert all(".zip" in f for _, f in rows)    # from the upload, not a checkout
+    assert set(executor.client.run(importlib.util.find_spec, "shadow_maps").values()) == {None}
 
 
 def solved_pages(ind):

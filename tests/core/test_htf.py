@@ -10,7 +10,10 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import htf_reference
-from shadow_maps.core import float_format, htf, htf_check, htf_read
+from format_mutations import (HTF_SEPS, HTF_TOKENS, mutate_htf, random_soup, token_text,
+                              valid_htf)
+from shadow_maps.core import htf
+from shadow_maps.core.htf import check as htf_check, float_format, read as htf_read
 
 CUBE = pathlib.Path(__file__).resolve().parents[2].parent / "shared" / "data" / "cube.htf"
 
@@ -24,38 +27,6 @@ def cube_text():
 @pytest.fixture(scope="module")
 def cube(cube_text):
     return htf.loads(cube_text, "cube.htf")
-
-
-def random_soup(rng, n_points, n_polys, sizes=(3,), n_faces=None, values="bits"):
-    """A valid soup with random values; `sizes` are the polygon sizes to draw."""
-    if values == "bits":
-        # any finite float64: random bit patterns (subnormals, huge, -0.0 ...)
-        raw = rng.integers(0, 2 ** 63, size=(2, n_points, 3), dtype=np.int64)
-        raw |= rng.integers(0, 2, size=raw.shape, dtype=np.int64) << 63
-        vals = raw.view(np.float64)
-        vals[~np.isfinite(vals)] = -0.0
-    else:
-        scale = 10.0 ** rng.integers(-5, 5, (2, n_points, 3))
-        vals = rng.standard_normal((2, n_points, 3)) * scale
-    k = np.minimum(rng.choice(np.asarray(sizes), n_polys), n_points)
-    if n_points <= 64:                      # random permutations, first k of each
-        perm = np.argsort(rng.random((n_polys, n_points)), axis=1)
-    else:                                   # redraw rows with repeated indices
-        perm = rng.integers(0, n_points, (n_polys, int(k.max())))
-        while True:
-            srt = np.sort(perm, axis=1)
-            dup = (srt[:, 1:] == srt[:, :-1]).any(axis=1)
-            if not dup.any():
-                break
-            perm[dup] = rng.integers(0, n_points, (int(dup.sum()), perm.shape[1]))
-    polys = [perm[i, :k[i]] for i in range(n_polys)]
-    n_faces = n_faces or max(1, n_polys // 3)
-    face = np.sort(np.concatenate([np.arange(min(n_faces, n_polys)),
-                                   rng.integers(0, min(n_faces, n_polys),
-                                                max(0, n_polys - n_faces))]))
-    n_f = int(face.max()) + 1 if n_polys else 0
-    return htf.PolygonSoup.from_polygons(vals[0], polys, radiosity=vals[1], poly_face=face,
-                                         face_material=rng.integers(0, 50, n_f))
 
 
 # ------------------------------------------------------------------ the cube
@@ -115,7 +86,7 @@ def test_variants_parse_identically(cube, cube_text):
             raw = data if isinstance(data, bytes) else data.encode("utf-8")
             raw = raw[3:] if raw.startswith(b"\xef\xbb\xbf") else raw
             assert htf_reference.parse_reference(raw, "cube.htf", True).equals(cube), name
-            assert htf_read._parse_fast(raw, True) is not None, name   # no fallback needed
+            assert htf_read.parse_fast(raw, True) is not None, name   # no fallback needed
             seen += 1
     assert seen == 20
 
@@ -343,64 +314,11 @@ def test_large_valid_file_takes_the_vectorised_path():
     rng = np.random.default_rng(3)
     soup = random_soup(rng, 3000, 20000, n_faces=50)
     raw = htf.dumps(soup).encode().replace(b"\n", b" # c\r\n")
-    fast = htf_read._parse_fast(raw, True)
+    fast = htf_read.parse_fast(raw, True)
     assert fast is not None and fast.equals(soup)
 
 
 # ------------------------------------------------------------------ fuzzing
-
-_TOKENS = ["0", "1", "2", "3", "7", "8", "12", "-1", "+2", "1.0", "-0.0", "0.5e-3", "1e",
-           "nan", "inf", "1e999", "99999999999999999999", "0x10", "1-2", ".", "#", "# c",
-           "abc", "\u00e9", "\x00", "\xff", "1.5.2", "", "00", "1_0"]
-_SEPS = [" ", "  ", "\t", "\n", "\r\n", "\n\n", " \n", "\x0b", "\r", "\n#x\n"]
-
-
-def _valid_file(rng):
-    """A small valid HTF/HPF text and whether all its polygons are triangles."""
-    n_points = int(rng.integers(3, 7))
-    sizes = (3,) if rng.random() < 0.6 else (3, 4, 5)
-    n_polys = int(rng.integers(1, 6))
-    soup = random_soup(rng, n_points, n_polys, sizes=sizes,
-                       n_faces=int(rng.integers(1, n_polys + 1)),
-                       values="bits" if rng.random() < 0.3 else "normal")
-    text = htf.dumps(soup)
-    if rng.random() < 0.3:                 # the variant without a face-count line
-        lines = text.split("\n")
-        del lines[1 + 2 * n_points]
-        text = "\n".join(lines)
-    return text.encode(), soup.is_triangles
-
-
-def _mutate(rng, data):
-    lines = data.split(b"\n")
-    for _ in range(int(rng.integers(1, 4))):
-        op = int(rng.integers(0, 9))
-        i = int(rng.integers(0, len(lines)))
-        if op == 0 and len(lines) > 1:
-            del lines[i]
-        elif op == 1:
-            lines.insert(i, lines[i])
-        elif op == 2:
-            j = int(rng.integers(0, len(lines)))
-            lines[i], lines[j] = lines[j], lines[i]
-        elif op in (3, 4, 5):
-            toks = lines[i].split(b" ")
-            k = int(rng.integers(0, len(toks)))
-            toks[k] = rng.choice(_TOKENS).encode("utf-8", "surrogatepass") if op != 5 else \
-                str(int(rng.integers(-3, 10))).encode()
-            lines[i] = b" ".join(toks)
-        elif op == 6:
-            flat = b"\n".join(lines)
-            lines = flat[:int(rng.integers(0, len(flat) + 1))].split(b"\n")
-        elif op == 7:
-            flat = b"\n".join(lines)
-            k = int(rng.integers(0, len(flat) + 1))
-            junk = bytes(rng.integers(0, 256, int(rng.integers(1, 4)), dtype=np.uint8))
-            lines = (flat[:k] + junk + flat[k:]).split(b"\n")
-        else:
-            lines[i] = lines[i] + rng.choice(_SEPS).encode()
-    return b"\n".join(lines)
-
 
 @st.composite
 def fuzz_inputs(draw):
@@ -410,16 +328,14 @@ def fuzz_inputs(draw):
         return draw(st.binary(max_size=120)), tri
     rng = np.random.default_rng(draw(st.integers(0, 2 ** 32 - 1)))
     if kind == "tokens":
-        n = int(rng.integers(0, 40))
-        text = "".join(str(t) + str(s) for t, s in zip(rng.choice(_TOKENS, n),
-                                                      rng.choice(_SEPS, n)))
+        text = token_text(rng, HTF_TOKENS, HTF_SEPS)
         if rng.random() < 0.5:
             text = str(rng.choice(["3 1\n", "4 2\n", "0 0\n", "1 0\n"])) + text
         return text.encode("utf-8", "surrogatepass"), tri
-    data, all_tri = _valid_file(rng)
+    data, all_tri = valid_htf(rng)
     if kind == "valid":
         return data, all_tri
-    return _mutate(rng, data), tri
+    return mutate_htf(rng, data), tri
 
 
 @pytest.mark.slow
@@ -434,7 +350,7 @@ def test_fuzz_only_htferror_escapes(record_property, capsys):
         name = "fuzz.htf" if tri else "fuzz.hpf"
         counts["inputs"] += 1
         try:
-            fast = htf_read._parse_fast(data[3:] if data.startswith(b"\xef\xbb\xbf") else data, tri)
+            fast = htf_read.parse_fast(data[3:] if data.startswith(b"\xef\xbb\xbf") else data, tri)
         except Exception:
             counts["fast path raised"] += 1
             raise
@@ -514,7 +430,7 @@ def test_error_at_the_end_of_a_large_file_and_odd_tokens():
     assert (info.value.line, info.value.message) == (
         n, "vertex index 3000 of polygon 59999 out of range [0, 3000)")
     plus = body + b"\n%s +%s %s\n" % (a, b, c)          # valid, off the vectorised path
-    assert htf_read._parse_fast(plus, True) is None
+    assert htf_read.parse_fast(plus, True) is None
     assert htf.loads(plus, "big.htf").equals(soup)
     lines = text.split(b"\n")
     lines[2] = b" ".join(t if t.startswith(b"-") else b"+" + t for t in lines[2].split())

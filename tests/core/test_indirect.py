@@ -1,6 +1,6 @@
 """Inter-reflection on the maps through the bake path (core/indirect.py).
 
-Every test bakes the direct light first (core/bake.py, real emitters or a
+Every test bakes the direct light first (core/bake/, real emitters or a
 stand-in irradiance), then runs :class:`indirect.Indirect` on the result, as the
 add-on does.
 """
@@ -207,7 +207,7 @@ def test_closed_box_with_one_emitting_wall_absorbs_what_it_emits():
     for st in ind.steps():
         absorbed += st.absorbed
         escaped += st.escaped
-        np.testing.assert_allclose(init, absorbed + escaped + sv._unshot_power(), rtol=1e-9)
+        np.testing.assert_allclose(init, absorbed + escaped + sv.unshot_power(), rtol=1e-9)
     assert np.all(np.abs(escaped) < 5e-3 * init)           # closed: nothing escapes
     Ei = ind.texel_irradiance()
     tx = ind.texels
@@ -412,7 +412,7 @@ def test_shots_land_where_the_rays_land():
     ind = indirect.Indirect(bi, res, tr)
     sv = ind.solver
     ms = np.arange(sv.n_patches)
-    reach = ind._reach(ms)
+    reach = ind.patch_reach(ms)
     c = sv.polygons.mean(axis=1)
     up = np.cross(sv.polygons[:, 1] - sv.polygons[:, 0],
                   sv.polygons[:, 2] - sv.polygons[:, 0])[:, 2]
@@ -437,7 +437,7 @@ def test_shots_land_where_the_rays_land():
     assert np.abs(ratio[live] - 1).max() > 0.05
     with executors.ProcessExecutor(2) as ex:
         pooled = indirect.Indirect(bi, res, tr, executor=ex)
-        assert pooled._reach(ms).tobytes() == reach.tobytes()
+        assert pooled.patch_reach(ms).tobytes() == reach.tobytes()
         pooled.close()
 
 

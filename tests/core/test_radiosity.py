@@ -57,9 +57,9 @@ def _energy_check(rc, **kw):
         escaped += st.escaped
         np.testing.assert_allclose(st.shot, st.absorbed + st.reflected + st.escaped,
                                    rtol=1e-12)
-        np.testing.assert_allclose(init, absorbed + escaped + s._unshot_power(),
+        np.testing.assert_allclose(init, absorbed + escaped + s.unshot_power(),
                                    rtol=1e-9)
-        np.testing.assert_allclose(st.unshot, s._unshot_power(), rtol=1e-12)
+        np.testing.assert_allclose(st.unshot, s.unshot_power(), rtol=1e-12)
     return s, init, absorbed, escaped
 
 
@@ -156,7 +156,7 @@ def test_closed_bright_room_converges_in_few_steps():
     # (the discretisation only: measured 1.7e-5 of the initial power)
     absorbed = sum(st.absorbed for st in sol.history)
     escaped = sum(st.escaped for st in sol.history)
-    np.testing.assert_allclose(absorbed + escaped + s._unshot_power(), s.initial,
+    np.testing.assert_allclose(absorbed + escaped + s.unshot_power(), s.initial,
                                rtol=1e-9)
     assert np.all(np.abs(escaped) < 1e-4 * s.initial)
 

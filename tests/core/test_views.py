@@ -169,7 +169,7 @@ def test_max_resolution_cap_and_face_texel_override():
     assert np.all(v.resolution <= 256) and np.all(v.capped)
     assert np.all(v.resolution.max(axis=1) == 256)
     np.testing.assert_allclose(v.texel_size, 2 / 255)
-    ft = np.full(6, np.nan)
+    ft = np.full(6, 0.25)
     ft[2] = 0.5
     v2 = views.compute_views(pts, off, idx, r.face, 0.25, face_texel_size=ft)
     np.testing.assert_array_equal(v2.texel_size, [0.25, 0.25, 0.5, 0.25, 0.25, 0.25])
@@ -178,6 +178,9 @@ def test_max_resolution_cap_and_face_texel_override():
     assert not v2.capped.any()
     with pytest.raises(ValueError):
         views.compute_views(pts, off, idx, r.face, 0.0)
+    ft[3] = np.nan                          # no placeholder: every face's size is given
+    with pytest.raises(ValueError):
+        views.compute_views(pts, off, idx, r.face, 0.25, face_texel_size=ft)
     with pytest.raises(ValueError):
         views.compute_views(pts, off, idx, r.face, 0.1, winding="left")
 

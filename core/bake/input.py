@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import plain as plain_mod
+from .. import plain as plain_mod
 
 __all__ = ["BakeInput"]
 

@@ -29,13 +29,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import map_points
+from .. import map_points
 
-from . import packed_keys
-from .bake_input import BakeInput
-from .color import luminance
-from . import direct
-from . import visibility
+from .. import packed_keys
+from .input import BakeInput
+from ..color import luminance
+from .. import direct
+from .. import visibility
 
 __all__ = ["Context", "Task", "TaskResult", "make_tasks", "run_task", "abrupt_texels",
            "texel_mean", "default_irradiance", "EDGE_CONTRAST"]

@@ -1,36 +1,9 @@
-"""The bake: radiosity at every map vertex, as independent tasks.
+"""Running a bake: :class:`Bake` (step by step, cancellable) and :func:`bake`.
 
-Data flow (report §4.3): every map vertex ``r_ij`` of every baked face is
-turned into a surface point (:mod:`.map_points`), the irradiance there is
-evaluated on both sides of the surface (:mod:`.direct`), and the outgoing
-radiance ``emission + albedo * E / pi`` of the chosen side is written to the
-face's texel ``offset_f + (i, j)`` of its atlas page.  The remaining texels
-of a face's rectangle and its margin ring are filled by dilation (``margin``
-passes; each empty texel takes the mean of its filled 8-neighbours of the
-same face; the ring is exclusive to the face, see :mod:`.atlas`, so two faces
-never mix).
-
-The input is :class:`.bake_input.BakeInput`; the tasks and their computation
-are :mod:`.bake_tasks`, the worker side :mod:`.bake_worker`, the assembly of
-results into pages and the side rule :mod:`.bake_assembly`.  This module runs
-a bake (:class:`Bake`) and re-exports their public names.
-
-Running it
-----------
-::
-
-    run = Bake(bake_input, executor)          # executor=None: own process pool
-    for done, total in run.steps():          # texels done / total
-        ...                                  # stop iterating (or run.cancel()) = cancel
-    res = run.result()                        # BakeResult
-
-or ``res = bake(bake_input)``.  Stopping early (``break``, closing the
-generator, :meth:`Bake.cancel`) cancels every pending task of this bake; a
-pool the bake created itself is shut down (its workers exit once their
-running task is done); the temporary input file is removed.  A modal
-operator keeps the generator and calls ``next(gen)`` from its timer;
-``steps(timeout=0.0)`` never waits for a task to finish (with a process
-pool; a serial executor runs one whole task per step).
+The package's front (:mod:`.`, ``core/bake/__init__.py``) says what a bake
+computes and how to run it; this module is the running: the tasks
+(:mod:`.tasks`) sent to an executor, their results assembled into pages
+(:mod:`.assembly`).
 
 Nothing here imports Blender.
 """
@@ -45,19 +18,13 @@ import shutil
 import tempfile
 import time
 
-from . import executors as executors_mod
-from . import plain as plain_mod
-from .bake_assembly import BakeResult, BakedTexels, assemble, dilate, fill_pages, window_pixels
-from .bake_input import BakeInput
-from .bake_tasks import (EDGE_CONTRAST, Context, Task, TaskResult, abrupt_texels,
-                         default_irradiance, luminance, make_tasks, run_task, texel_mean)
-from .bake_worker import result_fields, worker_cache_info, worker_run
+from .. import executors as executors_mod
+from .. import plain as plain_mod
+from .assembly import assemble
+from .tasks import Context, TaskResult, default_irradiance, make_tasks, run_task
+from .worker import worker_run
 
-__all__ = ["BakeInput", "Task", "TaskResult", "BakeResult", "BakedTexels", "Context", "Bake",
-           "bake", "make_tasks", "run_task", "abrupt_texels", "texel_mean",
-           "default_irradiance", "luminance", "worker_cache_info", "SIGNIFICANT",
-           "EDGE_CONTRAST", "TEXELS_PER_TASK", "assemble", "dilate", "fill_pages",
-           "window_pixels", "result_fields", "worker_run"]
+__all__ = ["Bake", "bake", "SIGNIFICANT", "TEXELS_PER_TASK"]
 
 #: A face's weaker side counts as lit when it gets more than this fraction
 #: of the stronger side's power.
@@ -121,6 +88,28 @@ class Bake:
     @property
     def finished(self):
         return self._result is not None
+
+    @property
+    def results_in(self):
+        """How many tasks' results have come back."""
+        return len(self._results)
+
+    @property
+    def pending(self):
+        """The futures of the tasks submitted and not collected yet (a frozenset)."""
+        return frozenset(self._pending)
+
+    @property
+    def input_dir(self):
+        """The temporary directory the workers read the input from (None: not made
+        yet, or removed once the bake ended or was cancelled)."""
+        return self._tmp
+
+    @property
+    def executor(self):
+        """Where the tasks run: the executor passed in, or the pool this bake
+        started (None until :meth:`steps` starts one)."""
+        return self._executor
 
     def _submitter(self):
         ex = self._executor

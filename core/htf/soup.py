@@ -2,7 +2,7 @@
 
 A soup is points with RGB radiosities and ragged polygons (CSR offsets and
 indices), each polygon in a face, each face with a material index. The
-readers (:mod:`.htf_read`) return one, the writer (:mod:`.htf_write`) takes
+readers (:mod:`.read`) return one, the writer (:mod:`.write`) takes
 one; :func:`soup_problem` says what makes a soup unwritable.
 """
 

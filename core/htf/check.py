@@ -18,7 +18,7 @@ import warnings
 
 import numpy as np
 
-from .htf_soup import HTFError, PolygonSoup, repeat_mask
+from .soup import HTFError, PolygonSoup, repeat_mask
 
 __all__ = ["parse_checked", "source_lines", "check_header", "check_point",
            "check_face_header", "check_polygon", "want_int", "int_token", "float_token",

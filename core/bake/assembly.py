@@ -16,9 +16,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import map_points
+from .. import map_points
 
-from . import packed_keys
+from .. import packed_keys
 
 __all__ = ["BakedTexels", "BakeResult", "dilate", "window_pixels", "fill_pages", "assemble"]
 
@@ -168,16 +168,20 @@ def fill_pages(bi, faces, keys, values, pages=None, add=False):
     off = np.asarray(atlas.offset, np.int64)
     owner, wpage, wx, wy = window_pixels(atlas, views, faces)
     tpage, tx, ty = fpage[f], off[f, 0] + i, off[f, 1] + j
+    # each page's pixels and values by one sort, not a pass over all of them per page
+    # (one page per object made this quadratic in objects: issue 32, finding 12)
+    worder, torder = np.argsort(wpage, kind="stable"), np.argsort(tpage, kind="stable")
+    wsorted, tsorted = wpage[worder], tpage[torder]
     for p in np.unique(wpage).tolist():
         H, W = out[p].shape[:2]
-        sel = wpage == p
+        sel = worder[np.searchsorted(wsorted, p):np.searchsorted(wsorted, p, side="right")]
         ys, xs = wy[sel], wx[sel]
         y0, y1, x0, x1 = ys.min(), ys.max() + 1, xs.min(), xs.max() + 1
         own = np.full((y1 - y0, x1 - x0), -1, np.int64)
         own[ys - y0, xs - x0] = faces[owner[sel]]
         img = np.zeros((y1 - y0, x1 - x0, 3))
         filled = np.zeros((y1 - y0, x1 - x0), bool)
-        t = tpage == p
+        t = torder[np.searchsorted(tsorted, p):np.searchsorted(tsorted, p, side="right")]
         img[ty[t] - y0, tx[t] - x0] = values[t]
         filled[ty[t] - y0, tx[t] - x0] = True
         img, filled = dilate(img, filled, own, atlas.margin)

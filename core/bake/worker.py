@@ -15,12 +15,15 @@ import dataclasses
 import os
 import threading
 
-from . import plain as plain_mod
-from .bake_input import BakeInput
-from .bake_tasks import Context, Task, run_task
+from .. import plain as plain_mod
+from .input import BakeInput
+from .tasks import Context, Task, run_task
 
 __all__ = ["worker_run", "worker_context", "result_fields", "worker_cache_info"]
 
+# A worker process's own cache (two inputs at most) and counter: the key is the
+# input file's content hash, so an entry never goes out of date; nothing outside
+# this process reads or resets them.
 _CONTEXTS = collections.OrderedDict()     # content hash -> Context (workers)
 _CTX_LOCK = threading.Lock()
 _STATS = {"loads": 0}
@@ -34,7 +37,7 @@ def worker_cache_info():
 
 
 def worker_context(ref):
-    """The :class:`.bake_tasks.Context` of ``ref`` = (input path, content hash,
+    """The :class:`.tasks.Context` of ``ref`` = (input path, content hash,
     plain irradiance function, quality), loaded once and cached (two inputs
     at most)."""
     path, key, irradiance, quality = ref

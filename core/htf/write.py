@@ -12,7 +12,7 @@ import os
 import numpy as np
 
 from .float_format import format_floats, format_ints
-from .htf_soup import HTFError, PolygonSoup, soup_problem
+from .soup import HTFError, PolygonSoup, soup_problem
 
 __all__ = ["dumps", "dump"]
 
@@ -129,5 +129,5 @@ def dump(soup, path, fmt=None):
         if ext in (".htf", ".hpf"):
             fmt = ext[1:]
     data = _dump_bytes(soup, fmt, name)
-    from .safe_write import write_bytes          # whole, umask, never through a link
+    from ..safe_write import write_bytes          # whole, umask, never through a link
     write_bytes(path, data)

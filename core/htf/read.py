@@ -1,7 +1,7 @@
 """Reading HTF/HPF files: :func:`loads` and :func:`load`.
 
 A vectorised reader runs first and declines (returns None) wherever it is not
-sure; the checking reader (:func:`.htf_check.parse_checked`) then gives the
+sure; the checking reader (:func:`.check.parse_checked`) then gives the
 soup or the error naming the line, as the line-by-line reference does. No
 exception but :class:`.HTFError` (or OSError, TypeError, ValueError for the
 arguments) escapes, whatever the bytes.
@@ -13,11 +13,11 @@ import os
 
 import numpy as np
 
-from .htf_check import (COMMENT_RE, INT64_MAX, NUMBER_CHARS, WS, fromstring_exact, int_token,
+from .check import (COMMENT_RE, INT64_MAX, NUMBER_CHARS, WS, fromstring_exact, int_token,
                         parse_checked)
-from .htf_soup import PolygonSoup, first_repeat
+from .soup import PolygonSoup, first_repeat
 
-__all__ = ["loads", "load"]
+__all__ = ["loads", "load", "parse_fast"]
 
 
 def _detect_triangles(filename, fmt):
@@ -96,7 +96,7 @@ def _parse(raw, filename, tri):
     if raw.startswith(b"\xef\xbb\xbf"):         # UTF-8 byte order mark
         raw = raw[3:]
     try:
-        soup = _parse_fast(raw, tri)
+        soup = parse_fast(raw, tri)
     except Exception:   # pragma: no cover - the fast path only declines
         soup = None
     if soup is None:
@@ -104,8 +104,10 @@ def _parse(raw, filename, tri):
     return soup
 
 
-def _parse_fast(raw, tri):
-    """Vectorised reader; returns None wherever it is not sure (never raises)."""
+def parse_fast(raw, tri):
+    """Vectorised reader of ``raw`` (bytes, no BOM; ``tri``: triangles): a soup, or
+    None wherever it is not sure (never raises; :func:`loads` then parses each
+    token with checks). Public for the tests that hold it to the reference reader."""
     if not raw.isascii():
         try:
             raw.decode("utf-8")

@@ -3,7 +3,7 @@
 :func:`format_floats` writes each float exactly as Python's ``repr`` does
 (the shortest text that reads back to the same float64), :func:`format_ints`
 writes non-negative integers; each number is followed by a given separator
-byte. Used by the HTF/HPF writer (:mod:`.htf_write`); the method (double-double
+byte. Used by the HTF/HPF writer (:mod:`.write`); the method (double-double
 digits, ``repr`` for the hard cases) is described in ``docs/formats.md``.
 """
 

@@ -15,14 +15,17 @@ accepts any ASCII whitespace, blank lines, CRLF line ends and ``#`` comments
 first problem; writing produces the canonical form, and
 ``loads(dumps(soup))`` reproduces every float64 bit.
 
-This module is the public face; the parts live in :mod:`.htf_soup` (the
-data), :mod:`.htf_read` and :mod:`.htf_check` (reading), :mod:`.htf_write`
-and :mod:`.float_format` (writing).
+This package's front is the public face; the parts live in :mod:`.soup`
+(the data), :mod:`.read` and :mod:`.check` (reading), :mod:`.write` and
+:mod:`.float_format` (writing; only the writer uses it, so it lives here).
+The report's ``.fac`` files are a format of their own (one view per face,
+:mod:`..fac`, written by :mod:`..views`' command): beside this package, not
+in it.
 """
 
-from .htf_check import source_lines
-from .htf_read import load, loads
-from .htf_soup import HTFError, PolygonSoup
-from .htf_write import dump, dumps
+from .check import source_lines
+from .read import load, loads
+from .soup import HTFError, PolygonSoup
+from .write import dump, dumps
 
 __all__ = ["HTFError", "PolygonSoup", "loads", "load", "dumps", "dump", "source_lines"]
