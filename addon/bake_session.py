@@ -558,11 +558,13 @@ class BakeSession:
                 if old is not None and old != display_mesh.helper_of(obj):
                     display_mesh.remove_helper(old)
             display_mesh.drop_group_if_unused()
-            for k, (name, image) in enumerate(images.items()):   # the old image is gone now
+            # the earlier bake's images, unused now: removed in one walk of the file
+            # (one removal each made a rebake of N objects quadratic), then the names
+            old = [bpy.data.images.get(name) for name in images]
+            addon_directional.remove_images([o for o, image in zip(old, images.values())
+                                             if o is not None and o != image and o.users == 0])
+            for k, (name, image) in enumerate(images.items()):
                 self._say(f"writing the maps: {k:,} of {len(images):,} maps named")
-                old = bpy.data.images.get(name)
-                if old is not None and old != image and old.users == 0:
-                    addon_directional.remove_image(old)
                 image.name = name
                 results.rename_materials(image, index)
 

@@ -80,15 +80,25 @@ def new_image(lighting, name, sizes, pages):
 
 def remove_image(image):
     """Remove ``image`` and then its direction image when nothing else uses it."""
-    direction = direction_image(image)
-    bpy.data.images.remove(image)
-    if direction is not None:
+    remove_images([image])
+
+
+def remove_images(images):
+    """Remove ``images`` (a list), then their direction images that nothing else uses,
+    in two ``batch_remove`` calls (each removal walks the whole file for users)."""
+    directions = {d.name_full: d for d in map(direction_image, images) if d is not None}
+    if not images:
+        return
+    bpy.data.batch_remove(images)
+    unused = []
+    for direction in directions.values():
         try:
-            unused = direction.users == 0
+            if direction.users == 0:
+                unused.append(direction)
         except ReferenceError:
-            return
-        if unused:
-            bpy.data.images.remove(direction)
+            pass
+    if unused:
+        bpy.data.batch_remove(unused)
 
 
 def session_pages(session, final=True):

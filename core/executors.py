@@ -115,14 +115,18 @@ def portable(fn):
 _M_MMAP_THRESHOLD = -3
 
 
-def release_freed_memory(threshold=1 << 20):
+def release_freed_memory(threshold=16 << 20):
     """Have freed arrays of ``threshold`` bytes or more go back to the system at
     once (glibc's ``malloc``: a fixed mmap threshold; elsewhere nothing).
 
     glibc raises its threshold with every large block freed, up to 32 MiB; after
     that a freed array of millions of texels stays in the process's heap, where
     only a block of the same size can reuse it: a bake of 3.9 million texels
-    held 5 GB resident for about 3 GB of live arrays.  Returns True where set."""
+    held 5 GB resident for about 3 GB of live arrays.  A low threshold costs
+    time instead: every array above it is mapped afresh, its pages faulted in and
+    zeroed (at 1 MiB the atrium's 23 cm bake spent 45 s of 120 s in the kernel);
+    16 MiB keeps the big arrays' memory going back (docs/bake.md, "Memory").
+    Returns True where set."""
     try:
         libc = ctypes.CDLL("libc.so.6")
         return bool(libc.mallopt(_M_MMAP_THRESHOLD, int(threshold)))

@@ -10,7 +10,6 @@ scenes made per write do not grow with the number of objects, and the materials
 copied from one template are the ones a fresh build makes.
 """
 import bpy
-import pytest
 
 from shadow_maps.addon import bake_session, directional, map_images, map_sampler, results
 from shadow_maps.addon import scene_io
