@@ -86,9 +86,9 @@ def remove_image(image):
 def remove_images(images):
     """Remove ``images`` (a list), then their direction images that nothing else uses,
     in two ``batch_remove`` calls (each removal walks the whole file for users)."""
-    directions = {d.name_full: d for d in map(direction_image, images) if d is not None}
     if not images:
         return
+    directions = {d.name_full: d for d in map(direction_image, images) if d is not None}
     bpy.data.batch_remove(images)
     unused = []
     for direction in directions.values():
