@@ -429,9 +429,9 @@ class BakeSession:
             self.on_line(f"writing the maps of {len(self.objects):,} object(s)")
         try:
             result = self.run.result()
-            pages = self.pages(final=True)
         finally:
-            self._shutdown()
+            self._shutdown()          # the workers' memory back before the pages
+        pages = self.pages(final=True)
         self._write(pages, final=True)
         if self._snapshot is not None:
             self._snapshot.release()

@@ -15,7 +15,8 @@ the add-on's ``BakeSession``, the operator's path, and printed: texels, faces,
 seconds per phase (layout: faces, charts, maps; direct; indirect: set-up,
 solve, texel stage), the images written, and the peak resident memory of the
 bake's process, of its largest worker process, and of both together (``all MB``:
-sampled every 0.25 s over the process tree, the figure the 4 GB target is about).
+sampled every 0.25 s over the process tree, the figure the 4 GB target is about;
+``all at``: the phase it was reached in, and this process's own MB then).
 
 ``--compare T1,T2``: at each texel size T, our bake, then Cycles into the same
 ``ShadowMap`` UVs (DIFFUSE bake, direct + indirect + colour, per-object float
@@ -67,19 +68,32 @@ def _tree_rss_mb(pid="self"):
     return total
 
 
+def _own_rss_mb():
+    try:
+        with open("/proc/self/status") as fh:
+            return next(int(x.split()[1]) for x in fh if x.startswith("VmRSS")) / 1024
+    except (OSError, StopIteration):
+        return 0.0
+
+
 class _TreePeak:
     """Largest resident MB of this process and its workers together, sampled every
-    0.25 s in a thread (the bake's process and its pool peak at different times)."""
+    0.25 s in a thread (the bake's process and its pool peak at different times);
+    ``phase`` (set by the caller) is recorded with it, and this process's own share."""
 
     def __init__(self):
         import threading
         self.peak, self._stop = 0.0, threading.Event()
+        self.phase, self.peak_phase, self.peak_own = None, None, 0.0
         self._thread = threading.Thread(target=self._run, daemon=True)
         self._thread.start()
 
     def _run(self):
         while not self._stop.wait(0.25):
-            self.peak = max(self.peak, _tree_rss_mb())
+            now = _tree_rss_mb()
+            if now > self.peak:
+                self.peak, self.peak_phase = now, self.phase
+                self.peak_own = _own_rss_mb()
 
     def stop(self):
         self._stop.set()
@@ -125,6 +139,7 @@ def bake_once(texel, workers):
             if phase is not None:
                 times[phase] = times.get(phase, 0.0) + now - t_phase
             phase, t_phase = session.phase, now
+            tree.phase = phase
         if now - last_print > 30:
             print(f"  ... {session.phase} {done}/{total} after {now - t0:.0f} s", flush=True,
                   file=sys.stderr)
@@ -132,6 +147,7 @@ def bake_once(texel, workers):
     now = time.perf_counter()
     times[phase] = times.get(phase, 0.0) + now - t_phase
     t_write = time.perf_counter()
+    tree.phase = "WRITE"
     result = session.finish()
     write = time.perf_counter() - t_write
     ind = getattr(session, "indirect", None)
@@ -144,7 +160,8 @@ def bake_once(texel, workers):
                indirect_setup=times.get('PREPARE', 0.0), solve=times.get('INDIRECT', 0.0),
                texel_stage=times.get('GATHER', 0.0), write=write,
                total=time.perf_counter() - t0, peak_mb=own, workers_peak_mb=kids,
-               together_peak_mb=together)
+               together_peak_mb=together, peak_phase=tree.peak_phase,
+               peak_own_mb=tree.peak_own)
     if ind is not None:
         out.update(elements=len(ind.elements), patches=int(ind.solver.n_patches),
                    shots=int(ind.solver.shots), form_factors=ind.form_factors,
@@ -300,7 +317,7 @@ def main():
     if args.texels:
         print(f"{'texel':>7} {'texels':>9} {'faces':>6} {'layout':>7} {'direct':>7} "
               f"{'ind.set':>7} {'solve':>6} {'texel':>6} {'write':>6} {'total':>7} "
-              f"{'tex/s':>7} {'peak MB':>8} {'workers':>8} {'all MB':>7}  indirect", flush=True)
+              f"{'tex/s':>7} {'peak MB':>8} {'workers':>8} {'all MB':>7} {'all at':>13}  indirect", flush=True)
         for texel in (float(x) for x in args.texels.split(",") if x):
             r = _child(args, "--one", texel)
             indirect = (f"{r['elements']} elements, {r['patches']} patches, "
@@ -310,7 +327,8 @@ def main():
                   f"{r['prepare'] + r['layout']:7.1f} {r['direct']:7.1f} "
                   f"{r['indirect_setup']:7.1f} {r['solve']:6.1f} {r['texel_stage']:6.1f} "
                   f"{r['write']:6.1f} {r['total']:7.1f} {r['texels'] / r['direct']:7.0f} "
-                  f"{r['peak_mb']:8.0f} {r['workers_peak_mb']:8.0f} {r['together_peak_mb']:7.0f}  "
+                  f"{r['peak_mb']:8.0f} {r['workers_peak_mb']:8.0f} {r['together_peak_mb']:7.0f} "
+                  f"{str(r['peak_phase'])[:7]:>7} {r['peak_own_mb']:5.0f}  "
                   f"{indirect}", flush=True)
     for texel in (float(x) for x in args.compare.split(",") if x):
         r = _child(args, "--cmp", texel)

@@ -134,6 +134,39 @@ def release_freed_memory(threshold=16 << 20):
         return False
 
 
+class _MallInfo2(ctypes.Structure):
+    _fields_ = [(name, ctypes.c_size_t) for name in (
+        "arena", "ordblks", "smblks", "hblks", "hblkhd", "usmblks", "fsmblks",
+        "uordblks", "fordblks", "keepcost")]
+
+
+def trim_memory(above=0):
+    """Give the free pages inside the heap back to the system (glibc's
+    ``malloc_trim``; elsewhere nothing): arrays below the mmap threshold
+    (:func:`release_freed_memory`) freed in between live ones stay resident
+    otherwise.  A few milliseconds; ``above``: only when the heap holds more than
+    that many free bytes (glibc 2.33's ``mallinfo2``).  Returns True where it ran."""
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        if above > 0:
+            libc.mallinfo2.restype = _MallInfo2
+            if libc.mallinfo2().fordblks <= above:
+                return False
+        libc.malloc_trim(0)
+        return True
+    except (OSError, AttributeError):
+        return False
+
+
+def _trimmed(fn, *args):
+    """``fn(*args)`` in a pool worker, then its heap's free pages (over 32 MiB) back
+    to the system: an idle worker held the memory of its largest task."""
+    try:
+        return fn(*args)
+    finally:
+        trim_memory(above=32 << 20)
+
+
 def default_workers():
     """Default worker count: ``os.cpu_count()`` (at least 1)."""
     return max(1, os.cpu_count() or 1)
@@ -281,7 +314,7 @@ class ProcessExecutor(Executor):
         pool = self._ensure()
         fn = portable(fn)
         with _neutral_main():             # workers may be spawned here
-            fut = pool.submit(fn, *args)
+            fut = pool.submit(portable(_trimmed), fn, *args)
         with self._lock:
             self._futures.add(fut)
         fut.add_done_callback(self._forget)

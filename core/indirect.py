@@ -165,7 +165,7 @@ class Indirect:
         self._q = int(patch)
         self.refined = 0
         self.final_irradiance = None
-        self.texel_corners = None       # texel_stage.corners: (N,4) elements, weights
+        self.texel_corners = None       # texel_stage._weights: (N,4) elements, weights, (N,) sum
         self._item_map = None
         self._prepared = False
         self._lit = None
@@ -249,7 +249,7 @@ class Indirect:
                 0.9 * part, part)
             self._hc_columns = rows
             sv.set_matrix(rows)
-            sv.set_landing((rc.area @ rows) / sv.patch_area)
+            sv.set_landing(radiosity.weighted_columns(rc.area, rows) / sv.patch_area)
         elif self.tracer is not None:
             if self.balance and sv.matrix is not None:
                 # every column now (the solve would shoot nearly every patch), rows
@@ -257,7 +257,8 @@ class Indirect:
                 self.row_shares, self.row_gain = yield from texels_mod.within(
                     factor_rows.analytic_steps(sv, rc, self.pool, self._hit_items()),
                     0.0, part)
-                sv.set_landing((rc.area @ sv.matrix) / sv.patch_area)
+                sv.set_landing(radiosity.weighted_columns(rc.area, sv.matrix)
+                               / sv.patch_area)
             elif self.reach_rays > 0:
                 sv.set_landing(self.patch_reach(np.arange(sv.n_patches)))
             yield part

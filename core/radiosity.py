@@ -23,7 +23,7 @@ from .packed_keys import LIMIT
 NEGLIGIBLE = 1e-7
 
 __all__ = ["Receivers", "Step", "Solution", "Solver", "LUMA", "face_frames",
-           "patch_rectangles", "NEGLIGIBLE"]
+           "patch_rectangles", "weighted_columns", "NEGLIGIBLE"]
 
 #: Rec. 709 luminance weights used to rank patches and for the stop test.
 from .color import LUMA  # noqa: E402  (one home for the weights)
@@ -117,6 +117,20 @@ class Solution:
     history: list = field(default_factory=list)   # list of Step
     converged: bool = False
     n_patches: int = 0
+
+
+def weighted_columns(weights, matrix, block=1 << 21):
+    """(M,) float64 ``weights @ matrix`` for weights (N,) and a float32 ``matrix``
+    (N, M), a block of about ``block`` entries of columns at a time: numpy's
+    product of mixed precisions first copies the whole matrix to float64 (twice the
+    matrix's size, 1.1 GB at 11,665 elements; the largest bake's peak)."""
+    weights = np.asarray(weights, np.float64)
+    n, m = matrix.shape
+    out = np.empty(m)
+    step = max(1, block // max(n, 1))
+    for a in range(0, m, step):
+        out[a:a + step] = weights @ matrix[:, a:a + step]
+    return out
 
 
 def face_frames(views):

@@ -15,6 +15,7 @@ import numpy as np
 from . import packed_keys
 from . import radiosity
 from . import cover
+from . import executors
 from . import texels as texels_mod
 from .element_grid import bracket
 
@@ -66,8 +67,6 @@ def _pair_union(pairs, n):
 def _corners(ind):
     """(N,4) int32 element index of each texel's four surrounding elements (-1:
     missing) and (N,4) bilinear weights (a one-node axis repeats its node)."""
-    if ind.texel_corners is not None:
-        return ind.texel_corners
     tx = ind.texels
     (ou, pu), (ov, pv) = ind.node_axes_u, ind.node_axes_v
     a0, a1, s = bracket(ou, pu, tx.face, tx.i)
@@ -75,17 +74,21 @@ def _corners(ind):
     want = packed_keys.pack(tx.face[:, None], np.c_[a0, a1, a0, a1], np.c_[b0, b0, b1, b1])
     idx = packed_keys.find_keys(ind.element_key, want).astype(np.int32)
     wts = np.stack([(1 - s) * (1 - t), s * (1 - t), (1 - s) * t, s * t], 1)
-    ind.texel_corners = idx, wts
     return idx, wts
 
 
 def _weights(ind):
     """(N,4) corner elements (-1: missing) and weights renormalized over the
-    corners that exist (all zero where none does), and (N,) the weight found."""
+    corners that exist (all zero where none does), and (N,) the weight found;
+    kept on ``ind`` (``texel_corners``: made once, 52 bytes a texel)."""
+    if ind.texel_corners is not None:
+        return ind.texel_corners
     idx, wts = _corners(ind)
     w = np.where(idx >= 0, wts, 0.0)
+    del wts
     tot = w.sum(axis=1)
     w = np.where(tot[:, None] > 0, w / np.where(tot > 0, tot, 1.0)[:, None], 0.0)
+    ind.texel_corners = idx, w, tot
     return idx, w, tot
 
 
@@ -140,8 +143,9 @@ def texel_steps(ind, chunk=64):
                                           0.2, 0.25)
     ind.refined = int(len(np.unique(et)))
     pairs = [(pt, pm), (et, em)]
-    del pt, pm, et, em
+    del pt, pm, et, em, Yt, ref, others
     pm, pt = _pair_union(pairs, len(tx))
+    executors.trim_memory()        # the pair search's chunks, freed between live ones
     ind.near_pairs = int(len(pt))
     col = np.full(sv.n_patches, -1, np.int64)
     col[use] = cols
@@ -198,13 +202,17 @@ def _edge_pairs(ind, idx, w, tot, C, cols, use, Lm, ref):
     that light one of its corner elements most (a patch whose light differs
     much between the corners lights one of them much)."""
     Ee = ind.element_irradiance()
-    Yc = Ee[np.maximum(idx, 0)] @ radiosity.LUMA
+    Ye = Ee @ radiosity.LUMA
     valid = (idx >= 0) & (w > 0)
-    hi = np.where(valid, Yc, -np.inf).max(axis=1)
-    lo = np.where(valid, Yc, np.inf).min(axis=1)
-    any_ = valid.any(axis=1)
-    hi, lo = np.where(any_, hi, 0.0), np.where(any_, lo, 0.0)
-    uneven = any_ & (hi - lo > ind.refine * 0.5 * (hi + lo))
+    uneven = np.empty(len(idx), bool)
+    step = 1 << 20                       # (step, 4) corner lumas at a time, not (N, 4, 3)
+    for a in range(0, len(idx), step):
+        v, Yc = valid[a:a + step], Ye[np.maximum(idx[a:a + step], 0)]
+        hi = np.where(v, Yc, -np.inf).max(axis=1)
+        lo = np.where(v, Yc, np.inf).min(axis=1)
+        any_ = v.any(axis=1)
+        hi, lo = np.where(any_, hi, 0.0), np.where(any_, lo, 0.0)
+        uneven[a:a + step] = any_ & (hi - lo > ind.refine * 0.5 * (hi + lo))
     uneven |= (tot > 0) & (tot < 1.0 - 1e-9)          # a missing corner: judge it too
     cand = np.flatnonzero(uneven & np.isfinite(ref))
     empty = (np.zeros(0, np.int64), np.zeros(0, np.int64))
@@ -374,4 +382,6 @@ def _near_pairs(ind, cand, use, ref):
         yield 0.2 + 0.8 * c1 / len(cand)
     if not pts:
         return empty
-    return np.concatenate(pts), np.concatenate(pms)
+    pt = np.concatenate(pts)
+    del pts                                  # one list and its copy at a time
+    return pt, np.concatenate(pms)

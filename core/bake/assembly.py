@@ -214,6 +214,7 @@ def assemble(bi, results, significant, t_start):
     order = np.argsort(fields[0], kind="stable")
     keys, tri, bary, inside, interior, rad, luma = (a[order] for a in fields)
     dirs = None if dirs is None else dirs[order]
+    del fields                  # unsorted copies: 82 bytes a texel
     face = packed_keys.key_parts(keys)[0]
     cls = np.where(interior, 0, np.where(inside, 1, 2))
     slot = face * 3 + cls

@@ -71,6 +71,7 @@ class Bake:
         self._owned = executor is None
         self._window = window
         self._results = []
+        self._n_results = 0
         self._result = None
         self._started = False
         self._cancelled = False
@@ -92,7 +93,7 @@ class Bake:
     @property
     def results_in(self):
         """How many tasks' results have come back."""
-        return len(self._results)
+        return self._n_results
 
     @property
     def pending(self):
@@ -168,11 +169,14 @@ class Bake:
                 for fut in sorted(done, key=id):
                     r = wrap(fut.result())
                     self._results.append(r)
+                    self._n_results += 1
                     done_tex += self.tasks[r.index].n_texels
                 yield done_tex, self.total
             if not self._cancelled:
-                self._result = assemble(self.input, self._results,
-                                        self.significant, t_start)
+                results, self._results = self._results, []
+                self._result = assemble(self.input, results, self.significant, t_start)
+                del results              # every texel's record twice (82 bytes a texel)
+                executors_mod.trim_memory()
                 ok = True
         finally:
             if not ok:
