@@ -343,6 +343,8 @@ def test_steps_generator_progress_and_cancel():
     assert res.texels == sum(len(sample_face(bi, f).texel)
                              for f in range(bi.n_faces))
     assert res.seconds > 0 and res.task_seconds > 0
+    # the task results are not kept beside the assembled result (82 bytes a texel)
+    assert run.results_in == len(run.tasks) and run._results == []
     run2 = bake.Bake(bi, SERIAL, irradiance=point_lights, texels_per_task=500)
     for k, _ in enumerate(run2.steps()):
         if k == 3:

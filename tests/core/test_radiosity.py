@@ -308,3 +308,25 @@ def test_light_trapped_in_a_room_is_shot_though_bright_outer_faces_dominate(ambi
     # (the ambient term spreads what is left over the outer faces too: 0.05 % low)
     assert np.abs(room - 1.0).max() < (1e-3 if ambient else 3e-3)
     assert sol.unshot_fraction < 0.01 * s.free_factor + 1e-12
+
+
+def test_weighted_columns_is_the_float64_product_without_a_float64_matrix():
+    """``weighted_columns(w, M)`` of a float32 matrix equals ``w @ M`` in float64
+    (to float64 rounding) while allocating far less than the float64 copy of M that
+    numpy's mixed product makes (tracemalloc sees numpy's allocations)."""
+    import tracemalloc
+    rng = np.random.default_rng(3)
+    M = rng.random((1500, 2000), dtype=np.float32)
+    w = rng.random(1500)
+    want = w @ M.astype(np.float64)
+    tracemalloc.start()
+    got = rad.weighted_columns(w, M, block=1 << 18)      # 2 MB float64 blocks
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert np.allclose(got, want, rtol=1e-12, atol=0)
+    assert peak < M.nbytes / 2        # the mixed product: 2 x M.nbytes
+    tracemalloc.start()
+    _ = w @ M
+    naive = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert naive > M.nbytes           # the cost this avoids is real
