@@ -24,6 +24,7 @@ import numpy as np
 from . import executors, occlusion, visibility
 from . import views as views_mod
 from .emitter_samples import cosine_hemisphere, polygon_samples, sobol_2d
+from .formfactor import polygon_form_factors
 from .hemicube import receiver_rows
 from .patches import newell
 from .polygon_arrays import distinct_vertices
@@ -196,6 +197,10 @@ def _reach_worker(ref, items, polygons, ms, rays):
     return patch_reach(_tracer_for(ref), HitItems(**items), polygons, ms, rays)
 
 
+def _unoccluded_worker(ref, points, normals, polygons):
+    return polygon_form_factors(points, normals, polygons)
+
+
 def _factor_worker(ref, points, normals, groups, min_samples, max_samples):
     return factor_groups(_tracer_for(ref), points, normals, groups, min_samples, max_samples)
 
@@ -303,6 +308,15 @@ class FactorPool:
         plain = vars(items)
         return self._spread(_hemicube_worker, len(points), lambda a, b: (
             points[a:b], normals[a:b], plain, n_items, res, shares))
+
+    def unoccluded(self, points, normals, polygons):
+        """(R, P) unoccluded analytic factors (:func:`.formfactor.polygon_form_factors`)
+        from receivers ``points`` / ``normals`` (R, 3) to ``polygons`` (P, K, 3),
+        receivers split over the executor's workers (the same bits: row by row)."""
+        if self.ref is None or len(points) < 64:
+            return polygon_form_factors(points, normals, polygons)
+        return self._spread(_unoccluded_worker, len(points), lambda a, b: (
+            points[a:b], normals[a:b], polygons))
 
     def reach(self, polygons, ms, items, rays):
         """:func:`patch_reach` for patches ``ms``, split over the executor's workers."""

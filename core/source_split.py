@@ -21,7 +21,6 @@ from __future__ import annotations
 import numpy as np
 
 from . import radiosity
-from .formfactor import polygon_form_factors
 from .patches import area2_many, clip_polygons
 from .texels import run_steps
 
@@ -181,7 +180,7 @@ def split_steps(ind, spread=SPREAD, reach=REACH, parts=PARTS, chunk=32):
         nc = b0 - a0
         cq = c[a0:b0] * has[a0:b0, :, None]                            # (c,nq,3)
         parts_ = polys[(nq * rows[:, None] + np.arange(nq)).ravel()]
-        Fq = polygon_form_factors(rc.points, rc.normals, parts_).reshape(Ne, nc, nq)
+        Fq = ind.pool.unoccluded(rc.points, rc.normals, parts_).reshape(Ne, nc, nq)
         Fu = Fq.sum(2)                                                 # the whole patch
         Fs = np.asarray(sv.factors_to(sel[a0:b0]), np.float64)           # (Ne,c) the solve's
         vis = np.where(Fu > 0, np.clip(Fs / np.where(Fu > 0, Fu, 1.0), 0.0, 1.0), 0.0)
