@@ -317,7 +317,8 @@ def main():
     if args.texels:
         print(f"{'texel':>7} {'texels':>9} {'faces':>6} {'layout':>7} {'direct':>7} "
               f"{'ind.set':>7} {'solve':>6} {'texel':>6} {'write':>6} {'total':>7} "
-              f"{'tex/s':>7} {'peak MB':>8} {'workers':>8} {'all MB':>7} {'all at':>13}  indirect", flush=True)
+              f"{'tex/s':>7} {'peak MB':>8} {'workers':>8} {'all MB':>7} {'all at':>13}  "
+              "indirect", flush=True)
         for texel in (float(x) for x in args.texels.split(",") if x):
             r = _child(args, "--one", texel)
             indirect = (f"{r['elements']} elements, {r['patches']} patches, "

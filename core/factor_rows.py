@@ -111,7 +111,7 @@ def exact_steps(rows, sv, rc, pool, polygons, contours, chunk=32):
     ``contours``: the patches' (the solver's polygons, `patches.patch_geometry`)."""
     power = np.bincount(sv.patch_of, (rc.radiance0 @ radiosity.LUMA) * rc.area,
                         minlength=sv.n_patches)
-    power *= radiosity.weighted_columns(rc.area, rows) / sv.patch_area           # the share that lands
+    power *= radiosity.weighted_columns(rc.area, rows) / sv.patch_area     # the share that lands
     if power.sum() <= 0 or EXACT_PATCHES <= 0:
         return 0
     order = np.lexsort((np.arange(sv.n_patches), -power))
